@@ -1,0 +1,76 @@
+"""The reference as an implementation of the contract (``impls/contract.py``).
+
+Each method only converts arrays to the reference's types and calls the function that
+states the equation; the suite checks every other implementation against these.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.optimize
+
+from reference import gp, losses, model, tabular
+from reference.mdp import TabularDataset
+
+
+def _dataset(states, actions, rewards, next_states, terminals, n_states: int, n_actions: int) -> TabularDataset:
+    return TabularDataset(
+        n_states=int(n_states), n_actions=int(n_actions),
+        states=tuple(int(v) for v in states), actions=tuple(int(v) for v in actions),
+        rewards=tuple(float(v) for v in rewards), next_states=tuple(int(v) for v in next_states),
+        terminals=tuple(bool(v) for v in terminals),
+    )
+
+
+class ReferenceImplementation:
+    name = "reference"
+
+    def bellman_residuals(self, q, states, actions, rewards, next_states, terminals, policy, *, gamma):
+        q = np.asarray(q, dtype=float)
+        data = _dataset(states, actions, rewards, next_states, terminals, *q.shape)
+        return model.bellman_residuals(q, data, np.asarray(policy), gamma)
+
+    def tabular_posterior_mean(self, states, actions, rewards, next_states, terminals, policy, *,
+                               n_states, n_actions, gamma, mu_q, sigma_q2, sigma_r2):
+        data = _dataset(states, actions, rewards, next_states, terminals, n_states, n_actions)
+        return tabular.posterior_mean(data, np.asarray(policy), gamma, mu_q, sigma_r2 / sigma_q2)
+
+    def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales,
+                     kernel_variance, gamma, mu_q, sigma_r2):
+        k = gp.Kernel(kernel, tuple(lengthscales), kernel_variance)
+        gammas = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+        return gp.posterior(k, np.asarray(x, float), np.asarray(x_next, float), np.asarray(rewards, float),
+                            gammas, np.asarray(x_query, float), mu_q, sigma_r2)
+
+    def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,
+                       lengthscales, kernel_variance, gamma, mu_q, sigma_r2):
+        k = gp.Kernel("rbf", tuple(lengthscales), kernel_variance)
+        return gp.alg1_objective(params, states, actions, rewards, next_states, terminals,
+                                 kernel=k, gamma=gamma, mu_q=mu_q, sigma_r2=sigma_r2)
+
+    def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
+                         pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
+        return losses.alg2_loss(q, states, actions, rewards, next_states, terminals, next_actions,
+                                pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
+                                alpha=alpha, mu_q=mu_q)
+
+    def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
+                      gamma, alpha, mu_q):
+        # The reference's "own optimiser": SciPy's L-BFGS on Eq. 8 with its analytic gradient.
+        p_pseudo = np.asarray(p_pseudo, dtype=float)
+        data = _dataset(states, actions, rewards, next_states, terminals, *p_pseudo.shape)
+        Phi = model.design_matrix(data, np.asarray(policy), gamma)
+        p = p_pseudo.ravel()
+
+        def loss_and_grad(q):
+            res = Phi @ q - data.r
+            return (res @ res + alpha * p @ (q - mu_q) ** 2,
+                    2 * Phi.T @ res + 2 * alpha * p * (q - mu_q))
+
+        start = np.full(p.size, float(mu_q))
+        result = scipy.optimize.minimize(loss_and_grad, start, jac=True, method="L-BFGS-B",
+                                         options={"maxiter": 10_000, "gtol": 1e-12, "ftol": 1e-15})
+        return result.x.reshape(p_pseudo.shape)
+
+
+IMPLEMENTATION = ReferenceImplementation()

@@ -1,0 +1,135 @@
+"""The deep CVP loss (Eq. 4), its tabular form (Eq. 8, Claim 5), the prior variance it
+implies (Eq. 9), and the critic loss of Alg. 2 for given pseudo-data.
+
+Bellman terms use Eq. 1's γ_i (0 into a terminal state); Eq. 4 and Eq. 8 print γ, which
+is the same thing only under Appendix B's absorbing-terminal convention (erratum
+``eq4-terminal-discount``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reference import model
+from reference.mdp import TabularDataset
+
+
+def eq4_loss(q_sa: np.ndarray, q_next: np.ndarray, rewards: np.ndarray, gammas: np.ndarray,
+             q_pseudo: np.ndarray, pseudo_weights: np.ndarray, alpha: float, mu_q: float) -> float:
+    """Eq. 4: L = Σ_D (Q(s,a) - r - γ_i Q(s', π(s')))² + α E_{p_pseudo}(Q(s,a) - μ_Q)².
+
+    Takes critic values already evaluated: q_sa at the data, q_next at (s', π(s')), q_pseudo
+    at the support of p_pseudo with probabilities ``pseudo_weights`` (summing to 1).
+    """
+    w = np.asarray(pseudo_weights, dtype=float)
+    if np.any(w < 0) or not np.isclose(w.sum(), 1.0):
+        raise ValueError("pseudo_weights must be a probability vector (non-negative, summing to 1)")
+    td = q_sa - rewards - gammas * q_next
+    return float(td @ td + alpha * w @ (q_pseudo - mu_q) ** 2)
+
+
+def eq8_loss(q: np.ndarray, dataset: TabularDataset, policy, gamma: float,
+             p_pseudo: np.ndarray, alpha: float, mu_q: float) -> float:
+    """Eq. 8 (Claim 5): Eq. 4 with a tabular Q and p_pseudo a table over all of S × A."""
+    q = np.asarray(q, dtype=float).reshape(dataset.n_states, dataset.n_actions)
+    pi = np.asarray(policy, dtype=int)
+    gammas = np.where(dataset.done, 0.0, gamma)
+    return eq4_loss(q[dataset.s, dataset.a], q[dataset.s_next, pi[dataset.s_next]], dataset.r, gammas,
+                    q.ravel(), np.ravel(p_pseudo), alpha, mu_q)
+
+
+def eq9_prior_variance(p_pseudo: np.ndarray, alpha: float, sigma_r2: float) -> np.ndarray:
+    """Eq. 9: σ_Q²(s, a) = σ_r² / (α p_pseudo(s, a))  (infinite where p_pseudo = 0)."""
+    p = np.asarray(p_pseudo, dtype=float)
+    with np.errstate(divide="ignore"):
+        return sigma_r2 / (alpha * p)
+
+
+def claim5_pseudo_distribution(prior_variance: np.ndarray, sigma_r2: float):
+    """Claim 5 read backwards: p_pseudo = (1/α) σ_r²/σ_Q²(s,a), with α = Σ σ_r²/σ_Q² so it normalises.
+
+    Returns (p_pseudo, alpha).
+    """
+    precision = sigma_r2 / np.asarray(prior_variance, dtype=float)
+    alpha = float(precision.sum())
+    return precision / alpha, alpha
+
+
+def alg2_loss(q: np.ndarray, states, actions, rewards, next_states, terminals, next_actions,
+              pseudo_states, pseudo_actions, *, n_samples: int, gamma: float, alpha: float, mu_q: float):
+    """Alg. 2 for a tabular critic and given pseudo-data; returns (L, ∂L/∂Q).
+
+        L = L_B + α/(|B| n) Σ_{s_p ∈ S_B} Σ_{a_p} (Q(s_p, a_p) - μ_Q)²,
+        L_B = Σ_B (Q(s,a) - r - γ_i Q(s', a'))²,   a' = ``next_actions`` (π(s') or a sample).
+
+    S_B holds both s and s' of every transition (2|B| states) and n actions each, so the
+    prior sum has 2|B|n terms over a |B|n normaliser (see erratum ``alg2-normaliser``).
+    The gradient is the full derivative of L as a function of the table (Eq. 4 read as
+    L(θ) with θ = Q), next-state terms included.
+    """
+    q = np.asarray(q, dtype=float)
+    s, a, s2 = (np.asarray(v, dtype=int) for v in (states, actions, next_states))
+    a2 = np.asarray(next_actions, dtype=int)
+    sp, ap = np.asarray(pseudo_states, dtype=int), np.asarray(pseudo_actions, dtype=int)
+    gammas = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+    td = q[s, a] - np.asarray(rewards, float) - gammas * q[s2, a2]
+    dev = q[sp, ap] - mu_q
+    scale = alpha / (len(s) * n_samples)
+    loss = float(td @ td + scale * dev @ dev)
+    grad = np.zeros_like(q)
+    np.add.at(grad, (s, a), 2.0 * td)
+    np.add.at(grad, (s2, a2), -2.0 * gammas * td)
+    np.add.at(grad, (sp, ap), 2.0 * scale * dev)
+    return loss, grad
+
+
+def alg2_pseudo_states(states, next_states) -> np.ndarray:
+    """S_B = {s, s' | (s, a, r, s') ∈ B}: every batch state and next state (2|B| entries)."""
+    return np.concatenate([np.asarray(states), np.asarray(next_states)])
+
+
+def alg2_pseudo_actions_stochastic(rng: np.random.Generator, policy_probs: np.ndarray,
+                                   pseudo_states: np.ndarray, n_samples: int):
+    """Alg. 2, stochastic π: a_p ~ π(·|s_p), n per state. Returns (states, actions) flattened."""
+    probs = np.asarray(policy_probs, dtype=float)[np.asarray(pseudo_states, dtype=int)]
+    cum = np.cumsum(probs, axis=1)
+    u = rng.random((len(pseudo_states), n_samples, 1))
+    acts = np.minimum((u > cum[:, None, :]).sum(axis=-1), probs.shape[1] - 1)
+    return np.repeat(np.asarray(pseudo_states), n_samples), acts.ravel()
+
+
+def alg2_pseudo_actions_deterministic(rng: np.random.Generator, policy_actions: np.ndarray,
+                                      n_samples: int, sigma_a: float) -> np.ndarray:
+    """Alg. 2, deterministic π: a_p = π(s_p) + σ_a z, z ~ N(0, I); shape (|S_B|, n, d_a)."""
+    mu = np.atleast_2d(policy_actions)
+    return mu[:, None, :] + sigma_a * rng.standard_normal((mu.shape[0], n_samples, mu.shape[1]))
+
+
+def eq8_minimiser(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.ndarray,
+                  alpha: float, mu_q: float) -> np.ndarray:
+    """The minimiser of Eq. 8 in closed form: (ΦᵀΦ + α diag(p))⁻¹ (Φᵀ r + α p μ_Q).
+
+    Eq. 8 is a quadratic Σ(Φ Q - r)² + α Σ p (Q - μ_Q)², so its stationary point solves the
+    normal equations. Used as an optimiser-free answer to check ``fit_tabular_q`` with.
+    """
+    Phi = model.design_matrix(dataset, policy, gamma)
+    p = np.ravel(p_pseudo).astype(float)
+    A = Phi.T @ Phi + alpha * np.diag(p)
+    b = Phi.T @ dataset.r + alpha * p * mu_q
+    return np.linalg.solve(A, b).reshape(dataset.n_states, dataset.n_actions)
+
+
+def gaussian_posterior_mean(dataset: TabularDataset, policy, gamma: float, prior_variance: np.ndarray,
+                            mu_q: float, sigma_r2: float) -> np.ndarray:
+    """Posterior mean for independent priors N(μ_Q, σ_Q²(s,a)) by Gaussian conditioning.
+
+    r = ΦQ + ε, Q ~ N(μ 1, D), D = diag(σ_Q²):  E(Q|r) = μ 1 + D Φᵀ (Φ D Φᵀ + σ_r² I)⁻¹ (r - Φ μ 1).
+    This is Eq. 3 with a heteroscedastic delta kernel and the route Claim 5's proof does not
+    take, so it checks the claim independently.
+    """
+    Phi = model.design_matrix(dataset, policy, gamma)
+    D = np.diag(np.ravel(prior_variance).astype(float))
+    mu = mu_q * np.ones(Phi.shape[1])
+    K = Phi @ D @ Phi.T + sigma_r2 * np.eye(Phi.shape[0])
+    q = mu + D @ Phi.T @ np.linalg.solve(K, dataset.r - Phi @ mu)
+    return q.reshape(dataset.n_states, dataset.n_actions)
