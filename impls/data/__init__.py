@@ -1,0 +1,1 @@
+"""Datasets: the small GP-experiment datasets (``gp_datasets``: mountain car, maze)."""

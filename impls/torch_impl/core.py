@@ -1,0 +1,315 @@
+"""The paper's equations as batched float64 torch functions.
+
+Every function takes and returns ``torch.Tensor``s of dtype float64 (indices int64). The
+float64 dtype is set per tensor with :func:`as_f64`; the global torch default dtype is
+never changed. Linear systems are solved with ``torch.linalg.cholesky`` and
+``torch.cholesky_solve`` (never an explicit inverse), and every gradient comes from
+autograd.
+
+Notation follows the paper: x = (s, a) is a state-action vector, x'_i = (s'_i, π(s'_i)),
+γ_i = γ for a transition into a non-terminal state and 0 into a terminal one (Eq. 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+F64 = torch.float64
+I64 = torch.int64
+
+KERNELS = ("rbf", "delta")
+
+
+# ------------------------------------------------------------------ conversions
+
+def as_f64(x) -> torch.Tensor:
+    """A float64 tensor (copied from NumPy / Python data, or cast from a tensor)."""
+    if isinstance(x, torch.Tensor):
+        return x.to(F64)
+    return torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=F64)
+
+
+def as_i64(x) -> torch.Tensor:
+    """An int64 index tensor."""
+    if isinstance(x, torch.Tensor):
+        return x.to(I64)
+    return torch.as_tensor(np.asarray(x, dtype=np.int64), dtype=I64)
+
+
+def as_bool(x) -> torch.Tensor:
+    if isinstance(x, torch.Tensor):
+        return x.to(torch.bool)
+    return torch.as_tensor(np.asarray(x, dtype=bool), dtype=torch.bool)
+
+
+def atleast_2d(x: torch.Tensor) -> torch.Tensor:
+    """np.atleast_2d for tensors: a vector becomes one row."""
+    return x.reshape(1, -1) if x.dim() < 2 else x
+
+
+def to_numpy(x: torch.Tensor) -> np.ndarray:
+    return x.detach().cpu().numpy()
+
+
+# ------------------------------------------------------------------ Eq. 1
+
+def transition_discounts(terminals: torch.Tensor, gamma: float) -> torch.Tensor:
+    """γ_i of Eq. 1: γ into a non-terminal state, 0 into a terminal one."""
+    terminals = as_bool(terminals)
+    return torch.where(terminals, torch.zeros((), dtype=F64), torch.full((), float(gamma), dtype=F64))
+
+
+def design_matrix(states, actions, next_states, terminals, policy, *, n_states: int,
+                  n_actions: int, gamma: float) -> torch.Tensor:
+    """Φ (App. B): row i is e_{x_i} - γ_i e_{x'_i}, x_i = (s_i, a_i), x'_i = (s'_i, π(s'_i)).
+
+    Built by scatter-add, so a self-loop x_i = x'_i gets 1 - γ_i as App. B's case analysis
+    says, and a terminal transition (γ_i = 0) reduces to the indicator of x_i.
+    """
+    s, a, s2 = as_i64(states), as_i64(actions), as_i64(next_states)
+    pi = as_i64(policy)
+    g = transition_discounts(terminals, gamma)
+    n = s.shape[0]
+    rows = torch.arange(n, dtype=I64)
+    x_src = s * n_actions + a
+    x_next = s2 * n_actions + pi[s2]
+    phi = torch.zeros((n, n_states * n_actions), dtype=F64)
+    phi.index_put_((rows, x_src), torch.ones(n, dtype=F64), accumulate=True)
+    phi.index_put_((rows, x_next), -g, accumulate=True)
+    return phi
+
+
+def bellman_residuals(q: torch.Tensor, states, actions, rewards, next_states, terminals, policy,
+                      gamma: float) -> torch.Tensor:
+    """Eq. 1 solved for the noise: ε_i = r_i - (Q(s_i, a_i) - γ_i Q(s'_i, π(s'_i)))."""
+    s, a, s2 = as_i64(states), as_i64(actions), as_i64(next_states)
+    pi = as_i64(policy)
+    g = transition_discounts(terminals, gamma)
+    return as_f64(rewards) - (q[s, a] - g * q[s2, pi[s2]])
+
+
+# ------------------------------------------------------------------ Eq. 6
+
+def tabular_posterior_mean(phi: torch.Tensor, rewards: torch.Tensor, mu_q: float, lam: float) -> torch.Tensor:
+    """Eq. 6: Q̂_λ(μ) solves (ΦᵀΦ + λI) Q = Φᵀr + λμ, λ = σ_r²/σ_Q² (Cholesky solve).
+
+    One joint solve over all |S||A| state-actions; unobserved ones get μ_Q.
+    """
+    n_x = phi.shape[1]
+    A = phi.T @ phi + lam * torch.eye(n_x, dtype=F64)
+    b = phi.T @ rewards + lam * mu_q * torch.ones(n_x, dtype=F64)
+    L = torch.linalg.cholesky(A)
+    return torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
+
+
+# ------------------------------------------------------------------ kernels (Sec. 5.1)
+
+def check_kernel(kernel: str, lengthscales, variance: float) -> None:
+    """The same argument checks as the reference's ``gp.Kernel``."""
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r}; use 'rbf' or 'delta'")
+    if kernel == "rbf" and (not tuple(lengthscales) or min(lengthscales) <= 0):
+        raise ValueError("the RBF kernel needs positive lengthscales, one per input dimension")
+    if variance <= 0:
+        raise ValueError("kernel variance must be positive")
+
+
+def rbf_kernel(X1: torch.Tensor, X2: torch.Tensor, lengthscales: torch.Tensor, variance: float) -> torch.Tensor:
+    """k(x, y) = σ_Q² exp(-½ Σ_d ((x_d - y_d)/ℓ_d)²): a product of per-dimension RBFs, so
+    k((s1,a1),(s2,a2)) = k_s(s1,s2) k_a(a1,a2) factorises as Section 5.1 requires.
+
+    Computed from pairwise differences (not the ‖x‖² - 2xᵀy + ‖y‖² expansion) so that it is
+    exact at x = y and agrees with the reference to rounding; (M1, M2) result.
+    """
+    if lengthscales.numel() != X1.shape[1]:
+        raise ValueError(f"RBF kernel has {lengthscales.numel()} lengthscales but inputs have {X1.shape[1]} dims")
+    diff = (X1.unsqueeze(1) - X2.unsqueeze(0)) / lengthscales
+    return variance * torch.exp(-0.5 * (diff * diff).sum(-1))
+
+
+def delta_kernel(X1: torch.Tensor, X2: torch.Tensor, variance: float) -> torch.Tensor:
+    """k(x, y) = σ_Q² [x = y], exact equality of the whole input vector (Sec. 4 as a GP)."""
+    equal = (X1.unsqueeze(1) == X2.unsqueeze(0)).all(-1)
+    return variance * equal.to(F64)
+
+
+def kernel_matrix(kernel: str, X1: torch.Tensor, X2: torch.Tensor, lengthscales, variance: float) -> torch.Tensor:
+    """k(X1_p, X2_q) for all pairs, kernel "rbf" or "delta"."""
+    X1, X2 = atleast_2d(X1), atleast_2d(X2)
+    if kernel == "delta":
+        return delta_kernel(X1, X2, variance)
+    return rbf_kernel(X1, X2, as_f64(lengthscales), variance)
+
+
+# ------------------------------------------------------------------ Eq. 3
+
+def reward_prior_mean(gammas: torch.Tensor, mu_q: float) -> torch.Tensor:
+    """m_r: E(r_i) = (1 - γ_i) μ_Q (Sec. 5.1)."""
+    return (1.0 - gammas) * mu_q
+
+
+def reward_covariance(k_xx: torch.Tensor, k_xxn: torch.Tensor, k_xnxn: torch.Tensor,
+                      gammas: torch.Tensor) -> torch.Tensor:
+    """K_R (Sec. 5.1): cov(r_i, r_j) = k(x_i,x_j) - γ_j k(x_i,x'_j) - γ_i k(x'_i,x_j) + γ_i γ_j k(x'_i,x'_j).
+
+    Takes the kernel blocks k(X, X), k(X, X') and k(X', X') (k(X', X) = k(X, X')ᵀ for a
+    symmetric kernel). Without the noise term; Eq. 3 adds σ_r² I.
+    """
+    g = gammas
+    return (k_xx - k_xxn * g.unsqueeze(0) - g.unsqueeze(1) * k_xxn.T
+            + g.unsqueeze(1) * g.unsqueeze(0) * k_xnxn)
+
+
+def cross_covariance(k_xq: torch.Tensor, k_xnq: torch.Tensor, gammas: torch.Tensor) -> torch.Tensor:
+    """K_QR (N, M) (Sec. 5.1): cov(Q(x_q), r_i) = k(x_q, x_i) - γ_i k(x_q, x'_i)."""
+    return k_xq - gammas.unsqueeze(1) * k_xnq
+
+
+def cholesky(K: torch.Tensor) -> torch.Tensor:
+    """Lower Cholesky factor; a non-positive-definite K raises numpy.linalg.LinAlgError, as
+    the reference's scipy.linalg.cho_factor does."""
+    L, info = torch.linalg.cholesky_ex(K)
+    if int(info) != 0:
+        raise np.linalg.LinAlgError(
+            f"K_R + σ_r² I is not positive definite (leading minor {int(info)}); increase sigma_r2")
+    return L
+
+
+def reward_weights(L: torch.Tensor, rewards: torch.Tensor, gammas: torch.Tensor, mu_q: float) -> torch.Tensor:
+    """(K_R + σ_r² I)⁻¹ (r - m_r) of Eq. 3, by a Cholesky solve with the factor L."""
+    resid = rewards - reward_prior_mean(gammas, mu_q)
+    return torch.cholesky_solve(resid.unsqueeze(-1), L).squeeze(-1)
+
+
+def gp_posterior(X: torch.Tensor, X_next: torch.Tensor, rewards: torch.Tensor, gammas: torch.Tensor,
+                 X_query: torch.Tensor, *, kernel: str, lengthscales, variance: float, mu_q: float,
+                 sigma_r2: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 3: posterior mean (M,) and covariance (M, M) of Q at the query state-actions.
+
+        μ_{Q|D} = μ_Q 1 + K_QRᵀ (K_R + σ_r² I)⁻¹ (r - m_r)
+        Σ_{Q|D} = K_Q - K_QRᵀ (K_R + σ_r² I)⁻¹ K_QR
+
+    The leading term of the mean is the prior mean of Q at the queries, μ_Q 1 (the paper
+    prints m_r; erratum ``eq3-prior-mean``). K_Q holds k for all query pairs.
+    """
+    if not bool(torch.isfinite(rewards).all()):
+        raise ValueError("rewards contain NaN or inf; clean the dataset before inference")
+
+    def k(A, B):
+        return kernel_matrix(kernel, A, B, lengthscales, variance)
+
+    X, X_next, X_query = atleast_2d(X), atleast_2d(X_next), atleast_2d(X_query)
+    n = rewards.shape[0]
+    K_R = reward_covariance(k(X, X), k(X, X_next), k(X_next, X_next), gammas)
+    K_R = K_R + sigma_r2 * torch.eye(n, dtype=F64)
+    K_QR = cross_covariance(k(X, X_query), k(X_next, X_query), gammas)
+    L = cholesky(K_R)
+    w = reward_weights(L, rewards, gammas, mu_q)
+    mean = mu_q + K_QR.T @ w
+    cov = k(X_query, X_query) - K_QR.T @ torch.cholesky_solve(K_QR, L)
+    return mean, cov
+
+
+# ------------------------------------------------------------------ Alg. 1 (probe actor)
+
+def tanh_actor(W: torch.Tensor, b: torch.Tensor, states: torch.Tensor) -> torch.Tensor:
+    """The contract's probe actor π_θ(s) = tanh(s W + b), θ = (W, b)."""
+    return torch.tanh(atleast_2d(states) @ W + b)
+
+
+def alg1_objective(actor, S: torch.Tensor, A: torch.Tensor, rewards: torch.Tensor, S_next: torch.Tensor,
+                   gammas: torch.Tensor, *, lengthscales, variance: float, mu_q: float,
+                   sigma_r2: float) -> torch.Tensor:
+    """Alg. 1: J(θ) = (1/|D|) Σ_{s ∈ D} Q̂(s, π_θ(s)), Q̂ the Eq. 3 posterior mean (RBF kernel).
+
+    ``actor`` maps states to actions differentiably. As in App. D, the next-state actions
+    π_θ(s'_i) are stop-gradients (``.detach()``, like a target network): they enter K_R,
+    K_QR and the weights, but ∇_θ J flows only through the query actions π_θ(s).
+    Returns J as a 0-d tensor; call ``.backward()`` for ∇_θ J.
+    """
+    ell = as_f64(lengthscales)
+    X = torch.cat([S, A], dim=1)
+    X_next = torch.cat([S_next, actor(S_next).detach()], dim=1)    # App. D: stop-gradient
+    n = rewards.shape[0]
+    K_R = reward_covariance(rbf_kernel(X, X, ell, variance), rbf_kernel(X, X_next, ell, variance),
+                            rbf_kernel(X_next, X_next, ell, variance), gammas)
+    L = cholesky(K_R + sigma_r2 * torch.eye(n, dtype=F64))
+    w = reward_weights(L, rewards, gammas, mu_q)                     # Eq. 3 weights
+    X_query = torch.cat([S, actor(S)], dim=1)                        # (s, π_θ(s)), s ∈ D
+    K_QR = cross_covariance(rbf_kernel(X, X_query, ell, variance),
+                            rbf_kernel(X_next, X_query, ell, variance), gammas)
+    q_query = mu_q + K_QR.T @ w                                      # Eq. 3 mean
+    return q_query.mean()                                            # Eq. 2
+
+
+# ------------------------------------------------------------------ Eq. 4 / 8, Alg. 2
+
+def alg2_loss(q: torch.Tensor, states, actions, rewards, next_states, gammas: torch.Tensor,
+              next_actions, pseudo_states, pseudo_actions, *, n_samples: int, alpha: float,
+              mu_q: float) -> torch.Tensor:
+    """Alg. 2 (Eq. 4) for a tabular critic and given pseudo-data:
+
+        L = Σ_B (Q(s,a) - r - γ_i Q(s', a'))² + α/(|B| n) Σ_p (Q(s_p, a_p) - μ_Q)²,
+
+    γ_i from Eq. 1 (erratum ``eq4-terminal-discount``); the pseudo sum runs over the 2|B|n
+    pairs given with a |B|n normaliser (erratum ``alg2-normaliser``).
+    """
+    s, a, s2, a2 = (as_i64(v) for v in (states, actions, next_states, next_actions))
+    sp, ap = as_i64(pseudo_states), as_i64(pseudo_actions)
+    td = q[s, a] - as_f64(rewards) - gammas * q[s2, a2]
+    dev = q[sp, ap] - mu_q
+    scale = alpha / (s.shape[0] * n_samples)
+    return td @ td + scale * (dev @ dev)
+
+
+def eq8_loss(q: torch.Tensor, s: torch.Tensor, a: torch.Tensor, rewards: torch.Tensor, s2: torch.Tensor,
+             a2: torch.Tensor, gammas: torch.Tensor, p_pseudo: torch.Tensor, alpha: float,
+             mu_q: float) -> torch.Tensor:
+    """Eq. 8 (App. E, Claim 5): Σ_D (Q(s,a) - r - γ_i Q(s', π(s')))² + α Σ_{s,a} p(s,a) (Q(s,a) - μ_Q)²."""
+    td = q[s, a] - rewards - gammas * q[s2, a2]
+    return td @ td + alpha * (p_pseudo * (q - mu_q) ** 2).sum()
+
+
+def minimise_eq8(s: torch.Tensor, a: torch.Tensor, rewards: torch.Tensor, s2: torch.Tensor,
+                 a2: torch.Tensor, gammas: torch.Tensor, p_pseudo: torch.Tensor, alpha: float,
+                 mu_q: float, *, grad_tol: float = 1e-13, max_rounds: int = 200) -> torch.Tensor:
+    """Minimise Eq. 8 over the Q table with torch.optim.LBFGS (strong-Wolfe line search).
+
+    Starts at Q ≡ μ_Q. Eq. 8 is a convex quadratic; its gradient always lies in the range
+    of the Hessian ΦᵀΦ + α diag(p), so directions the loss does not see (p = 0 and not in
+    D) stay at μ_Q, the same minimiser the reference's L-BFGS finds. The loss-change test
+    of LBFGS is switched off (tolerance_change = 0): near the optimum float64 loss values
+    stop changing long before Q is accurate to 1e-8, so the gradient decides convergence
+    (max |∂L/∂Q| ≤ grad_tol · scale, scale = max(1, max |Φᵀr + α p μ_Q|)).
+    """
+    with torch.no_grad():
+        b = torch.zeros_like(p_pseudo)                  # Φᵀr as a table
+        b.index_put_((s, a), rewards, accumulate=True)
+        b.index_put_((s2, a2), -gammas * rewards, accumulate=True)
+        scale = max(1.0, float((b + alpha * p_pseudo * mu_q).abs().max()))
+    tol = grad_tol * scale
+    q = torch.full(p_pseudo.shape, float(mu_q), dtype=F64, requires_grad=True)
+    opt = torch.optim.LBFGS([q], lr=1.0, max_iter=1000, max_eval=1250, history_size=100,
+                            tolerance_grad=tol, tolerance_change=0.0, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = eq8_loss(q, s, a, rewards, s2, a2, gammas, p_pseudo, alpha, mu_q)
+        loss.backward()
+        return loss
+
+    best, best_g = None, float("inf")
+    for _ in range(max_rounds):
+        opt.step(closure)
+        closure()
+        g = float(q.grad.abs().max())
+        if not np.isfinite(g):
+            break
+        if g < best_g:
+            best, best_g = q.detach().clone(), g
+        if g <= tol:
+            break
+        # restart the quasi-Newton memory for the next round (stale pairs after a stall)
+        opt.state.clear()
+    return best if best is not None else q.detach()

@@ -1,0 +1,56 @@
+"""The ``@clause`` marker: every spec test names the paper clause(s) it checks.
+
+    @clause("thm:1", needs=("tabular_posterior_mean",))
+    @given(problem=tabular_problems())
+    def test_...(impl, problem): ...
+
+* an unknown clause id fails at import (so the whole run fails at collection);
+* ``needs`` lists the contract methods the test calls: an implementation without one of
+  them gets the test skipped as "not provided", never a crash;
+* each Hypothesis example the test runs is counted for the conformance report.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+
+import pytest
+
+from reference.clauses import get_clause
+
+#: examples executed per pytest node id (filled while tests run)
+EXAMPLE_COUNTS: collections.Counter = collections.Counter()
+#: the node id of the test now running (set by the conftest hook)
+CURRENT_NODEID: list[str] = [""]
+
+NOT_PROVIDED = "not provided"
+
+
+def clause(*clause_ids: str, needs: tuple[str, ...] = ()):
+    for cid in clause_ids:
+        get_clause(cid)  # KeyError naming the registered clauses if unknown
+
+    def decorate(fn):
+        handle = getattr(fn, "hypothesis", None)
+        if handle is not None:
+            inner = handle.inner_test
+
+            @functools.wraps(inner)
+            def counted(*args, **kwargs):
+                EXAMPLE_COUNTS[CURRENT_NODEID[0]] += 1
+                return inner(*args, **kwargs)
+
+            handle.inner_test = counted
+        fn = pytest.mark.clause(*clause_ids, needs=tuple(needs))(fn)
+        return fn
+
+    return decorate
+
+
+def require(impl, method: str):
+    """The bound contract method, or a "not provided" skip."""
+    fn = getattr(impl, method, None)
+    if not callable(fn):
+        pytest.skip(f"{NOT_PROVIDED}: {method}")
+    return fn

@@ -1,0 +1,249 @@
+"""Eq. 6 and the theory of Appendix B: partition, Lemma 3, Lemma 4, Corollary 2, Theorem 1,
+Eq. 7, the γ = 0 case, and the posterior variance at hanging states (App. F)."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+from hypothesis import assume, given
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from reference import model, tabular
+from reference.mdp import policy_evaluation
+from spec_tests.marks import clause
+from spec_tests.strategies import POSITIVE_GAMMAS, tabular_problems
+from spec_tests.test_model import independent_design_matrix
+from spec_tests.tolerances import (EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL,
+                                   OPTIMISER_ATOL)
+
+MU = st.floats(-10, 10).map(lambda v: round(v, 2))
+LAMBDAS = st.sampled_from([1e-2, 0.1, 1.0, 10.0])
+
+
+def posterior(impl, problem, mu_q, lam):
+    """Eq. 6 through the contract (σ_Q² = 1, σ_r² = λ, so λ = σ_r²/σ_Q²)."""
+    d = problem.dataset
+    return impl.tabular_posterior_mean(*problem.data_args(), problem.pi, n_states=d.n_states,
+                                       n_actions=d.n_actions, gamma=problem.gamma, mu_q=mu_q,
+                                       sigma_q2=1.0, sigma_r2=lam)
+
+
+def identified_by_rollout(problem) -> np.ndarray:
+    """Which Q^π(s, a) the data determine, found by following the data (no graph code).
+
+    From (s, a): if D has no transition from it, its value is free. Otherwise take the
+    observed s'; a terminal s' ends the return (determined); else continue at (s', π(s')).
+    Coming back to a pair already on the path closes a cycle (determined). At γ = 0 every
+    observed pair is determined by its reward alone.
+    """
+    d, n_a = problem.dataset, problem.dataset.n_actions
+    step = {}
+    for s, a, s2, done in zip(d.states, d.actions, d.next_states, d.terminals):
+        step[s * n_a + a] = None if done else s2 * n_a + problem.policy[s2]
+    known = np.zeros(d.n_state_actions, dtype=bool)
+    for x in range(d.n_state_actions):
+        if problem.gamma == 0.0:
+            known[x] = x in step
+            continue
+        path, y = set(), x
+        while y in step and y not in path:
+            path.add(y)
+            if step[y] is None:
+                known[x] = True
+                break
+            y = step[y]
+        else:
+            known[x] = y in path  # stopped on a revisit: a cycle
+    return known.reshape(d.n_states, d.n_actions)
+
+
+# ------------------------------------------------------------------------ Eq. 6
+
+@clause("eq:6", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(), mu_q=MU, lam=LAMBDAS)
+def test_eq6_minimises_eq5(impl, problem, mu_q, lam):
+    """Eq. 6 is the minimiser of Eq. 5: its finite-difference gradient vanishes and SciPy's
+    least-squares solver on Eq. 5 finds the same point."""
+    q_hat = posterior(impl, problem, mu_q, lam)
+    args = (problem.dataset, problem.policy, problem.gamma, mu_q, lam)
+
+    def objective(q):
+        return model.map_objective(q, *args)
+
+    flat = q_hat.ravel()
+    grad = np.array([(objective(flat + FD_STEP * e) - objective(flat - FD_STEP * e)) / (2 * FD_STEP)
+                     for e in np.eye(flat.size)])
+    assert_allclose(grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)))
+    # Eq. 5 is a sum of squares: [ε(Q); √λ (Q - μ_Q)]; SciPy's trust-region least squares
+    def residuals(q):
+        return np.concatenate([model.bellman_residuals(q, *args[:3]), np.sqrt(lam) * (q - mu_q)])
+
+    result = scipy.optimize.least_squares(residuals, np.zeros(flat.size), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert_allclose(result.x, flat, atol=OPTIMISER_ATOL * (1 + abs(mu_q)))
+
+
+# ------------------------------------------------------------- partition (App. B)
+
+@clause("appB:partition")
+@given(problem=tabular_problems())
+def test_supported_iff_identifiable(problem):
+    """The graph partition (cycles / terminal transitions; observed pairs at γ = 0) marks a
+    state-action supported exactly when the data identify its value, checked two ways that
+    share no code with the graph: (i) linear algebra -- e_x lies in the row space of Φ, i.e.
+    every null vector of Φ vanishes at x; (ii) following the data forward from x."""
+    mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma)
+    Phi = independent_design_matrix(problem)
+    null = scipy.linalg.null_space(Phi) if Phi.size else np.eye(problem.dataset.n_state_actions)
+    identifiable = np.all(np.abs(null) < 1e-9, axis=1).reshape(mask.shape)
+    assert np.array_equal(mask, identifiable)
+    assert np.array_equal(mask, identified_by_rollout(problem))
+
+
+# ---------------------------------------------------------------- Lemma 3 / 4
+
+@clause("lem:3", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
+def test_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q):
+    """Lemma 3: on supported components Q0 = Φ⁻¹r equals the true Q^π (exact policy
+    evaluation of the MDP), and Q̂_λ → Q0 as λ → 0+ whatever μ_Q."""
+    q_true = policy_evaluation(problem.mdp, problem.policy).ravel()
+    q0 = tabular.supported_limit(problem.dataset, problem.policy, problem.gamma)
+    assume(q0)
+    nodes = np.array(sorted(q0))
+    assert_allclose([q0[x] for x in nodes], q_true[nodes], rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
+    scale = 1 + abs(mu_q) + np.abs(q_true).max()
+    assert_allclose(q_hat[nodes], q_true[nodes], atol=LIMIT_RTOL * scale)
+
+
+@clause("lem:4", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
+def test_lemma4_unsupported_limit(impl, problem, mu_q):
+    """Lemma 4: on unsupported nodes Q̂_λ → (Φ⁺r)_i + μ_Q C_i, with C from the sink distances;
+    C is checked against the projection of μ onto ker Φ computed by SciPy."""
+    coeff = tabular.unsupported_coefficients(problem.dataset, problem.policy, problem.gamma)
+    Phi = independent_design_matrix(problem)
+    null = scipy.linalg.null_space(Phi)
+    projection = null @ null.T @ np.ones(Phi.shape[1])          # μ_N / μ_Q over all of X
+    for x, c in coeff.items():
+        assert c > 0
+        assert_allclose(c, projection[x], rtol=1e-9, atol=1e-12)
+    limit = np.linalg.pinv(Phi) @ problem.dataset.r + mu_q * projection
+    q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
+    unsupported = ~tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
+    scale = 1 + abs(mu_q) + np.abs(problem.dataset.r).max() / (1 - problem.gamma)
+    assert_allclose(q_hat[unsupported], limit[unsupported], atol=LIMIT_RTOL * scale)
+
+
+@clause("cor:2", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(), mu_q=st.floats(-100, 100).map(lambda v: round(v, 1)))
+def test_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
+    """Corollary 2: with σ_Q² large (λ small) every value the data identify -- found by
+    following the data, not by the graph code -- is within ε of the true Q^π."""
+    known = identified_by_rollout(problem).ravel()
+    assume(known.any())
+    q_true = policy_evaluation(problem.mdp, problem.policy).ravel()
+    q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
+    eps = LIMIT_RTOL * (1 + abs(mu_q) + np.abs(q_true).max())
+    assert np.all(np.abs(q_hat[known] - q_true[known]) < eps)
+
+
+# ------------------------------------------------------------ Theorem 1 and Eq. 7
+
+@clause("thm:1", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), delta=st.sampled_from([0.1, 1.0]),
+       below=st.sampled_from([0.0, 0.5, 5.0]))
+def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
+    """Theorem 1: with μ_Q < μ0 and λ = σ_r²/σ_Q² small enough, every unsupported posterior
+    mean is below every supported one. λ is taken from a decreasing grid as the proof does:
+    the first λ at which the posterior is within δ/4 of its limit (Lemmas 3, 4)."""
+    mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
+    assume(mask.any() and (~mask).any())
+    mu_q = tabular.theorem1_mu0(problem.dataset, problem.policy, problem.gamma, delta) - below - 1e-6
+    limit = tabular.posterior_mean_limit(problem.dataset, problem.policy, problem.gamma, mu_q).ravel()
+    for lam in 10.0 ** -np.arange(2, 13):
+        q_hat = posterior(impl, problem, mu_q, lam).ravel()
+        if np.max(np.abs(q_hat - limit)) < delta / 4:
+            break
+    assert q_hat[~mask].max() < q_hat[mask].min(), (
+        f"λ={lam:g}, μ_Q={mu_q:g}: max unsupported {q_hat[~mask].max():g} ≥ min supported {q_hat[mask].min():g}")
+
+
+@clause("eq:7")
+@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), delta=st.sampled_from([0.0, 0.5, 2.0]),
+       below=st.sampled_from([1e-6, 1.0, 10.0]))
+def test_eq7_gaps_exceed_delta_below_mu0(problem, delta, below):
+    """Eq. 7: for μ_Q < μ0(δ) every limit gap Δ_ij = (Q0)_i - (Φ⁺r)_j - C_j μ_Q exceeds δ, and
+    Δ_ij is the difference of the λ → 0 limits at i and j."""
+    mu0 = tabular.theorem1_mu0(problem.dataset, problem.policy, problem.gamma, delta)
+    assume(np.isfinite(mu0))
+    mu_q = mu0 - below
+    gaps = tabular.limit_gaps(problem.dataset, problem.policy, problem.gamma, mu_q)
+    assert gaps.min() > delta
+    limit = tabular.posterior_mean_limit(problem.dataset, problem.policy, problem.gamma, mu_q).ravel()
+    mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
+    direct = limit[mask][:, None] - limit[~mask][None, :]  # both in flat-index order, as limit_gaps lists them
+    assert_allclose(gaps, direct, rtol=1e-9, atol=1e-9 * (1 + abs(mu_q)))
+
+
+# ---------------------------------------------------------------------- γ = 0
+
+@clause("appB:gamma0", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=MU, lam=LAMBDAS)
+def test_gamma0_closed_form(impl, problem, mu_q, lam):
+    """γ = 0: Eq. 5 decouples; Q̂ = (n r + λμ_Q)/(n + λ) at pairs observed n times, μ_Q elsewhere
+    (counted here directly from the transitions)."""
+    d, n_a = problem.dataset, problem.dataset.n_actions
+    expected = np.full(d.n_state_actions, mu_q)
+    for x in set(s * n_a + a for s, a in zip(d.states, d.actions)):
+        rs = [r for s, a, r in zip(d.states, d.actions, d.rewards) if s * n_a + a == x]
+        expected[x] = (sum(rs) + lam * mu_q) / (len(rs) + lam)
+    assert_allclose(posterior(impl, problem, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_allclose(tabular.gamma_zero_posterior(d, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+
+
+@clause("appB:gamma0", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=st.sampled_from([-1.1, -0.6, -0.1, 0.1, 0.6, 1.1]))
+def test_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
+    """γ = 0, λ → 0: at a state with observed and unobserved actions, the greedy posterior
+    action is an observed one iff μ_Q < the best observed reward there."""
+    d = problem.dataset
+    q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA)
+    for s in set(d.states):
+        observed = {a for s2, a in zip(d.states, d.actions) if s2 == s}
+        if len(observed) == d.n_actions:
+            continue
+        greedy_observed = int(np.argmax(q_hat[s])) in observed and q_hat[s].max() > mu_q
+        assert greedy_observed == tabular.gamma_zero_greedy_is_supported(d, mu_q, s)
+
+
+# ------------------------------------------------------------ hanging (App. F)
+
+@clause("appF:hanging", needs=("gp_posterior",))
+@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), sigma_q2=st.sampled_from([0.5, 1.0, 4.0]))
+def test_posterior_variance_limit(impl, problem, sigma_q2):
+    """As σ_r → 0 the posterior variance (Eq. 3, delta kernel) tends to σ_Q² z_i²/zᵀz on an
+    unsupported tree, 0 on supported nodes and σ_Q² off the graph; a hanging node reached by
+    a single transition keeps σ_Q²/(1+γ²)."""
+    x, x_next, x_query = problem.gp_inputs()
+    _, cov = impl.gp_posterior(x, x_next, problem.dataset.r, problem.dataset.done, x_query, kernel="delta",
+                               lengthscales=(), kernel_variance=sigma_q2, gamma=problem.gamma, mu_q=0.0,
+                               sigma_r2=LIMIT_LAMBDA * sigma_q2)
+    expected = tabular.posterior_variance_limit(problem.dataset, problem.policy, problem.gamma, sigma_q2).ravel()
+    assert_allclose(np.diag(cov), expected, atol=LIMIT_RTOL * sigma_q2)
+
+
+@clause("appF:hanging", needs=("gp_posterior",))
+@given(gamma=POSITIVE_GAMMAS, sigma_q2=st.sampled_from([0.5, 1.0, 4.0]), reward=st.sampled_from([0.0, 1.0]))
+def test_single_hanging_transition(impl, gamma, sigma_q2, reward):
+    """App. F's mechanism: one transition (s, a) → s' into a hanging state. Conditioning on
+    Q(s,a) - γV(s') = r gives Var(V(s')) = σ²/(1+γ²) and Var(Q(s,a)) = σ²γ²/(1+γ²)."""
+    x = np.array([[0.0, 0.0]])
+    x_next = np.array([[1.0, 0.0]])
+    _, cov = impl.gp_posterior(x, x_next, np.array([reward]), np.array([False]), np.vstack([x, x_next]),
+                               kernel="delta", lengthscales=(), kernel_variance=sigma_q2, gamma=gamma,
+                               mu_q=0.0, sigma_r2=1e-12)
+    assert_allclose(np.diag(cov), [sigma_q2 * gamma**2 / (1 + gamma**2), sigma_q2 / (1 + gamma**2)], rtol=1e-6)
+    assert_allclose(np.sqrt(cov[1, 1] / sigma_q2), tabular.hanging_std_ratio(gamma), rtol=1e-6)
