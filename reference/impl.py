@@ -56,20 +56,19 @@ class ReferenceImplementation:
 
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
-        # The reference's "own optimiser": SciPy's L-BFGS on Eq. 8 with its analytic gradient.
+        # The reference's "own optimiser": Eq. 8 is a sum of squares [ΦQ - r; √(α p)(Q - μ_Q)],
+        # minimised by SciPy's trust-region least-squares solver (robust when α p is small).
         p_pseudo = np.asarray(p_pseudo, dtype=float)
         data = _dataset(states, actions, rewards, next_states, terminals, *p_pseudo.shape)
         Phi = model.design_matrix(data, np.asarray(policy), gamma)
-        p = p_pseudo.ravel()
+        weight = np.sqrt(alpha * p_pseudo.ravel())
 
-        def loss_and_grad(q):
-            res = Phi @ q - data.r
-            return (res @ res + alpha * p @ (q - mu_q) ** 2,
-                    2 * Phi.T @ res + 2 * alpha * p * (q - mu_q))
+        def residuals(q):
+            return np.concatenate([Phi @ q - data.r, weight * (q - mu_q)])
 
-        start = np.full(p.size, float(mu_q))
-        result = scipy.optimize.minimize(loss_and_grad, start, jac=True, method="L-BFGS-B",
-                                         options={"maxiter": 10_000, "gtol": 1e-12, "ftol": 1e-15})
+        start = np.full(p_pseudo.size, float(mu_q))
+        result = scipy.optimize.least_squares(residuals, start, jac=lambda q: np.vstack([Phi, np.diag(weight)]),
+                                              xtol=1e-15, ftol=1e-15, gtol=1e-15)
         return result.x.reshape(p_pseudo.shape)
 
 

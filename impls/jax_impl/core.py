@@ -112,9 +112,10 @@ def reward_prior_mean(gammas, mu_q):
 def reward_covariance(kernel, x, x_next, gammas):
     """K_R: cov(r_i, r_j) = k(x_i,x_j) − γ_j k(x_i,x'_j) − γ_i k(x'_i,x_j) + γ_iγ_j k(x'_i,x'_j)
     (Sec. 5.1; without the noise, which Eq. 3 adds as σ_r² I)."""
+    k_x_next = kernel(x, x_next)  # k(x'_i, x_j) = k(x_j, x'_i) bit for bit: reuse the transpose
     return (kernel(x, x)
-            - kernel(x, x_next) * gammas[None, :]
-            - gammas[:, None] * kernel(x_next, x)
+            - k_x_next * gammas[None, :]
+            - gammas[:, None] * k_x_next.T
             + gammas[:, None] * gammas[None, :] * kernel(x_next, x_next))
 
 

@@ -130,28 +130,14 @@ def _dataset(states, actions, rewards, next_states, terminals, gamma: float):
 
 # ------------------------------------------------------------------ training
 
-def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Config,
-               init_params=None, progress: Optional[Callable[[int, float], None]] = None) -> Alg1Result:
-    """Run Alg. 1: ``config.steps`` Adam ascent steps on J(θ) (Eq. 2 with the Eq. 3 mean).
+def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.Tensor,
+                   S2: torch.Tensor, g: torch.Tensor, config: Alg1Config) -> Callable[[], torch.Tensor]:
+    """J(θ) of Alg. 1 for the current weights of ``actor``, as a closure (one call = one
+    Cholesky factorisation); ``J = objective(); J.backward()`` gives ∇_θ J by autograd.
 
-    init_params: optional list of (W, b) (e.g. ``impls.common.actors.mlp_init``) so that
-    runs in different frameworks start from the same actor; by default
-    ``mlp_init(np.random.default_rng(config.seed), (d_s, *config.hidden, d_a))``.
-    progress: optional ``progress(step, J)``, called every 50 steps and at the last one.
+    S, A, S2: (N, d_s), (N, d_a), (N, d_s) float64; r: (N,); g: γ_i (N,).
     """
-    t0 = time.perf_counter()
-    S, A, r, S2, g = _dataset(states, actions, rewards, next_states, terminals, config.gamma)
     n, d_s = S.shape
-    d_a = A.shape[1]
-    _check_config(config, d_s, d_a)
-    sizes = (d_s, *config.hidden, d_a)
-    if init_params is None:
-        init_params = mlp_init(np.random.default_rng(config.seed), sizes)
-    actor = MLPActor(init_params)
-    if actor.layers[0].in_features != d_s or actor.layers[-1].out_features != d_a:
-        raise ValueError(f"init_params map {actor.layers[0].in_features} -> {actor.layers[-1].out_features} "
-                         f"dims but the data has d_s = {d_s}, d_a = {d_a}")
-
     ell = core.as_f64(config.lengthscales)
     ell_s, ell_a = ell[:d_s], ell[d_s:]
     var, mu_q, sigma_r2 = float(config.kernel_variance), float(config.mu_q), float(config.sigma_r2)
@@ -183,6 +169,33 @@ def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Con
                 - g_col * (ks_xnq * core.rbf_kernel(a_next, a_q, ell_a, 1.0)))
         q_hat = mu_q + K_QR.T @ w                           # Eq. 3 posterior mean
         return q_hat.mean()                                 # Eq. 2 / Alg. 1: J(θ)
+
+    return objective
+
+
+def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Config,
+               init_params=None, progress: Optional[Callable[[int, float], None]] = None) -> Alg1Result:
+    """Run Alg. 1: ``config.steps`` Adam ascent steps on J(θ) (Eq. 2 with the Eq. 3 mean).
+
+    init_params: optional list of (W, b) (e.g. ``impls.common.actors.mlp_init``) so that
+    runs in different frameworks start from the same actor; by default
+    ``mlp_init(np.random.default_rng(config.seed), (d_s, *config.hidden, d_a))``.
+    progress: optional ``progress(step, J)``, called every 50 steps and at the last one.
+    """
+    t0 = time.perf_counter()
+    S, A, r, S2, g = _dataset(states, actions, rewards, next_states, terminals, config.gamma)
+    n, d_s = S.shape
+    d_a = A.shape[1]
+    _check_config(config, d_s, d_a)
+    sizes = (d_s, *config.hidden, d_a)
+    if init_params is None:
+        init_params = mlp_init(np.random.default_rng(config.seed), sizes)
+    actor = MLPActor(init_params)
+    if actor.layers[0].in_features != d_s or actor.layers[-1].out_features != d_a:
+        raise ValueError(f"init_params map {actor.layers[0].in_features} -> {actor.layers[-1].out_features} "
+                         f"dims but the data has d_s = {d_s}, d_a = {d_a}")
+
+    objective = make_objective(actor, S, A, r, S2, g, config)
 
     opt = torch.optim.Adam(actor.parameters(), lr=config.lr, maximize=True)   # θ ← θ + η ∇J (Adam)
     history = np.empty(config.steps, dtype=np.float64)
@@ -245,4 +258,4 @@ def posterior_mean_std(params, states, actions, rewards, next_states, terminals,
         return torch.cat(means).numpy(), torch.cat(stds).numpy()
 
 
-__all__ = ["Alg1Config", "Alg1Result", "MLPActor", "act", "posterior_mean_std", "train_alg1"]
+__all__ = ["Alg1Config", "Alg1Result", "MLPActor", "act", "make_objective", "posterior_mean_std", "train_alg1"]
