@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from reference import model
+
 
 @dataclass(frozen=True)
 class Kernel:
@@ -131,7 +133,7 @@ def alg1_objective(params: dict, states, actions, rewards, next_states, terminal
         raise ValueError("alg1_objective needs an RBF kernel (the delta kernel is not differentiable)")
     S, A = np.atleast_2d(states), np.atleast_2d(actions)
     S2 = np.atleast_2d(next_states)
-    gammas = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+    gammas = model.discounts(terminals, gamma)
     X = np.hstack([S, A])
     X_next = np.hstack([S2, tanh_actor(params, S2)])            # stop-gradient
     K_R = reward_covariance(kernel, X, X_next, gammas) + sigma_r2 * np.eye(len(S))

@@ -38,7 +38,7 @@ class ReferenceImplementation:
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales,
                      kernel_variance, gamma, mu_q, sigma_r2):
         k = gp.Kernel(kernel, tuple(lengthscales), kernel_variance)
-        gammas = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+        gammas = model.discounts(terminals, gamma)
         return gp.posterior(k, np.asarray(x, float), np.asarray(x_next, float), np.asarray(rewards, float),
                             gammas, np.asarray(x_query, float), mu_q, sigma_r2)
 

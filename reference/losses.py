@@ -33,7 +33,7 @@ def eq8_loss(q: np.ndarray, dataset: TabularDataset, policy, gamma: float,
     """Eq. 8 (Claim 5): Eq. 4 with a tabular Q and p_pseudo a table over all of S × A."""
     q = np.asarray(q, dtype=float).reshape(dataset.n_states, dataset.n_actions)
     pi = np.asarray(policy, dtype=int)
-    gammas = np.where(dataset.done, 0.0, gamma)
+    gammas = model.transition_discounts(dataset, gamma)
     return eq4_loss(q[dataset.s, dataset.a], q[dataset.s_next, pi[dataset.s_next]], dataset.r, gammas,
                     q.ravel(), np.ravel(p_pseudo), alpha, mu_q)
 
@@ -71,7 +71,7 @@ def alg2_loss(q: np.ndarray, states, actions, rewards, next_states, terminals, n
     s, a, s2 = (np.asarray(v, dtype=int) for v in (states, actions, next_states))
     a2 = np.asarray(next_actions, dtype=int)
     sp, ap = np.asarray(pseudo_states, dtype=int), np.asarray(pseudo_actions, dtype=int)
-    gammas = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+    gammas = model.discounts(terminals, gamma)
     td = q[s, a] - np.asarray(rewards, float) - gammas * q[s2, a2]
     dev = q[sp, ap] - mu_q
     scale = alpha / (len(s) * n_samples)

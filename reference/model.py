@@ -14,9 +14,17 @@ import numpy as np
 from reference.mdp import TabularDataset, sa_index
 
 
+def discounts(terminals, gamma: float) -> np.ndarray:
+    """γ_i of Eq. 1: γ for a transition into a non-terminal state, 0 into a terminal one.
+
+    The one place the reference turns terminal flags into discounts (Eq. 1, 3, 4, 8, Alg. 1, 2).
+    """
+    return np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+
+
 def transition_discounts(dataset: TabularDataset, gamma: float) -> np.ndarray:
-    """γ_i of Eq. 1: γ for a transition into a non-terminal state, 0 into a terminal one."""
-    return np.where(dataset.done, 0.0, gamma)
+    """γ_i of Eq. 1 for every transition of a tabular dataset."""
+    return discounts(dataset.done, gamma)
 
 
 def phi_row(dataset: TabularDataset, i: int, policy, gamma: float) -> np.ndarray:

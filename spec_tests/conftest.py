@@ -17,7 +17,7 @@ import time
 
 import hypothesis
 import pytest
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from spec_tests import marks
@@ -28,6 +28,9 @@ _COMMON = dict(deadline=None, print_blob=True,
 settings.register_profile("ci", derandomize=True, database=None, max_examples=40, **_COMMON)
 settings.register_profile("dev", max_examples=15, **_COMMON)
 settings.register_profile("thorough", max_examples=1000, **_COMMON)
+# used inside test_mutants.py only: stop at the first failing example, no shrinking
+settings.register_profile("mutant", derandomize=True, database=None, max_examples=100,
+                          phases=(Phase.explicit, Phase.generate), report_multiple_bugs=False, **_COMMON)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
 
@@ -101,8 +104,9 @@ def pytest_runtest_setup(item):
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.parent.name == "spec_tests" and item.get_closest_marker("clause") is None \
-                and not item.name.startswith("test_registry"):
-            raise pytest.UsageError(f"spec test {item.nodeid} names no clause: decorate it with @clause(...)")
+                and item.get_closest_marker("suite") is None:
+            raise pytest.UsageError(f"spec test {item.nodeid} names no clause: decorate it with @clause(...) "
+                                    "(or @pytest.mark.suite for a test of the suite itself)")
 
 
 _RESULTS: dict[str, dict] = {}

@@ -64,6 +64,8 @@ class TD3Result:
     history      -- every ``log_every`` steps: "step", "critic_loss" (MSE(Q1,y)+MSE(Q2,y)),
                     "actor_loss" (-mean Q1(s, π(s)) at the most recent actor update, i.e. at
                     that step when log_every is even), "q_mean" (mean Q1 on the data's (s, a)).
+    wall_time_s / cpu_time_s -- wall-clock and process CPU time of the training loop of this
+                    call (steps since resume); CPU time over all threads.
     """
 
     actor_params: list
@@ -71,6 +73,7 @@ class TD3Result:
     history: dict
     steps: int
     wall_time_s: float
+    cpu_time_s: float
     resumed_from_step: int
     config: dict = field(default_factory=dict)
 
@@ -239,7 +242,7 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
         }
 
     if checkpoint_path is not None and os.path.exists(checkpoint_path):
-        ck = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+        ck = torch.load(checkpoint_path, map_location="cpu", weights_only=True)
         if ck.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{checkpoint_path}: unknown checkpoint format {ck.get('format')!r}")
         mismatch = {k: (ck["config"].get(k), v) for k, v in config.items() if ck["config"].get(k) != v}
@@ -276,7 +279,7 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
     pi_target_next = None  # cached π'(s'); valid until the next target update
     last_actor_loss = None
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for step in range(start + 1, steps + 1):
         # ---- critic update
         with ctx():
@@ -319,7 +322,7 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
                 progress(step, steps, rec)
         if checkpoint_path is not None and step % checkpoint_every == 0 and step < steps:
             save(step)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     save(steps)
 
     critic_pairs = [(W.detach(), b.detach()) for W, b in critic]
@@ -328,5 +331,5 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
     return TD3Result(actor_params=_to_numpy_pairs(actor), critic_params=critic_params,
                      history={k: np.asarray(v, dtype=np.float64 if k != "step" else np.int64)
                               for k, v in history.items()},
-                     steps=steps, wall_time_s=wall, resumed_from_step=start, config=dict(config))
+                     steps=steps, wall_time_s=wall, cpu_time_s=cpu, resumed_from_step=start, config=dict(config))
 

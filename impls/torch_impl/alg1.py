@@ -130,45 +130,71 @@ def _dataset(states, actions, rewards, next_states, terminals, gamma: float):
 
 # ------------------------------------------------------------------ training
 
+def _action_factor(U1: torch.Tensor, U2: torch.Tensor) -> torch.Tensor:
+    """k_a(a1, a2) = exp(-Σ_d (u1_d - u2_d)²) for actions pre-scaled to u = a / (√2 ℓ_a):
+    the action factor of the product RBF kernel (Sec. 5.1), with unit variance."""
+    sq = None
+    for d in range(U1.shape[1]):
+        diff = U1[:, d].unsqueeze(1) - U2[:, d].unsqueeze(0)
+        sq = diff * diff if sq is None else sq + diff * diff
+    if sq is None:
+        return torch.ones((U1.shape[0], U2.shape[0]), dtype=F64)
+    return torch.exp(-sq)
+
+
 def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.Tensor,
                    S2: torch.Tensor, g: torch.Tensor, config: Alg1Config) -> Callable[[], torch.Tensor]:
     """J(θ) of Alg. 1 for the current weights of ``actor``, as a closure (one call = one
     Cholesky factorisation); ``J = objective(); J.backward()`` gives ∇_θ J by autograd.
 
     S, A, S2: (N, d_s), (N, d_a), (N, d_s) float64; r: (N,); g: γ_i (N,).
+
+    With k = σ_Q² k_s k_a (Sec. 5.1), x_i = (s_i, a_i), x'_i = (s'_i, a'_i), a'_i = π(s'_i),
+    and Γ = diag(γ_i), the terms of Eq. 3 read
+
+        K_R  = k(X, X) - T - Tᵀ + (Γ K_s(S', S') Γ) ∘ k_a(a', a'),   T = (K_s(S, S') Γ) ∘ k_a(A, a')
+        K_QR = K_s(S, S) ∘ k_a(A, a_q) - (Γ K_s(S', S)) ∘ k_a(a', a_q),  a_q = π_θ(s_q), s_q ∈ D
+
+    where every K_s block (and k(X, X)) is constant over training. Both action factors are
+    evaluated for the stacked rows [A; a'] in one (2N, N) matrix each.
     """
     n, d_s = S.shape
     ell = core.as_f64(config.lengthscales)
     ell_s, ell_a = ell[:d_s], ell[d_s:]
     var, mu_q, sigma_r2 = float(config.kernel_variance), float(config.mu_q), float(config.sigma_r2)
+    u_scale = 1.0 / (np.sqrt(2.0) * ell_a)                # u = a / (√2 ℓ_a): k_a = exp(-‖u1 - u2‖²)
 
-    # Constant kernel factors (Sec. 5.1: k = σ_Q² k_s k_a); states and dataset actions are fixed.
+    # Constant parts (Sec. 5.1: k = σ_Q² k_s k_a); states and dataset actions never change.
     with torch.no_grad():
         ks_xx = core.rbf_kernel(S, S, ell_s, var)          # σ² k_s(s_i, s_j); also the query block
         ks_xxn = core.rbf_kernel(S, S2, ell_s, var)        # σ² k_s(s_i, s'_j)
         ks_xnxn = core.rbf_kernel(S2, S2, ell_s, var)      # σ² k_s(s'_i, s'_j)
-        k_xx = ks_xx * core.rbf_kernel(A, A, ell_a, 1.0)   # k(x_i, x_j)
-        ks_xnq = ks_xxn.T.contiguous()                     # σ² k_s(s'_i, s_q), the queries are the dataset states
-        noise = sigma_r2 * torch.eye(n, dtype=F64)
-        m_r = core.reward_prior_mean(g, mu_q)
-        resid = (r - m_r).unsqueeze(-1)
-        g_col = g.unsqueeze(1)
+        U = A * u_scale
+        k_xx = ks_xx * _action_factor(U, U)                # k(x_i, x_j)
+        c_xxn = ks_xxn * g.unsqueeze(0)                    # σ² k_s(s_i, s'_j) γ_j
+        c_xnxn = ks_xnxn * (g.unsqueeze(1) * g.unsqueeze(0))  # γ_i γ_j σ² k_s(s'_i, s'_j)
+        # K_QR coefficients for the stacked rows [x_i; x'_i] against the queries s_q ∈ D
+        c_q = torch.cat([ks_xx, -(g.unsqueeze(1) * ks_xxn.T)], dim=0)   # (2N, N)
+        resid = (r - core.reward_prior_mean(g, mu_q)).unsqueeze(-1)     # r - m_r
         SS2 = torch.cat([S, S2], dim=0)
+        del ks_xxn, ks_xnxn
 
     def objective() -> torch.Tensor:
-        acts = actor(SS2)                                   # one pass for π(s) and π(s')
-        a_q, a_next = acts[:n], acts[n:].detach()           # App. D: π(s') is a stop-gradient
-        # K_R of Eq. 3 with x'_i = (s'_i, π(s'_i)):  K_R = k_xx - k_xxn Γ - Γ k_xxnᵀ + Γ k_xnxn Γ
-        k_xxn = ks_xxn * core.rbf_kernel(A, a_next, ell_a, 1.0)
-        k_xnxn = ks_xnxn * core.rbf_kernel(a_next, a_next, ell_a, 1.0)
-        K_R = core.reward_covariance(k_xx, k_xxn, k_xnxn, g)
-        L = core.cholesky(K_R + noise)
-        w = torch.cholesky_solve(resid, L).squeeze(-1)      # (K_R + σ_r² I)⁻¹ (r - m_r)
-        # K_QR at the queries (s_q, π_θ(s_q)), s_q ∈ D: k(x_i, x_q) - γ_i k(x'_i, x_q)
-        K_QR = (ks_xx * core.rbf_kernel(A, a_q, ell_a, 1.0)
-                - g_col * (ks_xnq * core.rbf_kernel(a_next, a_q, ell_a, 1.0)))
-        q_hat = mu_q + K_QR.T @ w                           # Eq. 3 posterior mean
-        return q_hat.mean()                                 # Eq. 2 / Alg. 1: J(θ)
+        acts = actor(SS2) * u_scale                         # one pass for π(s) and π(s'), scaled
+        u_q, u_next = acts[:n], acts[n:].detach()           # App. D: π(s') is a stop-gradient
+        rows = torch.cat([U, u_next], dim=0)                # [A; a'] (scaled)
+        with torch.no_grad():                               # θ enters here only through π(s'): no gradient
+            ka_next = _action_factor(rows, u_next)          # [k_a(A, a'); k_a(a', a')]
+            T = c_xxn * ka_next[:n]
+            K_R = c_xnxn * ka_next[n:]                      # K_R of Eq. 3 (Sec. 5.1 cov(r_i, r_j))
+            K_R.add_(k_xx).sub_(T).sub_(T.T)
+            K_R.diagonal().add_(sigma_r2)                   # + σ_r² I
+            L = core.cholesky(K_R)
+            w = torch.cholesky_solve(resid, L)              # (K_R + σ_r² I)⁻¹ (r - m_r), (N, 1)
+            coef = c_q * torch.cat([w, w], dim=0)           # w_i K_s-part of K_QR, rows [x_i; x'_i]
+        ka_q = _action_factor(rows, u_q)                    # [k_a(A, a_q); k_a(a', a_q)], grad via a_q
+        # J = (1/N) Σ_q Q̂(s_q, π_θ(s_q)),  Q̂(x_q) = μ_Q + Σ_i K_QR[i, q] w_i   (Eq. 3, Eq. 2)
+        return mu_q + torch.dot(coef.reshape(-1), ka_q.reshape(-1)) / n
 
     return objective
 

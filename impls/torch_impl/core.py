@@ -125,10 +125,12 @@ def rbf_kernel(X1: torch.Tensor, X2: torch.Tensor, lengthscales: torch.Tensor, v
     """
     if lengthscales.numel() != X1.shape[1]:
         raise ValueError(f"RBF kernel has {lengthscales.numel()} lengthscales but inputs have {X1.shape[1]} dims")
-    sq = torch.zeros((X1.shape[0], X2.shape[0]), dtype=F64)
+    sq = None
     for d in range(X1.shape[1]):
         diff = (X1[:, d].unsqueeze(1) - X2[:, d].unsqueeze(0)) / lengthscales[d]
-        sq = sq + diff * diff
+        sq = diff * diff if sq is None else sq + diff * diff
+    if sq is None:                                    # zero-dimensional inputs: k ≡ σ_Q²
+        sq = torch.zeros((X1.shape[0], X2.shape[0]), dtype=F64)
     return variance * torch.exp(-0.5 * sq)
 
 

@@ -1,0 +1,132 @@
+"""The suite has teeth: deliberately broken references (mutants) fail named clauses.
+
+Each mutant patches one reference function the way a plausible bug would; the spec tests
+listed for it are then run against the patched reference and each must fail. A mutant
+that slips past its tests means the suite lost the power to see that bug.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+from unittest import mock
+
+import numpy as np
+import pytest
+from hypothesis import settings
+from hypothesis.errors import Unsatisfiable
+
+import reference.gp
+import reference.model
+import reference.tabular
+from reference.impl import IMPLEMENTATION
+from spec_tests import test_gp, test_model, test_tabular
+
+_original_posterior_mean = reference.tabular.posterior_mean
+_original_phi_row = reference.model.phi_row
+_original_discounts = reference.model.discounts
+
+
+def flipped_mu_sign(dataset, policy, gamma, mu_q, lam):
+    """Eq. 6 with (Φᵀr - λμ): the sign of μ_Q flipped."""
+    return _original_posterior_mean(dataset, policy, gamma, -mu_q, lam)
+
+
+def phi_row_without_gamma(dataset, i, policy, gamma):
+    """φ_i with γ dropped: -1 at the successor (0 on a self-loop), as if γ = 1."""
+    return _original_phi_row(dataset, i, policy, 1.0)
+
+
+def reward_covariance_without_cross_term(kernel, X, X_next, gammas):
+    """K_R missing its -γ_i k(x'_i, x_j) term."""
+    g = np.asarray(gammas, dtype=float)
+    k = reference.gp.kernel_matrix
+    return k(kernel, X, X) - k(kernel, X, X_next) * g[None, :] + g[:, None] * g[None, :] * k(kernel, X_next, X_next)
+
+
+def discounts_ignoring_terminals(terminals, gamma):
+    """γ_i = γ even into terminal states (bootstrapping through the end of an episode)."""
+    return np.full(np.shape(terminals), float(gamma))
+
+
+#: mutant id -> (what it breaks, patch, the spec tests that must fail, with their clauses)
+MUTANTS = {
+    "eq6-mu-sign": (reference.tabular, "posterior_mean", flipped_mu_sign,
+                    [test_tabular.test_theorem1_unsupported_below_supported,
+                     test_tabular.test_lemma4_unsupported_limit,
+                     test_tabular.test_eq6_minimises_eq5,
+                     test_gp.test_delta_kernel_is_tabular_posterior]),
+    "phi-drops-gamma": (reference.model, "phi_row", phi_row_without_gamma,
+                        [test_model.test_residuals_are_r_minus_phi_q,
+                         test_model.test_true_q_satisfies_eq1_without_noise,
+                         test_tabular.test_lemma3_supported_limit_is_ground_truth,
+                         test_tabular.test_corollary2_wide_prior_recovers_identified_values]),
+    "kr-drops-cross-term": (reference.gp, "reward_covariance", reward_covariance_without_cross_term,
+                            [test_gp.test_delta_kernel_is_tabular_posterior,
+                             test_gp.test_rbf_posterior_is_joint_gaussian_conditioning,
+                             test_gp.test_prior_moments_match_monte_carlo]),
+    "terminal-as-nonterminal": (reference.model, "discounts", discounts_ignoring_terminals,
+                                [test_model.test_true_q_satisfies_eq1_without_noise,
+                                 test_tabular.test_lemma3_supported_limit_is_ground_truth,
+                                 test_tabular.test_corollary2_wide_prior_recovers_identified_values]),
+}
+
+
+def _clauses(test_fn) -> tuple[str, ...]:
+    return tuple(cid for mark in test_fn.pytestmark if mark.name == "clause" for cid in mark.args)
+
+
+@contextlib.contextmanager
+def applied(mutant_id):
+    module, name, replacement, _ = MUTANTS[mutant_id]
+    with mock.patch.object(module, name, replacement):
+        yield
+
+
+@contextlib.contextmanager
+def failing_fast(test_fn):
+    """Run a Hypothesis test without shrinking: the question here is only whether it fails.
+
+    Hypothesis fixes a test's settings when @given decorates it and reads them from this
+    attribute at call time, so swapping it is the one way to change them for one call.
+    """
+    baked = test_fn._hypothesis_internal_use_settings
+    test_fn._hypothesis_internal_use_settings = settings.get_profile("mutant")
+    try:
+        yield
+    finally:
+        test_fn._hypothesis_internal_use_settings = baked
+
+
+def _accepts_impl(test_fn) -> bool:
+    return "impl" in inspect.signature(test_fn).parameters
+
+
+@pytest.mark.suite
+@pytest.mark.parametrize("mutant_id", sorted(MUTANTS))
+def test_mutant_is_caught(mutant_id):
+    _, _, _, catchers = MUTANTS[mutant_id]
+    escaped = []
+    with applied(mutant_id):
+        for test_fn in catchers:
+            try:
+                with failing_fast(test_fn):
+                    test_fn(impl=IMPLEMENTATION) if _accepts_impl(test_fn) else test_fn()
+            except Unsatisfiable:
+                pass  # found no valid example: that is not catching the mutant
+            except Exception:  # noqa: BLE001 -- an assertion or a crash (e.g. a non-PD K_R): the test fails
+                continue
+            escaped.append(f"{test_fn.__name__} ({', '.join(_clauses(test_fn))})")
+    assert not escaped, f"mutant {mutant_id} passed: {escaped}"
+
+
+@pytest.mark.suite
+def test_mutants_leave_the_reference_intact():
+    """After the mutants, the reference is the original again (the patches are undone)."""
+    for mutant_id in MUTANTS:
+        with applied(mutant_id):
+            pass
+    assert reference.tabular.posterior_mean is _original_posterior_mean
+    assert reference.model.phi_row is _original_phi_row
+    assert reference.model.discounts is _original_discounts
+
