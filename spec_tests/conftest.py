@@ -28,6 +28,9 @@ _COMMON = dict(deadline=None, print_blob=True,
 settings.register_profile("ci", derandomize=True, database=None, max_examples=40, **_COMMON)
 settings.register_profile("dev", max_examples=15, **_COMMON)
 settings.register_profile("thorough", max_examples=1000, **_COMMON)
+# "quick": no shrinking -- the first counter-example found is reported as it is (audit smoke tests)
+settings.register_profile("quick", derandomize=True, database=None, max_examples=15,
+                          phases=(Phase.explicit, Phase.generate), **_COMMON)
 # used inside test_mutants.py only: stop at the first failing example, no shrinking
 settings.register_profile("mutant", derandomize=True, database=None, max_examples=100,
                           phases=(Phase.explicit, Phase.generate), report_multiple_bugs=False, **_COMMON)
@@ -43,6 +46,9 @@ def pytest_addoption(parser):
     group.addoption("--impl", default="all",
                     help="implementations to check: 'all' (every built-in that imports), or a comma-separated "
                          f"list of names {sorted(BUILTIN)} and import paths 'pkg.module:ATTR'")
+    group.addoption("--impl-only", action="store_true",
+                    help="run only the tests that exercise an implementation (skip the reference's own "
+                         "constructions and the suite's self-tests); used by cvp-audit")
     group.addoption("--spec-results", default=None,
                     help="write per-test results (clause, implementation, outcome, examples) to this JSON file")
 
@@ -102,6 +108,10 @@ def pytest_runtest_setup(item):
 
 
 def pytest_collection_modifyitems(config, items):
+    if config.getoption("--impl-only"):
+        keep = [i for i in items if "impl" in getattr(getattr(i, "callspec", None), "params", {})]
+        config.hook.pytest_deselected(items=[i for i in items if i not in keep])
+        items[:] = keep
     for item in items:
         if item.path.parent.name == "spec_tests" and item.get_closest_marker("clause") is None \
                 and item.get_closest_marker("suite") is None:
@@ -119,6 +129,8 @@ def pytest_runtest_logreport(report):
     if report.when == "call" or (report.when == "setup" and report.outcome != "passed"):
         item_info["outcome"] = report.outcome
         item_info["duration_s"] = round(item_info.get("duration_s", 0.0) + report.duration, 4)
+        if report.user_properties:
+            item_info["properties"] = dict(report.user_properties)
         if report.skipped:
             item_info["reason"] = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         elif report.failed:

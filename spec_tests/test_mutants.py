@@ -104,9 +104,9 @@ def _accepts_impl(test_fn) -> bool:
 
 @pytest.mark.suite
 @pytest.mark.parametrize("mutant_id", sorted(MUTANTS))
-def test_mutant_is_caught(mutant_id):
+def test_mutant_is_caught(mutant_id, record_property):
     _, _, _, catchers = MUTANTS[mutant_id]
-    escaped = []
+    escaped, caught = [], []
     with applied(mutant_id):
         for test_fn in catchers:
             try:
@@ -114,9 +114,11 @@ def test_mutant_is_caught(mutant_id):
                     test_fn(impl=IMPLEMENTATION) if _accepts_impl(test_fn) else test_fn()
             except Unsatisfiable:
                 pass  # found no valid example: that is not catching the mutant
-            except Exception:  # noqa: BLE001 -- an assertion or a crash (e.g. a non-PD K_R): the test fails
+            except Exception as failure:  # noqa: BLE001 -- an assertion or a crash (e.g. a non-PD K_R)
+                caught.append(f"{test_fn.__name__} [{', '.join(_clauses(test_fn))}]: {type(failure).__name__}")
                 continue
             escaped.append(f"{test_fn.__name__} ({', '.join(_clauses(test_fn))})")
+    record_property("caught_by", caught)
     assert not escaped, f"mutant {mutant_id} passed: {escaped}"
 
 

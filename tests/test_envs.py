@@ -97,7 +97,7 @@ def test_mountain_car_rollout_matches_gym_env_episode_lengths():
     for i in range(3):
         if i:
             env.reset()
-        t, done, obs = 0, False, None
+        t, done = 0, False
         obs = env.unwrapped.state.copy()
         while not done:
             obs, r, term, trunc, _ = env.step(policy(np.asarray(obs, dtype=np.float64)[None])[0].astype(np.float32))
@@ -160,7 +160,8 @@ def test_maze_regions():
 def test_maze_gym_env_and_rollout():
     env = gym.make(maze.ENV_ID)
     obs, info = env.reset(seed=0)
-    np.testing.assert_array_equal(obs, maze.DEFAULT_START) and info["in_support"]
+    np.testing.assert_array_equal(obs, maze.DEFAULT_START)
+    assert info["in_support"]
     for a in ([0.6, 0.0], [0.6, 0.0], [0.6, 0.0]):
         obs, r, term, _, _ = env.step(np.array(a))
         assert r == 0.0 and not term
@@ -179,7 +180,8 @@ def test_maze_gym_env_and_rollout():
         return np.tile([[0.0, -1.0]], (len(s), 1))
 
     ro = maze.rollout(goal_directed, np.array([maze.DEFAULT_START, [2.5, 1.9]]))
-    np.testing.assert_array_equal(ro.lengths, [4, 2]) and ro.reached_goal.all()
+    np.testing.assert_array_equal(ro.lengths, [4, 2])
+    assert ro.reached_goal.all()
     np.testing.assert_array_equal(maze.support_fraction(ro), [1.0, 1.0])
     ro = maze.rollout(wander, max_steps=10)
     assert not ro.reached_goal[0] and ro.lengths[0] == 10

@@ -76,6 +76,8 @@ class MLPActor(nn.Module):
                 lin.weight.copy_(torch.as_tensor(W.T, dtype=F64))   # nn.Linear stores (fan_out, fan_in)
                 lin.bias.copy_(torch.as_tensor(b, dtype=F64))
             layers.append(lin)
+        if not layers:
+            raise ValueError("actor params must hold at least one (W, b) layer")
         for prev, nxt in zip(layers[:-1], layers[1:]):
             if prev.out_features != nxt.in_features:
                 raise ValueError("consecutive actor layers have mismatched sizes")
@@ -88,7 +90,8 @@ class MLPActor(nn.Module):
         return torch.tanh(self.layers[-1](h))
 
     def to_params(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        return [(lin.weight.detach().T.clone().numpy(), lin.bias.detach().clone().numpy())
+        """The weights as (W, b) NumPy float64 pairs, W (fan_in, fan_out) C-contiguous copies."""
+        return [(np.ascontiguousarray(lin.weight.detach().numpy().T), lin.bias.detach().numpy().copy())
                 for lin in self.layers]
 
 
@@ -99,10 +102,16 @@ def _rows(x) -> torch.Tensor:
 
 
 def act(params, states) -> np.ndarray:
-    """π_θ(s) for each row of ``states``, as a NumPy array (N, d_a)."""
+    """π_θ(s) for each row of ``states`` (N, d_s), as a NumPy array (N, d_a).
+
+    A 1-d ``states`` is N scalar states when the actor takes 1-d input, else one state.
+    """
     actor = MLPActor(params)
+    s = core.as_f64(states)
+    if s.dim() == 1:
+        s = s.reshape(-1, 1) if actor.layers[0].in_features == 1 else s.reshape(1, -1)
     with torch.no_grad():
-        return actor(_rows(states)).numpy()
+        return actor(s).numpy()
 
 
 def _check_config(config: Alg1Config, d_s: int, d_a: int) -> None:
@@ -130,16 +139,22 @@ def _dataset(states, actions, rewards, next_states, terminals, gamma: float):
 
 # ------------------------------------------------------------------ training
 
-def _action_factor(U1: torch.Tensor, U2: torch.Tensor) -> torch.Tensor:
+def _action_factor(U1: torch.Tensor, U2: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
     """k_a(a1, a2) = exp(-Σ_d (u1_d - u2_d)²) for actions pre-scaled to u = a / (√2 ℓ_a):
-    the action factor of the product RBF kernel (Sec. 5.1), with unit variance."""
-    sq = None
-    for d in range(U1.shape[1]):
-        diff = U1[:, d].unsqueeze(1) - U2[:, d].unsqueeze(0)
-        sq = diff * diff if sq is None else sq + diff * diff
-    if sq is None:
-        return torch.ones((U1.shape[0], U2.shape[0]), dtype=F64)
-    return torch.exp(-sq)
+    the action factor of the product RBF kernel (Sec. 5.1), with unit variance.
+
+    With ``out`` (no-grad use only) the result is written into that buffer in place.
+    """
+    if out is not None:
+        torch.sub(U1[:, :1], U2[:, 0].unsqueeze(0), out=out).square_()
+        for d in range(1, U1.shape[1]):
+            out.add_((U1[:, d].unsqueeze(1) - U2[:, d].unsqueeze(0)).square_())
+        return out.neg_().exp_()
+    # U2 - U1 (not U1 - U2): the gradient w.r.t. U2 (the query actions) then needs no negation
+    sq = (U2[:, 0].unsqueeze(0) - U1[:, :1]).square()
+    for d in range(1, U1.shape[1]):
+        sq = sq + (U2[:, d].unsqueeze(0) - U1[:, d].unsqueeze(1)).square()
+    return torch.exp(sq.neg_())   # in place is safe: square's backward keeps its input, not sq
 
 
 def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.Tensor,
@@ -155,10 +170,13 @@ def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.
         K_R  = k(X, X) - T - Tᵀ + (Γ K_s(S', S') Γ) ∘ k_a(a', a'),   T = (K_s(S, S') Γ) ∘ k_a(A, a')
         K_QR = K_s(S, S) ∘ k_a(A, a_q) - (Γ K_s(S', S)) ∘ k_a(a', a_q),  a_q = π_θ(s_q), s_q ∈ D
 
-    where every K_s block (and k(X, X)) is constant over training. Both action factors are
-    evaluated for the stacked rows [A; a'] in one (2N, N) matrix each.
+    where every K_s block (and k(X, X)) is constant over training. The no-gradient part
+    (K_R, its Cholesky factor, the weights) is computed into buffers allocated once, so a
+    step allocates only what autograd needs.
     """
     n, d_s = S.shape
+    if A.shape[1] == 0:
+        raise ValueError("Alg. 1 needs at least one action dimension")
     ell = core.as_f64(config.lengthscales)
     ell_s, ell_a = ell[:d_s], ell[d_s:]
     var, mu_q, sigma_r2 = float(config.kernel_variance), float(config.mu_q), float(config.sigma_r2)
@@ -168,33 +186,38 @@ def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.
     with torch.no_grad():
         ks_xx = core.rbf_kernel(S, S, ell_s, var)          # σ² k_s(s_i, s_j); also the query block
         ks_xxn = core.rbf_kernel(S, S2, ell_s, var)        # σ² k_s(s_i, s'_j)
-        ks_xnxn = core.rbf_kernel(S2, S2, ell_s, var)      # σ² k_s(s'_i, s'_j)
         U = A * u_scale
         k_xx = ks_xx * _action_factor(U, U)                # k(x_i, x_j)
         c_xxn = ks_xxn * g.unsqueeze(0)                    # σ² k_s(s_i, s'_j) γ_j
-        c_xnxn = ks_xnxn * (g.unsqueeze(1) * g.unsqueeze(0))  # γ_i γ_j σ² k_s(s'_i, s'_j)
-        # K_QR coefficients for the stacked rows [x_i; x'_i] against the queries s_q ∈ D
-        c_q = torch.cat([ks_xx, -(g.unsqueeze(1) * ks_xxn.T)], dim=0)   # (2N, N)
+        c_xnxn = core.rbf_kernel(S2, S2, ell_s, var).mul_(g.unsqueeze(1) * g.unsqueeze(0))  # γ_i γ_j σ² k_s(s'_i, s'_j)
+        c_xnq = ks_xxn.T.mul(g.unsqueeze(1))               # γ_i σ² k_s(s'_i, s_q), queries s_q ∈ D
+        del ks_xxn
         resid = (r - core.reward_prior_mean(g, mu_q)).unsqueeze(-1)     # r - m_r
         SS2 = torch.cat([S, S2], dim=0)
-        del ks_xxn, ks_xnxn
+        buf = {name: torch.empty((n, n), dtype=F64) for name in ("ka", "T", "K_R", "L", "c1", "c2")}
+        info = torch.empty((), dtype=torch.int32)
 
     def objective() -> torch.Tensor:
         acts = actor(SS2) * u_scale                         # one pass for π(s) and π(s'), scaled
         u_q, u_next = acts[:n], acts[n:].detach()           # App. D: π(s') is a stop-gradient
-        rows = torch.cat([U, u_next], dim=0)                # [A; a'] (scaled)
         with torch.no_grad():                               # θ enters here only through π(s'): no gradient
-            ka_next = _action_factor(rows, u_next)          # [k_a(A, a'); k_a(a', a')]
-            T = c_xxn * ka_next[:n]
-            K_R = c_xnxn * ka_next[n:]                      # K_R of Eq. 3 (Sec. 5.1 cov(r_i, r_j))
+            # K_R of Eq. 3 (Sec. 5.1: cov(r_i, r_j)) + σ_r² I
+            T = torch.mul(c_xxn, _action_factor(U, u_next, out=buf["ka"]), out=buf["T"])
+            K_R = torch.mul(c_xnxn, _action_factor(u_next, u_next, out=buf["ka"]), out=buf["K_R"])
             K_R.add_(k_xx).sub_(T).sub_(T.T)
-            K_R.diagonal().add_(sigma_r2)                   # + σ_r² I
-            L = core.cholesky(K_R)
+            K_R.diagonal().add_(sigma_r2)
+            L, _ = torch.linalg.cholesky_ex(K_R, out=(buf["L"], info))
+            if int(info) != 0:
+                raise np.linalg.LinAlgError(
+                    f"K_R + σ_r² I is not positive definite (leading minor {int(info)}); increase sigma_r2")
             w = torch.cholesky_solve(resid, L)              # (K_R + σ_r² I)⁻¹ (r - m_r), (N, 1)
-            coef = c_q * torch.cat([w, w], dim=0)           # w_i K_s-part of K_QR, rows [x_i; x'_i]
-        ka_q = _action_factor(rows, u_q)                    # [k_a(A, a_q); k_a(a', a_q)], grad via a_q
-        # J = (1/N) Σ_q Q̂(s_q, π_θ(s_q)),  Q̂(x_q) = μ_Q + Σ_i K_QR[i, q] w_i   (Eq. 3, Eq. 2)
-        return mu_q + torch.dot(coef.reshape(-1), ka_q.reshape(-1)) / n
+            coef_x = torch.mul(ks_xx, w, out=buf["c1"])     # w_i σ² k_s(s_i, s_q)
+            coef_xn = torch.mul(c_xnq, w, out=buf["c2"])    # w_i γ_i σ² k_s(s'_i, s_q)
+        # J = (1/N) Σ_q Q̂(s_q, π_θ(s_q)),  Q̂(x_q) = μ_Q + Σ_i K_QR[i, q] w_i   (Eq. 3, Eq. 2);
+        # the gradient flows through the query actions a_q = π_θ(s_q) only.
+        total = (torch.dot(coef_x.reshape(-1), _action_factor(U, u_q).reshape(-1))
+                 - torch.dot(coef_xn.reshape(-1), _action_factor(u_next, u_q).reshape(-1)))
+        return mu_q + total / n
 
     return objective
 
@@ -240,12 +263,12 @@ def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Con
 # ------------------------------------------------------------------ posterior at queries
 
 def posterior_mean_std(params, states, actions, rewards, next_states, terminals, query_states,
-                       query_actions, config: Alg1Config, *, chunk_entries: int = 1 << 22):
+                       query_actions, config: Alg1Config, *, chunk_entries: int = 1 << 19):
     """Eq. 3 posterior mean and standard deviation of Q^π at (query_state, query_action) pairs.
 
     x'_i = (s'_i, π_θ(s'_i)) with the actor ``params``; ``query_actions=None`` evaluates
     Q^π(s, π_θ(s)) = V^π(s). Queries are processed in chunks of about ``chunk_entries``
-    kernel entries, so tens of thousands of queries fit in memory. The std is
+    entries of K_QR (N x chunk), so tens of thousands of queries fit in memory. The std is
     sqrt(max(0, k(x,x) - vᵀv)), v = L⁻¹ K_QR (L the Cholesky factor of K_R + σ_r² I).
     Returns NumPy arrays (M,), (M,).
     """
@@ -269,7 +292,7 @@ def posterior_mean_std(params, states, actions, rewards, next_states, terminals,
             raise ValueError("query_states and query_actions must have the same length")
         Xq = torch.cat([Sq, Aq], dim=1)
         m = Xq.shape[0]
-        chunk = max(1, chunk_entries // max(1, n * Xq.shape[1]))
+        chunk = max(1, chunk_entries // max(1, n))             # ~chunk_entries kernel entries per chunk
         means, stds = [], []
         for lo in range(0, m, chunk):
             xq = Xq[lo:lo + chunk]

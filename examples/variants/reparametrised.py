@@ -1,0 +1,71 @@
+"""Correct: the same equations in different but equivalent forms. It must pass.
+
+* Eq. 6 in its function-space (push-through) form  μ + Φᵀ(ΦΦᵀ + λI)⁻¹(r - Φμ1),
+  which equals (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ1);
+* Eq. 3 with a symmetric solve instead of a Cholesky factorisation;
+* Alg. 2's prior term summed over distinct pseudo pairs with their counts;
+* Eq. 8 minimised by one Newton step on the reparametrised table u = Q - μ_Q (exact for
+  a quadratic), scaled by 1/2 -- a different objective with the same minimiser.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from examples.variants._tabular import bellman_loss_and_grad, design
+from examples.variants.gp_drops_gamma import _kernel
+
+
+class ReparametrisedVariant:
+    name = "reparametrised"
+
+    def bellman_residuals(self, q, states, actions, rewards, next_states, terminals, policy, *, gamma):
+        Phi = design(states, actions, next_states, terminals, policy, gamma, np.shape(q))
+        return np.asarray(rewards, float) - Phi @ np.ravel(q)
+
+    def tabular_posterior_mean(self, states, actions, rewards, next_states, terminals, policy, *,
+                               n_states, n_actions, gamma, mu_q, sigma_q2, sigma_r2):
+        Phi = design(states, actions, next_states, terminals, policy, gamma, (n_states, n_actions))
+        lam = sigma_r2 / sigma_q2
+        mu = np.full(Phi.shape[1], float(mu_q))
+        resid = np.asarray(rewards, float) - Phi @ mu
+        q = mu + Phi.T @ np.linalg.solve(Phi @ Phi.T + lam * np.eye(Phi.shape[0]), resid)
+        return q.reshape(n_states, n_actions)
+
+    def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales, kernel_variance,
+                     gamma, mu_q, sigma_r2):
+        X, Xn, Xq = (np.asarray(v, float) for v in (x, x_next, x_query))
+        g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
+        k = lambda A, B: _kernel(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
+        K_R = (k(X, X) - g[None, :] * k(X, Xn) - g[:, None] * k(Xn, X) + np.outer(g, g) * k(Xn, Xn)
+               + sigma_r2 * np.eye(len(X)))
+        K_QR = k(X, Xq) - g[:, None] * k(Xn, Xq)
+        w = scipy.linalg.solve(K_R, np.column_stack([np.asarray(rewards, float) - (1 - g) * mu_q, K_QR]),
+                               assume_a="sym")
+        return mu_q + K_QR.T @ w[:, 0], k(Xq, Xq) - K_QR.T @ w[:, 1:]
+
+    def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
+                         pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
+        q = np.asarray(q, dtype=float)
+        l_b, grad = bellman_loss_and_grad(q, states, actions, rewards, next_states, terminals, next_actions, gamma)
+        flat = np.asarray(pseudo_states, dtype=int) * q.shape[1] + np.asarray(pseudo_actions, dtype=int)
+        counts = np.bincount(flat, minlength=q.size).reshape(q.shape)
+        scale = alpha / (len(states) * n_samples)
+        prior = scale * float(np.sum(counts * (q - mu_q) ** 2))
+        return l_b + prior, grad + 2 * scale * counts * (q - mu_q)
+
+    def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
+                      gamma, alpha, mu_q):
+        shape = np.shape(p_pseudo)
+        Phi = design(states, actions, next_states, terminals, policy, gamma, shape)
+        w = alpha * np.ravel(p_pseudo)
+        # half of Eq. 8 in u = Q - μ: ½|Φu - (r - Φμ)|² + ½ Σ w u²; Newton from u = 0 is exact
+        target = np.asarray(rewards, float) - Phi @ np.full(Phi.shape[1], float(mu_q))
+        hessian = Phi.T @ Phi + np.diag(w)
+        gradient_at_zero = -Phi.T @ target
+        u = -np.linalg.solve(hessian, gradient_at_zero)
+        return (u + mu_q).reshape(shape)
+
+
+IMPL = ReparametrisedVariant()

@@ -1,0 +1,93 @@
+"""Nox sessions for the CVP suite. `nox` alone runs the default: `tests`.
+
+    nox -s tests                 spec suite (ci profile) + unit tests + reproduction smoke (what CI runs)
+    nox -s spec [-- PYTEST ARGS] the spec suite; writes reports/spec/conformance.md
+                                 e.g. nox -s spec -- --impl torch
+    nox -s reproduce [-- WHAT]   the paper's experiments -> reports/ (WHAT: spec, gp; default: all)
+    nox -s audit -- pkg.mod:IMPL conformance report for a CVP variant -> reports/audit/<name>.md
+    nox -s bench                 pytest-benchmark timings (opt-in, slow)
+    nox -s lint                  ruff
+
+Every session installs what it needs into its own virtualenv with pip (uv cannot see the
+local torch==2.13.0 CPU wheel). Arguments after `--` are passed on (session.posargs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import nox
+
+nox.options.sessions = ["tests"]
+nox.options.reuse_existing_virtualenvs = True
+
+PYTHON = None  # the interpreter nox runs on
+EXTRAS = ".[dev,torch,jax,envs,reports]"
+SPEC_RESULTS = "reports/spec/results.json"
+
+
+def _install(session: nox.Session) -> None:
+    session.install("-e", EXTRAS)
+
+
+def _run_spec(session: nox.Session, pytest_args: list[str]) -> None:
+    """Run the spec suite, write the conformance report even when a test fails, then fail."""
+    profile = [] if any(a.startswith("--hypothesis-profile") for a in pytest_args) else ["--hypothesis-profile=ci"]
+    session.run("pytest", "spec_tests", *profile, f"--spec-results={SPEC_RESULTS}", *pytest_args,
+                success_codes=[0, 1])
+    session.run("python", "-m", "spec_tests.report", "--results", SPEC_RESULTS)
+    with open(SPEC_RESULTS) as fh:
+        if json.load(fh)["meta"]["exitstatus"] != 0:
+            session.error("the spec suite failed; see reports/spec/conformance.md")
+
+
+@nox.session(python=PYTHON)
+def spec(session: nox.Session) -> None:
+    """The Hypothesis conformance suite on every built-in implementation (or --impl ...)."""
+    _install(session)
+    _run_spec(session, session.posargs)
+
+
+@nox.session(python=PYTHON)
+def tests(session: nox.Session) -> None:
+    """What CI runs: the spec suite (ci profile), the unit tests, and a smoke reproduction."""
+    _install(session)
+    _run_spec(session, [])
+    session.run("pytest", "tests", "-q", *session.posargs)
+    session.run("python", "-m", "impls.experiments.reproduce", "--smoke", env={"MPLBACKEND": "Agg"})
+
+
+@nox.session(python=PYTHON)
+def reproduce(session: nox.Session) -> None:
+    """Regenerate the paper's tables and figures under reports/ (default: everything available)."""
+    _install(session)
+    what = session.posargs or ["all"]
+    if "spec" in what or "all" in what:
+        _run_spec(session, [])
+    session.run("python", "-m", "impls.experiments.reproduce", *what, env={"MPLBACKEND": "Agg"})
+
+
+@nox.session(python=PYTHON)
+def audit(session: nox.Session) -> None:
+    """Check a third-party CVP variant: nox -s audit -- my_package.my_module:IMPL [pytest args]."""
+    if not session.posargs:
+        session.error("usage: nox -s audit -- package.module:ATTRIBUTE [extra pytest arguments]")
+    _install(session)
+    if os.path.isdir("examples"):
+        session.env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), session.env.get("PYTHONPATH")]))
+    session.run("cvp-audit", *session.posargs)
+
+
+@nox.session(python=PYTHON)
+def bench(session: nox.Session) -> None:
+    """Benchmarks (pytest-benchmark); ratios against a baseline measured in the same process."""
+    _install(session)
+    session.run("pytest", "benchmarks", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
+                *session.posargs)
+
+
+@nox.session(python=PYTHON)
+def lint(session: nox.Session) -> None:
+    session.install("ruff")
+    session.run("ruff", "check", "reference", "impls", "spec_tests", "noxfile.py", *session.posargs)
