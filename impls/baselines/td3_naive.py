@@ -3,9 +3,12 @@
 Paper, App. D: 50,000 training steps of full-batch gradient descent, the CVP agent's actor
 (MLP 2 x 256), an equivalent critic, default TD3 hyperparameters -- target soft-update
 coefficient τ = 0.005, target policy noise 0.2 clipped at 0.5, policy (and target) updates
-every 2 critic updates -- and Adam with learning rate 3e-4 for actor and critic. With no
-regularisation towards the data, actor and critic losses diverge (the paper's observation);
-the loss histories recorded here show it.
+every 2 critic updates -- and Adam with learning rate 3e-4 for actor and critic. The paper
+reports that, with no regularisation towards the data, actor and critic losses diverge; the
+loss histories are recorded (every ``log_every`` steps) so that a run shows whether they do.
+(On our physics-based mountain-car expert data with γ = 0.99 they stayed bounded over 50,000
+steps in three runs -- critic loss <= 0.011, mean Q on the data <= 0.93 -- while each learned
+policy reached the goal from none of the 15 uniform starts.)
 
 Details the paper leaves to "default TD3" follow Fujimoto et al.'s reference implementation
 (``TD3.py``): twin critics Q1, Q2 on cat(s, a) with 2 x 256 ReLU layers; critic loss
@@ -26,13 +29,18 @@ Speed (2 CPU cores, float32): the two critics run as one batched network (``badd
 leading critic axis); the actor loss sees the critic's weights detached, so backward skips the
 critic weight gradients; the target actor's output π'(s') is cached between target updates (it
 only changes every second step); Adam is the fused CPU kernel and the soft update a single
-``_foreach_lerp_``. ``matmul_dtype="bfloat16"`` (CPU autocast) is a further ~x2-4 on CPUs with
-AMX/AVX512-BF16 at reduced matmul precision; the default is float32.
+``_foreach_lerp_``. The cost is dominated by ~11 (N x 256) @ (256 x 256) matmuls per step.
+Measured on the mountain-car dataset (433 transitions), 2-core Xeon (Sapphire Rapids class)
+shared with other jobs (load average ~3): 50,000 float32 steps with the defaults took 542 s
+wall (10.8 ms/step); one thread needs 7.7-9.5 ms CPU per step. ``matmul_dtype="bfloat16"``
+(CPU autocast on AMX/AVX512-BF16; float32 master weights, bf16 matmul precision): 50,000 steps
+in 321 s on one thread.
 
 Checkpoint / resume: with ``checkpoint_path``, the full training state (networks, targets,
 optimisers, noise-generator state, histories, step) is written atomically every
 ``checkpoint_every`` steps and at the end; a later call with the same path, data and settings
-resumes from it and gives bit-identical results to an uninterrupted run.
+resumes from it and gives bit-identical results to an uninterrupted run (with the same
+thread count; MKL's summation order can depend on it).
 """
 
 from __future__ import annotations
@@ -46,7 +54,15 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import torch
+
+# OpenMP worker threads that spin while they wait make a 2-thread run 8-10x slower whenever
+# another process holds one of the two cores (measured on the project's shared 2-core machines:
+# 63 ms/step vs 8 ms/step with one thread); sleeping waiters cost nothing measurable. Takes
+# effect only if torch is not imported yet; an explicit OMP_WAIT_POLICY in the environment wins.
+if "torch" not in sys.modules:
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import torch  # noqa: E402
 
 from impls.common.actors import mlp_actor_numpy, mlp_init
 

@@ -7,9 +7,15 @@ Each step (Alg. 1, App. D):
 3. Q̂(s_j, π_θ(s_j)) = μ_Q + K_QRᵀ (K_R + σ_r²I)⁻¹ (r − m_r) at every dataset source state;
 4. J(θ) = mean_j Q̂(s_j, π_θ(s_j)) (Eq. 2), and one Adam ascent step on J.
 
+The RBF kernel is a product over dimensions (Sec. 5.1: k = σ_Q² k_s k_a), and the states
+and dataset actions never change, so σ_Q² k_s(S, S), σ_Q² k_s(S, S'), σ_Q² k_s(S', S') and
+k(X, X) are computed once (``_precompute``); a step recomputes only the action factors
+that involve π_θ(s') and π_θ(s) (``_objective``; ``core.alg1_objective`` is the same J
+written directly from Eq. 3, and the two agree to rounding).
+
 In the purejaxrl style the steps run as a ``jax.lax.scan`` inside one jitted function, in
-chunks of ``_CHUNK`` steps so that ``progress`` can be called between chunks (a chunk of
-100 steps compiles once and is reused). Adam is written out below (optax is not a
+chunks of ``_CHUNK`` steps so that ``progress`` can be called between chunks (a chunk
+compiles once per data shape and is reused). Adam is written out below (optax is not a
 dependency); it matches ``torch.optim.Adam`` with its defaults, step for step, on −J.
 
     result = train_alg1(S, A, r, S2, done, Alg1Config(lengthscales=(0.02, 0.008, 0.5), gamma=0.99))
@@ -26,11 +32,12 @@ from typing import Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.linalg import cho_factor, cho_solve
 
 from impls.common.actors import mlp_init
 from impls.jax_impl import core
 
-_CHUNK = 100          # scan steps per jitted call (progress is reported between chunks)
+_CHUNK = 50           # scan steps per jitted call (progress is reported between chunks)
 _QUERY_CHUNK = 2048   # query points per posterior evaluation (40,000 queries x N = 1600 fit easily)
 
 
@@ -88,19 +95,57 @@ def adam_ascent(params, grads, state: AdamState, lr, b1=0.9, b2=0.999, eps=1e-8)
 
 # ------------------------------------------------------------------ the loop
 
-def _objective(params, data, hyper):
-    """J(θ) of Alg. 1 for the MLP actor (core.alg1_objective: Eq. 3 mean, stop-gradient on π(s'))."""
-    return core.alg1_objective(core.mlp_actor, params, data["states"], data["actions"], data["rewards"],
-                               data["next_states"], data["gammas"], lengthscales=hyper["lengthscales"],
-                               kernel_variance=hyper["kernel_variance"], mu_q=hyper["mu_q"],
-                               sigma_r2=hyper["sigma_r2"])
+def _precompute(data, hyper):
+    """The parts of Eq. 3 that do not depend on θ (Sec. 5.1: k = σ_Q² k_s(s, s') k_a(a, a')).
+
+    Γ = diag(γ_i). Returns the σ_Q² K_s blocks with the discounts folded in, k(X, X),
+    the action lengthscales, r − m_r and the states the actor is evaluated at.
+    """
+    S, A, S2, g = data["states"], data["actions"], data["next_states"], data["gammas"]
+    d_s = S.shape[1]
+    ell_s, ell_a = hyper["lengthscales"][:d_s], hyper["lengthscales"][d_s:]
+    var = hyper["kernel_variance"]
+    ks_xx = core.rbf_kernel(S, S, ell_s, var)                  # σ² k_s(s_i, s_j); also the query block
+    ks_xxn = core.rbf_kernel(S, S2, ell_s, var)                # σ² k_s(s_i, s'_j)
+    return {
+        "A": A, "ell_a": ell_a,
+        "ks_xx": ks_xx,
+        "k_xx": ks_xx * core.rbf_kernel(A, A, ell_a, 1.0),     # k(x_i, x_j), constant
+        "c_xxn": ks_xxn * g[None, :],                          # σ² k_s(s_i, s'_j) γ_j
+        "c_xnxn": g[:, None] * g[None, :] * core.rbf_kernel(S2, S2, ell_s, var),  # γ_iγ_j σ² k_s(s'_i, s'_j)
+        "c_xnq": g[:, None] * ks_xxn.T,                        # γ_i σ² k_s(s'_i, s_q), queries s_q ∈ D
+        "residual": data["rewards"] - core.reward_prior_mean(g, hyper["mu_q"]),  # r − m_r
+        "states": S, "next_states": S2,
+        "mu_q": hyper["mu_q"], "sigma_r2": hyper["sigma_r2"],
+    }
 
 
-def _run_steps(params, opt_state, data, hyper, n_steps: int):
+def _objective(params, pre):
+    """J(θ) of Alg. 1 for the MLP actor, Eq. 3 in product form (Sec. 5.1):
+
+        K_R  = k(X, X) − T − Tᵀ + (Γ K_s(S', S') Γ) ∘ k_a(a', a') + σ_r² I,  T = (K_s(S, S') Γ) ∘ k_a(A, a')
+        K_QR = K_s(S, S) ∘ k_a(A, a_q) − (Γ K_s(S', S)) ∘ k_a(a', a_q),      a_q = π_θ(s_q), s_q ∈ D
+        J    = μ_Q + (1/N) 1ᵀ K_QRᵀ (K_R + σ_r² I)⁻¹ (r − m_r)                 (Eq. 2, Eq. 3)
+
+    with a'_i = π_θ(s'_i) a stop-gradient (App. D): ∇_θ flows through a_q only.
+    """
+    ell_a, A = pre["ell_a"], pre["A"]
+    k_a = partial(core.rbf_kernel, lengthscales=ell_a, variance=1.0)
+    a_next = jax.lax.stop_gradient(core.mlp_actor(params, pre["next_states"]))   # App. D
+    a_q = core.mlp_actor(params, pre["states"])
+    t = pre["c_xxn"] * k_a(A, a_next)
+    k_r = pre["k_xx"] - t - t.T + pre["c_xnxn"] * k_a(a_next, a_next)
+    k_r = k_r + pre["sigma_r2"] * jnp.eye(k_r.shape[0])
+    weights = cho_solve(cho_factor(k_r), pre["residual"])                       # one Cholesky per step
+    k_qr = pre["ks_xx"] * k_a(A, a_q) - pre["c_xnq"] * k_a(a_next, a_q)
+    return pre["mu_q"] + jnp.mean(k_qr.T @ weights)
+
+
+def _run_steps(params, opt_state, pre, hyper, n_steps: int):
     """``n_steps`` Alg. 1 iterations as one lax.scan; returns (params, opt_state, J per step)."""
     def step(carry, _):
         params, opt_state = carry
-        J, grads = jax.value_and_grad(_objective)(params, data, hyper)
+        J, grads = jax.value_and_grad(_objective)(params, pre)
         params, opt_state = adam_ascent(params, grads, opt_state, hyper["lr"])
         return (params, opt_state), J
 
@@ -109,6 +154,7 @@ def _run_steps(params, opt_state, data, hyper, n_steps: int):
 
 
 _train_chunk = jax.jit(_run_steps, static_argnames="n_steps")
+_precompute_jit = jax.jit(_precompute)
 
 
 @lru_cache(maxsize=None)
@@ -156,27 +202,47 @@ def _chunks(steps: int):
         done += n
 
 
+def _report(progress, done: int, js: np.ndarray, steps: int) -> None:
+    """Call progress(step, J) for the steps of a finished chunk that torch's loop reports
+    (every 50th step, 0-based, and the last one), so both frameworks log the same lines."""
+    if progress is None:
+        return
+    for k, J in enumerate(js):
+        step = done + k
+        if step % 50 == 0 or step == steps - 1:
+            progress(step, float(J))
+
+
+def _check_init(params, d_s: int, d_a: int) -> None:
+    if not params:
+        raise ValueError("actor params must hold at least one (W, b) layer")
+    if params[0][0].shape[0] != d_s or params[-1][0].shape[1] != d_a:
+        raise ValueError(f"init_params map {params[0][0].shape[0]} -> {params[-1][0].shape[1]} dims "
+                         f"but the data has d_s = {d_s}, d_a = {d_a}")
+
+
 def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Config, init_params=None,
                progress: Optional[Callable[[int, float], None]] = None) -> Alg1Result:
     """Run Alg. 1 for ``config.steps`` Adam steps; return the actor and J per step.
 
     init_params: a list of (W, b) (impls.common.actors.mlp_init layout) so that runs in
     different frameworks start identical; default mlp_init(default_rng(config.seed), sizes)
-    with sizes (d_s, *config.hidden, d_a). progress(step, J) is called after every chunk of
-    100 steps with the number of steps done and the last J.
+    with sizes (d_s, *config.hidden, d_a). progress(step, J): called for steps 0, 50, 100,
+    ... and the last (0-based, J before that step's update), after each 50-step chunk.
     """
     start = time.perf_counter()
     data, hyper, d_s, d_a = _prepare(states, actions, rewards, next_states, terminals, config)
     if init_params is None:
         init_params = mlp_init(np.random.default_rng(config.seed), (d_s, *config.hidden, d_a))
     params = _to_jax(init_params)
+    _check_init(params, d_s, d_a)
     opt_state = adam_init(params)
+    pre = _precompute_jit(data, hyper)
     history = []
     for done, n in _chunks(config.steps):
-        params, opt_state, js = _train_chunk(params, opt_state, data, hyper, n_steps=n)
+        params, opt_state, js = _train_chunk(params, opt_state, pre, hyper, n_steps=n)
         history.append(np.asarray(js))
-        if progress is not None:
-            progress(done + n, float(history[-1][-1]))
+        _report(progress, done, history[-1], config.steps)
     history = np.concatenate(history) if history else np.zeros(0)
     params = _to_numpy(params)
     return Alg1Result(params, history, time.perf_counter() - start)
@@ -187,9 +253,10 @@ def train_alg1_seeds(states, actions, rewards, next_states, terminals, config: A
                      ) -> list[Alg1Result]:
     """``train_alg1`` for several initialisations at once (jax.vmap over a seed axis).
 
-    init_params_list: a list of mlp_init-style parameter lists, or an int k for seeds
-    config.seed .. config.seed + k − 1. Every result's wall_time_s is the time of the
-    whole batched call. progress(step, J) gets the mean J over seeds.
+    init_params_list: a list of mlp_init-style parameter lists (same sizes), or an int k
+    for seeds config.seed, ..., config.seed + k − 1. The θ-independent kernel blocks are
+    shared by all seeds. Every result's wall_time_s is the time of the whole batched call;
+    progress(step, J) gets the mean J over seeds.
     """
     start = time.perf_counter()
     data, hyper, d_s, d_a = _prepare(states, actions, rewards, next_states, terminals, config)
@@ -197,20 +264,22 @@ def train_alg1_seeds(states, actions, rewards, next_states, terminals, config: A
         sizes = (d_s, *config.hidden, d_a)
         init_params_list = [mlp_init(np.random.default_rng(config.seed + k), sizes)
                             for k in range(init_params_list)]
-    batched = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves),
-                                     *[_to_jax(p) for p in init_params_list])
+    jax_params = [_to_jax(p) for p in init_params_list]
+    for p in jax_params:
+        _check_init(p, d_s, d_a)
+    batched = jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *jax_params)
     opt_state = jax.vmap(adam_init)(batched)
+    pre = _precompute_jit(data, hyper)
     history = []
     for done, n in _chunks(config.steps):
-        batched, opt_state, js = _train_chunk_seeds(n)(batched, opt_state, data, hyper)
+        batched, opt_state, js = _train_chunk_seeds(n)(batched, opt_state, pre, hyper)
         history.append(np.asarray(js))                 # (seeds, n)
-        if progress is not None:
-            progress(done + n, float(history[-1][:, -1].mean()))
-    history = np.concatenate(history, axis=1) if history else np.zeros((len(init_params_list), 0))
+        _report(progress, done, history[-1].mean(axis=0), config.steps)
+    history = np.concatenate(history, axis=1) if history else np.zeros((len(jax_params), 0))
     wall = time.perf_counter() - start
     leaves = _to_numpy(batched)
     return [Alg1Result([(W[k], b[k]) for W, b in leaves], history[k], wall)
-            for k in range(len(init_params_list))]
+            for k in range(len(jax_params))]
 
 
 # ------------------------------------------------------------- evaluation

@@ -82,14 +82,21 @@ def tabular_posterior_mean(phi, rewards, mu_q, lam):
 def rbf_kernel(x1, x2, lengthscales, variance):
     """k(x, y) = σ_Q² exp(−½ Σ_d ((x_d − y_d)/ℓ_d)²): a product of per-dimension RBFs over
     the concatenated (s, a), so k_Q = k_s · k_a factorises (Sec. 5.1)."""
-    diff = (x1[:, None, :] - x2[None, :, :]) / lengthscales
-    return variance * jnp.exp(-0.5 * jnp.sum(diff**2, axis=-1))
+    # One N1 x N2 plane per input dimension (d is small and static), summed in the order
+    # NumPy sums ((x - y)/ℓ)² over the last axis. XLA vectorises these planes; the
+    # broadcast (N1, N2, d) form with a reduction over the tiny minor axis runs ~3x slower.
+    sq = jnp.zeros((x1.shape[0], x2.shape[0]), x1.dtype)
+    for d in range(x1.shape[1]):
+        sq = sq + ((x1[:, d, None] - x2[None, :, d]) / lengthscales[d]) ** 2
+    return variance * jnp.exp(-0.5 * sq)
 
 
 def delta_kernel(x1, x2, variance):
     """k(x, y) = σ_Q² [x = y], exact equality of the whole vector: the tabular model of
     Sec. 4 (Eq. 6) as a GP."""
-    equal = jnp.all(x1[:, None, :] == x2[None, :, :], axis=-1)
+    equal = jnp.ones((x1.shape[0], x2.shape[0]), bool)
+    for d in range(x1.shape[1]):                      # per-dimension planes, as in rbf_kernel
+        equal = equal & (x1[:, d, None] == x2[None, :, d])
     return variance * equal.astype(x1.dtype)
 
 

@@ -1,0 +1,17 @@
+# Exact-inference CVP on the continuous maze: Appendix F (Figs. 7b-d, 8a, 9b-d).
+lengthscales: [0.25, 0.25, 0.25, 0.25]   # paper: RBF lengthscale 0.25 for state and action dims
+kernel_variance: 1.0               # ours: unit prior variance, as for mountain car
+mu_q: 0.0                          # paper: prior mean 0 ("for consistency with the GP implementation")
+sigma_r2: 1.0e-5                   # ours: the paper does not state it for the maze; mountain car's value
+gamma: 0.9                         # paper
+hidden: [256, 256]                 # paper
+steps: 1000                        # paper: 1000 steps
+lr: 1.0e-3                         # ours: the mountain-car value (not stated for the maze)
+seeds: [0, 1, 2]                   # ours
+agreement_seed: 0                  # ours
+datasets: [goal_directed, all_directions]   # paper: the 100- and 400-transition datasets
+goal_square_action: stay           # ours: at the 25 data states inside the goal square the goal-directed
+                                   # dataset takes an action that stays in the goal ("remaining in support")
+max_episode_steps: 50              # ours
+map_grid: [81, 61]                 # ours: x in [-0.5, 3.5], y in [-0.5, 2.5]
+action_grid: 41                    # ours: resolution of the action-value map at (2.5, 1.1)

@@ -1,0 +1,21 @@
+# Exact-inference CVP on the sparse-reward mountain car: Section 5.2 and Appendix D.
+# Values marked "paper" are stated there; "ours" are choices the paper leaves open.
+lengthscales: [0.02, 0.008, 0.5]   # paper: RBF lengthscales of position, velocity, action
+kernel_variance: 1.0               # paper: prior N(0, 1) -- unit variance
+mu_q: 0.0                          # paper: zero prior mean (RP guideline; rewards are 0/1)
+sigma_r2: 1.0e-5                   # paper: observation noise variance
+gamma: 0.99                        # ours: the paper does not state gamma for mountain car
+hidden: [256, 256]                 # paper: actor with two hidden layers of 256
+steps: 500                         # paper: 500 Adam steps
+lr: 1.0e-3                         # paper: learning rate 1e-3
+seeds: [0, 1, 2]                   # ours: actor initialisation seeds (torch)
+agreement_seed: 0                  # ours: seed trained in both torch and jax from the same init
+n_trajectories: 4                  # paper: 4 expert trajectories
+dataset_seed: 0                    # ours: start states of the 4 expert episodes (Gymnasium reset seed)
+expert: bang_bang                  # ours: physics-based expert standing in for the SB3 SAC agent
+n_eval_starts: 15                  # paper: 15 uniformly spaced start states
+td3_steps: 50000                   # paper: naive TD3, 50,000 full-batch steps
+td3_seeds: [0]                     # ours
+sweep_kappas: [0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 6.0]   # paper: Fig. 6 / App. D multiples of (0.02, 0.008)
+sweep_seeds: [0]                   # ours (kappa = 1 also has the main seeds)
+map_grid: [80, 80]                 # ours: resolution of the value / std maps (position x velocity)

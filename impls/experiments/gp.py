@@ -1,0 +1,302 @@
+"""Exact-inference CVP (Alg. 1): the mountain-car and continuous-maze experiments.
+
+    python -m impls.experiments.reproduce gp [--smoke]
+
+Paper: Section 5.2, Appendix D (mountain car, lengthscale sweep of Fig. 6, naive TD3) and
+Appendix F (continuous maze, Figs. 7b-d, 8a, 9b-d). Settings come from the YAML files in
+``configs/`` (each value marked as the paper's or ours).
+
+Every run is one JSON file (+ an .npz of arrays for the figures) under ``<out>/runs/``,
+carrying its config, seed, framework, commit and wall time. A run whose file exists with
+the same config is not repeated, so an interrupted reproduction resumes where it stopped.
+Runs execute in two worker processes (one thread each: the machine has two cores). The
+figures and ``README.md`` are generated from the run files by :mod:`impls.experiments.gp_report`.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+def load_config(name: str, smoke: bool) -> dict:
+    """A task's YAML config; ``smoke`` shrinks steps, seeds and grids to a minutes-long run."""
+    import yaml
+
+    cfg = yaml.safe_load((CONFIG_DIR / f"gp_{name}.yaml").read_text())
+    if smoke:
+        cfg.update(steps=10, seeds=[0], map_grid=[12, 12])
+        if name == "mountain_car":
+            cfg.update(td3_steps=200, sweep_kappas=[0.2, 1.0])
+        else:
+            cfg.update(action_grid=9)
+    return cfg
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run: what to train (kind), on what, with which framework and seed."""
+
+    kind: str                      # "mc_cvp", "mc_td3" or "maze_cvp"
+    framework: str                 # "torch" or "jax" (TD3: "torch")
+    seed: int
+    params: dict = field(default_factory=dict)  # kind-specific: kappa, dataset, steps, ...
+
+    @property
+    def run_id(self) -> str:
+        extra = "_".join(f"{k}{v}" for k, v in sorted(self.params.items()) if k in ("kappa", "dataset"))
+        return f"{self.kind}_{extra + '_' if extra else ''}{self.framework}_seed{self.seed}"
+
+    def fingerprint(self, cfg: dict) -> str:
+        blob = json.dumps({"spec": [self.kind, self.framework, self.seed, self.params], "cfg": cfg}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
+    """Every run of the experiment, with the config it depends on."""
+    runs: list[tuple[RunSpec, dict]] = []
+    for seed in mc["seeds"]:
+        runs.append((RunSpec("mc_cvp", "torch", seed, {"kappa": 1.0, "maps": seed == mc["agreement_seed"]}), mc))
+    runs.append((RunSpec("mc_cvp", "jax", mc["agreement_seed"], {"kappa": 1.0, "maps": True}), mc))
+    for kappa in mc["sweep_kappas"]:
+        for seed in mc["sweep_seeds"]:
+            if kappa == 1.0 and seed in mc["seeds"]:
+                continue  # the main runs already cover it
+            runs.append((RunSpec("mc_cvp", "torch", seed, {"kappa": float(kappa), "maps": kappa in (0.2, 6.0)}), mc))
+    for seed in mc["td3_seeds"]:
+        runs.append((RunSpec("mc_td3", "torch", seed, {"steps": mc["td3_steps"]}), mc))
+    for dataset in maze["datasets"]:
+        for seed in maze["seeds"]:
+            runs.append((RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze))
+        runs.append((RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze))
+    # the slow TD3 run first, so it overlaps with everything else
+    return sorted(runs, key=lambda r: r[0].kind != "mc_td3")
+
+
+# ----------------------------------------------------------------------------- workers
+
+def _alg1_module(framework: str):
+    if framework == "torch":
+        import torch
+
+        torch.set_num_threads(1)
+        from impls.torch_impl import alg1
+    elif framework == "jax":
+        from impls.jax_impl import alg1
+    else:
+        raise ValueError(f"unknown framework {framework!r}; use 'torch' or 'jax'")
+    return alg1
+
+
+def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales) -> tuple:
+    from impls.common.actors import mlp_init
+
+    alg1 = _alg1_module(spec.framework)
+    S, A, R, S2, T = data.arrays()
+    config = alg1.Alg1Config(lengthscales=tuple(lengthscales), gamma=cfg["gamma"], kernel_variance=cfg["kernel_variance"],
+                             mu_q=cfg["mu_q"], sigma_r2=cfg["sigma_r2"], hidden=tuple(cfg["hidden"]),
+                             steps=cfg["steps"], lr=cfg["lr"], seed=spec.seed)
+    init = mlp_init(np.random.default_rng(spec.seed), (S.shape[1], *cfg["hidden"], A.shape[1]))
+    result = alg1.train_alg1(S, A, R, S2, T, config, init_params=init)
+
+    def posterior(query_states, query_actions=None):
+        return alg1.posterior_mean_std(result.params, S, A, R, S2, T, query_states, query_actions, config)
+
+    return alg1, config, result, posterior
+
+
+def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
+    from impls.data.gp_datasets import mountain_car_expert_dataset
+    from impls.envs import mountain_car as mc
+
+    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], cfg["expert"])
+    kappa = spec.params["kappa"]
+    ell = [cfg["lengthscales"][0] * kappa, cfg["lengthscales"][1] * kappa, cfg["lengthscales"][2]]
+    alg1, config, result, posterior = _train_cvp(spec, cfg, data, ell)
+    policy = lambda s: alg1.act(result.params, s)  # noqa: E731
+    ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
+    data_mean, data_std = posterior(data.states)
+    record = {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
+              "steps_to_goal": ro.steps_to_goal.tolist(), "objective_final": float(result.objective_history[-1]),
+              "objective_history": result.objective_history[:: max(1, len(result.objective_history) // 50)].tolist(),
+              "train_wall_s": float(result.wall_time_s), "n_transitions": len(data),
+              "lengthscales": ell, "dataset_trajectory_lengths": data.metadata["trajectory_lengths"].tolist()}
+    arrays = {"data_values": data_mean, "data_std": data_std, "rollout_states": ro.states.astype(np.float32),
+              "rollout_lengths": ro.lengths, "dataset_states": data.states}
+    if spec.params.get("maps"):
+        nx, nv = cfg["map_grid"]
+        xs, vs = np.linspace(-1.2, 0.6, nx), np.linspace(-0.07, 0.07, nv)
+        grid = np.stack(np.meshgrid(xs, vs, indexing="ij"), -1).reshape(-1, 2)
+        mean, std = posterior(grid)
+        arrays.update(map_x=xs, map_v=vs, value_map=mean.reshape(nx, nv), std_map=std.reshape(nx, nv),
+                      policy_map=policy(grid).reshape(nx, nv))
+    return record, arrays
+
+
+def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
+    from impls.baselines.td3_naive import train_td3_naive
+    from impls.data.gp_datasets import mountain_car_expert_dataset
+    from impls.envs import mountain_car as mc
+
+    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], cfg["expert"])
+    result = train_td3_naive(*data.arrays(), gamma=cfg["gamma"], steps=spec.params["steps"], seed=spec.seed,
+                             checkpoint_path=work_dir / f"{spec.run_id}.ckpt", num_threads=1,
+                             checkpoint_every=max(1, min(5_000, spec.params["steps"])))
+    ro = mc.rollout(result.policy, mc.uniform_start_states(cfg["n_eval_starts"]))
+    hist = {k: np.asarray(v, dtype=float) for k, v in result.history.items()}
+    record = {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
+              "steps_to_goal": ro.steps_to_goal.tolist(), "train_wall_s": float(result.wall_time_s),
+              "critic_loss_first": float(hist["critic_loss"][0]), "critic_loss_last": float(hist["critic_loss"][-1]),
+              "critic_loss_max": float(hist["critic_loss"].max()), "q_mean_last": float(hist["q_mean"][-1]),
+              "q_mean_max": float(np.abs(hist["q_mean"]).max()), "n_transitions": len(data)}
+    arrays = {"rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,
+              **{f"history_{k}": v for k, v in hist.items()}}
+    nx, nv = cfg["map_grid"]
+    grid = np.stack(np.meshgrid(np.linspace(-1.2, 0.6, nx), np.linspace(-0.07, 0.07, nv), indexing="ij"), -1).reshape(-1, 2)
+    arrays["policy_map"] = result.policy(grid).reshape(nx, nv)
+    return record, arrays
+
+
+def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
+    from impls.data.gp_datasets import maze_dataset, maze_grid_states
+    from impls.envs import maze
+
+    data = maze_dataset(spec.params["dataset"], **({"goal_action": cfg["goal_square_action"]}
+                                                   if spec.params["dataset"] == "goal_directed" else {}))
+    alg1, config, result, posterior = _train_cvp(spec, cfg, data, cfg["lengthscales"])
+    policy = lambda s: alg1.act(result.params, s)  # noqa: E731
+    grid_states = maze_grid_states()
+    starts = grid_states[~maze.in_goal(grid_states)]            # the 75 data states above the goal
+    ro = maze.rollout(policy, starts, max_steps=cfg["max_episode_steps"])
+    support = maze.support_fraction(ro)
+    default = maze.rollout(policy, np.asarray([maze.DEFAULT_START]), max_steps=cfg["max_episode_steps"])
+
+    # hanging states: next states outside the data's support that do not end the episode
+    S2, T = data.next_states, data.terminals.astype(bool)
+    hanging = S2[~data.metadata["next_in_support"] & ~T]
+    hanging = np.unique(np.round(hanging, 10), axis=0) if len(hanging) else hanging
+    record = {"dataset": spec.params["dataset"], "n_transitions": len(data),
+              "reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
+              "support_fraction_mean": float(support.mean()), "support_fraction_min": float(support.min()),
+              "default_start": list(maze.DEFAULT_START), "default_reached_goal": bool(default.reached_goal[0]),
+              "default_steps": int(default.lengths[0]), "default_support_fraction": float(maze.support_fraction(default)[0]),
+              "objective_final": float(result.objective_history[-1]), "train_wall_s": float(result.wall_time_s)}
+    data_mean, data_std = posterior(data.states)
+    arrays = {"data_values": data_mean, "data_std": data_std, "dataset_states": data.states,
+              "rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,
+              "default_rollout": default.states[0].astype(np.float32)}
+    if len(hanging):
+        _, h_std = posterior(hanging)
+        ratio = h_std / np.sqrt(cfg["kernel_variance"])
+        record.update(hanging_n=int(len(hanging)), hanging_std_ratio_mean=float(ratio.mean()),
+                      hanging_std_ratio_min=float(ratio.min()), hanging_std_ratio_max=float(ratio.max()))
+        far = np.array([[-3.0, 5.0], [6.0, -3.0], [8.0, 8.0]])   # states nowhere near any data
+        record["far_std_ratio_mean"] = float((posterior(far)[1] / np.sqrt(cfg["kernel_variance"])).mean())
+        arrays["hanging_states"] = hanging
+    nx, ny = cfg["map_grid"]
+    xs, ys = np.linspace(-0.5, 3.5, nx), np.linspace(-0.5, 2.5, ny)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+    mean, std = posterior(grid)
+    arrays.update(map_x=xs, map_y=ys, value_map=mean.reshape(nx, ny), std_map=std.reshape(nx, ny),
+                  policy_map=policy(grid).reshape(nx, ny, 2))
+    # Fig. 8a: the action-value map at state (2.5, 1.1)
+    na = cfg["action_grid"]
+    acts = np.linspace(-1, 1, na)
+    aa = np.stack(np.meshgrid(acts, acts, indexing="ij"), -1).reshape(-1, 2)
+    s_probe = np.tile([[2.5, 1.1]], (len(aa), 1))
+    q_probe, _ = posterior(s_probe, aa)
+    learned = policy(np.array([[2.5, 1.1]]))[0]
+    best = aa[int(np.argmax(q_probe))]
+    record.update(probe_state=[2.5, 1.1], probe_learned_action=learned.tolist(), probe_greedy_action=best.tolist(),
+                  probe_dataset_action=[0.0, -0.6])
+    arrays.update(action_axis=acts, action_value_map=q_probe.reshape(na, na))
+    return record, arrays
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
+    """Train and evaluate one run; write <run_id>.json and .npz atomically. Returns the run id."""
+    start = time.perf_counter()
+    if spec.kind == "mc_cvp":
+        record, arrays = _mc_cvp(spec, cfg)
+    elif spec.kind == "mc_td3":
+        record, arrays = _mc_td3(spec, cfg, runs_dir)
+    elif spec.kind == "maze_cvp":
+        record, arrays = _maze_cvp(spec, cfg)
+    else:
+        raise ValueError(f"unknown run kind {spec.kind!r}")
+    record.update(run_id=spec.run_id, kind=spec.kind, framework=spec.framework, seed=spec.seed,
+                  params=spec.params, config=cfg, fingerprint=spec.fingerprint(cfg), commit=_commit(),
+                  wall_s=time.perf_counter() - start, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
+    tmp = runs_dir / f".{spec.run_id}.tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, runs_dir / f"{spec.run_id}.npz")
+    tmp_json = runs_dir / f".{spec.run_id}.tmp.json"
+    tmp_json.write_text(json.dumps(record, indent=1))
+    os.replace(tmp_json, runs_dir / f"{spec.run_id}.json")
+    return spec.run_id
+
+
+def _is_done(spec: RunSpec, cfg: dict, runs_dir: Path) -> bool:
+    path = runs_dir / f"{spec.run_id}.json"
+    if not path.exists() or not (runs_dir / f"{spec.run_id}.npz").exists():
+        return False
+    try:
+        return json.loads(path.read_text()).get("fingerprint") == spec.fingerprint(cfg)
+    except json.JSONDecodeError:
+        return False
+
+
+def _worker_init() -> None:
+    # one thread per worker process: two workers share the machine's two cores
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
+    """Run (or resume) every run of the experiment, then write the figures and the report."""
+    from impls.experiments import gp_report
+
+    out_dir = Path(out_dir)
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
+    todo = [(s, c) for s, c in plan(mc, maze) if not _is_done(s, c, runs_dir)]
+    total = len(plan(mc, maze))
+    print(f"[gp] {total - len(todo)}/{total} runs already done in {runs_dir}; running {len(todo)}", flush=True)
+    start = time.perf_counter()
+    failures = []
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+        futures = {pool.submit(execute_run, spec, cfg, runs_dir): spec for spec, cfg in todo}
+        for k, fut in enumerate(cf.as_completed(futures), start=1):
+            spec = futures[fut]
+            try:
+                fut.result()
+                print(f"[gp] {k}/{len(todo)} {spec.run_id} done ({time.perf_counter() - start:.0f} s elapsed)", flush=True)
+            except Exception as err:  # keep the other runs going; report at the end
+                failures.append((spec.run_id, repr(err)))
+                print(f"[gp] {k}/{len(todo)} {spec.run_id} FAILED: {err!r}", file=sys.stderr, flush=True)
+    gp_report.write(out_dir, mc, maze, smoke=smoke)
+    if failures:
+        raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): {failures}")

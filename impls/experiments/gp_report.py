@@ -1,0 +1,338 @@
+"""Figures and the claims table of the GP experiments, generated from the run files only.
+
+Every number in ``README.md`` is read from ``runs/*.json`` (ours) or
+``reports/paper/gp_claims.json`` (the paper's); nothing is typed in.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PAPER_CLAIMS = Path(__file__).resolve().parents[2] / "reports" / "paper" / "gp_claims.json"
+
+
+def load_runs(runs_dir: Path) -> dict[str, dict]:
+    runs = {}
+    for path in sorted(Path(runs_dir).glob("*.json")):
+        record = json.loads(path.read_text())
+        npz = path.with_suffix(".npz")
+        record["_arrays"] = npz if npz.exists() else None
+        runs[record["run_id"]] = record
+    return runs
+
+
+def _arrays(record) -> dict:
+    with np.load(record["_arrays"]) as f:
+        return {k: f[k] for k in f.files}
+
+
+def _select(runs, **match) -> list[dict]:
+    out = []
+    for r in runs.values():
+        if all((r.get(k) if k in r else r["params"].get(k)) == v for k, v in match.items()):
+            out.append(r)
+    return sorted(out, key=lambda r: (r["framework"], r["seed"]))
+
+
+def _fmt_counts(rs, key="reached_goal", of="n_starts") -> str:
+    if not rs:
+        return "not run"
+    return ", ".join(f"{r[key]}/{r[of]}" for r in rs)
+
+
+def _seeds_steps(rs, steps_key="steps") -> str:
+    if not rs:
+        return "—"
+    fw = sorted({r["framework"] for r in rs})
+    steps = rs[0]["params"].get("steps", rs[0]["config"].get(steps_key))
+    return f"{len(rs)} seed{'s' if len(rs) != 1 else ''} ({', '.join(fw)}) × {steps} steps"
+
+
+# ----------------------------------------------------------------------------- figures
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _mc_axes(ax, title):
+    ax.axvline(0.45, color="r", ls=":", lw=1)
+    ax.set_xlim(-1.2, 0.6)
+    ax.set_ylim(-0.07, 0.07)
+    ax.set_xlabel("position")
+    ax.set_ylabel("velocity")
+    ax.set_title(title, fontsize=9)
+
+
+def _mc_policy_panel(ax, arrays, data_states, title):
+    from impls.envs import mountain_car as mc
+
+    xs = np.linspace(-1.2, 0.6, 16)
+    vs = np.linspace(-0.07, 0.07, 16)
+    grid = np.stack(np.meshgrid(xs, vs, indexing="ij"), -1).reshape(-1, 2)
+    pm = arrays["policy_map"]
+    # nearest entry of the stored policy map for the arrow grid
+    ix = np.clip(np.round((grid[:, 0] + 1.2) / 1.8 * (pm.shape[0] - 1)).astype(int), 0, pm.shape[0] - 1)
+    iv = np.clip(np.round((grid[:, 1] + 0.07) / 0.14 * (pm.shape[1] - 1)).astype(int), 0, pm.shape[1] - 1)
+    nxt, _, _ = mc.step_dynamics(grid, pm[ix, iv].reshape(-1, 1))
+    d = nxt - grid
+    ax.quiver(grid[:, 0], grid[:, 1], d[:, 0] * 10, d[:, 1] * 10, angles="xy", scale_units="xy", scale=1,
+              width=0.003, color="k")
+    states, lengths = arrays["rollout_states"], arrays["rollout_lengths"]
+    for i in range(len(lengths)):
+        tr = states[i, : int(lengths[i]) + 1]
+        ax.plot(tr[:, 0], tr[:, 1], "r-", lw=0.8)
+    if data_states is not None:
+        ax.plot(data_states[:, 0], data_states[:, 1], ".", color="tab:red", ms=2)
+    _mc_axes(ax, title)
+
+
+def _heat(ax, fig, xs, ys, values, title, data_states=None, cmap="viridis", extent_axes=None):
+    im = ax.pcolormesh(xs, ys, values.T, shading="auto", cmap=cmap)
+    fig.colorbar(im, ax=ax, fraction=0.046)
+    if data_states is not None:
+        ax.plot(data_states[:, 0], data_states[:, 1], ".", color="tab:red", ms=2)
+    ax.set_title(title, fontsize=9)
+    if extent_axes:
+        extent_axes(ax)
+
+
+def figure_mountain_car(runs, out: Path) -> Path | None:
+    cvp = _select(runs, kind="mc_cvp", kappa=1.0, framework="torch", maps=True)
+    td3 = _select(runs, kind="mc_td3")
+    if not cvp:
+        return None
+    plt = _plt()
+    a = _arrays(cvp[0])
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    _mc_policy_panel(axes[0, 0], a, a["dataset_states"],
+                     f"(a) CVP (Alg. 1) policy, {cvp[0]['reached_goal']}/{cvp[0]['n_starts']} starts reach the goal")
+    if td3:
+        t = _arrays(td3[0])
+        _mc_policy_panel(axes[0, 1], t, a["dataset_states"],
+                         f"(b) naive TD3, {td3[0]['reached_goal']}/{td3[0]['n_starts']} starts reach the goal")
+    _heat(axes[1, 0], fig, a["map_x"], a["map_v"], a["value_map"], "(c) posterior value E[Q(s, π(s)) | D]",
+          a["dataset_states"], extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
+    _heat(axes[1, 1], fig, a["map_x"], a["map_v"], a["std_map"], "(d) posterior std", a["dataset_states"],
+          cmap="magma", extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
+    fig.suptitle(f"Mountain car (Fig. 2), seed {cvp[0]['seed']}, {cvp[0]['config']['steps']} Alg. 1 steps", fontsize=10)
+    fig.tight_layout()
+    path = out / "fig2_mountain_car.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_sweep(runs, out: Path, kappas) -> Path | None:
+    plt = _plt()
+    with_maps = [r for r in _select(runs, kind="mc_cvp", framework="torch", maps=True)
+                 if r["params"]["kappa"] in (0.2, 1.0, 6.0) and r["seed"] == 0]
+    fig, axes = plt.subplots(1, len(with_maps) + 1, figsize=(4.2 * (len(with_maps) + 1), 3.6))
+    axes = np.atleast_1d(axes)
+    for ax, r in zip(axes, sorted(with_maps, key=lambda r: r["params"]["kappa"])):
+        a = _arrays(r)
+        _heat(ax, fig, a["map_x"], a["map_v"], a["value_map"],
+              f"κ = {r['params']['kappa']:g}: value, {r['reached_goal']}/{r['n_starts']} reach goal",
+              a["dataset_states"], extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
+    ax = axes[-1]
+    paper = _paper_claim("mc_sweep")["paper"]
+    ks = [k for k in kappas]
+    ours = [np.mean([r["reached_goal"] for r in _select(runs, kind="mc_cvp", kappa=float(k), framework="torch")] or [np.nan])
+            for k in ks]
+    ax.plot(ks, ours, "o-", label="ours (mean over seeds)")
+    ax.plot([float(k) for k in paper], list(paper.values()), "s--", label="paper")
+    ax.set_xscale("log")
+    ax.set_xlabel("κ (lengthscales 0.02κ, 0.008κ)")
+    ax.set_ylabel("starts reaching the goal (of 15)")
+    ax.set_ylim(-0.5, 15.5)
+    ax.legend(fontsize=8)
+    ax.set_title("Lengthscale sweep (Fig. 6 / App. D)", fontsize=9)
+    fig.tight_layout()
+    path = out / "fig6_lengthscale_sweep.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _maze_axes(ax):
+    from matplotlib.patches import Rectangle
+
+    ax.add_patch(Rectangle((2, 0), 1, 1, fill=False, ec="gold", lw=1.5))
+    ax.add_patch(Rectangle((0, 1), 3, 1, fill=False, ec="tab:blue", lw=1))
+    ax.set_xlim(-0.5, 3.5)
+    ax.set_ylim(-0.5, 2.5)
+    ax.set_aspect("equal")
+
+
+def figure_maze(runs, out: Path, dataset: str, name: str, fig_no: str) -> Path | None:
+    rs = _select(runs, kind="maze_cvp", dataset=dataset, framework="torch", seed=0)
+    if not rs:
+        return None
+    plt = _plt()
+    r, a = rs[0], _arrays(rs[0])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    ax = axes[0]
+    pm = a["policy_map"]
+    step = max(1, pm.shape[0] // 20)
+    X, Y = np.meshgrid(a["map_x"][::step], a["map_y"][::step], indexing="ij")
+    P = pm[::step, ::step]
+    ax.quiver(X, Y, P[..., 0], P[..., 1], angles="xy", scale_units="xy", scale=4, width=0.003)
+    states, lengths = a["rollout_states"], a["rollout_lengths"]
+    for i in range(0, len(lengths), 5):
+        tr = states[i, : int(lengths[i]) + 1]
+        ax.plot(tr[:, 0], tr[:, 1], "r-", lw=0.7)
+    ds = a["dataset_states"]
+    ax.plot(ds[:, 0], ds[:, 1], ".", color="tab:blue", ms=3)
+    _maze_axes(ax)
+    ax.set_title(f"({fig_no}b) policy; {r['reached_goal']}/{r['n_starts']} starts reach the goal, "
+                 f"{100 * r['support_fraction_mean']:.0f}% of steps in support", fontsize=8)
+    _heat(axes[1], fig, a["map_x"], a["map_y"], a["value_map"], f"({fig_no}c) posterior value", ds,
+          extent_axes=_maze_axes)
+    _heat(axes[2], fig, a["map_x"], a["map_y"], a["std_map"], f"({fig_no}d) posterior std", ds, cmap="magma",
+          extent_axes=_maze_axes)
+    if "hanging_states" in a:
+        axes[2].plot(a["hanging_states"][:, 0], a["hanging_states"][:, 1], "x", color="cyan", ms=3)
+    fig.suptitle(f"Continuous maze, {dataset} dataset ({r['n_transitions']} transitions), "
+                 f"{r['config']['steps']} Alg. 1 steps (Fig. {fig_no})", fontsize=10)
+    fig.tight_layout()
+    path = out / name
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_action_values(runs, out: Path) -> Path | None:
+    rs = _select(runs, kind="maze_cvp", dataset="goal_directed", framework="torch", seed=0)
+    if not rs:
+        return None
+    plt = _plt()
+    r, a = rs[0], _arrays(rs[0])
+    fig, ax = plt.subplots(figsize=(5, 4.2))
+    acts = a["action_axis"]
+    im = ax.pcolormesh(acts, acts, a["action_value_map"].T, shading="auto")
+    fig.colorbar(im, ax=ax)
+    la = r["probe_learned_action"]
+    ax.annotate("", xy=la, xytext=(0, 0), arrowprops=dict(color="r", width=1.5, headwidth=6))
+    ax.plot(*r["probe_dataset_action"], "wo", ms=6, mfc="none", label="dataset action (0, -0.6)")
+    ax.set_xlabel("action x")
+    ax.set_ylabel("action y")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("(8a) posterior Q((2.5, 1.1), a); red: learned action", fontsize=9)
+    fig.tight_layout()
+    path = out / "fig8a_action_values.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------ report
+
+def _paper_claim(cid: str) -> dict:
+    claims = json.loads(PAPER_CLAIMS.read_text())["claims"]
+    return next(c for c in claims if c["id"] == cid)
+
+
+def _agreement(runs, kind, **match) -> str:
+    t = _select(runs, kind=kind, framework="torch", **match)
+    j = _select(runs, kind=kind, framework="jax", **match)
+    pairs = [(a, b) for a in t for b in j if a["seed"] == b["seed"]]
+    if not pairs:
+        return "not run"
+    a, b = pairs[0]
+    va, vb = _arrays(a)["data_values"], _arrays(b)["data_values"]
+    return (f"max |torch - jax| = {np.max(np.abs(va - vb)):.2e} over {len(va)} dataset states "
+            f"(values range {va.min():.3f}..{va.max():.3f}); reached goal torch {a['reached_goal']}/{a['n_starts']}, "
+            f"jax {b['reached_goal']}/{b['n_starts']}")
+
+
+def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
+    rows = []
+    main = _select(runs, kind="mc_cvp", kappa=1.0)
+    rows.append(("Mountain car: CVP policy reaches the goal from the 15 uniform starts (κ = 1)",
+                 str(_paper_claim("mc_cvp_success")["paper"]) + "/15", _fmt_counts(main), _seeds_steps(main),
+                 "yes" if main and all(r["reached_goal"] == r["n_starts"] for r in main) else "no"))
+    td3 = _select(runs, kind="mc_td3")
+    rows.append(("Mountain car: naive TD3 reaches the goal", _paper_claim("mc_td3_success")["paper"],
+                 _fmt_counts(td3), _seeds_steps(td3),
+                 "yes" if td3 and all(r["reached_goal"] < r["n_starts"] for r in td3) else "no"))
+    if td3:
+        diverged = all(r["critic_loss_max"] > 10 * max(r["critic_loss_first"], 1e-12) for r in td3)
+        rows.append(("Mountain car: naive TD3 critic loss diverges", _paper_claim("mc_td3_diverges")["paper"],
+                     "; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
+                               f"last {r['critic_loss_last']:.3g}; max |mean Q| {r['q_mean_max']:.3g}" for r in td3),
+                     _seeds_steps(td3), "yes" if diverged else "no"))
+    paper_sweep = _paper_claim("mc_sweep")["paper"]
+    for kappa in mc["sweep_kappas"]:
+        rs = _select(runs, kind="mc_cvp", kappa=float(kappa), framework="torch")
+        paper = paper_sweep.get(f"{kappa:g}")
+        ok = rs and paper is not None and all(r["reached_goal"] == paper for r in rs)
+        rows.append((f"Lengthscale sweep: starts reaching the goal at κ = {kappa:g}",
+                     f"{paper}/15" if paper is not None else "—", _fmt_counts(rs), _seeds_steps(rs),
+                     "yes" if ok else "no"))
+    for dataset, label in (("goal_directed", "100-transition goal-directed"), ("all_directions", "400-transition all-directions")):
+        rs = _select(runs, kind="maze_cvp", dataset=dataset)
+        rows.append((f"Maze ({label}): policy reaches the goal from the 75 data states above the goal square",
+                     _paper_claim("maze_goal")["paper"], _fmt_counts(rs), _seeds_steps(rs),
+                     "yes" if rs and all(r["reached_goal"] == r["n_starts"] for r in rs) else "no"))
+        rows.append((f"Maze ({label}): fraction of policy steps in the data's support",
+                     _paper_claim("maze_support")["paper"],
+                     ", ".join(f"{r['support_fraction_mean']:.3f} (min {r['support_fraction_min']:.2f})" for r in rs) or "not run",
+                     _seeds_steps(rs), "yes" if rs and all(r["support_fraction_min"] == 1.0 for r in rs) else "no"))
+    rs = [r for r in _select(runs, kind="maze_cvp", dataset="all_directions") if "hanging_std_ratio_mean" in r]
+    theory = 1 / np.sqrt(1 + maze["gamma"] ** 2)
+    rows.append(("Maze (400): posterior std at hanging states / prior std",
+                 f"{_paper_claim('maze_hanging_ratio')['paper']}",
+                 ", ".join(f"{r['hanging_std_ratio_mean']:.3f} [{r['hanging_std_ratio_min']:.3f}, {r['hanging_std_ratio_max']:.3f}] "
+                           f"over {r['hanging_n']} states (far OOD: {r['far_std_ratio_mean']:.3f})" for r in rs) or "not run",
+                 _seeds_steps(rs) + f"; delta-kernel theory 1/√(1+γ²) = {theory:.3f}",
+                 "yes" if rs and all(abs(r["hanging_std_ratio_mean"] - 0.71) < 0.05 for r in rs) else "no"))
+    rs = _select(runs, kind="maze_cvp", dataset="goal_directed")
+    rows.append(("Maze: learned action at (2.5, 1.1) (Fig. 8a)", _paper_claim("maze_action_value")["paper"],
+                 "; ".join("learned ({:.2f}, {:.2f}), greedy on grid ({:.2f}, {:.2f})".format(*r["probe_learned_action"],
+                                                                                     *r["probe_greedy_action"]) for r in rs) or "not run",
+                 _seeds_steps(rs),
+                 "yes" if rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6) < 0.3
+                                     for r in rs) else "no"))
+    rows.append(("Maze: CVP-SAC / CVP-TD3 reach the goal, SAC / TD3 do not (Figs. 7e-h)",
+                 _paper_claim("maze_deep_agents")["paper"], "pending: comes with the deep agents (separate issue)", "—", "—"))
+    return rows
+
+
+def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
+    out_dir = Path(out_dir)
+    runs = load_runs(out_dir / "runs")
+    figures = [figure_mountain_car(runs, out_dir), figure_sweep(runs, out_dir, mc["sweep_kappas"]),
+               figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
+               figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
+               figure_action_values(runs, out_dir)]
+    lines = ["# Exact-inference CVP (Alg. 1): mountain car and continuous maze", "",
+             "Generated by `impls/experiments/gp_report.py` from the run files in `runs/` (ours) and "
+             "`reports/paper/gp_claims.json` (the paper's). " + ("**Smoke run: few steps, not a reproduction.**" if smoke else ""),
+             "", "## Claims: paper vs. ours", "",
+             "| claim | paper | ours | runs | reproduced |", "|---|---|---|---|---|"]
+    lines += [f"| {c} | {p} | {o} | {n} | {s} |" for c, p, o, n, s in claims_rows(runs, mc, maze)]
+    lines += ["", "## Torch and JAX agree", "",
+              "Both frameworks train from the same initial actor weights (NumPy `mlp_init`); the table compares "
+              "the learned posterior mean at the dataset states.", "",
+              f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0)}"]
+    for dataset in maze["datasets"]:
+        lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): {_agreement(runs, 'maze_cvp', dataset=dataset)}")
+    lines += ["", "## Runtimes", "", "| run | framework | wall s (train + evaluation) |", "|---|---|---|"]
+    lines += [f"| {r['run_id']} | {r['framework']} | {r['wall_s']:.1f} |" for r in runs.values()]
+    lines += ["", "## Figures", ""] + [f"![{p.name}]({p.name})" for p in figures if p is not None]
+    lines += ["", "## Settings", "", "Mountain car (`impls/experiments/configs/gp_mountain_car.yaml`):", "", "```",
+              json.dumps(mc, indent=1), "```", "", "Maze (`impls/experiments/configs/gp_maze.yaml`):", "", "```",
+              json.dumps(maze, indent=1), "```"]
+    sens = out_dir / "sensitivity.md"
+    if sens.exists():
+        lines += ["", sens.read_text()]
+    path = out_dir / "README.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
