@@ -81,10 +81,13 @@ def audit(session: nox.Session) -> None:
 
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
-    """Benchmarks (pytest-benchmark); ratios against a baseline measured in the same process."""
+    """Benchmarks (pytest-benchmark): one Alg. 1 step for N = 100 ... 6400 in torch and jax;
+    writes reports/gp/bench.md with the scaling exponent (ratios measured in one process)."""
     _install(session)
+    os.makedirs(".benchmarks", exist_ok=True)
     session.run("pytest", "benchmarks", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
-                *session.posargs)
+                "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
+    session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")
 
 
 @nox.session(python=PYTHON)

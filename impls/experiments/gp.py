@@ -39,7 +39,9 @@ def load_config(name: str, smoke: bool) -> dict:
     if smoke:
         cfg.update(steps=10, seeds=[0], map_grid=[12, 12])
         if name == "mountain_car":
-            cfg.update(td3_steps=200, sweep_kappas=[0.2, 1.0])
+            cfg.update(td3_steps=200, sweep_kappas=[0.2, 1.0],
+                       sensitivity={"experts": ["bang_bang", "proportional"], "actor_inputs": ["raw", "normalised"],
+                                    "seeds": [0]})
         else:
             cfg.update(action_grid=9)
     return cfg
@@ -56,33 +58,71 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        extra = "_".join(f"{k}{v}" for k, v in sorted(self.params.items()) if k in ("kappa", "dataset"))
+        extra = "_".join(f"{k}{v}" for k, v in sorted(self.params.items()) if k in ID_KEYS)
         return f"{self.kind}_{extra + '_' if extra else ''}{self.framework}_seed{self.seed}"
 
     def fingerprint(self, cfg: dict) -> str:
-        blob = json.dumps({"spec": [self.kind, self.framework, self.seed, self.params], "cfg": cfg}, sort_keys=True)
+        """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
+        used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
+        blob = json.dumps({"spec": [self.kind, self.framework, self.seed, self.params], "cfg": used}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+#: run parameters that name a run (its file name)
+ID_KEYS = ("kappa", "dataset", "expert", "actor_input")
+#: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
+RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
+            "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
+            "max_episode_steps", "action_grid", "goal_square_action")
+
+
 def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
-    """Every run of the experiment, with the config it depends on."""
-    runs: list[tuple[RunSpec, dict]] = []
+    """Every run of the experiment, with the config it depends on (duplicates merged)."""
+    main = {"expert": mc["expert"], "actor_input": mc["actor_input"]}
+    runs: dict[str, tuple[RunSpec, dict]] = {}
+
+    def add(spec: RunSpec, cfg: dict) -> None:
+        if spec.run_id in runs:  # the same run requested twice: keep one, with maps if either wants them
+            old = runs[spec.run_id][0]
+            if spec.params.get("maps") and not old.params.get("maps"):
+                runs[spec.run_id] = (spec, cfg)
+            return
+        runs[spec.run_id] = (spec, cfg)
+
     for seed in mc["seeds"]:
-        runs.append((RunSpec("mc_cvp", "torch", seed, {"kappa": 1.0, "maps": seed == mc["agreement_seed"]}), mc))
-    runs.append((RunSpec("mc_cvp", "jax", mc["agreement_seed"], {"kappa": 1.0, "maps": True}), mc))
+        add(RunSpec("mc_cvp", "torch", seed, {"kappa": 1.0, **main, "maps": seed == mc["agreement_seed"]}), mc)
+    add(RunSpec("mc_cvp", "jax", mc["agreement_seed"], {"kappa": 1.0, **main, "maps": True}), mc)
+    for expert in mc["sensitivity"]["experts"]:
+        for actor_input in mc["sensitivity"]["actor_inputs"]:
+            for seed in mc["sensitivity"]["seeds"]:
+                add(RunSpec("mc_cvp", "torch", seed, {"kappa": 1.0, "expert": expert, "actor_input": actor_input,
+                                                      "maps": False}), mc)
     for kappa in mc["sweep_kappas"]:
         for seed in mc["sweep_seeds"]:
-            if kappa == 1.0 and seed in mc["seeds"]:
-                continue  # the main runs already cover it
-            runs.append((RunSpec("mc_cvp", "torch", seed, {"kappa": float(kappa), "maps": kappa in (0.2, 6.0)}), mc))
+            add(RunSpec("mc_cvp", "torch", seed, {"kappa": float(kappa), **main, "maps": kappa in (0.2, 6.0)}), mc)
     for seed in mc["td3_seeds"]:
-        runs.append((RunSpec("mc_td3", "torch", seed, {"steps": mc["td3_steps"]}), mc))
+        add(RunSpec("mc_td3", "torch", seed, {"steps": mc["td3_steps"], **main}), mc)
     for dataset in maze["datasets"]:
         for seed in maze["seeds"]:
-            runs.append((RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze))
-        runs.append((RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze))
-    # the slow TD3 run first, so it overlaps with everything else
-    return sorted(runs, key=lambda r: r[0].kind != "mc_td3")
+            add(RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze)
+        add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)
+    # the slow TD3 run first, so that it overlaps with everything else
+    return sorted(runs.values(), key=lambda r: r[0].kind != "mc_td3")
+
+
+def actor_input_transform(cfg: dict, actor_input: str):
+    """The map from mountain-car states to what the actor sees, and the lengthscale scale.
+
+    "raw": the states as they are (paper-literal). "normalised": (s - centre) / half_range;
+    the GP then gets lengthscales ℓ / half_range, so the kernel -- and the posterior for a
+    given actor function -- is unchanged; only the actor's input scaling differs.
+    """
+    if actor_input == "raw":
+        return (lambda s: np.asarray(s, dtype=float)), np.ones(2)
+    if actor_input == "normalised":
+        centre, half = np.asarray(cfg["state_centre"], float), np.asarray(cfg["state_half_range"], float)
+        return (lambda s: (np.asarray(s, dtype=float) - centre) / half), half
+    raise ValueError(f"unknown actor_input {actor_input!r}; use 'raw' or 'normalised'")
 
 
 # ----------------------------------------------------------------------------- workers
@@ -118,28 +158,32 @@ def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales) -> tuple:
 
 
 def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
-    from impls.data.gp_datasets import mountain_car_expert_dataset
+    from impls.data.gp_datasets import TransitionDataset, mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
 
-    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], cfg["expert"])
+    raw = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], spec.params["expert"])
+    to_input, scale = actor_input_transform(cfg, spec.params["actor_input"])
+    data = TransitionDataset(to_input(raw.states), raw.actions, raw.rewards, to_input(raw.next_states), raw.terminals)
     kappa = spec.params["kappa"]
-    ell = [cfg["lengthscales"][0] * kappa, cfg["lengthscales"][1] * kappa, cfg["lengthscales"][2]]
+    ell = [cfg["lengthscales"][0] * kappa / scale[0], cfg["lengthscales"][1] * kappa / scale[1], cfg["lengthscales"][2]]
     alg1, config, result, posterior = _train_cvp(spec, cfg, data, ell)
-    policy = lambda s: alg1.act(result.params, s)  # noqa: E731
+    policy = lambda s: alg1.act(result.params, to_input(s))  # noqa: E731  (environment states in)
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     data_mean, data_std = posterior(data.states)
     record = {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
               "steps_to_goal": ro.steps_to_goal.tolist(), "objective_final": float(result.objective_history[-1]),
               "objective_history": result.objective_history[:: max(1, len(result.objective_history) // 50)].tolist(),
               "train_wall_s": float(result.wall_time_s), "n_transitions": len(data),
-              "lengthscales": ell, "dataset_trajectory_lengths": data.metadata["trajectory_lengths"].tolist()}
+              "lengthscales_env_units": [ell[0] * scale[0], ell[1] * scale[1], ell[2]],
+              "dataset_trajectory_lengths": raw.metadata["trajectory_lengths"].tolist(),
+              "action_sign_agreement": float(np.mean(np.sign(policy(raw.states)[:, 0]) == np.sign(raw.actions[:, 0])))}
     arrays = {"data_values": data_mean, "data_std": data_std, "rollout_states": ro.states.astype(np.float32),
-              "rollout_lengths": ro.lengths, "dataset_states": data.states}
+              "rollout_lengths": ro.lengths, "dataset_states": raw.states}
     if spec.params.get("maps"):
         nx, nv = cfg["map_grid"]
         xs, vs = np.linspace(-1.2, 0.6, nx), np.linspace(-0.07, 0.07, nv)
         grid = np.stack(np.meshgrid(xs, vs, indexing="ij"), -1).reshape(-1, 2)
-        mean, std = posterior(grid)
+        mean, std = posterior(to_input(grid))
         arrays.update(map_x=xs, map_v=vs, value_map=mean.reshape(nx, nv), std_map=std.reshape(nx, nv),
                       policy_map=policy(grid).reshape(nx, nv))
     return record, arrays
@@ -150,11 +194,14 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     from impls.data.gp_datasets import mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
 
-    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], cfg["expert"])
-    result = train_td3_naive(*data.arrays(), gamma=cfg["gamma"], steps=spec.params["steps"], seed=spec.seed,
-                             checkpoint_path=work_dir / f"{spec.run_id}.ckpt", num_threads=1,
+    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], spec.params["expert"])
+    to_input, _ = actor_input_transform(cfg, spec.params["actor_input"])   # the same inputs CVP's actor sees
+    S, A, R, S2, T = data.arrays()
+    result = train_td3_naive(to_input(S), A, R, to_input(S2), T, gamma=cfg["gamma"], steps=spec.params["steps"],
+                             seed=spec.seed, checkpoint_path=work_dir / f"{spec.run_id}.ckpt", num_threads=1,
                              checkpoint_every=max(1, min(5_000, spec.params["steps"])))
-    ro = mc.rollout(result.policy, mc.uniform_start_states(cfg["n_eval_starts"]))
+    policy = lambda s: result.policy(to_input(s))  # noqa: E731
+    ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     hist = {k: np.asarray(v, dtype=float) for k, v in result.history.items()}
     record = {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
               "steps_to_goal": ro.steps_to_goal.tolist(), "train_wall_s": float(result.wall_time_s),
@@ -165,7 +212,7 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
               **{f"history_{k}": v for k, v in hist.items()}}
     nx, nv = cfg["map_grid"]
     grid = np.stack(np.meshgrid(np.linspace(-1.2, 0.6, nx), np.linspace(-0.07, 0.07, nv), indexing="ij"), -1).reshape(-1, 2)
-    arrays["policy_map"] = result.policy(grid).reshape(nx, nv)
+    arrays["policy_map"] = policy(grid).reshape(nx, nv)
     return record, arrays
 
 

@@ -104,8 +104,13 @@ def _heat(ax, fig, xs, ys, values, title, data_states=None, cmap="viridis", exte
         extent_axes(ax)
 
 
-def figure_mountain_car(runs, out: Path) -> Path | None:
-    cvp = _select(runs, kind="mc_cvp", kappa=1.0, framework="torch", maps=True)
+def _main(mc: dict) -> dict:
+    """The parameters of the main mountain-car configuration."""
+    return {"expert": mc["expert"], "actor_input": mc["actor_input"]}
+
+
+def figure_mountain_car(runs, out: Path, mc: dict) -> Path | None:
+    cvp = _select(runs, kind="mc_cvp", kappa=1.0, framework="torch", maps=True, **_main(mc))
     td3 = _select(runs, kind="mc_td3")
     if not cvp:
         return None
@@ -122,7 +127,8 @@ def figure_mountain_car(runs, out: Path) -> Path | None:
           a["dataset_states"], extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
     _heat(axes[1, 1], fig, a["map_x"], a["map_v"], a["std_map"], "(d) posterior std", a["dataset_states"],
           cmap="magma", extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
-    fig.suptitle(f"Mountain car (Fig. 2), seed {cvp[0]['seed']}, {cvp[0]['config']['steps']} Alg. 1 steps", fontsize=10)
+    fig.suptitle(f"Mountain car (Fig. 2), seed {cvp[0]['seed']}, {cvp[0]['config']['steps']} Alg. 1 steps, "
+                 f"{mc['expert']} expert, {mc['actor_input']} actor inputs", fontsize=10)
     fig.tight_layout()
     path = out / "fig2_mountain_car.png"
     fig.savefig(path, dpi=110)
@@ -130,9 +136,10 @@ def figure_mountain_car(runs, out: Path) -> Path | None:
     return path
 
 
-def figure_sweep(runs, out: Path, kappas) -> Path | None:
+def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
     plt = _plt()
-    with_maps = [r for r in _select(runs, kind="mc_cvp", framework="torch", maps=True)
+    kappas = mc["sweep_kappas"]
+    with_maps = [r for r in _select(runs, kind="mc_cvp", framework="torch", maps=True, **_main(mc))
                  if r["params"]["kappa"] in (0.2, 1.0, 6.0) and r["seed"] == 0]
     fig, axes = plt.subplots(1, len(with_maps) + 1, figsize=(4.2 * (len(with_maps) + 1), 3.6))
     axes = np.atleast_1d(axes)
@@ -144,8 +151,8 @@ def figure_sweep(runs, out: Path, kappas) -> Path | None:
     ax = axes[-1]
     paper = _paper_claim("mc_sweep")["paper"]
     ks = [k for k in kappas]
-    ours = [np.mean([r["reached_goal"] for r in _select(runs, kind="mc_cvp", kappa=float(k), framework="torch")] or [np.nan])
-            for k in ks]
+    ours = [np.mean([r["reached_goal"] for r in _select(runs, kind="mc_cvp", kappa=float(k), framework="torch",
+                                                        **_main(mc))] or [np.nan]) for k in ks]
     ax.plot(ks, ours, "o-", label="ours (mean over seeds)")
     ax.plot([float(k) for k in paper], list(paper.values()), "s--", label="paper")
     ax.set_xscale("log")
@@ -254,26 +261,31 @@ def _agreement(runs, kind, **match) -> str:
 
 def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
     rows = []
-    main = _select(runs, kind="mc_cvp", kappa=1.0)
-    rows.append(("Mountain car: CVP policy reaches the goal from the 15 uniform starts (κ = 1)",
-                 str(_paper_claim("mc_cvp_success")["paper"]) + "/15", _fmt_counts(main), _seeds_steps(main),
+    paper_cvp = str(_paper_claim("mc_cvp_success")["paper"]) + "/15"
+    literal = _select(runs, kind="mc_cvp", kappa=1.0, expert=mc["expert"], actor_input="raw")
+    rows.append((f"Mountain car, paper's stated settings (raw actor inputs; {mc['expert']} expert): CVP reaches the "
+                 "goal from the 15 uniform starts", paper_cvp, _fmt_counts(literal), _seeds_steps(literal),
+                 "yes" if literal and all(r["reached_goal"] == r["n_starts"] for r in literal) else "no"))
+    main = _select(runs, kind="mc_cvp", kappa=1.0, **_main(mc))
+    rows.append((f"Mountain car, our configuration ({mc['actor_input']} actor inputs; {mc['expert']} expert): CVP "
+                 "reaches the goal from the 15 uniform starts", paper_cvp, _fmt_counts(main), _seeds_steps(main),
                  "yes" if main and all(r["reached_goal"] == r["n_starts"] for r in main) else "no"))
-    td3 = _select(runs, kind="mc_td3")
-    rows.append(("Mountain car: naive TD3 reaches the goal", _paper_claim("mc_td3_success")["paper"],
-                 _fmt_counts(td3), _seeds_steps(td3),
+    td3 = _select(runs, kind="mc_td3", **_main(mc))
+    rows.append(("Mountain car: naive TD3 reaches the goal (same data and inputs as our configuration)",
+                 _paper_claim("mc_td3_success")["paper"], _fmt_counts(td3), _seeds_steps(td3),
                  "yes" if td3 and all(r["reached_goal"] < r["n_starts"] for r in td3) else "no"))
     if td3:
         diverged = all(r["critic_loss_max"] > 10 * max(r["critic_loss_first"], 1e-12) for r in td3)
         rows.append(("Mountain car: naive TD3 critic loss diverges", _paper_claim("mc_td3_diverges")["paper"],
                      "; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
-                               f"last {r['critic_loss_last']:.3g}; max |mean Q| {r['q_mean_max']:.3g}" for r in td3),
+                               f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}" for r in td3),
                      _seeds_steps(td3), "yes" if diverged else "no"))
     paper_sweep = _paper_claim("mc_sweep")["paper"]
     for kappa in mc["sweep_kappas"]:
-        rs = _select(runs, kind="mc_cvp", kappa=float(kappa), framework="torch")
+        rs = _select(runs, kind="mc_cvp", kappa=float(kappa), framework="torch", **_main(mc))
         paper = paper_sweep.get(f"{kappa:g}")
         ok = rs and paper is not None and all(r["reached_goal"] == paper for r in rs)
-        rows.append((f"Lengthscale sweep: starts reaching the goal at κ = {kappa:g}",
+        rows.append((f"Lengthscale sweep (our configuration): starts reaching the goal at κ = {kappa:g}",
                      f"{paper}/15" if paper is not None else "—", _fmt_counts(rs), _seeds_steps(rs),
                      "yes" if ok else "no"))
     for dataset, label in (("goal_directed", "100-transition goal-directed"), ("all_directions", "400-transition all-directions")):
@@ -305,10 +317,42 @@ def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
     return rows
 
 
+def sensitivity_table(runs, mc) -> list[str]:
+    """Starts reaching the goal at κ = 1 for each expert profile × actor input (one entry per seed)."""
+    sens = mc["sensitivity"]
+    head = "| expert | " + " | ".join(f"{a} actor inputs" for a in sens["actor_inputs"]) + " |"
+    lines = [head, "|---|" + "---|" * len(sens["actor_inputs"])]
+    for expert in sens["experts"]:
+        cells = []
+        for actor_input in sens["actor_inputs"]:
+            rs = [r for r in _select(runs, kind="mc_cvp", kappa=1.0, expert=expert, actor_input=actor_input,
+                                     framework="torch")]
+            agree = ", ".join(f"{r['action_sign_agreement']:.2f}" for r in rs)
+            cells.append(f"{_fmt_counts(rs)} (action-sign agreement with the expert: {agree})" if rs else "not run")
+        lines.append(f"| {expert} | " + " | ".join(cells) + " |")
+    steps = mc["steps"]
+    lines.append("")
+    lines.append(f"Each entry: starts reaching the goal (of {mc['n_eval_starts']}) for one actor seed "
+                 f"(seeds {sens['seeds']} and the main seeds where they coincide), {steps} Alg. 1 steps, κ = 1, γ = {mc['gamma']}.")
+    return lines
+
+
+def our_choices(config_name: str) -> list[str]:
+    """The settings a config marks as ours (the paper leaves them open), from its YAML comments."""
+    from impls.experiments.gp import CONFIG_DIR
+
+    out = []
+    for line in (CONFIG_DIR / f"gp_{config_name}.yaml").read_text().splitlines():
+        if "# ours" in line and ":" in line.split("#")[0]:
+            key, value = line.split("#")[0].split(":", 1)
+            out.append(f"- `{key.strip()}: {value.strip()}` -- {line.split('# ours', 1)[1].lstrip(': ').strip() or 'our choice'}")
+    return out
+
+
 def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     out_dir = Path(out_dir)
     runs = load_runs(out_dir / "runs")
-    figures = [figure_mountain_car(runs, out_dir), figure_sweep(runs, out_dir, mc["sweep_kappas"]),
+    figures = [figure_mountain_car(runs, out_dir, mc), figure_sweep(runs, out_dir, mc),
                figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
                figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
                figure_action_values(runs, out_dir)]
@@ -321,18 +365,22 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     lines += ["", "## Torch and JAX agree", "",
               "Both frameworks train from the same initial actor weights (NumPy `mlp_init`); the table compares "
               "the learned posterior mean at the dataset states.", "",
-              f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0)}"]
+              f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0, **_main(mc))}"]
     for dataset in maze["datasets"]:
         lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): {_agreement(runs, 'maze_cvp', dataset=dataset)}")
+    lines += ["", "## Sensitivity: which unstated choices the mountain-car outcome depends on", ""]
+    lines += sensitivity_table(runs, mc)
+    lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
+    lines += ["", "Maze:"] + our_choices("maze")
     lines += ["", "## Runtimes", "", "| run | framework | wall s (train + evaluation) |", "|---|---|---|"]
     lines += [f"| {r['run_id']} | {r['framework']} | {r['wall_s']:.1f} |" for r in runs.values()]
     lines += ["", "## Figures", ""] + [f"![{p.name}]({p.name})" for p in figures if p is not None]
     lines += ["", "## Settings", "", "Mountain car (`impls/experiments/configs/gp_mountain_car.yaml`):", "", "```",
               json.dumps(mc, indent=1), "```", "", "Maze (`impls/experiments/configs/gp_maze.yaml`):", "", "```",
               json.dumps(maze, indent=1), "```"]
-    sens = out_dir / "sensitivity.md"
-    if sens.exists():
-        lines += ["", sens.read_text()]
+    bench = out_dir / "bench.md"
+    if bench.exists():
+        lines += ["", "## Speed", "", f"See [bench.md](bench.md) (`nox -s bench`)."]
     path = out_dir / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path

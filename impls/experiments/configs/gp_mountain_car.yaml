@@ -12,10 +12,19 @@ seeds: [0, 1, 2]                   # ours: actor initialisation seeds (torch)
 agreement_seed: 0                  # ours: seed trained in both torch and jax from the same init
 n_trajectories: 4                  # paper: 4 expert trajectories
 dataset_seed: 0                    # ours: start states of the 4 expert episodes (Gymnasium reset seed)
-expert: bang_bang                  # ours: physics-based expert standing in for the SB3 SAC agent
+expert: proportional               # ours: physics-based expert standing in for the SB3 SAC agent
+                                   # (a = clip(v / 0.01, -1, 1); see the sensitivity study for the others)
+actor_input: normalised            # ours: the actor sees (x + 0.3) / 0.9 and v / 0.07 (the GP kernel is
+                                   # unchanged: lengthscales are rescaled with the states); "raw" = paper-literal
+state_centre: [-0.3, 0.0]          # ours: centre of the position / velocity ranges
+state_half_range: [0.9, 0.07]      # ours: half-widths of Gymnasium's position / velocity ranges
 n_eval_starts: 15                  # paper: 15 uniformly spaced start states
 td3_steps: 50000                   # paper: naive TD3, 50,000 full-batch steps
 td3_seeds: [0]                     # ours
 sweep_kappas: [0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 6.0]   # paper: Fig. 6 / App. D multiples of (0.02, 0.008)
 sweep_seeds: [0]                   # ours (kappa = 1 also has the main seeds)
+sensitivity:                       # ours: which unstated choices the outcome depends on (kappa = 1)
+  experts: [bang_bang, bang_bang_left, proportional]
+  actor_inputs: [raw, normalised]
+  seeds: [0, 1]
 map_grid: [80, 80]                 # ours: resolution of the value / std maps (position x velocity)
