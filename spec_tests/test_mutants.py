@@ -49,7 +49,7 @@ def discounts_ignoring_terminals(terminals, gamma):
     return np.full(np.shape(terminals), float(gamma))
 
 
-#: mutant id -> (what it breaks, patch, the spec tests that must fail, with their clauses)
+#: mutant id -> (module, function it replaces, the broken replacement, spec tests that must fail)
 MUTANTS = {
     "eq6-mu-sign": (reference.tabular, "posterior_mean", flipped_mu_sign,
                     [test_tabular.test_theorem1_unsupported_below_supported,

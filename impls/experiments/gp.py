@@ -140,10 +140,10 @@ def _alg1_module(framework: str):
     return alg1
 
 
-def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales) -> tuple:
+def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | None = None) -> tuple:
     from impls.common.actors import mlp_init
 
-    alg1 = _alg1_module(spec.framework)
+    alg1 = _alg1_module(framework or spec.framework)
     S, A, R, S2, T = data.arrays()
     config = alg1.Alg1Config(lengthscales=tuple(lengthscales), gamma=cfg["gamma"], kernel_variance=cfg["kernel_variance"],
                              mu_q=cfg["mu_q"], sigma_r2=cfg["sigma_r2"], hidden=tuple(cfg["hidden"]),
@@ -151,10 +151,33 @@ def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales) -> tuple:
     init = mlp_init(np.random.default_rng(spec.seed), (S.shape[1], *cfg["hidden"], A.shape[1]))
     result = alg1.train_alg1(S, A, R, S2, T, config, init_params=init)
 
-    def posterior(query_states, query_actions=None):
-        return alg1.posterior_mean_std(result.params, S, A, R, S2, T, query_states, query_actions, config)
+    def posterior(query_states, query_actions=None, params=None):
+        return alg1.posterior_mean_std(result.params if params is None else params, S, A, R, S2, T,
+                                       query_states, query_actions, config)
 
     return alg1, config, result, posterior
+
+
+def _framework_agreement(spec: RunSpec, cfg: dict, data, lengthscales, result, posterior) -> dict:
+    """For a jax run: train torch from the same initial weights in this process and compare.
+
+    Three levels: (1) Eq. 3 for the same actor -- torch's learned actor evaluated by both
+    frameworks' posterior; (2) the objective J step by step; (3) the learned values at the
+    dataset states after the full training run.
+    """
+    _, _, t_result, t_posterior = _train_cvp(spec, cfg, data, lengthscales, framework="torch")
+    S = data.states
+    same_actor = np.abs(posterior(S, params=t_result.params)[0] - t_posterior(S)[0])
+    dJ = np.abs(np.asarray(result.objective_history) - np.asarray(t_result.objective_history))
+    over = np.flatnonzero(dJ > 1e-8)
+    learned = np.abs(posterior(S)[0] - t_posterior(S)[0])
+    return {"same_actor_eq3_max_abs": float(same_actor.max()),
+            "objective_max_abs_diff": float(dJ.max()),
+            "objective_first_step_diff_gt_1e-8": int(over[0]) if len(over) else None,
+            "objective_diff_first_50_steps": float(dJ[:50].max()),
+            "learned_values_max_abs": float(learned.max()), "learned_values_median_abs": float(np.median(learned)),
+            "learned_values_p95_abs": float(np.quantile(learned, 0.95)), "n_values": int(len(learned)),
+            "torch_train_wall_s": float(t_result.wall_time_s)}
 
 
 def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
@@ -170,6 +193,8 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     policy = lambda s: alg1.act(result.params, to_input(s))  # noqa: E731  (environment states in)
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     data_mean, data_std = posterior(data.states)
+    if spec.framework == "jax":
+        agreement = _framework_agreement(spec, cfg, data, ell, result, posterior)
     record = {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
               "steps_to_goal": ro.steps_to_goal.tolist(), "objective_final": float(result.objective_history[-1]),
               "objective_history": result.objective_history[:: max(1, len(result.objective_history) // 50)].tolist(),
@@ -177,6 +202,8 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
               "lengthscales_env_units": [ell[0] * scale[0], ell[1] * scale[1], ell[2]],
               "dataset_trajectory_lengths": raw.metadata["trajectory_lengths"].tolist(),
               "action_sign_agreement": float(np.mean(np.sign(policy(raw.states)[:, 0]) == np.sign(raw.actions[:, 0])))}
+    if spec.framework == "jax":
+        record["agreement_with_torch"] = agreement
     arrays = {"data_values": data_mean, "data_std": data_std, "rollout_states": ro.states.astype(np.float32),
               "rollout_lengths": ro.lengths, "dataset_states": raw.states}
     if spec.params.get("maps"):
@@ -240,6 +267,8 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
               "default_start": list(maze.DEFAULT_START), "default_reached_goal": bool(default.reached_goal[0]),
               "default_steps": int(default.lengths[0]), "default_support_fraction": float(maze.support_fraction(default)[0]),
               "objective_final": float(result.objective_history[-1]), "train_wall_s": float(result.wall_time_s)}
+    if spec.framework == "jax":
+        record["agreement_with_torch"] = _framework_agreement(spec, cfg, data, cfg["lengthscales"], result, posterior)
     data_mean, data_std = posterior(data.states)
     arrays = {"data_values": data_mean, "data_std": data_std, "dataset_states": data.states,
               "rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,

@@ -246,17 +246,31 @@ def _paper_claim(cid: str) -> dict:
     return next(c for c in claims if c["id"] == cid)
 
 
-def _agreement(runs, kind, **match) -> str:
-    t = _select(runs, kind=kind, framework="torch", **match)
-    j = _select(runs, kind=kind, framework="jax", **match)
-    pairs = [(a, b) for a in t for b in j if a["seed"] == b["seed"]]
-    if not pairs:
-        return "not run"
-    a, b = pairs[0]
-    va, vb = _arrays(a)["data_values"], _arrays(b)["data_values"]
-    return (f"max |torch - jax| = {np.max(np.abs(va - vb)):.2e} over {len(va)} dataset states "
-            f"(values range {va.min():.3f}..{va.max():.3f}); reached goal torch {a['reached_goal']}/{a['n_starts']}, "
-            f"jax {b['reached_goal']}/{b['n_starts']}")
+#: tolerances for torch vs jax (float64 both): the same actor through Eq. 3, and J over the
+#: first 50 Adam steps, must agree to rounding; after hundreds of steps Adam's normalised
+#: updates amplify rounding differences in flat directions of J, so learned values are
+#: compared by their median.
+SAME_ACTOR_TOL = 1e-9
+EARLY_OBJECTIVE_TOL = 1e-8
+LEARNED_MEDIAN_TOL = 1e-2
+
+
+def _agreement(runs, kind, **match) -> tuple[str, bool]:
+    rs = [r for r in _select(runs, kind=kind, framework="jax", **match) if "agreement_with_torch" in r]
+    if not rs:
+        return "not run", False
+    a = rs[0]["agreement_with_torch"]
+    ok = (a["same_actor_eq3_max_abs"] < SAME_ACTOR_TOL and a["objective_diff_first_50_steps"] < EARLY_OBJECTIVE_TOL
+          and a["learned_values_median_abs"] < LEARNED_MEDIAN_TOL)
+    first = a["objective_first_step_diff_gt_1e-8"]
+    text = (f"same actor through Eq. 3: max |Δ| = {a['same_actor_eq3_max_abs']:.1e} (tolerance {SAME_ACTOR_TOL:g}); "
+            f"J over the first 50 steps: max |Δ| = {a['objective_diff_first_50_steps']:.1e} (tolerance {EARLY_OBJECTIVE_TOL:g}), "
+            f"|ΔJ| first exceeds 1e-8 at step {first if first is not None else 'never'}, max over the run "
+            f"{a['objective_max_abs_diff']:.1e}; learned values at the {a['n_values']} dataset states after training: "
+            f"median |Δ| = {a['learned_values_median_abs']:.1e} (tolerance {LEARNED_MEDIAN_TOL:g}), "
+            f"95th percentile {a['learned_values_p95_abs']:.1e}, max {a['learned_values_max_abs']:.1e} -- "
+            f"{'within tolerance' if ok else 'OUTSIDE tolerance'}")
+    return text, ok
 
 
 def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
@@ -343,9 +357,12 @@ def our_choices(config_name: str) -> list[str]:
 
     out = []
     for line in (CONFIG_DIR / f"gp_{config_name}.yaml").read_text().splitlines():
-        if "# ours" in line and ":" in line.split("#")[0]:
-            key, value = line.split("#")[0].split(":", 1)
-            out.append(f"- `{key.strip()}: {value.strip()}` -- {line.split('# ours', 1)[1].lstrip(': ').strip() or 'our choice'}")
+        code, _, comment = line.partition("#")
+        if "ours" in comment and ":" in code and code.strip():
+            key, value = code.split(":", 1)
+            out.append(f"- `{key.strip()}: {value.strip()}` -- {comment.split('ours', 1)[1].lstrip(': ').strip() or 'our choice'}")
+        elif not code.strip() and comment and out:  # a comment continuing the previous line
+            out[-1] += " " + comment.strip()
     return out
 
 
@@ -363,11 +380,12 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
              "| claim | paper | ours | runs | reproduced |", "|---|---|---|---|---|"]
     lines += [f"| {c} | {p} | {o} | {n} | {s} |" for c, p, o, n, s in claims_rows(runs, mc, maze)]
     lines += ["", "## Torch and JAX agree", "",
-              "Both frameworks train from the same initial actor weights (NumPy `mlp_init`); the table compares "
-              "the learned posterior mean at the dataset states.", "",
-              f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0, **_main(mc))}"]
+              "The jax run of each task also trains torch from the same initial actor weights (NumPy `mlp_init`) "
+              "in the same process and compares the two at three levels.", "",
+              f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0, **_main(mc))[0]}"]
     for dataset in maze["datasets"]:
-        lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): {_agreement(runs, 'maze_cvp', dataset=dataset)}")
+        lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): "
+                     f"{_agreement(runs, 'maze_cvp', dataset=dataset)[0]}")
     lines += ["", "## Sensitivity: which unstated choices the mountain-car outcome depends on", ""]
     lines += sensitivity_table(runs, mc)
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")

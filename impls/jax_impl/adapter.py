@@ -19,7 +19,6 @@ import numpy as np
 
 from impls.jax_impl import core
 
-
 # ------------------------------------------------------------------------- padding
 
 def _bucket(n: int, minimum: int = 8) -> int:

@@ -18,6 +18,10 @@ chunks of ``_CHUNK`` steps so that ``progress`` can be called between chunks (a 
 compiles once per data shape and is reused). Adam is written out below (optax is not a
 dependency); it matches ``torch.optim.Adam`` with its defaults, step for step, on −J.
 
+Threads: jaxlib's CPU Cholesky calls SciPy's bundled OpenBLAS, whose worker threads spin
+while XLA's own thread pool runs; on a small CPU machine with other load this made a step
+5–10x slower (N = 1600, 2 cores). Set OPENBLAS_NUM_THREADS=1 before Python starts there.
+
     result = train_alg1(S, A, r, S2, done, Alg1Config(lengthscales=(0.02, 0.008, 0.5), gamma=0.99))
     mean, std = posterior_mean_std(result.params, S, A, r, S2, done, grid_states, None, config)
 """
@@ -25,9 +29,10 @@ dependency); it matches ``torch.optim.Adam`` with its defaults, step for step, o
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache, partial
-from typing import Callable, NamedTuple, Optional
+from functools import cache, partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -157,7 +162,7 @@ _train_chunk = jax.jit(_run_steps, static_argnames="n_steps")
 _precompute_jit = jax.jit(_precompute)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _train_chunk_seeds(n_steps: int):
     """``_run_steps`` vmapped over a leading seed axis of params and optimiser state."""
     return jax.jit(jax.vmap(partial(_run_steps, n_steps=n_steps), in_axes=(0, 0, None, None)))
@@ -222,7 +227,7 @@ def _check_init(params, d_s: int, d_a: int) -> None:
 
 
 def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Config, init_params=None,
-               progress: Optional[Callable[[int, float], None]] = None) -> Alg1Result:
+               progress: Callable[[int, float], None] | None = None) -> Alg1Result:
     """Run Alg. 1 for ``config.steps`` Adam steps; return the actor and J per step.
 
     init_params: a list of (W, b) (impls.common.actors.mlp_init layout) so that runs in
@@ -249,7 +254,7 @@ def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Con
 
 
 def train_alg1_seeds(states, actions, rewards, next_states, terminals, config: Alg1Config,
-                     init_params_list, progress: Optional[Callable[[int, float], None]] = None
+                     init_params_list, progress: Callable[[int, float], None] | None = None
                      ) -> list[Alg1Result]:
     """``train_alg1`` for several initialisations at once (jax.vmap over a seed axis).
 
