@@ -120,6 +120,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 _RESULTS: dict[str, dict] = {}
+COUNTEREXAMPLE_MARKERS = ("Falsifying example:", "Failing test case:")
 
 
 def pytest_runtest_logreport(report):
@@ -136,9 +137,11 @@ def pytest_runtest_logreport(report):
         elif report.failed:
             text = report.longreprtext
             item_info["failure"] = text[-6000:]
-            marker = "Falsifying example:"
-            if marker in text:
-                item_info["counterexample"] = text[text.index(marker):].split("\n\n")[0][:4000]
+            # Hypothesis prints "Falsifying example:" (older releases) or "Failing test case:"
+            for marker in COUNTEREXAMPLE_MARKERS:
+                if marker in text:
+                    item_info["counterexample"] = text[text.index(marker):].split("\n\n")[0][:4000]
+                    break
 
 
 def pytest_collection_finish(session):

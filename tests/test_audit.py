@@ -30,7 +30,7 @@ def test_known_bad_variant_fails_named_clause(target, tmp_path):
     for cid in clauses:
         assert f"`{cid}`" in verdict                                           # named as failing
         assert any(line.startswith("### ") and f"`{cid}`" in line for line in lines)  # with its counter-example
-    assert "Falsifying example" in report
+    assert "Falsifying example:" in report or "Failing test case:" in report  # Hypothesis's counter-example
 
 
 def test_correct_variant_conforms(tmp_path):

@@ -140,7 +140,8 @@ def _alg1_module(framework: str):
     return alg1
 
 
-def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | None = None) -> tuple:
+def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | None = None,
+               init_perturbation: float = 0.0) -> tuple:
     from impls.common.actors import mlp_init
 
     alg1 = _alg1_module(framework or spec.framework)
@@ -149,6 +150,9 @@ def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | No
                              mu_q=cfg["mu_q"], sigma_r2=cfg["sigma_r2"], hidden=tuple(cfg["hidden"]),
                              steps=cfg["steps"], lr=cfg["lr"], seed=spec.seed)
     init = mlp_init(np.random.default_rng(spec.seed), (S.shape[1], *cfg["hidden"], A.shape[1]))
+    if init_perturbation:
+        noise = np.random.default_rng(12345)
+        init = [(W + init_perturbation * noise.standard_normal(W.shape), b) for W, b in init]
     result = alg1.train_alg1(S, A, R, S2, T, config, init_params=init)
 
     def posterior(query_states, query_actions=None, params=None):
@@ -158,25 +162,38 @@ def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | No
     return alg1, config, result, posterior
 
 
+#: size of the weight perturbation of the rounding control (float64 rounding is ~1e-16 relative)
+ROUNDING_CONTROL = 1e-12
+
+
+def _compare(result_a, posterior_a, result_b, posterior_b, S) -> dict:
+    dJ = np.abs(np.asarray(result_a.objective_history) - np.asarray(result_b.objective_history))
+    over = np.flatnonzero(dJ > 1e-8)
+    learned = np.abs(posterior_a(S)[0] - posterior_b(S)[0])
+    return {"objective_max_abs_diff": float(dJ.max()),
+            "objective_first_step_diff_gt_1e-8": int(over[0]) if len(over) else None,
+            "objective_diff_first_50_steps": float(dJ[:50].max()),
+            "learned_values_max_abs": float(learned.max()), "learned_values_median_abs": float(np.median(learned)),
+            "learned_values_p95_abs": float(np.quantile(learned, 0.95)), "n_values": int(len(learned))}
+
+
 def _framework_agreement(spec: RunSpec, cfg: dict, data, lengthscales, result, posterior) -> dict:
     """For a jax run: train torch from the same initial weights in this process and compare.
 
     Three levels: (1) Eq. 3 for the same actor -- torch's learned actor evaluated by both
     frameworks' posterior; (2) the objective J step by step; (3) the learned values at the
-    dataset states after the full training run.
+    dataset states after the full run. A rounding control -- torch against torch started
+    from weights perturbed by 1e-12 -- shows how far rounding alone moves a full run.
     """
     _, _, t_result, t_posterior = _train_cvp(spec, cfg, data, lengthscales, framework="torch")
+    _, _, c_result, c_posterior = _train_cvp(spec, cfg, data, lengthscales, framework="torch",
+                                             init_perturbation=ROUNDING_CONTROL)
     S = data.states
     same_actor = np.abs(posterior(S, params=t_result.params)[0] - t_posterior(S)[0])
-    dJ = np.abs(np.asarray(result.objective_history) - np.asarray(t_result.objective_history))
-    over = np.flatnonzero(dJ > 1e-8)
-    learned = np.abs(posterior(S)[0] - t_posterior(S)[0])
     return {"same_actor_eq3_max_abs": float(same_actor.max()),
-            "objective_max_abs_diff": float(dJ.max()),
-            "objective_first_step_diff_gt_1e-8": int(over[0]) if len(over) else None,
-            "objective_diff_first_50_steps": float(dJ[:50].max()),
-            "learned_values_max_abs": float(learned.max()), "learned_values_median_abs": float(np.median(learned)),
-            "learned_values_p95_abs": float(np.quantile(learned, 0.95)), "n_values": int(len(learned)),
+            **_compare(result, posterior, t_result, t_posterior, S),
+            "rounding_control": {"perturbation": ROUNDING_CONTROL,
+                                 **_compare(t_result, t_posterior, c_result, c_posterior, S)},
             "torch_train_wall_s": float(t_result.wall_time_s)}
 
 

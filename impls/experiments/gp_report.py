@@ -246,13 +246,13 @@ def _paper_claim(cid: str) -> dict:
     return next(c for c in claims if c["id"] == cid)
 
 
-#: tolerances for torch vs jax (float64 both): the same actor through Eq. 3, and J over the
-#: first 50 Adam steps, must agree to rounding; after hundreds of steps Adam's normalised
-#: updates amplify rounding differences in flat directions of J, so learned values are
-#: compared by their median.
+#: tolerances for torch vs jax (float64 both). The same actor through Eq. 3, and J over the
+#: first 50 Adam steps, must agree to rounding. A full run is chaotic: the rounding control
+#: (torch vs torch from weights perturbed by 1e-12) measures how far rounding alone moves the
+#: learned values, and torch vs jax must stay within 3x that (plus 1e-6).
 SAME_ACTOR_TOL = 1e-9
 EARLY_OBJECTIVE_TOL = 1e-8
-LEARNED_MEDIAN_TOL = 1e-2
+CONTROL_FACTOR = 3.0
 
 
 def _agreement(runs, kind, **match) -> tuple[str, bool]:
@@ -260,16 +260,22 @@ def _agreement(runs, kind, **match) -> tuple[str, bool]:
     if not rs:
         return "not run", False
     a = rs[0]["agreement_with_torch"]
+    c = a["rounding_control"]
+    learned_tol = CONTROL_FACTOR * c["learned_values_median_abs"] + 1e-6
     ok = (a["same_actor_eq3_max_abs"] < SAME_ACTOR_TOL and a["objective_diff_first_50_steps"] < EARLY_OBJECTIVE_TOL
-          and a["learned_values_median_abs"] < LEARNED_MEDIAN_TOL)
-    first = a["objective_first_step_diff_gt_1e-8"]
+          and a["learned_values_median_abs"] < learned_tol)
+
+    def first(x):
+        return x["objective_first_step_diff_gt_1e-8"] if x["objective_first_step_diff_gt_1e-8"] is not None else "never"
+
     text = (f"same actor through Eq. 3: max |Δ| = {a['same_actor_eq3_max_abs']:.1e} (tolerance {SAME_ACTOR_TOL:g}); "
-            f"J over the first 50 steps: max |Δ| = {a['objective_diff_first_50_steps']:.1e} (tolerance {EARLY_OBJECTIVE_TOL:g}), "
-            f"|ΔJ| first exceeds 1e-8 at step {first if first is not None else 'never'}, max over the run "
-            f"{a['objective_max_abs_diff']:.1e}; learned values at the {a['n_values']} dataset states after training: "
-            f"median |Δ| = {a['learned_values_median_abs']:.1e} (tolerance {LEARNED_MEDIAN_TOL:g}), "
-            f"95th percentile {a['learned_values_p95_abs']:.1e}, max {a['learned_values_max_abs']:.1e} -- "
-            f"{'within tolerance' if ok else 'OUTSIDE tolerance'}")
+            f"J over the first 50 steps: max |Δ| = {a['objective_diff_first_50_steps']:.1e} (tolerance {EARLY_OBJECTIVE_TOL:g}); "
+            f"|ΔJ| first exceeds 1e-8 at step {first(a)} (rounding control: step {first(c)}); learned values at the "
+            f"{a['n_values']} dataset states after training: median |Δ| = {a['learned_values_median_abs']:.1e}, "
+            f"95th percentile {a['learned_values_p95_abs']:.1e}, max {a['learned_values_max_abs']:.1e}; rounding control "
+            f"(torch vs torch, weights perturbed by {c['perturbation']:g}): median {c['learned_values_median_abs']:.1e}, "
+            f"95th percentile {c['learned_values_p95_abs']:.1e}, max {c['learned_values_max_abs']:.1e}; tolerance "
+            f"{CONTROL_FACTOR:g} × control median + 1e-6 = {learned_tol:.1e} -- {'within tolerance' if ok else 'OUTSIDE tolerance'}")
     return text, ok
 
 
@@ -381,7 +387,7 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     lines += [f"| {c} | {p} | {o} | {n} | {s} |" for c, p, o, n, s in claims_rows(runs, mc, maze)]
     lines += ["", "## Torch and JAX agree", "",
               "The jax run of each task also trains torch from the same initial actor weights (NumPy `mlp_init`) "
-              "in the same process and compares the two at three levels.", "",
+              "in the same process and compares the two at three levels, next to a rounding control.", "",
               f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0, **_main(mc))[0]}"]
     for dataset in maze["datasets"]:
         lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): "

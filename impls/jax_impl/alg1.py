@@ -142,8 +142,12 @@ def _objective(params, pre):
     k_r = pre["k_xx"] - t - t.T + pre["c_xnxn"] * k_a(a_next, a_next)
     k_r = k_r + pre["sigma_r2"] * jnp.eye(k_r.shape[0])
     weights = cho_solve(cho_factor(k_r), pre["residual"])                       # one Cholesky per step
-    k_qr = pre["ks_xx"] * k_a(A, a_q) - pre["c_xnq"] * k_a(a_next, a_q)
-    return pre["mu_q"] + jnp.mean(k_qr.T @ weights)
+    # 1ᵀ K_QRᵀ w = Σ_iq K_QR[i, q] w_i, written as products and sums rather than a matvec:
+    # XLA then fuses the backward pass with the kernels (the matvec form took ~1.4x as long
+    # per step at N = 1600)
+    total = (jnp.sum((pre["ks_xx"] * weights[:, None]) * k_a(A, a_q))
+             - jnp.sum((pre["c_xnq"] * weights[:, None]) * k_a(a_next, a_q)))
+    return pre["mu_q"] + total / a_q.shape[0]
 
 
 def _run_steps(params, opt_state, pre, hyper, n_steps: int):
