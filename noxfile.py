@@ -85,6 +85,8 @@ def bench(session: nox.Session) -> None:
     writes reports/gp/bench.md with the scaling exponent (ratios measured in one process)."""
     _install(session)
     os.makedirs(".benchmarks", exist_ok=True)
+    # jaxlib's CPU Cholesky calls OpenBLAS, whose threads otherwise fight XLA's thread pool
+    session.env.setdefault("OPENBLAS_NUM_THREADS", "1")
     session.run("pytest", "benchmarks", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
                 "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
     session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")

@@ -16,6 +16,7 @@ figures and ``README.md`` are generated from the run files by :mod:`impls.experi
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import hashlib
 import json
 import multiprocessing
@@ -359,11 +360,25 @@ def _is_done(spec: RunSpec, cfg: dict, runs_dir: Path) -> bool:
         return False
 
 
-def _worker_init() -> None:
-    # one thread per worker process: two workers share the machine's two cores
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")
-    os.environ.setdefault("MPLBACKEND", "Agg")
+#: one thread per worker process (two workers share the machine's two cores). Set in the
+#: parent before the workers spawn, since OpenBLAS (which jaxlib's CPU Cholesky calls) and
+#: OpenMP read them when they load; threads that fight over a busy core make steps 5-10x slower.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "OMP_WAIT_POLICY": "PASSIVE", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false", "MPLBACKEND": "Agg"}
+
+
+@contextlib.contextmanager
+def _worker_environment():
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update({k: v for k, v in WORKER_ENV.items() if k not in os.environ or k == "MPLBACKEND"})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
@@ -380,7 +395,7 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
     start = time.perf_counter()
     failures = []
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as pool:
+    with _worker_environment(), cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = {pool.submit(execute_run, spec, cfg, runs_dir): spec for spec, cfg in todo}
         for k, fut in enumerate(cf.as_completed(futures), start=1):
             spec = futures[fut]

@@ -249,7 +249,7 @@ def _paper_claim(cid: str) -> dict:
 #: tolerances for torch vs jax (float64 both). The same actor through Eq. 3, and J over the
 #: first 50 Adam steps, must agree to rounding. A full run is chaotic: the rounding control
 #: (torch vs torch from weights perturbed by 1e-12) measures how far rounding alone moves the
-#: learned values, and torch vs jax must stay within 3x that (plus 1e-6).
+#: learned values (its 95th percentile), and torch vs jax must stay within 3x that (plus 1e-6).
 SAME_ACTOR_TOL = 1e-9
 EARLY_OBJECTIVE_TOL = 1e-8
 CONTROL_FACTOR = 3.0
@@ -261,9 +261,9 @@ def _agreement(runs, kind, **match) -> tuple[str, bool]:
         return "not run", False
     a = rs[0]["agreement_with_torch"]
     c = a["rounding_control"]
-    learned_tol = CONTROL_FACTOR * c["learned_values_median_abs"] + 1e-6
+    learned_tol = CONTROL_FACTOR * c["learned_values_p95_abs"] + 1e-6
     ok = (a["same_actor_eq3_max_abs"] < SAME_ACTOR_TOL and a["objective_diff_first_50_steps"] < EARLY_OBJECTIVE_TOL
-          and a["learned_values_median_abs"] < learned_tol)
+          and a["learned_values_p95_abs"] < learned_tol)
 
     def first(x):
         return x["objective_first_step_diff_gt_1e-8"] if x["objective_first_step_diff_gt_1e-8"] is not None else "never"
@@ -275,7 +275,7 @@ def _agreement(runs, kind, **match) -> tuple[str, bool]:
             f"95th percentile {a['learned_values_p95_abs']:.1e}, max {a['learned_values_max_abs']:.1e}; rounding control "
             f"(torch vs torch, weights perturbed by {c['perturbation']:g}): median {c['learned_values_median_abs']:.1e}, "
             f"95th percentile {c['learned_values_p95_abs']:.1e}, max {c['learned_values_max_abs']:.1e}; tolerance "
-            f"{CONTROL_FACTOR:g} × control median + 1e-6 = {learned_tol:.1e} -- {'within tolerance' if ok else 'OUTSIDE tolerance'}")
+            f"on the 95th percentile {CONTROL_FACTOR:g} × control's + 1e-6 = {learned_tol:.1e} -- {'within tolerance' if ok else 'OUTSIDE tolerance'}")
     return text, ok
 
 
