@@ -12,13 +12,13 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import time
 
 import hypothesis
 import pytest
 from hypothesis import HealthCheck, Phase, settings
 
+from impls.common.provenance import git_commit
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from spec_tests import marks
 
@@ -155,14 +155,6 @@ def pytest_collection_finish(session):
         }
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def pytest_sessionfinish(session, exitstatus):
     path = session.config.getoption("--spec-results")
     if not path:
@@ -170,7 +162,7 @@ def pytest_sessionfinish(session, exitstatus):
     for nodeid, info in _RESULTS.items():
         info["examples"] = marks.EXAMPLE_COUNTS.get(nodeid, 1 if info["outcome"] in ("passed", "failed") else 0)
     meta = {
-        "commit": _commit(),
+        "commit": git_commit(),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "hypothesis_profile": _profile_name(),
         "hypothesis_version": hypothesis.__version__,

@@ -79,14 +79,15 @@ def conformance_markdown(results: dict) -> str:
         out += ["Implementations not checked (their framework is not installed): "
                 + "; ".join(f"`{n}`: {why}" for n, why in meta["unavailable"].items()), ""]
 
-    out += ["## Summary", "", "| implementation | tests passed | failed | not provided | examples |", "|---|---|---|---|---|"]
+    out += ["## Summary", "", "| implementation | tests passed | failed | not provided | examples | test time (s) |",
+            "|---|---|---|---|---|---|"]
     for name in impls:
         mine = [t for t in tests if t["impl"] == name and t["clauses"]]
         counts = collections.Counter(
             "not provided" if t["outcome"] == "skipped" and NOT_PROVIDED in t.get("reason", "") else t["outcome"]
             for t in mine)
         out.append(f"| {name} | {counts['passed']} | {counts['failed']} | {counts['not provided']} | "
-                   f"{sum(t.get('examples', 0) for t in mine)} |")
+                   f"{sum(t.get('examples', 0) for t in mine)} | {sum(t.get('duration_s', 0.0) for t in mine):.1f} |")
     out += ["", "## Clause × implementation", "",
             "A cell counts the tests tagged with the clause that ran against the implementation, and the "
             "Hypothesis examples they tried. `—`: the clause is a construction of the reference itself "

@@ -21,13 +21,14 @@ import hashlib
 import json
 import multiprocessing
 import os
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from impls.common.provenance import git_commit
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 
@@ -319,14 +320,6 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     return record, arrays
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
     """Train and evaluate one run; write <run_id>.json and .npz atomically. Returns the run id."""
     start = time.perf_counter()
@@ -339,7 +332,7 @@ def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
     else:
         raise ValueError(f"unknown run kind {spec.kind!r}")
     record.update(run_id=spec.run_id, kind=spec.kind, framework=spec.framework, seed=spec.seed,
-                  params=spec.params, config=cfg, fingerprint=spec.fingerprint(cfg), commit=_commit(),
+                  params=spec.params, config=cfg, fingerprint=spec.fingerprint(cfg), commit=git_commit(),
                   wall_s=time.perf_counter() - start, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
     tmp = runs_dir / f".{spec.run_id}.tmp.npz"
     np.savez_compressed(tmp, **arrays)

@@ -404,7 +404,7 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
               json.dumps(maze, indent=1), "```"]
     bench = out_dir / "bench.md"
     if bench.exists():
-        lines += ["", "## Speed", "", f"See [bench.md](bench.md) (`nox -s bench`)."]
+        lines += ["", "## Speed", "", "See [bench.md](bench.md) (`nox -s bench`)."]
     path = out_dir / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
