@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import time
 
 import hypothesis
@@ -140,7 +141,9 @@ def pytest_runtest_logreport(report):
             # Hypothesis prints "Falsifying example:" (older releases) or "Failing test case:"
             for marker in COUNTEREXAMPLE_MARKERS:
                 if marker in text:
-                    item_info["counterexample"] = text[text.index(marker):].split("\n\n")[0][:4000]
+                    block = text[text.index(marker):].split("\n\n")[0][:4000]
+                    # drop pytest's "E   " margin so that the example pastes as Python
+                    item_info["counterexample"] = "\n".join(re.sub(r"^E {0,7}", "", line) for line in block.splitlines())
                     break
 
 
