@@ -62,6 +62,15 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _mc_axes(ax, title):
     ax.axvline(0.45, color="r", ls=":", lw=1)
     ax.set_xlim(-1.2, 0.6)
@@ -129,11 +138,7 @@ def figure_mountain_car(runs, out: Path, mc: dict) -> Path | None:
           cmap="magma", extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
     fig.suptitle(f"Mountain car (Fig. 2), seed {cvp[0]['seed']}, {cvp[0]['config']['steps']} Alg. 1 steps, "
                  f"{mc['expert']} expert, {mc['actor_input']} actor inputs", fontsize=10)
-    fig.tight_layout()
-    path = out / "fig2_mountain_car.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig2_mountain_car.png")
 
 
 def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
@@ -161,11 +166,7 @@ def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
     ax.set_ylim(-0.5, 15.5)
     ax.legend(fontsize=8)
     ax.set_title("Lengthscale sweep (Fig. 6 / App. D)", fontsize=9)
-    fig.tight_layout()
-    path = out / "fig6_lengthscale_sweep.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig6_lengthscale_sweep.png")
 
 
 def _maze_axes(ax):
@@ -208,11 +209,7 @@ def figure_maze(runs, out: Path, dataset: str, name: str, fig_no: str) -> Path |
         axes[2].plot(a["hanging_states"][:, 0], a["hanging_states"][:, 1], "x", color="cyan", ms=3)
     fig.suptitle(f"Continuous maze, {dataset} dataset ({r['n_transitions']} transitions), "
                  f"{r['config']['steps']} Alg. 1 steps (Fig. {fig_no})", fontsize=10)
-    fig.tight_layout()
-    path = out / name
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / name)
 
 
 def figure_action_values(runs, out: Path) -> Path | None:
@@ -232,11 +229,7 @@ def figure_action_values(runs, out: Path) -> Path | None:
     ax.set_ylabel("action y")
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title("(8a) posterior Q((2.5, 1.1), a); red: learned action", fontsize=9)
-    fig.tight_layout()
-    path = out / "fig8a_action_values.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig8a_action_values.png")
 
 
 # ------------------------------------------------------------------------------ report
