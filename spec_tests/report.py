@@ -36,16 +36,20 @@ def load_results(path: Path) -> dict:
     return results
 
 
+def outcome(test: dict) -> str:
+    """passed / failed / not run, or "not provided" for a skip because a contract method is missing."""
+    if test["outcome"] == "skipped" and NOT_PROVIDED in test.get("reason", ""):
+        return "not provided"
+    return test["outcome"]
+
+
 def clause_status(tests: list[dict]) -> dict[tuple[str, str], dict]:
     """(clause, implementation) -> counts of passed / failed / not provided / skipped and examples."""
     cells: dict[tuple[str, str], dict] = collections.defaultdict(lambda: collections.Counter())
     for t in tests:
         for cid in t["clauses"]:
             cell = cells[cid, t["impl"]]
-            outcome = t["outcome"]
-            if outcome == "skipped" and NOT_PROVIDED in t.get("reason", ""):
-                outcome = "not provided"
-            cell[outcome] += 1
+            cell[outcome(t)] += 1
             cell["examples"] += t.get("examples", 0)
     return cells
 
@@ -83,9 +87,7 @@ def conformance_markdown(results: dict) -> str:
             "|---|---|---|---|---|---|"]
     for name in impls:
         mine = [t for t in tests if t["impl"] == name and t["clauses"]]
-        counts = collections.Counter(
-            "not provided" if t["outcome"] == "skipped" and NOT_PROVIDED in t.get("reason", "") else t["outcome"]
-            for t in mine)
+        counts = collections.Counter(outcome(t) for t in mine)
         out.append(f"| {name} | {counts['passed']} | {counts['failed']} | {counts['not provided']} | "
                    f"{sum(t.get('examples', 0) for t in mine)} | {sum(t.get('duration_s', 0.0) for t in mine):.1f} |")
     out += ["", "## Clause × implementation", "",

@@ -1,4 +1,4 @@
-"""Small NumPy helpers shared by the example variants (the Bellman part they all keep)."""
+"""Small NumPy helpers shared by the example variants (the parts of the model they all keep)."""
 
 from __future__ import annotations
 
@@ -25,3 +25,11 @@ def bellman_loss_and_grad(q, states, actions, rewards, next_states, terminals, n
     np.add.at(grad, (s, a), 2 * td)
     np.add.at(grad, (s2, a2), -2 * g * td)
     return float(td @ td), grad
+
+
+def kernel_matrix(name, lengthscales, variance, X1, X2):
+    """k(X1_p, X2_q): "delta" (exact equality) or "rbf" (per-dimension lengthscales)."""
+    if name == "delta":
+        return variance * np.all(X1[:, None, :] == X2[None, :, :], axis=-1).astype(float)
+    d = (X1[:, None, :] - X2[None, :, :]) / np.asarray(lengthscales, float)
+    return variance * np.exp(-0.5 * (d**2).sum(-1))

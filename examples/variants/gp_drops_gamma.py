@@ -10,12 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-
-def _kernel(name, lengthscales, variance, X1, X2):
-    if name == "delta":
-        return variance * np.all(X1[:, None, :] == X2[None, :, :], axis=-1).astype(float)
-    d = (X1[:, None, :] - X2[None, :, :]) / np.asarray(lengthscales, float)
-    return variance * np.exp(-0.5 * (d**2).sum(-1))
+from examples.variants._tabular import kernel_matrix
 
 
 class GPDropsGamma:
@@ -25,7 +20,7 @@ class GPDropsGamma:
                      gamma, mu_q, sigma_r2):
         X, Xn, Xq = (np.asarray(v, float) for v in (x, x_next, x_query))
         g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
-        k = lambda A, B: _kernel(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
+        k = lambda A, B: kernel_matrix(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
         K_R = k(X, X) + sigma_r2 * np.eye(len(X))          # the γ-terms of K_R dropped
         K_QR = k(X, Xq) - g[:, None] * k(Xn, Xq)
         factor = scipy.linalg.cho_factor(K_R)

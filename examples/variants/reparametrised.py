@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from examples.variants._tabular import bellman_loss_and_grad, design
-from examples.variants.gp_drops_gamma import _kernel
+from examples.variants._tabular import bellman_loss_and_grad, design, kernel_matrix
 
 
 class ReparametrisedVariant:
@@ -37,7 +36,7 @@ class ReparametrisedVariant:
                      gamma, mu_q, sigma_r2):
         X, Xn, Xq = (np.asarray(v, float) for v in (x, x_next, x_query))
         g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
-        k = lambda A, B: _kernel(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
+        k = lambda A, B: kernel_matrix(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
         K_R = (k(X, X) - g[None, :] * k(X, Xn) - g[:, None] * k(Xn, X) + np.outer(g, g) * k(Xn, Xn)
                + sigma_r2 * np.eye(len(X)))
         K_QR = k(X, Xq) - g[:, None] * k(Xn, Xq)

@@ -382,8 +382,9 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
-    todo = [(s, c) for s, c in plan(mc, maze) if not _is_done(s, c, runs_dir)]
-    total = len(plan(mc, maze))
+    runs = plan(mc, maze)
+    todo = [(s, c) for s, c in runs if not _is_done(s, c, runs_dir)]
+    total = len(runs)
     print(f"[gp] {total - len(todo)}/{total} runs already done in {runs_dir}; running {len(todo)}", flush=True)
     start = time.perf_counter()
     failures = []
