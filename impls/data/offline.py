@@ -1,0 +1,173 @@
+"""The one offline dataset type every deep trainer consumes (Sec. 6, App. G).
+
+An :class:`OfflineDataset` is a flat set of transitions in D4RL's ``qlearning_dataset``
+layout, float32:
+
+    observations (N, d_s), actions (N, d_a), rewards (N,), next_observations (N, d_s),
+    terminals (N,) 0/1, timeouts (N,) 0/1
+
+plus what evaluation needs: the Gymnasium environment id to evaluate in, the reference
+returns for D4RL-style normalised scores (``100 (R - R_random) / (R_expert - R_random)``),
+where those references come from (``ref_source``: "d4rl" for D4RL's published numbers, or
+the forged dataset's own), and a provenance dict (how it was made or where it was read).
+
+``terminals[i] = 1`` means s'_i is a true terminal state (γ_i = 0 in Eq. 1); ``timeouts[i] = 1``
+means the episode was cut by a time limit after transition i, which is *not* a terminal:
+the target still bootstraps from s'_i (D4RL semantics; erratum ``eq4-terminal-discount``).
+
+Validation is all-or-nothing: a malformed array raises ValueError naming the field and the
+first bad index, and no dataset object is made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: the transition arrays, in the order trainers read them
+FIELDS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
+
+#: D4RL's reference returns (d4rl/infos.py REF_MIN_SCORE / REF_MAX_SCORE), per locomotion task;
+#: the same for every dataset kind of a task (random, medium, ..., expert).
+D4RL_REF_RETURNS = {
+    "halfcheetah": (-280.178953, 12135.0),
+    "hopper": (-20.272305, 3234.3),
+    "walker2d": (1.629008, 4592.3),
+}
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    """Index of the first transition (row) where ``mask`` is True."""
+    flat = mask.reshape(mask.shape[0], -1).any(axis=1) if mask.ndim > 1 else mask
+    return int(np.flatnonzero(flat)[0])
+
+
+def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int | None = None,
+                    action_low: float | np.ndarray | None = None,
+                    action_high: float | np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Check a dict of transition arrays and return float32 copies; ValueError otherwise.
+
+    Every message names the field and, for bad values, the first bad index, and says what
+    was expected. ``obs_dim`` / ``action_dim`` / ``action_low`` / ``action_high`` (from the
+    evaluation environment's spaces) are checked when given.
+    """
+    missing = [k for k in FIELDS if k not in arrays]
+    if missing:
+        raise ValueError(f"dataset is missing field(s) {missing}; expected all of {list(FIELDS)}")
+    out = {}
+    for name in FIELDS:
+        try:
+            out[name] = np.array(arrays[name], dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"field {name!r} is not a numeric array: {exc}") from None
+    for name in ("observations", "actions", "next_observations"):
+        if out[name].ndim != 2:
+            raise ValueError(f"field {name!r} must be 2-D (N, dim), got shape {out[name].shape}")
+    for name in ("rewards", "terminals", "timeouts"):
+        if out[name].ndim == 2 and out[name].shape[1] == 1:
+            out[name] = out[name][:, 0]
+        if out[name].ndim != 1:
+            raise ValueError(f"field {name!r} must be 1-D (N,), got shape {out[name].shape}")
+    n = len(out["observations"])
+    if n == 0:
+        raise ValueError("dataset is empty (0 transitions)")
+    lengths = {k: len(v) for k, v in out.items()}
+    if len(set(lengths.values())) != 1:
+        raise ValueError(f"fields have different numbers of transitions: {lengths}")
+    if out["next_observations"].shape[1] != out["observations"].shape[1]:
+        raise ValueError(f"field 'next_observations' has dimension {out['next_observations'].shape[1]}, "
+                         f"'observations' has {out['observations'].shape[1]}")
+    if obs_dim is not None and out["observations"].shape[1] != obs_dim:
+        raise ValueError(f"field 'observations' has dimension {out['observations'].shape[1]}, but the "
+                         f"environment's observations have dimension {obs_dim}")
+    if action_dim is not None and out["actions"].shape[1] != action_dim:
+        raise ValueError(f"field 'actions' has dimension {out['actions'].shape[1]}, but the "
+                         f"environment's actions have dimension {action_dim}")
+    for name in FIELDS:
+        bad = ~np.isfinite(out[name])
+        if bad.any():
+            raise ValueError(f"field {name!r} has a NaN or inf value at index {_first_bad(bad)}")
+    for name in ("terminals", "timeouts"):
+        bad = (out[name] != 0.0) & (out[name] != 1.0)
+        if bad.any():
+            i = _first_bad(bad)
+            raise ValueError(f"field {name!r} must be 0/1, got {out[name][i]!r} at index {i}")
+    if action_low is not None or action_high is not None:
+        lo = -np.inf if action_low is None else np.asarray(action_low, dtype=np.float32)
+        hi = np.inf if action_high is None else np.asarray(action_high, dtype=np.float32)
+        bad = (out["actions"] < lo) | (out["actions"] > hi)
+        if bad.any():
+            i = _first_bad(bad)
+            raise ValueError(f"field 'actions' lies outside the action space [{np.min(lo)}, {np.max(hi)}] "
+                             f"at index {i}: {out['actions'][i].tolist()}")
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class OfflineDataset:
+    """Flat float32 transitions plus evaluation metadata (see the module docstring)."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    terminals: np.ndarray
+    timeouts: np.ndarray
+    env_id: str | None = None          # Gymnasium id to evaluate in (None: no evaluation)
+    ref_min_score: float | None = None  # return of a random policy (normalised score 0)
+    ref_max_score: float | None = None  # return of an expert policy (normalised score 100)
+    ref_source: str = "none"            # "d4rl", "forged:<dataset id>", or "none"
+    provenance: dict = field(default_factory=dict)
+    name: str = "dataset"
+
+    def __post_init__(self) -> None:
+        arrays = validate_arrays({k: getattr(self, k) for k in FIELDS})
+        for k, v in arrays.items():
+            v.setflags(write=False)
+            object.__setattr__(self, k, v)
+        if (self.ref_min_score is None) != (self.ref_max_score is None):
+            raise ValueError("give both ref_min_score and ref_max_score, or neither")
+        if self.ref_min_score is not None and not self.ref_max_score > self.ref_min_score:
+            raise ValueError(f"ref_max_score ({self.ref_max_score}) must exceed ref_min_score ({self.ref_min_score})")
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.observations.shape[1])
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.actions.shape[1])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in FIELDS}
+
+    def normalized_score(self, returns) -> np.ndarray:
+        """D4RL's normalised score, 100 (R - R_random) / (R_expert - R_random)."""
+        if self.ref_min_score is None:
+            raise ValueError(f"dataset {self.name!r} has no reference returns; normalised scores are undefined")
+        r = np.asarray(returns, dtype=np.float64)
+        return 100.0 * (r - self.ref_min_score) / (self.ref_max_score - self.ref_min_score)
+
+    def state_mean_std(self, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+        """CORL's state normalisation statistics: mean and std (+ eps) of the observations."""
+        obs = self.observations.astype(np.float64)
+        return obs.mean(0).astype(np.float32), (obs.std(0) + eps).astype(np.float32)
+
+    def reward_range(self) -> tuple[float, float]:
+        return float(self.rewards.min()), float(self.rewards.max())
+
+    def fingerprint(self) -> str:
+        """A short hash of the transition arrays (for checkpoints and run files)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for k in FIELDS:
+            a = np.ascontiguousarray(getattr(self, k))
+            h.update(k.encode())
+            h.update(str(a.shape).encode())
+            h.update(a.tobytes())
+        return h.hexdigest()[:16]
