@@ -260,13 +260,19 @@ def alg2_loss(q: torch.Tensor, states, actions, rewards, next_states, gammas: to
 
     γ_i from Eq. 1 (erratum ``eq4-terminal-discount``); the pseudo sum runs over the 2|B|n
     pairs given with a |B|n normaliser (erratum ``alg2-normaliser``).
+
+    The loss itself is :func:`impls.torch_impl.deep.regularisers.cvp_critic_loss`, the function
+    the deep CVP trainers (CVP-SAC, CVP-TD3) train with: here Q is the table, the Bellman term is
+    Eq. 4's sum, and the target r + γ_i Q(s', a') keeps its gradient (Eq. 4 as a function of Q).
     """
+    from impls.torch_impl.deep import regularisers      # module attribute: one source of truth
+
     s, a, s2, a2 = (as_i64(v) for v in (states, actions, next_states, next_actions))
     sp, ap = as_i64(pseudo_states), as_i64(pseudo_actions)
-    td = q[s, a] - as_f64(rewards) - gammas * q[s2, a2]
-    dev = q[sp, ap] - mu_q
-    scale = alpha / (s.shape[0] * n_samples)
-    return td @ td + scale * (dev @ dev)
+    td_target = as_f64(rewards) + gammas * q[s2, a2]
+    bellman, prior = regularisers.cvp_critic_loss(q[s, a], td_target, q[sp, ap], alpha=alpha, mu_q=mu_q,
+                                                  n_samples=n_samples, bellman_reduction="sum")
+    return bellman + prior
 
 
 def eq8_loss(q: torch.Tensor, s: torch.Tensor, a: torch.Tensor, rewards: torch.Tensor, s2: torch.Tensor,

@@ -1,0 +1,299 @@
+"""Typed configs of the deep agents (Sec. 6, App. F deep rows, App. G), framework-free.
+
+One dataclass per algorithm family, every field commented with where its default comes from:
+``paper`` (Table 3 / App. G / Alg. 2), ``CORL`` (the code the paper built on: CORL's
+``algorithms/offline/cql.py``, ``td3_bc.py``, ``iql.py``, ``any_percent_bc.py``) or ``ours``
+(the paper and CORL leave it open). The same configs drive the torch and jax trainers.
+
+Algorithms (``ALGORITHMS``) map to a family and a fixed set of overrides:
+
+    cvp_sac   SAC + the CVP prior term of Alg. 2 (the paper's D4RL agent)
+    sac       naive offline SAC: CVP-SAC with α = 0 (Table 1's SAC column)
+    cql       CORL's CQL: the same SAC backbone with CQL's critic term
+    cvp_td3   TD3 + the CVP prior term with pseudo actions π(s) + σ_a z (App. F)
+    td3       naive offline TD3: CVP-TD3 with α = 0
+    td3_bc    TD3+BC (α = 2.5), CORL's defaults
+    iql       IQL (expectile 0.7, temperature 3.0), CORL's defaults
+    bc        behaviour cloning, CORL's defaults
+
+``apply_overrides`` implements ``--set key=value``: unknown keys are rejected with the list of
+valid ones, values are parsed as YAML and checked against the field's type.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Union
+
+# ----------------------------------------------------------------------------------------------
+# run-level settings (the training loop), shared by every algorithm
+
+
+@dataclass
+class RunConfig:
+    steps: int = 1_000_000            # paper (Table 3): 1e6 training steps
+    seed: int = 0                     # ours: seeds 0..4 for the paper's 5 seeds
+    log_every: int = 1_000            # ours: Appendix H diagnostics every k updates
+    eval_every: int = 5_000           # CORL: eval_freq 5e3
+    eval_episodes: int = 10           # CORL: n_episodes 10
+    checkpoint_every: int = 10_000    # ours: a checkpoint every 10k updates (and at the end)
+    num_threads: int = 1              # ours: torch intra-op threads (1: several runs share a machine)
+    divergence_stop: bool = True      # ours: stop on NaN/inf or |Q| beyond divergence_q_bound
+    divergence_q_factor: float = 100.0  # ours: |Q| bound = factor * max(|r|) / (1 - γ) (+ |μ_Q|)
+    progress: bool = True             # ours: a progress bar on stderr
+    framework: str = "torch"          # ours: "torch" (the jax trainer plugs in through the same loop)
+
+
+# ----------------------------------------------------------------------------------------------
+# SAC family: cvp_sac, sac, cql (CORL's CQL backbone, App. G)
+
+
+@dataclass
+class SACConfig:
+    # --- backbone (Table 3 / CORL cql.py TrainConfig)
+    batch_size: int = 256             # paper (Table 3) = CORL
+    gamma: float = 0.99               # paper (Table 3) = CORL discount
+    actor_lr: float = 3e-5            # paper (Table 3) = CORL policy_lr
+    critic_lr: float = 3e-4           # paper (Table 3) = CORL qf_lr
+    tau: float = 5e-3                 # paper (Table 3) = CORL soft_target_update_rate, every step
+    target_update_period: int = 1     # CORL
+    actor_hidden: tuple = (256, 256, 256)   # paper: 3 hidden layers of 256 = CORL's actor
+    critic_hidden: tuple = (256, 256, 256)  # paper: 3 x 256 = CORL q_n_hidden_layers 3
+    orthogonal_init: bool = True      # CORL: critics orthogonal (gain √2, last layer 1e-2); the actor
+                                      # ignores the flag in CORL's code (see networks.py) and so do we
+    log_std_multiplier: float = 1.0   # CORL policy_log_std_multiplier (a learned scalar, init 1)
+    log_std_offset: float = -1.0      # CORL TanhGaussianPolicy log_std_offset (a learned scalar, init -1)
+    log_std_min: float = -20.0        # CORL ReparameterizedTanhGaussian clamp
+    log_std_max: float = 2.0          # CORL
+    max_action: float = 1.0           # CORL: env.action_space.high[0] (1 for every task used here)
+    normalize_states: bool = True     # CORL normalize: (s - mean) / (std + 1e-3) from the dataset
+    state_norm_eps: float = 1e-3      # CORL compute_mean_std eps
+    reward_normalization: str = "none"  # CORL normalize_reward: "none" or "corl" (r * 1000 / (max_ret -
+                                      # min_ret) for locomotion); CORL's default False; of CORL's 15 CQL
+                                      # locomotion yamls only hopper-medium turns it on
+    # --- entropy coefficient (SAC, Haarnoja et al. 2018b)
+    use_automatic_entropy_tuning: bool = True  # CORL
+    alpha_lr: float = 3e-5            # paper (Table 3) = CORL (the policy lr)
+    alpha_optimizer: str = "adam"     # "adam" (App. G's text, CORL) or "sgd" (Table 3, Sec. 6.2);
+                                      # the paper contradicts itself: erratum deep-entropy-optimiser
+    target_entropy: float | None = None  # CORL: -|A| (None means -action_dim)
+    alpha_multiplier: float = 1.0     # CORL
+    backup_entropy: bool = False      # CORL: no entropy term in the target
+    # --- critic regulariser
+    regulariser: str = "cvp"          # "cvp" (Alg. 2), "none" (naive SAC), "cql" (CORL's CQL)
+    alpha: float = 1e-4               # paper: α of Alg. 2 (Table 4 per task); 0 = naive SAC
+    mu_q: Union[float, str] = 0.0     # paper: μ_Q (Table 4): a number, or "rp" = reward preprocessing
+                                      # r -> r - min_D r with μ_Q = 0 (App. C, reference.priors)
+    n_samples: int = 10               # paper (App. G): n = 10 pseudo actions per state
+    bellman_reduction: str = "mean"   # ours = CORL: "mean" (F.mse_loss over the batch, the scale the
+                                      # paper's α were tuned at) or "sum" (Eq. 4 as printed)
+    pseudo_next_eval: str = "next_state"  # paper (Alg. 2): Q(s', a ~ π(·|s')); "state" evaluates
+                                      # Q(s, a ~ π(·|s')) as CORL's CQL term does
+    # --- CQL (CORL cql.py; per-task values in configs/cql/*.yaml)
+    cql_alpha: float = 10.0           # CORL per-task yamls (TrainConfig default 10.0)
+    cql_n_actions: int = 10           # CORL
+    cql_importance_sample: bool = True  # CORL
+    cql_temp: float = 1.0             # CORL
+    cql_lagrange: bool = False        # CORL
+    cql_target_action_gap: float = -1.0  # CORL
+    cql_clip_diff_min: float = float("-inf")  # CORL
+    cql_clip_diff_max: float = float("inf")   # CORL
+    cql_max_target_backup: bool = False  # CORL
+
+
+# ----------------------------------------------------------------------------------------------
+# TD3 family: cvp_td3, td3, td3_bc
+
+
+@dataclass
+class TD3Config:
+    batch_size: int = 256             # CORL td3_bc = Fujimoto's TD3
+    gamma: float = 0.99               # CORL
+    actor_lr: float = 3e-4            # CORL td3_bc / TD3
+    critic_lr: float = 3e-4           # CORL
+    tau: float = 5e-3                 # CORL
+    policy_noise: float = 0.2         # TD3: target policy smoothing noise (× max_action)
+    noise_clip: float = 0.5           # TD3 (× max_action)
+    policy_freq: int = 2              # TD3: delayed actor and target updates
+    actor_hidden: tuple = (256, 256)  # CORL td3_bc / TD3 (App. D: 2 x 256 for the GP-experiment TD3)
+    critic_hidden: tuple = (256, 256)  # CORL td3_bc / TD3
+    max_action: float = 1.0           # CORL
+    normalize_states: bool = True     # CORL td3_bc normalize
+    state_norm_eps: float = 1e-3      # CORL
+    reward_normalization: str = "none"  # CORL td3_bc normalize_reward False
+    regulariser: str = "cvp"          # "cvp" (Alg. 2, deterministic π), "none" (naive TD3)
+    alpha: float = 1e-3               # paper App. F: α = 0.001 on the maze
+    mu_q: Union[float, str] = 0.0     # paper App. F: μ_Q = 0
+    n_samples: int = 10               # paper (App. G's n)
+    sigma_a: float = 0.2              # ours: σ_a of Alg. 2 is unstated; TD3's target-noise scale
+    bellman_reduction: str = "mean"   # ours = CORL (see SACConfig)
+    bc_alpha: float = 0.0             # TD3+BC's α (2.5 for td3_bc, CORL); 0 = no BC term
+
+
+# ----------------------------------------------------------------------------------------------
+# IQL, BC (CORL defaults)
+
+
+@dataclass
+class IQLConfig:
+    batch_size: int = 256             # CORL iql.py
+    gamma: float = 0.99               # CORL
+    actor_lr: float = 3e-4            # CORL
+    critic_lr: float = 3e-4           # CORL qf_lr
+    value_lr: float = 3e-4            # CORL vf_lr
+    tau: float = 5e-3                 # CORL
+    expectile: float = 0.7            # CORL iql_tau (locomotion)
+    temperature: float = 3.0          # CORL beta (locomotion)
+    exp_adv_max: float = 100.0        # CORL EXP_ADV_MAX
+    hidden: tuple = (256, 256)        # CORL: 2 x 256 for actor, twin Q and V
+    max_action: float = 1.0           # CORL
+    log_std_min: float = -20.0        # CORL GaussianPolicy
+    log_std_max: float = 2.0          # CORL
+    actor_cosine_schedule: bool = True  # CORL: CosineAnnealingLR over max_timesteps for the actor
+    deterministic_actor: bool = False  # CORL iql_deterministic (True in the hopper-medium(-replay) yamls):
+                                      # tanh actor, loss exp-weighted Σ_d (π(s) - a)²
+    normalize_states: bool = True     # CORL
+    state_norm_eps: float = 1e-3      # CORL
+    reward_normalization: str = "none"  # CORL default False (True in the hopper-medium(-replay) yamls)
+
+
+@dataclass
+class BCConfig:
+    batch_size: int = 256             # CORL any_percent_bc
+    gamma: float = 0.99               # unused by BC (kept so every config has γ for the divergence bound)
+    actor_lr: float = 3e-4            # CORL
+    hidden: tuple = (256, 256)        # CORL
+    max_action: float = 1.0           # CORL
+    normalize_states: bool = True     # CORL
+    state_norm_eps: float = 1e-3      # CORL
+    reward_normalization: str = "none"  # unused
+
+
+FAMILIES = {"sac": SACConfig, "td3": TD3Config, "iql": IQLConfig, "bc": BCConfig}
+
+#: algorithm -> (family, fixed settings that define it)
+ALGORITHMS: dict[str, tuple[str, dict]] = {
+    "cvp_sac": ("sac", {"regulariser": "cvp"}),
+    "sac": ("sac", {"regulariser": "none", "alpha": 0.0}),
+    "cql": ("sac", {"regulariser": "cql"}),
+    "cvp_td3": ("td3", {"regulariser": "cvp"}),
+    "td3": ("td3", {"regulariser": "none", "alpha": 0.0}),
+    "td3_bc": ("td3", {"regulariser": "none", "alpha": 0.0, "bc_alpha": 2.5}),
+    "iql": ("iql", {}),
+    "bc": ("bc", {}),
+}
+
+_CHOICES = {
+    "regulariser": {"sac": ("cvp", "none", "cql"), "td3": ("cvp", "none")},
+    "alpha_optimizer": ("adam", "sgd"),
+    "bellman_reduction": ("mean", "sum"),
+    "pseudo_next_eval": ("next_state", "state"),
+    "reward_normalization": ("none", "corl"),
+    "framework": ("torch", "jax"),
+}
+
+
+def algorithm_config(algorithm: str):
+    """The default config of ``algorithm`` (its family's defaults plus its fixed settings)."""
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(ALGORITHMS)}")
+    family, fixed = ALGORITHMS[algorithm]
+    cfg = FAMILIES[family](**fixed)
+    validate(cfg, family)
+    return cfg
+
+
+def family_of(algorithm: str) -> str:
+    return ALGORITHMS[algorithm][0]
+
+
+def _coerce(name: str, value: Any, default: Any, annotation: str):
+    """Parse/check one override against the field's type (from its annotation and default)."""
+    if isinstance(value, str) and not isinstance(default, str) and "str" not in annotation:
+        import yaml
+
+        parsed = yaml.safe_load(value)
+        value = parsed if parsed is not None else value
+    if "Union[float, str]" in annotation or "float | str" in annotation:  # μ_Q: a number or "rp"
+        if isinstance(value, str):
+            if value.lower() == "rp":
+                return "rp"
+            try:
+                return float(value)
+            except ValueError:
+                raise ValueError(f"{name} must be a number or 'rp', got {value!r}") from None
+        return float(value)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int) and not isinstance(default, bool):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ValueError(f"{name} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float) or annotation.startswith("float"):
+        if value is None and "None" in annotation:
+            return None
+        if isinstance(value, str):                  # YAML reads "1e-3" (no dot) as a string
+            try:
+                return float(value.replace(".inf", "inf"))
+            except ValueError:
+                raise ValueError(f"{name} must be a number, got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, int) and v > 0 for v in value):
+            raise ValueError(f"{name} must be a list of positive integers, got {value!r}")
+        return tuple(value)
+    if isinstance(default, str):
+        return str(value)
+    return value
+
+
+def apply_overrides(cfg, overrides: dict, *, what: str = "config"):
+    """A copy of dataclass ``cfg`` with ``overrides`` applied; unknown keys raise ValueError."""
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown {what} key(s) {unknown} for {type(cfg).__name__}; valid keys: "
+                         f"{sorted(fields)}")
+    changes = {k: _coerce(k, v, getattr(cfg, k), str(fields[k].type)) for k, v in overrides.items()}
+    return dataclasses.replace(cfg, **changes)
+
+
+def validate(cfg, family: str | None = None) -> None:
+    """Range and choice checks; ValueError naming the field."""
+    for name, choices in _CHOICES.items():
+        if not hasattr(cfg, name):
+            continue
+        allowed = choices.get(family, ()) if isinstance(choices, dict) else choices
+        if allowed and getattr(cfg, name) not in allowed:
+            raise ValueError(f"{name} must be one of {list(allowed)}, got {getattr(cfg, name)!r}")
+    for name in ("batch_size", "n_samples", "cql_n_actions", "policy_freq", "target_update_period",
+                 "steps", "log_every", "eval_every", "checkpoint_every", "num_threads"):
+        if hasattr(cfg, name) and getattr(cfg, name) < 1:
+            raise ValueError(f"{name} must be >= 1, got {getattr(cfg, name)!r}")
+    if hasattr(cfg, "eval_episodes") and cfg.eval_episodes < 0:
+        raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes!r}")
+    if hasattr(cfg, "gamma") and not 0.0 <= cfg.gamma < 1.0:
+        raise ValueError(f"gamma must lie in [0, 1), got {cfg.gamma!r}")
+    if hasattr(cfg, "alpha") and not cfg.alpha >= 0.0:
+        raise ValueError(f"alpha (the CVP regularisation strength) must be >= 0, got {cfg.alpha!r}")
+    for name in ("actor_lr", "critic_lr", "value_lr", "alpha_lr", "tau"):
+        if hasattr(cfg, name) and not getattr(cfg, name) > 0.0:
+            raise ValueError(f"{name} must be > 0, got {getattr(cfg, name)!r}")
+    if hasattr(cfg, "expectile") and not 0.0 < cfg.expectile < 1.0:
+        raise ValueError(f"expectile must lie in (0, 1), got {cfg.expectile!r}")
+
+
+def to_dict(cfg) -> dict:
+    d = dataclasses.asdict(cfg)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+__all__ = ["ALGORITHMS", "BCConfig", "FAMILIES", "IQLConfig", "RunConfig", "SACConfig", "TD3Config",
+           "algorithm_config", "apply_overrides", "family_of", "field", "to_dict", "validate"]

@@ -1,0 +1,290 @@
+"""The one training loop of the deep agents (framework-free): progress, metrics, evaluation,
+checkpoints, exact resume, divergence stop.
+
+    result = train(algorithm, algo_cfg, run_cfg, dataset, out_dir)
+
+A run directory holds
+
+    config.json      algorithm, both configs, dataset name/fingerprint/provenance, framework, commit
+    metrics.jsonl    one JSON object per line: {"step", "kind": "train"|"eval", "train/<name>" ...}
+                     (flat, namespaced keys; Appendix H diagnostics every ``log_every`` updates,
+                     evaluation every ``eval_every`` updates)
+    checkpoint.pt    the full training state (networks, targets, optimisers, RNG, step), written
+                     atomically every ``checkpoint_every`` updates and at the end
+    result.json      final scores, wall time, updates/s (written when the run finishes)
+    divergence.json  the last diagnostics, when the divergence stop fired
+
+Resume: rerunning with the same settings and directory continues from the checkpoint; metrics
+lines past the checkpoint's step (written before a crash) are dropped, so the resumed run ends
+with exactly the parameters and metrics of an uninterrupted one (same thread count). A directory
+written with other settings is refused, never silently reused.
+
+The framework plugs in through ``make_agent`` (torch: ``impls.torch_impl.deep.agents``), whose
+agent provides ``train_steps``, ``act``, ``state_dict``/``load_state_dict`` and ``save``/``load``
+helpers below.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from impls.common import deep_configs
+from impls.common.preprocess import prepare
+from impls.common.provenance import git_commit
+
+CHECKPOINT_FORMAT = 1
+
+
+class TrainingDiverged(RuntimeError):
+    """A run's critic values became non-finite or exceeded the |Q| bound."""
+
+
+class RunDirectoryMismatch(ValueError):
+    """The run directory holds a run with other settings."""
+
+
+@dataclass
+class TrainResult:
+    out_dir: Path
+    steps: int
+    resumed_from: int
+    wall_s: float
+    updates_per_s: float
+    final: dict
+    evals: list
+    diverged: bool = False
+
+
+# ------------------------------------------------------------------------------- helpers
+
+def _framework(name: str):
+    if name == "torch":
+        from impls.torch_impl.deep import agents
+        return agents
+    if name == "jax":
+        try:
+            from impls.jax_impl.deep import agents  # type: ignore[import-not-found]
+        except ModuleNotFoundError as err:
+            raise ValueError("framework 'jax' has no deep agents in this version; use --framework torch") from err
+        return agents
+    raise ValueError(f"unknown framework {name!r}; use 'torch' or 'jax'")
+
+
+def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
+    """What a run's results depend on (not how often it logs, prints or checkpoints)."""
+    run = {k: v for k, v in deep_configs.to_dict(run_cfg).items()
+           if k not in ("progress", "checkpoint_every", "log_every")}
+    blob = json.dumps({"algorithm": algorithm, "cfg": deep_configs.to_dict(algo_cfg), "run": run,
+                       "data": dataset.fingerprint()}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Keep only metric lines with step <= ``step`` (a crash may have left later ones)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            break                                   # a torn last line: drop it and what follows
+        if rec.get("step", 0) <= step:
+            keep.append(line)
+    _atomic_write_text(path, "".join(f"{line}\n" for line in keep))
+
+
+class _Progress:
+    """A one-line progress bar on stderr: steps, updates/s, ETA, latest score."""
+
+    def __init__(self, total: int, start: int, enabled: bool, label: str):
+        self.total, self.start, self.enabled, self.label = total, start, enabled, label
+        self.t0 = time.perf_counter()
+        self.last_print = 0.0
+        self.score = None
+
+    def update(self, step: int, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.last_print < 2.0:
+            return
+        self.last_print = now
+        rate = (step - self.start) / max(now - self.t0, 1e-9)
+        eta = (self.total - step) / rate if rate > 0 else float("inf")
+        frac = step / self.total
+        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+        score = "" if self.score is None else f" score {self.score:.1f}"
+        eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "?"
+        print(f"\r[{self.label}] |{bar}| {step}/{self.total} {rate:.1f} upd/s ETA {eta_s}{score}   ",
+              end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.enabled:
+            print(file=sys.stderr, flush=True)
+
+
+def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
+    """Deterministic-policy episodes in the dataset's environment (CORL eval_actor): returns and,
+    where the dataset has reference returns, D4RL-normalised scores."""
+    import gymnasium as gym
+
+    import impls.envs  # noqa: F401  (registers the cvp/ environments)
+
+    if dataset.env_id is None:
+        return {}
+    env = gym.make(dataset.env_id)
+    returns, lengths = [], []
+    try:
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=seed * 1000 + ep)
+            done, total, length = False, 0.0, 0
+            while not done:
+                action = agent.act(np.asarray(obs, dtype=np.float32))[0]
+                obs, reward, terminated, truncated, _ = env.step(action)
+                total += float(reward)
+                length += 1
+                done = terminated or truncated
+            returns.append(total)
+            lengths.append(length)
+    finally:
+        env.close()
+    out = {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+           "length_mean": float(np.mean(lengths)), "returns": [float(r) for r in returns]}
+    if dataset.ref_min_score is not None:
+        scores = dataset.normalized_score(returns)
+        out.update(normalized_score=float(np.mean(scores)), normalized_score_std=float(np.std(scores)),
+                   ref_source=dataset.ref_source)
+    return out
+
+
+# ------------------------------------------------------------------------------- the loop
+
+def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print) -> TrainResult:
+    """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence."""
+    family = deep_configs.family_of(algorithm)
+    deep_configs.validate(algo_cfg, family)
+    deep_configs.validate(run_cfg)
+    if algo_cfg.max_action != 1.0 and dataset.env_id is None:
+        raise ValueError("max_action other than 1 needs an evaluation environment to check against")
+    fw = _framework(run_cfg.framework)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fingerprint = run_fingerprint(algorithm, algo_cfg, run_cfg, dataset)
+    ckpt_path, metrics_path = out / "checkpoint.pt", out / "metrics.jsonl"
+
+    data = prepare(dataset, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
+    config_record = {"algorithm": algorithm, "family": family, "fingerprint": fingerprint,
+                     "config": deep_configs.to_dict(algo_cfg), "run": deep_configs.to_dict(run_cfg),
+                     "framework": run_cfg.framework, "commit": git_commit(),
+                     "dataset": {"name": dataset.name, "fingerprint": dataset.fingerprint(),
+                                 "n_transitions": len(dataset), "env_id": dataset.env_id,
+                                 "ref_source": dataset.ref_source, "provenance": dataset.provenance},
+                     "preprocessing": data.info()}
+    config_path = out / "config.json"
+    if config_path.exists():
+        old = json.loads(config_path.read_text())
+        if old.get("fingerprint") != fingerprint:
+            raise RunDirectoryMismatch(
+                f"{out} holds a run with other settings (fingerprint {old.get('fingerprint')} vs {fingerprint}: "
+                "a different algorithm, config, seed, step count or dataset); use another --out or delete it")
+    _atomic_write_text(config_path, json.dumps(config_record, indent=1, default=str))
+
+    import torch  # the checkpoint container (torch.save handles both frameworks' NumPy/tensor states)
+
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(run_cfg.num_threads)
+    try:
+        agent = fw.make_agent(algorithm, algo_cfg, data, run_cfg.seed, run_cfg.steps)
+        start = 0
+        evals: list[dict] = []
+        if ckpt_path.exists():
+            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+            if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
+                raise RunDirectoryMismatch(f"{ckpt_path} was written by another run or format; delete it")
+            agent.load_state_dict(ck["agent"])
+            start = int(ck["step"])
+            evals = list(ck["evals"])
+            _truncate_metrics(metrics_path, start)
+            echo(f"[train] resuming {algorithm} from step {start} in {out}")
+        elif metrics_path.exists():
+            metrics_path.unlink()                    # no checkpoint: start over
+
+        def save(step: int) -> None:
+            tmp = out / ".checkpoint.pt.tmp"
+            torch.save({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
+                        "agent": agent.state_dict(), "evals": evals}, tmp)
+            os.replace(tmp, ckpt_path)
+
+        progress = _Progress(run_cfg.steps, start, run_cfg.progress, f"{algorithm} seed {run_cfg.seed}")
+        last_diag: dict = {}
+        t0 = time.perf_counter()
+        step = start
+        with metrics_path.open("a") as mfile:
+            def log(rec: dict) -> None:
+                mfile.write(json.dumps(rec) + "\n")
+                mfile.flush()
+
+            while step < run_cfg.steps:
+                nxt = min(run_cfg.steps,
+                          *(((step // every) + 1) * every
+                            for every in (run_cfg.log_every, run_cfg.eval_every, run_cfg.checkpoint_every)))
+                for s, diag in agent.train_steps(nxt - step, run_cfg.log_every):
+                    last_diag = {"step": s, **diag}
+                    log({"step": s, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
+                step = nxt
+                if run_cfg.divergence_stop and last_diag:
+                    _check_divergence(last_diag, data.q_bound, out, algorithm, log)
+                if (step % run_cfg.eval_every == 0 or step == run_cfg.steps) and run_cfg.eval_episodes > 0 \
+                        and dataset.env_id is not None:
+                    ev = evaluate(agent, dataset, run_cfg.eval_episodes, run_cfg.seed)
+                    ev["step"] = step
+                    evals.append(ev)
+                    log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
+                    progress.score = ev.get("normalized_score", ev.get("return_mean"))
+                if step % run_cfg.checkpoint_every == 0 or step == run_cfg.steps:
+                    save(step)
+                progress.update(step, force=step == run_cfg.steps)
+        progress.close()
+        wall = time.perf_counter() - t0
+        rate = (run_cfg.steps - start) / wall if wall > 0 else float("nan")
+        final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
+        result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
+                  "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
+                  "evals": evals}
+        _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
+        return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _check_divergence(diag: dict, q_bound: float, out: Path, algorithm: str, log) -> None:
+    bad = [k for k, v in diag.items() if k != "step" and not math.isfinite(v)]
+    q_abs = max((abs(v) for k, v in diag.items() if k.startswith(("q1_", "q2_", "q_abs", "target_q"))
+                 and math.isfinite(v)), default=0.0)
+    if not bad and q_abs <= q_bound:
+        return
+    why = (f"non-finite diagnostics {bad}" if bad else
+           f"|Q| = {q_abs:.4g} exceeds the bound {q_bound:.4g} (divergence_q_factor x max|r| / (1 - gamma))")
+    record = {"step": diag["step"], "algorithm": algorithm, "reason": why, "q_bound": q_bound,
+              "last_diagnostics": diag}
+    _atomic_write_text(out / "divergence.json", json.dumps(record, indent=1, default=str))
+    log({"step": diag["step"], "kind": "divergence", "reason": why})
+    raise TrainingDiverged(f"{algorithm} diverged at step {diag['step']}: {why}. Last diagnostics in "
+                           f"{out / 'divergence.json'}; the run stopped (raise alpha, or --set divergence_stop=false "
+                           "to train on regardless)")

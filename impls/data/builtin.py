@@ -1,0 +1,66 @@
+"""Datasets the suite builds in, as OfflineDatasets: the App. F maze datasets, and ``.npz`` files.
+
+    maze/goal_directed, maze/all_directions   App. F (impls.data.gp_datasets.maze_dataset), evaluated in
+                                              cvp/ContinuousMaze-v0 (no reference returns)
+    path/to/file.npz                          arrays named as OfflineDataset's fields (timeouts optional),
+                                              optional scalars env_id, ref_min_score, ref_max_score
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from impls.data.offline import FIELDS, OfflineDataset
+
+MAZE_IDS = ("maze/goal_directed", "maze/all_directions")
+
+
+def maze_offline(kind: str) -> OfflineDataset:
+    from impls.data.gp_datasets import maze_dataset
+    from impls.envs import maze
+
+    data = maze_dataset(kind)
+    n = len(data)
+    return OfflineDataset(observations=data.states, actions=data.actions, rewards=data.rewards,
+                          next_observations=data.next_states, terminals=data.terminals,
+                          timeouts=np.zeros(n), env_id=maze.ENV_ID, name=f"maze/{kind}",
+                          provenance={"source": "impls.data.gp_datasets.maze_dataset", "kind": kind,
+                                      "paper": "App. F"})
+
+
+def npz_offline(path: str | Path) -> OfflineDataset:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"dataset file {path} does not exist")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    if "timeouts" not in arrays and "rewards" in arrays:
+        arrays["timeouts"] = np.zeros(len(arrays["rewards"]))
+    missing = [k for k in FIELDS if k not in arrays]
+    if missing:
+        raise ValueError(f"{path}: missing array(s) {missing}; an .npz dataset needs {list(FIELDS)}")
+    meta = {}
+    if "env_id" in arrays:
+        meta["env_id"] = str(arrays["env_id"])
+    if "ref_min_score" in arrays:
+        meta.update(ref_min_score=float(arrays["ref_min_score"]), ref_max_score=float(arrays["ref_max_score"]),
+                    ref_source=str(arrays.get("ref_source", f"file:{path.name}")))
+    return OfflineDataset(**{k: arrays[k] for k in FIELDS}, name=str(path),
+                          provenance={"source": "npz", "path": str(path)}, **meta)
+
+
+def resolve_dataset(spec: str) -> OfflineDataset:
+    """A dataset by id or path: the built-ins above, else the D4RL/Minari/forge loaders (impls.data)."""
+    if spec in MAZE_IDS:
+        return maze_offline(spec.split("/", 1)[1])
+    if spec.endswith(".npz"):
+        return npz_offline(spec)
+    try:
+        from impls.data import loaders  # type: ignore[attr-defined]  # D4RL / Minari / forge (datasets issue)
+    except ImportError:
+        loaders = None
+    if loaders is not None and hasattr(loaders, "load_dataset"):
+        return loaders.load_dataset(spec)
+    raise ValueError(f"unknown dataset {spec!r}: use one of {list(MAZE_IDS)} or a path to an .npz file")

@@ -1,0 +1,122 @@
+"""cvp-train: train one deep offline agent on one dataset.
+
+    cvp-train ALGORITHM --dataset ID [--config YAML] [--set key=value ...] [--out DIR]
+    python -m impls.train cvp_sac --dataset maze/goal_directed --set steps=20000 alpha=1e-3
+
+ALGORITHM: cvp_sac, sac, cql, cvp_td3, td3, td3_bc, iql, bc (impls/common/deep_configs.py).
+--config: a YAML file of settings (algorithm and run keys together), e.g. a task file under
+impls/experiments/configs/deep/. --set overrides apply after it; an unknown key is an error that
+lists the valid ones. Run keys: steps, seed, log_every, eval_every, eval_episodes,
+checkpoint_every, num_threads, divergence_stop, divergence_q_factor, progress, framework.
+
+Writes config.json, metrics.jsonl, checkpoint.pt, result.json to --out (default
+runs/<algorithm>/<dataset>/seed<seed>); rerunning the same command resumes from the checkpoint.
+Exit status: 0 done, 2 bad arguments or data, 3 the run diverged (see divergence.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from pathlib import Path
+
+# Sleeping OpenMP waiters: spinning ones make a run several times slower on a shared 2-core
+# machine (measured in impls/baselines/td3_naive.py). Only effective before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def parse_sets(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def build_configs(algorithm: str, yaml_settings: dict, sets: dict):
+    """(algorithm config, run config) from defaults, then the YAML, then --set; unknown keys fail."""
+    from impls.common import deep_configs as dc
+
+    algo_cfg = dc.algorithm_config(algorithm)
+    run_cfg = dc.RunConfig()
+    merged = {**yaml_settings, **sets}
+    run_keys = {f.name for f in dataclasses.fields(run_cfg)}
+    algo_keys = {f.name for f in dataclasses.fields(algo_cfg)}
+    unknown = sorted(set(merged) - run_keys - algo_keys)
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown} for {algorithm}; valid algorithm keys: {sorted(algo_keys)}; "
+                         f"valid run keys: {sorted(run_keys)}")
+    fixed = dc.ALGORITHMS[algorithm][1]
+    clash = sorted(k for k in merged if k in fixed and str(merged[k]) != str(fixed[k]))
+    if clash:
+        raise ValueError(f"{algorithm} fixes {', '.join(f'{k}={fixed[k]!r}' for k in clash)}; "
+                         f"choose another algorithm instead of overriding it")
+    algo_cfg = dc.apply_overrides(algo_cfg, {k: v for k, v in merged.items() if k in algo_keys},
+                                  what=f"{algorithm} setting")
+    run_cfg = dc.apply_overrides(run_cfg, {k: v for k, v in merged.items() if k in run_keys}, what="run setting")
+    dc.validate(algo_cfg, dc.family_of(algorithm))
+    dc.validate(run_cfg)
+    return algo_cfg, run_cfg
+
+
+def main(argv=None) -> int:
+    from impls.common import deep_configs as dc
+
+    parser = argparse.ArgumentParser(prog="cvp-train", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    parser.add_argument("algorithm", choices=sorted(dc.ALGORITHMS))
+    parser.add_argument("--dataset", required=True, help="dataset id or .npz path (e.g. maze/goal_directed)")
+    parser.add_argument("--config", type=Path, help="YAML file of settings")
+    parser.add_argument("--set", dest="sets", nargs="+", default=[], metavar="KEY=VALUE", help="override settings")
+    parser.add_argument("--out", type=Path, help="run directory")
+    parser.add_argument("--framework", choices=["torch", "jax"], help="shorthand for --set framework=...")
+    args = parser.parse_args(argv)
+
+    try:
+        import yaml
+
+        settings = {}
+        if args.config is not None:
+            if not args.config.exists():
+                raise ValueError(f"config file {args.config} does not exist")
+            settings = yaml.safe_load(args.config.read_text()) or {}
+            if not isinstance(settings, dict):
+                raise ValueError(f"{args.config} must hold a mapping of settings")
+            settings.pop("algorithm", None)
+        sets = parse_sets(args.sets)
+        if args.framework:
+            sets["framework"] = args.framework
+        algo_cfg, run_cfg = build_configs(args.algorithm, settings, sets)
+        from impls.data.builtin import resolve_dataset
+
+        dataset = resolve_dataset(args.dataset)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"cvp-train: error: {err}", file=sys.stderr)
+        return 2
+
+    from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
+
+    out = args.out or Path("runs") / args.algorithm / args.dataset.replace("/", "_") / f"seed{run_cfg.seed}"
+    try:
+        result = train(args.algorithm, algo_cfg, run_cfg, dataset, out,
+                       echo=lambda m: print(m, file=sys.stderr))
+    except TrainingDiverged as err:
+        print(f"cvp-train: {err}", file=sys.stderr)
+        return 3
+    except (RunDirectoryMismatch, ValueError) as err:
+        print(f"cvp-train: error: {err}", file=sys.stderr)
+        return 2
+    ev = result.final.get("last_eval") or {}
+    score = ev.get("normalized_score", ev.get("return_mean"))
+    print(f"cvp-train: {args.algorithm} on {dataset.name}: {result.steps} updates "
+          f"({result.updates_per_s:.1f} upd/s this call)"
+          + (f", final evaluation {score:.2f}" if score is not None else "") + f"; results in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
