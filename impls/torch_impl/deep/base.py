@@ -81,10 +81,30 @@ class TorchAgent:
         return logs
 
     @torch.no_grad()
-    def act(self, observations: np.ndarray) -> np.ndarray:
+    def act(self, observations: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Actions for raw environment observations (normalised with the dataset's statistics).
+        ``deterministic=False`` samples from a stochastic actor with the agent's generator
+        (online data collection); deterministic agents ignore it."""
         obs = torch.as_tensor(np.atleast_2d(observations), dtype=F32)
         obs = (obs - self.state_mean) / self.state_std
-        return self.policy_action(obs).numpy().astype(np.float64)
+        action = self.policy_action(obs) if deterministic else self.explore_action(obs)
+        return action.numpy().astype(np.float64)
+
+    def explore_action(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.policy_action(obs)
+
+    @classmethod
+    def for_online(cls, obs_dim: int, action_dim: int, cfg, seed: int, **kw):
+        """An agent with no dataset (identity state normalisation), to be trained with
+        ``update(batch)`` on batches from an online replay buffer."""
+        placeholder = Prepared(observations=np.zeros((1, obs_dim), np.float32),
+                               actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
+                               next_observations=np.zeros((1, obs_dim), np.float32),
+                               terminals=np.zeros(1, np.float32), state_mean=np.zeros(obs_dim, np.float32),
+                               state_std=np.ones(obs_dim, np.float32), reward_scale=1.0, reward_shift=0.0,
+                               mu_q=float(getattr(cfg, "mu_q", 0.0)) if not isinstance(getattr(cfg, "mu_q", 0.0), str)
+                               else 0.0, q_bound=float("inf"))
+        return cls(cfg, placeholder, seed, **kw)
 
     def state_dict(self) -> dict:
         return {"step": self.step, "gen": self.gen.get_state(),

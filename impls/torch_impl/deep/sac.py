@@ -31,6 +31,7 @@ import copy
 
 import torch
 
+from impls.common.deep_configs import SACConfig  # noqa: F401  (re-exported: the config of this agent)
 from impls.torch_impl.deep import regularisers
 from impls.torch_impl.deep.base import TorchAgent, soft_update
 from impls.torch_impl.deep.networks import StackedCritics, TanhGaussianActor, build_with_seed
@@ -76,6 +77,9 @@ class SACAgent(TorchAgent):
 
     def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor.deterministic(obs)
+
+    def explore_action(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor.sample(obs, self.randn(obs.shape[0], self.action_dim))[0]
 
     def sample_noise(self, batch_size: int) -> dict:
         cfg, d_a = self.cfg, self.action_dim
