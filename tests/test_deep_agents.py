@@ -296,3 +296,26 @@ def test_changing_the_trainers_loss_breaks_clause_alg2(tmp_path):
     broken = subprocess.run(cmd + ["-p", "break_alg2"], cwd=ROOT, env=env, capture_output=True, text=True)
     assert ok.returncode == 0, ok.stdout[-2000:]
     assert broken.returncode == 1 and "failed" in broken.stdout, broken.stdout[-2000:]
+
+
+def test_task_configs_load_and_cvp_values_are_table4s():
+    """Every shipped per-task YAML is valid for its algorithm; CVP-SAC's α and μ_Q equal Table 4 (the
+    paper's table as extracted into reports/paper/, read independently here)."""
+    import csv
+
+    import yaml
+
+    from impls.train import build_configs
+
+    config_dir = ROOT / "impls/experiments/configs/deep"
+    files = sorted(config_dir.glob("*/*.yaml"))
+    assert len(files) == 6 * 15
+    for f in files:
+        build_configs(f.parent.name, yaml.safe_load(f.read_text()) or {}, {})
+    with open(ROOT / "reports/paper/table4_cvp_hyperparameters.csv") as fh:
+        table4 = list(csv.DictReader(fh))
+    assert len(table4) == 15
+    for row in table4:
+        algo, _ = build_configs("cvp_sac", yaml.safe_load((config_dir / "cvp_sac" / f"{row['Task']}.yaml").read_text()), {})
+        assert algo.alpha == float(row["alpha"])
+        assert algo.mu_q == ("rp" if row["mu_Q"] == "RP" else float(row["mu_Q"]))

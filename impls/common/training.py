@@ -62,6 +62,7 @@ class TrainResult:
     final: dict
     evals: list
     diverged: bool = False
+    agent: object = None            # the trained agent (not serialised)
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -268,7 +269,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print) ->
                   "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
                   "evals": evals}
         _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
-        return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals)
+        return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals, agent=agent)
     finally:
         torch.set_num_threads(old_threads)
 

@@ -71,11 +71,11 @@ class RunSpec:
 
 
 #: run parameters that name a run (its file name)
-ID_KEYS = ("kappa", "dataset", "expert", "actor_input")
+ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "algorithm")
 #: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
 RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
             "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
-            "max_episode_steps", "action_grid", "goal_square_action")
+            "max_episode_steps", "action_grid", "goal_square_action", "deep")
 
 
 def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
@@ -108,8 +108,16 @@ def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
         for seed in maze["seeds"]:
             add(RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze)
         add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)
-    # the slow TD3 run first, so that it overlaps with everything else
-    return sorted(runs.values(), key=lambda r: r[0].kind != "mc_td3")
+    deep = maze.get("deep")
+    if deep:                                       # App. F deep rows (Figs. 7e-h, 8b-d), Alg. 2 agents
+        for algorithm in deep["algorithms"]:
+            for seed in deep["seeds"]:
+                add(RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": "goal_directed"}), maze)
+    # the slow runs first (naive TD3 on mountain car, then the CVP deep agents), so that they overlap
+    # with everything else
+    order = {"mc_td3": 0, "maze_deep": 1}
+    return sorted(runs.values(), key=lambda r: (order.get(r[0].kind, 2),
+                                                r[0].params.get("algorithm", "") not in ("cvp_sac", "cvp_td3")))
 
 
 def actor_input_transform(cfg: dict, actor_input: str):
@@ -320,6 +328,68 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     return record, arrays
 
 
+def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
+    """App. F deep rows: an Alg. 2 agent (CVP-SAC / CVP-TD3) or its naive counterpart (α = 0) trained
+    on the goal-directed maze data with the deep trainer (impls.common.training), then rolled out."""
+    from impls.common.training import TrainingDiverged, train
+    from impls.data.builtin import maze_offline
+    from impls.data.gp_datasets import maze_grid_states
+    from impls.envs import maze
+    from impls.train import build_configs
+
+    deep, algorithm = cfg["deep"], spec.params["algorithm"]
+    settings = {**deep["common"], **deep.get("per_algorithm", {}).get(algorithm, {}), "seed": spec.seed,
+                "progress": False, "num_threads": 1, "eval_episodes": 0}
+    algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
+                                                      for k, v in settings.items()})
+    data = maze_offline(spec.params["dataset"])
+    diverged, train_wall = None, None
+    try:
+        result = train(algorithm, algo_cfg, run_cfg, data, work_dir / spec.run_id, echo=lambda m: None)
+        agent, train_wall = result.agent, float(result.wall_s)
+    except TrainingDiverged as err:                     # a finding, not a failure: record it
+        diverged = str(err)
+        from impls.common.preprocess import prepare
+        from impls.torch_impl.deep.agents import make_agent
+        import torch
+
+        agent = make_agent(algorithm, algo_cfg, prepare(data, algo_cfg), spec.seed, run_cfg.steps)
+        ck = torch.load(work_dir / spec.run_id / "checkpoint.pt", weights_only=False)
+        agent.load_state_dict(ck["agent"])
+    grid_states = maze_grid_states()
+    starts = grid_states[~maze.in_goal(grid_states)]
+    ro = maze.rollout(agent.act, starts, max_steps=cfg["max_episode_steps"])
+    support = maze.support_fraction(ro)
+    metrics = [json.loads(x) for x in (work_dir / spec.run_id / "metrics.jsonl").read_text().splitlines()]
+    train_recs = [m for m in metrics if m["kind"] == "train"]
+    record = {"algorithm": algorithm, "dataset": spec.params["dataset"], "n_transitions": len(data),
+              "reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
+              "support_fraction_mean": float(support.mean()), "support_fraction_min": float(support.min()),
+              "steps": run_cfg.steps, "diverged": diverged, "settings": settings,
+              "q1_mean_last": train_recs[-1]["train/q1_mean"] if train_recs else None,
+              "q1_max_last": train_recs[-1]["train/q1_max"] if train_recs else None,
+              "train_wall_s": train_wall}
+    nx, ny = cfg["map_grid"]
+    xs, ys = np.linspace(-0.5, 3.5, nx), np.linspace(-0.5, 2.5, ny)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+    pol = agent.act(grid)
+    arrays = {"map_x": xs, "map_y": ys, "policy_map": pol.reshape(nx, ny, 2),
+              "value_map": agent.q_values(grid, pol).reshape(nx, ny), "dataset_states": data.observations,
+              "rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,
+              "history_step": np.array([m["step"] for m in train_recs]),
+              "history_q1_mean": np.array([m["train/q1_mean"] for m in train_recs]),
+              "history_qf1_loss": np.array([m["train/qf1_loss"] for m in train_recs])}
+    na = cfg["action_grid"]                                  # Figs. 8b-d: Q((2.5, 1.1), a)
+    acts = np.linspace(-1, 1, na)
+    aa = np.stack(np.meshgrid(acts, acts, indexing="ij"), -1).reshape(-1, 2)
+    q_probe = agent.q_values(np.tile([[2.5, 1.1]], (len(aa), 1)), aa)
+    learned = agent.act(np.array([[2.5, 1.1]]))[0]
+    record.update(probe_state=[2.5, 1.1], probe_learned_action=learned.tolist(),
+                  probe_greedy_action=aa[int(np.argmax(q_probe))].tolist(), probe_dataset_action=[0.0, -0.6])
+    arrays.update(action_axis=acts, action_value_map=q_probe.reshape(na, na))
+    return record, arrays
+
+
 def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
     """Train and evaluate one run; write <run_id>.json and .npz atomically. Returns the run id."""
     start = time.perf_counter()
@@ -329,6 +399,8 @@ def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
         record, arrays = _mc_td3(spec, cfg, runs_dir)
     elif spec.kind == "maze_cvp":
         record, arrays = _maze_cvp(spec, cfg)
+    elif spec.kind == "maze_deep":
+        record, arrays = _maze_deep(spec, cfg, runs_dir / "_work")
     else:
         raise ValueError(f"unknown run kind {spec.kind!r}")
     record.update(run_id=spec.run_id, kind=spec.kind, framework=spec.framework, seed=spec.seed,

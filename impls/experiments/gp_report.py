@@ -325,9 +325,97 @@ def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
                  _seeds_steps(rs),
                  "yes" if rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6) < 0.3
                                      for r in rs) else "no"))
-    rows.append(("Maze: CVP-SAC / CVP-TD3 reach the goal, SAC / TD3 do not (Figs. 7e-h)",
-                 _paper_claim("maze_deep_agents")["paper"], "pending: comes with the deep agents (separate issue)", "—", "—"))
+    rows += deep_maze_rows(runs)
     return rows
+
+
+DEEP_LABELS = {"cvp_sac": ("7e", "CVP-SAC"), "sac": ("7f", "naive SAC"), "cvp_td3": ("7g", "CVP-TD3"),
+               "td3": ("7h", "naive TD3")}
+
+
+def _deep_outcome(r) -> str:
+    div = "; diverged" if r.get("diverged") else ""
+    return (f"{r['reached_goal']}/{r['n_starts']} reach the goal, {r['support_fraction_mean']:.3f} of steps in support "
+            f"(min {r['support_fraction_min']:.2f}){div}")
+
+
+def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
+    """App. F deep rows: CVP agents reach the goal inside the support; naive ones do not stay in it."""
+    rows = []
+    paper_cvp, paper_naive = (x.strip() for x in _paper_claim("maze_deep_agents")["paper"].split("/"))
+    for algorithm, (fig, label) in DEEP_LABELS.items():
+        rs = _select(runs, kind="maze_deep", algorithm=algorithm)
+        steps = f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates" if rs else "—"
+        if algorithm.startswith("cvp"):
+            claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
+            ok = rs and all(r["reached_goal"] == r["n_starts"] and r["support_fraction_min"] == 1.0 for r in rs)
+            paper = paper_cvp
+        else:
+            claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
+            ok = rs and all(r["reached_goal"] < r["n_starts"] or r["support_fraction_min"] < 1.0 for r in rs)
+            paper = paper_naive
+        rows.append((claim, paper, "; ".join(_deep_outcome(r) for r in rs) or "not run", steps,
+                     ("yes" if ok else "no") if rs else "—"))
+    rs = [r for alg in ("cvp_sac", "cvp_td3", "td3") for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0)]
+    if rs:
+        rows.append(("Maze (Figs. 8b-d): learned action at (2.5, 1.1) of CVP-SAC, CVP-TD3 (near (0, -0.6)) and naive TD3",
+                     _paper_claim("maze_action_value")["paper"] + " for the CVP agents; an unsupported action for naive TD3",
+                     "; ".join("{}: ({:.2f}, {:.2f})".format(DEEP_LABELS[r["algorithm"]][1], *r["probe_learned_action"])
+                               for r in rs), "seed 0 of each", "see figure"))
+    return rows
+
+
+def figure_maze_deep(runs, out: Path) -> Path | None:
+    """Figs. 7e-h: policy (arrows), rollouts from every fifth start and min_i Q_i(s, π(s)) of each deep agent."""
+    panels = [(alg, _select(runs, kind="maze_deep", algorithm=alg, seed=0)) for alg in DEEP_LABELS]
+    panels = [(alg, rs[0]) for alg, rs in panels if rs]
+    if not panels:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
+    for ax, (alg, r) in zip(axes[0], panels):
+        a = _arrays(r)
+        im = ax.pcolormesh(a["map_x"], a["map_y"], a["value_map"].T, shading="auto", cmap="viridis")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+        pm = a["policy_map"]
+        step = max(1, pm.shape[0] // 16)
+        X, Y = np.meshgrid(a["map_x"][::step], a["map_y"][::step], indexing="ij")
+        P = pm[::step, ::step]
+        ax.quiver(X, Y, P[..., 0], P[..., 1], angles="xy", scale_units="xy", scale=4, width=0.004, color="w")
+        states, lengths = a["rollout_states"], a["rollout_lengths"]
+        for i in range(0, len(lengths), 5):
+            tr = states[i, : int(lengths[i]) + 1]
+            ax.plot(tr[:, 0], tr[:, 1], "r-", lw=0.7)
+        ds = a["dataset_states"]
+        ax.plot(ds[:, 0], ds[:, 1], ".", color="tab:blue", ms=2)
+        _maze_axes(ax)
+        fig_no, label = DEEP_LABELS[alg]
+        ax.set_title(f"({fig_no}) {label}: {r['reached_goal']}/{r['n_starts']} reach goal, "
+                     f"{100 * r['support_fraction_mean']:.0f}% in support", fontsize=8)
+    fig.suptitle(f"Continuous maze, goal-directed data, Alg. 2 agents after {panels[0][1]['steps']} updates "
+                 "(colour: min_i Q_i(s, π(s)))", fontsize=9)
+    return _save(fig, out / "fig7eh_maze_deep.png")
+
+
+def figure_action_values_deep(runs, out: Path) -> Path | None:
+    """Figs. 8b-d: min_i Q_i((2.5, 1.1), a) over the action square for CVP-SAC, CVP-TD3 and naive TD3."""
+    panels = [(alg, _select(runs, kind="maze_deep", algorithm=alg, seed=0)) for alg in ("cvp_sac", "cvp_td3", "td3")]
+    panels = [(alg, rs[0]) for alg, rs in panels if rs]
+    if not panels:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.0), squeeze=False)
+    for ax, (alg, r), letter in zip(axes[0], panels, "bcd"):
+        a = _arrays(r)
+        acts = a["action_axis"]
+        im = ax.pcolormesh(acts, acts, a["action_value_map"].T, shading="auto")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+        ax.annotate("", xy=r["probe_learned_action"], xytext=(0, 0), arrowprops=dict(color="r", width=1.5, headwidth=6))
+        ax.plot(*r["probe_dataset_action"], "wo", ms=6, mfc="none")
+        ax.set_title(f"(8{letter}) {DEEP_LABELS[alg][1]}: Q((2.5, 1.1), a); red: learned action", fontsize=8)
+        ax.set_xlabel("action x")
+        ax.set_ylabel("action y")
+    return _save(fig, out / "fig8bd_action_values_deep.png")
 
 
 def sensitivity_table(runs, mc) -> list[str]:
@@ -371,7 +459,8 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     figures = [figure_mountain_car(runs, out_dir, mc), figure_sweep(runs, out_dir, mc),
                figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
                figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
-               figure_action_values(runs, out_dir)]
+               figure_action_values(runs, out_dir), figure_maze_deep(runs, out_dir),
+               figure_action_values_deep(runs, out_dir)]
     lines = ["# Exact-inference CVP (Alg. 1): mountain car and continuous maze", "",
              "Generated by `impls/experiments/gp_report.py` from the run files in `runs/` (ours) and "
              "`reports/paper/gp_claims.json` (the paper's). " + ("**Smoke run: few steps, not a reproduction.**" if smoke else ""),

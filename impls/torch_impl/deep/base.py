@@ -90,6 +90,13 @@ class TorchAgent:
         action = self.policy_action(obs) if deterministic else self.explore_action(obs)
         return action.numpy().astype(np.float64)
 
+    @torch.no_grad()
+    def q_values(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """min_i Q_i(s, a) for raw observations (the value the actor maximises); (N,)."""
+        obs = (torch.as_tensor(np.atleast_2d(observations), dtype=F32) - self.state_mean) / self.state_std
+        q = self.critics(obs, torch.as_tensor(np.atleast_2d(actions), dtype=F32))
+        return torch.min(q[0], q[1]).numpy().astype(np.float64)
+
     def explore_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.policy_action(obs)
 

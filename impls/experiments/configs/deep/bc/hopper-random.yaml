@@ -1,0 +1,2 @@
+# CORL's BC on hopper-random: CORL configs/offline/bc/hopper/random_v2.yaml (frac 1.0: all data)
+{}

@@ -1,0 +1,2 @@
+# CORL's CQL on walker2d-expert: CORL configs/offline/cql/walker2d/expert_v2.yaml
+cql_alpha: 10.0        # CORL (cql_min_q_weight / cql_alpha 10 in every locomotion yaml)

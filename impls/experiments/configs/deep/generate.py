@@ -1,0 +1,72 @@
+"""Write the per-task YAML configs of the deep agents (run once; the YAML files are committed).
+
+    python -m impls.experiments.configs.deep.generate
+
+CVP-SAC's α and μ_Q come from the paper's Table 4 as extracted into reports/paper/
+table4_cvp_hyperparameters.csv; the baselines' per-task values are CORL's per-task yamls
+(configs/offline/{cql,iql,td3_bc,bc}/<env>/<dataset>_v2.yaml in tinkoff-ai/CORL), summarised here:
+  * CQL: identical for all 15 locomotion tasks (cql_alpha 10) except hopper-medium, which turns
+    on normalize_reward;
+  * IQL: hopper-medium and hopper-medium-replay use the deterministic actor, normalize_reward and
+    tau 0.001; hopper-medium-expert uses beta 6.0 and iql_tau 0.5; the rest use the defaults;
+  * TD3+BC and BC: the defaults for every task (BC: frac 1.0, i.e. all the data).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+HERE = Path(__file__).parent
+ROOT = HERE.parents[3]
+ENVS = ("halfcheetah", "hopper", "walker2d")
+KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
+CORL = "CORL configs/offline/{algo}/{env}/{kind}_v2.yaml"
+
+
+def table4() -> dict[str, tuple[str, str]]:
+    with open(ROOT / "reports/paper/table4_cvp_hyperparameters.csv") as fh:
+        return {row["Task"]: (row["alpha"], row["mu_Q"]) for row in csv.DictReader(fh)}
+
+
+def write(algo: str, task: str, lines: list[str]) -> None:
+    path = HERE / algo / f"{task}.yaml"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main() -> None:
+    t4 = table4()
+    for env in ENVS:
+        for kind in KINDS:
+            task = f"{env}-{kind}"
+            src = CORL.format(algo="{algo}", env=env, kind=kind.replace("-", "_"))
+            alpha, mu = t4[task]
+            mu_yaml = "rp" if mu.strip().upper() == "RP" else str(float(mu))
+            write("cvp_sac", task, [
+                f"# CVP-SAC on {task} (D4RL v2). Everything not listed: SACConfig defaults (Table 3 / CORL).",
+                f"alpha: {float(alpha)!r}{' ' * 8}# paper: Table 4",
+                f"mu_q: {mu_yaml}{' ' * 10}# paper: Table 4 ({'RP = reward preprocessing, μ_Q = 0' if mu_yaml == 'rp' else 'μ_Q'})"])
+            write("sac", task, [f"# naive offline SAC on {task}: CVP-SAC with α = 0 (SACConfig defaults).", "{}"])
+            cql = [f"# CORL's CQL on {task}: " + src.format(algo="cql"),
+                   "cql_alpha: 10.0        # CORL (cql_min_q_weight / cql_alpha 10 in every locomotion yaml)"]
+            if task == "hopper-medium":
+                cql.append("reward_normalization: corl   # CORL: normalize_reward true (only hopper-medium)")
+            write("cql", task, cql)
+            iql = [f"# CORL's IQL on {task}: " + src.format(algo="iql")]
+            if task in ("hopper-medium", "hopper-medium-replay"):
+                iql += ["deterministic_actor: true    # CORL: iql_deterministic true",
+                        "reward_normalization: corl   # CORL: normalize_reward true",
+                        "tau: 0.001                   # CORL"]
+            elif task == "hopper-medium-expert":
+                iql += ["temperature: 6.0   # CORL: beta 6.0", "expectile: 0.5     # CORL: iql_tau 0.5"]
+            else:
+                iql.append("{}")
+            write("iql", task, iql)
+            write("td3_bc", task, [f"# CORL's TD3+BC on {task}: " + src.format(algo="td3_bc")
+                                   + " (defaults, α = 2.5)", "{}"])
+            write("bc", task, [f"# CORL's BC on {task}: " + src.format(algo="bc") + " (frac 1.0: all data)", "{}"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,2 @@
+# CORL's IQL on hopper-expert: CORL configs/offline/iql/hopper/expert_v2.yaml
+{}

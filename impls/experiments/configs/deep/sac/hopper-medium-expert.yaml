@@ -1,0 +1,2 @@
+# naive offline SAC on hopper-medium-expert: CVP-SAC with α = 0 (SACConfig defaults).
+{}

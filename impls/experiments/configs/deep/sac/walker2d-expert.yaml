@@ -1,0 +1,2 @@
+# naive offline SAC on walker2d-expert: CVP-SAC with α = 0 (SACConfig defaults).
+{}
