@@ -46,6 +46,10 @@ def load_config(name: str, smoke: bool) -> dict:
                                     "seeds": [0]})
         else:
             cfg.update(action_grid=9)
+            if "deep" in cfg:
+                cfg["deep"] = {**cfg["deep"], "seeds": [0],
+                               "common": {**cfg["deep"]["common"], "steps": 20, "log_every": 10, "eval_every": 20,
+                                          "checkpoint_every": 20, "batch_size": 32}}
     return cfg
 
 
@@ -66,6 +70,8 @@ class RunSpec:
     def fingerprint(self, cfg: dict) -> str:
         """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
         used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
+        if self.kind == "maze_deep":              # the deep agents' settings (App. F deep rows)
+            used["deep"] = cfg["deep"]
         blob = json.dumps({"spec": [self.kind, self.framework, self.seed, self.params], "cfg": used}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -75,7 +81,7 @@ ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "algorithm")
 #: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
 RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
             "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
-            "max_episode_steps", "action_grid", "goal_square_action", "deep")
+            "max_episode_steps", "action_grid", "goal_square_action")
 
 
 def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:

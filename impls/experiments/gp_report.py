@@ -345,7 +345,7 @@ def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
     paper_cvp, paper_naive = (x.strip() for x in _paper_claim("maze_deep_agents")["paper"].split("/"))
     for algorithm, (fig, label) in DEEP_LABELS.items():
         rs = _select(runs, kind="maze_deep", algorithm=algorithm)
-        steps = f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates" if rs else "—"
+        steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
         if algorithm.startswith("cvp"):
             claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
             ok = rs and all(r["reached_goal"] == r["n_starts"] and r["support_fraction_min"] == 1.0 for r in rs)

@@ -15,3 +15,16 @@ goal_square_action: stay           # ours: at the 25 data states inside the goal
 max_episode_steps: 50              # ours
 map_grid: [81, 61]                 # ours: x in [-0.5, 3.5], y in [-0.5, 2.5]
 action_grid: 41                    # ours: resolution of the action-value map at (2.5, 1.1)
+deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlisted settings: the agents' defaults
+  algorithms: [cvp_sac, sac, cvp_td3, td3]   # paper: CVP-SAC (7e), SAC (7f), CVP-TD3 (7g), TD3 (7h)
+  seeds: [0, 1]                    # ours
+  common:
+    steps: 3000                    # ours: the paper does not state the deep maze's training length
+    batch_size: 100                # ours: the whole 100-transition dataset's size (CORL: 256)
+    gamma: 0.9                     # ours: the GP experiment's γ (the paper states none for the deep runs)
+    log_every: 100                 # ours
+    eval_every: 3000               # ours (rollouts from the 75 data states are done after training)
+    checkpoint_every: 1000         # ours
+  per_algorithm:
+    cvp_sac: {alpha: 1.0e-3, mu_q: 0.0}   # paper: "μ_Q = 0, and ... α = 0.001 for both methods"
+    cvp_td3: {alpha: 1.0e-3, mu_q: 0.0}   # paper
