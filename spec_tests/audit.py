@@ -1,95 +1,314 @@
 """Audit a CVP variant against the paper: run the spec suite on it and write a report.
 
-    cvp-audit my_package.my_module:IMPL [--name NAME] [--out-dir reports/audit] [-- PYTEST ARGS]
-    nox -s audit -- my_package.my_module:IMPL
+    cvp-audit TARGET [--profile ci|quick|dev|thorough] [-k EXPR] [--clause ID] [--name NAME]
+              [--out-dir reports/audit] [-- PYTEST ARGS]
+    nox -s audit -- TARGET [options] [-- PYTEST ARGS]
+
+TARGET is the variant's import path, ``package.module:ATTRIBUTE`` (the current directory is
+importable), or a built-in name (reference, torch, jax). Options and TARGET go in any order;
+anything after ``--`` is passed to pytest unchanged.
 
 The variant is any object with a ``name`` and some of the contract's methods
-(``impls/contract.py``). Only the tests that exercise an implementation run (the
-reference's own constructions are checked by ``nox -s spec``). The report lists every
-clause as passed / FAILED / not provided, the minimal counter-example Hypothesis found for
-each failure, and what the clause means for a variant's design. Exit status 0 means the
-variant conforms on every clause it provides; 1 means some clause fails; 2 a usage error.
+(``impls/contract.py``). Before any test runs, the audit reports attributes that look like
+misspelled contract methods and contract methods whose signatures the suite cannot call.
+Only the tests that exercise an implementation run (the reference's own constructions are
+checked by ``nox -s spec``). The report lists every clause as pass / FAIL / not provided /
+not run, and for each failure what went wrong (the quantity, the values, the tolerance and
+their ratio, or the exception raised) and a counter-example that runs as pasted.
+
+Exit status: 0 the variant conforms on every clause that ran; 1 it breaks a clause; 2 a usage
+error, an import error, or nothing to audit (no contract method, or a selection that ran no
+test).
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
+import inspect
+import os
 import re
 import subprocess
 import sys
 import tempfile
+import traceback
 from pathlib import Path
 
-from impls.contract import ImplementationNotFound, load_implementation, provided_methods
+from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
 from reference.clauses import CLAUSES
+from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.report import clause_status, load_results, render_cell
+
+PROFILES = ("ci", "quick", "dev", "thorough")
+USAGE = "cvp-audit TARGET [options] [-- PYTEST ARGS]"
+
+
+class UsageError(Exception):
+    """Bad arguments, an unimportable variant, or nothing to audit: exit status 2."""
 
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "variant"
 
 
-def audit_markdown(target: str, impl, results: dict) -> tuple[str, bool]:
-    name = results["tests"][0]["impl"] if results["tests"] else impl.name
-    cells = clause_status([t for t in results["tests"] if t["impl"] == name])
-    failing = {cid for (cid, _), cell in cells.items() if cell["failed"]}
-    conforms = not failing and any(cell["passed"] for cell in cells.values())
+# ------------------------------------------------------------- contract check
+
+def _protocol_call(method: str) -> tuple[int, list[str]]:
+    """How the suite calls a contract method: (number of positional arguments, keyword names)."""
+    params = list(inspect.signature(getattr(CVPImplementation, method)).parameters.values())[1:]  # drop self
+    positional = [p for p in params if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD]
+    keywords = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    return len(positional), keywords
+
+
+def _protocol_text(method: str) -> str:
+    params = list(inspect.signature(getattr(CVPImplementation, method)).parameters)[1:]
+    n_pos, keywords = _protocol_call(method)
+    return f"{method}({', '.join(params[:n_pos])}, *, {', '.join(keywords)})"
+
+
+def contract_problems(impl) -> list[str]:
+    """Attributes that look like contract methods but are not, and contract methods whose
+    signature does not accept the call the suite makes (checked without running them)."""
+    problems = []
+    for attr in sorted(a for a in dir(impl) if not a.startswith("_") and a != "name"):
+        if attr in METHODS:
+            continue
+        close = difflib.get_close_matches(attr.lower(), METHODS, n=1, cutoff=0.8)
+        if close:
+            problems.append(f"`{attr}` is not a contract method -- did you mean `{close[0]}`? The clauses that "
+                            f"need `{close[0]}` are reported not provided.")
+    for method in METHODS:
+        value = getattr(impl, method, None)
+        if value is None:
+            continue
+        if not callable(value):
+            problems.append(f"`{method}` is a {type(value).__name__}, not a method; the clauses that need it are "
+                            "reported not provided.")
+            continue
+        try:
+            sig = inspect.signature(value)
+        except (TypeError, ValueError):
+            continue  # a builtin or C function: nothing to compare
+        n_pos, keywords = _protocol_call(method)
+        try:
+            sig.bind(*range(n_pos), **{k: None for k in keywords})
+        except TypeError as why:
+            params = sig.parameters
+            takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+            unknown = [k for k in keywords if k not in params and not takes_any]
+            extra = [n for n, p in params.items() if p.default is inspect.Parameter.empty
+                     and p.kind is inspect.Parameter.KEYWORD_ONLY and n not in keywords]
+            details = [f"it does not accept {', '.join(f'`{k}`' for k in unknown)}" if unknown else "",
+                       f"it requires {', '.join(f'`{k}`' for k in extra)}, which the contract does not pass"
+                       if extra else ""]
+            detail = "; ".join(d for d in details if d) or str(why)
+            problems.append(f"`{method}{sig}` does not match the contract `{_protocol_text(method)}`: {detail}. "
+                            "Its clauses will fail with TypeError.")
+    return problems
+
+
+# ------------------------------------------------------------------- report
+
+def _test_name(test: dict) -> str:
+    return test["nodeid"].split("::", 1)[1].split("[")[0]
+
+
+def _failure_summary(tests: list[dict]) -> str:
+    """Why a clause failed, in a few words: the exceptions raised, the worst ratio to tolerance."""
+    records = [r for t in tests for r in t.get("counterexamples", [])]
+    raised = sorted({r["error"] for r in records if r["kind"] == "raised"})
+    ratios = [r["ratio"] for r in records if r["kind"] == "wrong value" and r.get("ratio") is not None]
+    parts = [f"raised {e}" for e in raised]
+    if ratios:
+        parts.append(f"wrong value, up to {max(ratios):.2g}× tolerance")
+    elif any(r["kind"] == "wrong value" for r in records):
+        parts.append("wrong value")
+    return "; ".join(parts)
+
+
+def _not_run(meta: dict, tests: list[dict], impl) -> list[str]:
+    """Clauses the variant provides whose every test a selection left out (or -x stopped)."""
+    ran = {c for t in tests if t["outcome"] != "not run" for c in t["clauses"]}
+    left_out = meta.get("deselected", []) + [t for t in tests if t["outcome"] == "not run"]
+    provided = set(provided_methods(impl))
+    return sorted({c for d in left_out for c in d["clauses"]
+                   if c not in ran and set(d.get("needs", ())) <= provided}, key=list(CLAUSES).index)
+
+
+def audit_markdown(target: str, impl, results: dict, *, problems: list[str], selection: list[str]) -> tuple[str, int]:
+    """The report text and the exit status (0 conforms on what ran, 1 breaks a clause, 2 nothing ran)."""
+    name = impl.name
+    tests = [t for t in results["tests"] if t["impl"] == name]
+    cells = clause_status(tests)
+    failing = sorted({cid for (cid, _), cell in cells.items() if cell["failed"]}, key=list(CLAUSES).index)
+    passing = sorted({cid for (cid, _), cell in cells.items() if cell["passed"] and not cell["failed"]},
+                     key=list(CLAUSES).index)
+    not_run = _not_run(results["meta"], tests, impl)
+    partial = bool(not_run) or bool(results["meta"].get("deselected"))
+    status = 1 if failing else 0 if passing else 2
     meta = results["meta"]
+
+    if failing:
+        verdict = (f"**Verdict: does not conform** -- fails {len(failing)} clause(s): "
+                   f"{', '.join(f'`{c}`' for c in failing)}.")
+    elif passing:
+        verdict = (f"**Verdict: conforms on the {len(passing)} clause(s) that ran** -- this was a partial run."
+                   if partial else f"**Verdict: conforms** -- every clause it provides passes ({len(passing)} clauses).")
+    else:
+        verdict = "**Verdict: nothing was checked** -- no test of a provided contract method ran."
     out = [f"# Audit: `{name}`", "",
            f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
-           f"(Hypothesis profile `{meta['hypothesis_profile']}`, finished {meta['finished']}).", "",
-           f"**Verdict: {'conforms' if conforms else 'does not conform'}** -- "
-           + (f"fails {len(failing)} clause(s): {', '.join(f'`{c}`' for c in sorted(failing))}." if failing
-              else "every clause it provides passes." if conforms else "it provides no checkable method."),
-           "", f"Contract methods provided: {', '.join(f'`{m}`' for m in provided_methods(impl)) or 'none'}.", "",
-           "| clause | section | result | what it means for a variant |", "|---|---|---|---|"]
+           f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`).", "",
+           f"Finished {meta['finished']}.", "", verdict, ""]
+    if partial:
+        out += [f"**Partial run** (selection: `{' '.join(selection) or 'pytest arguments'}`). "
+                + (f"Clauses not run: {', '.join(f'`{c}`' for c in not_run)}." if not_run
+                   else "Some tests were left out, but every provided clause ran at least one test."), ""]
+    out += [f"Contract methods provided: {', '.join(f'`{m}`' for m in provided_methods(impl)) or 'none'}.", ""]
+    if problems:
+        out += ["## Contract check", "", "Found before any test ran:", ""] + [f"- {p}" for p in problems] + [""]
+    out += ["| clause | section | result | what the clause asks of a variant |", "|---|---|---|---|"]
     for cid, c in CLAUSES.items():
         cell = cells.get((cid, name))
+        if cid in not_run and not (cell and (cell["passed"] or cell["failed"])):
+            out.append(f"| `{cid}` | {c.section} | not run (left out by the selection) | {c.for_designers} |")
+            continue
         if cell is None:
             continue
-        out.append(f"| `{cid}` | {c.section} | {render_cell(cell)} | {c.for_designers} |")
-    failures = [t for t in results["tests"] if t["outcome"] == "failed"]
+        result = render_cell(cell)
+        if cell["failed"]:
+            why = _failure_summary([t for t in tests if cid in t["clauses"] and t["outcome"] == "failed"])
+            result += f": {why}" if why else ""
+        out.append(f"| `{cid}` | {c.section} | {result} | {c.for_designers} |")
+
+    failures = [t for t in tests if t["outcome"] == "failed"]
     if failures:
         out += ["", "## Counter-examples", "",
-                "The minimal inputs Hypothesis found (paste them into a test to reproduce).", ""]
+                "Each failure below says what went wrong and gives the minimal inputs Hypothesis found as a "
+                "snippet that runs as pasted from the repository root (`python -` or a REPL) and raises the "
+                "failure on the variant. To run the reference on the same inputs, replace the line "
+                f"`{variant_import(target)}` with `{REFERENCE_IMPORT}`.", ""]
         for t in failures:
             clauses = ", ".join(f"`{c}`" for c in t["clauses"])
-            out += [f"### {clauses}: `{t['nodeid'].split('::', 1)[1]}`", "",
-                    f"{CLAUSES[t['clauses'][0]].statement}", "", "```",
-                    t.get("counterexample") or t.get("failure", "")[-3000:], "```", ""]
-    return "\n".join(out) + "\n", conforms
+            records = t.get("counterexamples", [])
+            out += [f"### {clauses}: `{_test_name(t)}`", "", f"Clause: {CLAUSES[t['clauses'][0]].statement}", ""]
+            if not records:
+                out += ["The failure happened outside a check function, so there is no runnable snippet; "
+                        "pytest's report:", "", "```text", t.get("failure", "")[-3000:].strip(), "```", ""]
+            for i, record in enumerate(records, 1):
+                label = f"Counter-example {i} of {len(records)}" if len(records) > 1 else "Counter-example"
+                out += [f"**{label}: {record['kind']}.** {record['message']}", ""]
+                if "arguments" in record:
+                    out += ["```python", snippet(target, record), "```", ""]
+                else:
+                    out += [f"(The inputs cannot be printed as Python: {record.get('error')}.)", ""]
+    return "\n".join(out).rstrip("\n") + "\n", status
+
+
+# ---------------------------------------------------------------------- CLI
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cvp-audit", usage=USAGE,
+        description="Audit a CVP variant against the paper's clauses; writes OUT_DIR/<name>.md.",
+        epilog="Exit status: 0 conforms on every clause that ran, 1 breaks a clause, 2 usage or import error "
+               "or nothing to audit. Profiles: ci (40 examples, derandomised, shrinks each counter-example: "
+               "the reports in reports/audit), quick (15 examples, derandomised, no shrinking: several times "
+               "faster, counter-examples not minimal), dev (15 random examples), thorough (1000 examples).")
+    parser.add_argument("target", help="the variant: package.module:ATTRIBUTE, or reference / torch / jax")
+    parser.add_argument("--name", help="report file name (default: the variant's `name`)")
+    parser.add_argument("--out-dir", type=Path, default=Path("reports/audit"), help="default: reports/audit")
+    parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
+    parser.add_argument("-k", dest="keyword", metavar="EXPR", help="run only the tests whose names match "
+                        "(pytest -k); the report says the run is partial")
+    parser.add_argument("--clause", action="append", default=[], metavar="ID",
+                        help="run only the tests of these clauses (repeat or comma-separate); partial run")
+    return parser
+
+
+def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+    """Options and TARGET in any order; everything after the first ``--`` goes to pytest."""
+    argv = list(argv)
+    ours, pytest_args = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
+    parser = _parser()
+    args, unknown = parser.parse_known_args(ours)
+    if unknown:
+        raise UsageError(f"unrecognized arguments: {' '.join(unknown)}. Pass pytest arguments after `--`: "
+                         f"cvp-audit {args.target} -- {' '.join(unknown)} "
+                         f"(with nox: nox -s audit -- {args.target} -- {' '.join(unknown)})")
+    for cid in (c.strip() for arg in args.clause for c in arg.split(",")):
+        if cid and cid not in CLAUSES:
+            close = difflib.get_close_matches(cid, CLAUSES, n=1)
+            raise UsageError(f"--clause {cid}: no such clause" + (f" -- did you mean {close[0]}?" if close else "")
+                             + f" Clauses: {', '.join(CLAUSES)}")
+    return args, pytest_args
+
+
+def load_variant(target: str):
+    """The variant object, with the current directory importable; any failure is a UsageError."""
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+    try:
+        return load_implementation(target)
+    except Exception as err:  # ImplementationNotFound, or whatever the variant's module raised on import
+        if type(err).__name__ == "ImplementationNotFound":
+            raise UsageError(str(err)) from None
+        where = traceback.extract_tb(err.__traceback__)[-1]
+        raise UsageError(f"importing {target!r} raised {type(err).__name__}: {err} "
+                         f"({os.path.relpath(where.filename)}:{where.lineno}); fix the module so that it "
+                         "imports") from None
+
+
+def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
+    impl = load_variant(args.target)
+    print(f"cvp-audit: auditing {args.target} ({impl.name!r})", flush=True)
+    problems = contract_problems(impl)
+    for p in problems:
+        print(f"cvp-audit: contract check: {p.replace('`', '')}", flush=True)
+    if not provided_methods(impl):
+        raise UsageError(f"{args.target} provides no contract method ({', '.join(METHODS)}): nothing to audit")
+    selection = ([f"-k {args.keyword}"] if args.keyword else []) + [f"--clause {c}" for c in args.clause] \
+        + pytest_args
+    target = BUILTIN.get(args.target, args.target)
+    with tempfile.TemporaryDirectory() as tmp:
+        results_path = Path(tmp) / "results.json"
+        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).parent), "-q", "-p", "no:warnings",
+               f"--impl={target}", "--impl-only", f"--hypothesis-profile={args.profile}",
+               f"--spec-results={results_path}"]
+        cmd += (["-k", args.keyword] if args.keyword else []) + [f"--clause={c}" for c in args.clause] + pytest_args
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), env.get("PYTHONPATH")]))
+        # Hypothesis's shrinker iterates hash-ordered sets: a fixed hash seed makes a `ci` rerun repeat exactly
+        env["PYTHONHASHSEED"] = "0"
+        print("cvp-audit: running", " ".join(cmd[2:]), flush=True)
+        proc = subprocess.run(cmd, env=env)
+        if proc.returncode not in (0, 1, 5) or not results_path.exists():
+            raise UsageError(f"the spec suite did not run (pytest exit status {proc.returncode}); see its output above")
+        results = load_results(results_path)
+    if not any(t["outcome"] in ("passed", "failed") for t in results["tests"]):
+        raise UsageError(f"nothing to audit: the selection {' '.join(selection) or ''} ran no test of a method "
+                         f"{impl.name!r} provides")
+    text, status = audit_markdown(args.target, impl, results, problems=problems, selection=selection)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    out = args.out_dir / f"{_slug(args.name or impl.name)}.md"
+    out.write_text(text)
+    verdict = next(line for line in text.splitlines() if line.startswith("**Verdict"))
+    print(f"cvp-audit: wrote {out}: {verdict.replace('*', '')}")
+    return status
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description="Audit a CVP variant against the paper's clauses.")
-    parser.add_argument("target", help="import path of the variant, package.module:ATTRIBUTE (or a built-in name)")
-    parser.add_argument("--name", help="report name (default: the variant's `name`)")
-    parser.add_argument("--out-dir", type=Path, default=Path("reports/audit"))
-    parser.add_argument("--profile", default="ci", help="Hypothesis profile (ci, dev, thorough)")
-    parser.add_argument("pytest_args", nargs="*", help="extra pytest arguments (after --)")
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        impl = load_implementation(args.target)
-    except ImplementationNotFound as err:
+        args, pytest_args = parse_args(argv)
+        return run_audit(args, pytest_args)
+    except UsageError as err:
         print(f"cvp-audit: {err}", file=sys.stderr)
         return 2
-    name = _slug(args.name or impl.name)
-    with tempfile.TemporaryDirectory() as tmp:
-        results_path = Path(tmp) / "results.json"
-        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).parent), "-q",
-               f"--impl={args.target}", "--impl-only", f"--hypothesis-profile={args.profile}",
-               f"--spec-results={results_path}", *args.pytest_args]
-        print("running:", " ".join(cmd), flush=True)
-        proc = subprocess.run(cmd)
-        if proc.returncode not in (0, 1) or not results_path.exists():
-            print(f"cvp-audit: the spec suite did not run (pytest exit {proc.returncode})", file=sys.stderr)
-            return 2
-        text, conforms = audit_markdown(args.target, impl, load_results(results_path))
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    out = args.out_dir / f"{name}.md"
-    out.write_text(text)
-    print(f"wrote {out}: {'conforms' if conforms else 'DOES NOT CONFORM'}")
-    return 0 if conforms else 1
+    except SystemExit as exit_:  # argparse: --help (0) or a usage error (2)
+        return int(exit_.code or 0)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,8 @@ from hypothesis import HealthCheck, Phase, settings
 
 from impls.common.provenance import git_commit
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
-from spec_tests import marks
+from reference.clauses import get_clause
+from spec_tests import checks, marks
 
 _COMMON = dict(deadline=None, print_blob=True,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
@@ -50,6 +51,8 @@ def pytest_addoption(parser):
     group.addoption("--impl-only", action="store_true",
                     help="run only the tests that exercise an implementation (skip the reference's own "
                          "constructions and the suite's self-tests); used by cvp-audit")
+    group.addoption("--clause", action="append", default=[], metavar="ID",
+                    help="run only the tests of these clauses (repeat, or comma-separate: --clause eq:3,eq:6)")
     group.addoption("--spec-results", default=None,
                     help="write per-test results (clause, implementation, outcome, examples) to this JSON file")
 
@@ -113,6 +116,16 @@ def pytest_collection_modifyitems(config, items):
         keep = [i for i in items if "impl" in getattr(getattr(i, "callspec", None), "params", {})]
         config.hook.pytest_deselected(items=[i for i in items if i not in keep])
         items[:] = keep
+    wanted = {c.strip() for arg in config.getoption("--clause") for c in arg.split(",") if c.strip()}
+    if wanted:
+        for cid in wanted:
+            try:
+                get_clause(cid)
+            except KeyError as err:
+                raise pytest.UsageError(f"--clause: {err.args[0]}") from None
+        keep = [i for i in items if wanted & set(getattr(i.get_closest_marker("clause"), "args", ()))]
+        config.hook.pytest_deselected(items=[i for i in items if i not in keep])
+        items[:] = keep
     for item in items:
         if item.path.parent.name == "spec_tests" and item.get_closest_marker("clause") is None \
                 and item.get_closest_marker("suite") is None:
@@ -121,6 +134,16 @@ def pytest_collection_modifyitems(config, items):
 
 
 _RESULTS: dict[str, dict] = {}
+#: tests of an implementation that a selection (-k, -m, --clause) left out: a partial run
+_DESELECTED: list[dict] = []
+
+
+def pytest_deselected(items):
+    for item in items:
+        mark = item.get_closest_marker("clause")
+        if mark is not None and "impl" in getattr(getattr(item, "callspec", None), "params", {}):
+            _DESELECTED.append({"nodeid": item.nodeid, "clauses": list(mark.args), "impl": _impl_name(item),
+                                "needs": list(mark.kwargs.get("needs", ()))})
 COUNTEREXAMPLE_MARKERS = ("Falsifying example:", "Failing test case:")
 
 
@@ -138,6 +161,9 @@ def pytest_runtest_logreport(report):
         elif report.failed:
             text = report.longreprtext
             item_info["failure"] = text[-6000:]
+            if checks.FAILED_CALLS.get(report.nodeid):
+                # the minimal failing calls of plain check functions (spec_tests/checks.py)
+                item_info["counterexamples"] = checks.FAILED_CALLS[report.nodeid]
             # Hypothesis prints "Falsifying example:" (older releases) or "Failing test case:"
             for marker in COUNTEREXAMPLE_MARKERS:
                 if marker in text:
@@ -153,6 +179,7 @@ def pytest_collection_finish(session):
         _RESULTS[item.nodeid] = {
             "nodeid": item.nodeid,
             "clauses": list(mark.args) if mark else [],
+            "needs": list(mark.kwargs.get("needs", ())) if mark else [],
             "impl": _impl_name(item),
             "outcome": "not run",
         }
@@ -173,6 +200,7 @@ def pytest_sessionfinish(session, exitstatus):
         "implementations": {n: type(i).__module__ for n, i in _selected(session.config)},
         "unavailable": getattr(session.config, "_cvp_unavailable", {}),
         "exitstatus": int(exitstatus),
+        "deselected": _DESELECTED,
     }
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as fh:

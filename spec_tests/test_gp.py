@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
-from numpy.testing import assert_allclose
 
 from reference import gp, tabular
 from reference.mdp import policy_evaluation
+from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
 from spec_tests.strategies import gp_problems, tanh_actor_params, tabular_problems
 from spec_tests.test_tabular import identified_by_rollout
@@ -58,6 +58,11 @@ def call_gp(impl, problem_arrays, X_query, *, kernel, lengthscales, variance, ga
 @clause("eq:3", needs=("gp_posterior",))
 @given(problem=tabular_problems(), mu_q=MU, sigma_q2=st.sampled_from([0.5, 1.0, 2.0]), sigma_r2=SIGMA_R2)
 def test_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2):
+    check_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2)
+
+
+@check
+def check_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2):
     """Eq. 3 with the delta kernel equals the tabular posterior of Section 4 -- mean (Eq. 6)
     and covariance σ_r²(ΦᵀΦ + λI)⁻¹ -- for any μ_Q and γ (not only μ_Q = 0)."""
     x, x_next, x_query = problem.gp_inputs()
@@ -66,14 +71,21 @@ def test_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_
     lam = sigma_r2 / sigma_q2
     expected_mean = tabular.posterior_mean(problem.dataset, problem.policy, problem.gamma, mu_q, lam).ravel()
     expected_cov = tabular.posterior_covariance(problem.dataset, problem.policy, problem.gamma, sigma_q2, sigma_r2)
-    assert_allclose(mean, expected_mean, rtol=EXACT_RTOL, atol=EXACT_ATOL * (1 + abs(mu_q)))
-    assert_allclose(cov, expected_cov, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("Eq. 3 posterior mean (delta kernel)", mean, expected_mean, rtol=EXACT_RTOL,
+                 atol=EXACT_ATOL * (1 + abs(mu_q)), expected_from="the tabular posterior mean, Eq. 6")
+    assert_close("Eq. 3 posterior covariance (delta kernel)", cov, expected_cov, rtol=EXACT_RTOL, atol=EXACT_ATOL,
+                 expected_from="the tabular posterior covariance σ_r²(ΦᵀΦ + λI)⁻¹")
 
 
 @clause("eq:3", needs=("gp_posterior",))
 @given(problem=gp_problems(), mu_q=MU, sigma_r2=SIGMA_R2, variance=st.sampled_from([0.5, 1.0, 2.0]),
        n_query=st.integers(1, 5), seed=st.integers(0, 2**16))
 def test_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed):
+    check_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed)
+
+
+@check
+def check_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed):
     """Eq. 3 (RBF kernel k_s·k_a) equals conditioning the joint Gaussian of (Q, r) written
     from Eq. 1 directly, at random query state-actions."""
     S, A, R, S2, T = problem.arrays()
@@ -86,8 +98,10 @@ def test_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma
                         variance=variance, gamma=problem.gamma, mu_q=mu_q, sigma_r2=sigma_r2)
     k = lambda X1, X2: rbf(X1, X2, problem.lengthscales, variance)  # noqa: E731
     expected_mean, expected_cov = condition_jointly(k, X, X_next, R, gammas, X_query, mu_q, sigma_r2)
-    assert_allclose(mean, expected_mean, rtol=1e-7, atol=1e-7 * (1 + abs(mu_q)))
-    assert_allclose(cov, expected_cov, rtol=1e-7, atol=1e-7)
+    assert_close("Eq. 3 posterior mean (RBF kernel)", mean, expected_mean, rtol=1e-7, atol=1e-7 * (1 + abs(mu_q)),
+                 expected_from="conditioning the joint Gaussian of Eq. 1")
+    assert_close("Eq. 3 posterior covariance (RBF kernel)", cov, expected_cov, rtol=1e-7, atol=1e-7,
+                 expected_from="conditioning the joint Gaussian of Eq. 1")
 
 
 @clause("eq:3", "eq:1")
@@ -135,6 +149,11 @@ def test_prior_moments_match_monte_carlo(problem, kernel, mu_q, seed):
 @clause("eq:2", needs=("gp_posterior",))
 @given(problem=tabular_problems(), mu_q=MU, seed=st.integers(0, 2**16))
 def test_posterior_mean_of_j(impl, problem, mu_q, seed):
+    check_posterior_mean_of_j(impl, problem, mu_q, seed)
+
+
+@check
+def check_posterior_mean_of_j(impl, problem, mu_q, seed):
     """Eq. 2: the posterior mean of J(π) = (1/|D|) Σ_{s∈D} Q^π(s, π(s)) is the dataset average
     of posterior means -- checked against the average of J over posterior samples -- and, as
     λ → 0 with every (s, π(s)) identified by the data, it tends to the true J(π)."""
@@ -147,7 +166,8 @@ def test_posterior_mean_of_j(impl, problem, mu_q, seed):
     rng = np.random.default_rng(seed)
     samples = rng.multivariate_normal(mean, cov, size=MC_SAMPLES, method="eigh").mean(axis=1)
     se = np.sqrt(max(np.ones(len(mean)) @ cov @ np.ones(len(mean)) / len(mean) ** 2, 0.0) / MC_SAMPLES)
-    assert abs(samples.mean() - j_hat) <= MC_SIGMAS * se + 1e-12
+    assert_close("Eq. 2 posterior mean of J (dataset average of posterior means)", j_hat, samples.mean(),
+                 atol=MC_SIGMAS * se + 1e-12, expected_from=f"the mean of J over {MC_SAMPLES} posterior samples")
 
     known = identified_by_rollout(problem)
     if known[d.s, problem.pi[d.s]].all():
@@ -155,7 +175,9 @@ def test_posterior_mean_of_j(impl, problem, mu_q, seed):
         mean0, _ = call_gp(impl, (x, x_next, d.r, d.done), x_query, kernel="delta", lengthscales=(),
                            variance=1.0, gamma=problem.gamma, mu_q=mu_q, sigma_r2=LIMIT_LAMBDA)
         j_true = np.mean(q_true[d.s, problem.pi[d.s]])
-        assert abs(gp.objective_estimate(mean0) - j_true) < LIMIT_RTOL * (1 + abs(mu_q) + np.abs(q_true).max())
+        assert_close("Eq. 2 J(π) as λ → 0 with every (s, π(s)) identified", gp.objective_estimate(mean0), j_true,
+                     atol=LIMIT_RTOL * (1 + abs(mu_q) + np.abs(q_true).max()),
+                     expected_from="the true J(π) by exact policy evaluation")
 
 
 # ----------------------------------------------------------------------- Alg. 1
@@ -163,11 +185,16 @@ def test_posterior_mean_of_j(impl, problem, mu_q, seed):
 @clause("alg:1", needs=("alg1_objective",))
 @given(problem=gp_problems(), data=st.data(), mu_q=MU, sigma_r2=SIGMA_R2)
 def test_alg1_objective_and_stop_gradient(impl, problem, data, mu_q, sigma_r2):
+    params = data.draw(tanh_actor_params(len(problem.states[0]), len(problem.actions[0])), label="params")
+    check_alg1_objective_and_stop_gradient(impl, problem, params, mu_q, sigma_r2)
+
+
+@check
+def check_alg1_objective_and_stop_gradient(impl, problem, params, mu_q, sigma_r2):
     """Alg. 1: J(θ) is the dataset mean of the Eq. 3 posterior mean at (s, π_θ(s)), and ∇_θ J
     treats the next-state terms Q(s', π_θ(s')) as stop-gradients (App. D): it equals central
     finite differences of J with the next-state actions frozen at the current θ."""
     S, A, R, S2, T = problem.arrays()
-    params = data.draw(tanh_actor_params(S.shape[1], A.shape[1]))
     gammas = np.where(T, 0.0, problem.gamma)
     ell = problem.lengthscales
     J, grads = impl.alg1_objective(params, S, A, R, S2, T, lengthscales=ell, kernel_variance=1.0,
@@ -180,7 +207,8 @@ def test_alg1_objective_and_stop_gradient(impl, problem, data, mu_q, sigma_r2):
         mean, _ = condition_jointly(k, X, X_next_frozen, R, gammas, X_query, mu_q, sigma_r2)
         return mean.mean()
 
-    assert_allclose(J, j_frozen(params), rtol=1e-7, atol=1e-7 * (1 + abs(mu_q)))
+    assert_close("Alg. 1 objective J(θ)", J, j_frozen(params), rtol=1e-7, atol=1e-7 * (1 + abs(mu_q)),
+                 expected_from="the mean of the Eq. 3 posterior mean at (s, π_θ(s))")
     for name in ("W", "b"):
         fd = np.zeros_like(params[name])
         for idx in np.ndindex(fd.shape):
@@ -190,4 +218,5 @@ def test_alg1_objective_and_stop_gradient(impl, problem, data, mu_q, sigma_r2):
             minus[name][idx] -= FD_STEP
             fd[idx] = (j_frozen(plus) - j_frozen(minus)) / (2 * FD_STEP)
         scale = 1e-6 * (1 + np.abs(fd).max())
-        assert_allclose(np.asarray(grads[name]).reshape(fd.shape), fd, rtol=FD_RTOL, atol=scale)
+        assert_close(f"Alg. 1 gradient ∂J/∂{name}", np.asarray(grads[name]).reshape(fd.shape), fd, rtol=FD_RTOL,
+                     atol=scale, expected_from="central finite differences with π_θ(s') frozen (App. D)")

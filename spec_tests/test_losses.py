@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
-from numpy.testing import assert_allclose
 
 from reference import losses
+from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
 from spec_tests.strategies import tabular_problems
 from spec_tests.test_tabular import posterior
@@ -38,12 +38,19 @@ def _alg2(impl, problem, q, pseudo_states, pseudo_actions, n, alpha, mu_q):
 @clause("eq:4", needs=("alg2_critic_loss",))
 @given(problem=tabular_problems(), data=st.data(), alpha=ALPHAS, mu_q=MU, seed=st.integers(0, 2**16))
 def test_alg2_estimates_eq4(impl, problem, data, alpha, mu_q, seed):
+    d = problem.dataset
+    counts = data.draw(quarter_policy_probs(d.n_states, d.n_actions, 4), label="counts")
+    check_alg2_estimates_eq4(impl, problem, counts, alpha, mu_q, seed)
+
+
+@check
+def check_alg2_estimates_eq4(impl, problem, counts, alpha, mu_q, seed):
     """Alg. 2's prior term is Eq. 4's α E_{p_pseudo}(Q - μ_Q)² with p_pseudo(s, a) = ρ_B(s) π(a|s),
     ρ_B the empirical distribution of the 2|B| batch states and next states -- with twice the
-    α (erratum alg2-normaliser). Checked with pseudo-actions that reproduce π exactly."""
+    α (erratum alg2-normaliser). Checked with pseudo-actions that reproduce π exactly:
+    ``counts[s, a]`` of the n = 4 pseudo-actions at state s are a."""
     d = problem.dataset
     n = 4
-    counts = data.draw(quarter_policy_probs(d.n_states, d.n_actions, n))
     q = np.random.default_rng(seed).normal(size=(d.n_states, d.n_actions))
     s_b = losses.alg2_pseudo_states(d.s, d.s_next)
     pseudo_states = np.repeat(s_b, n)
@@ -56,12 +63,18 @@ def test_alg2_estimates_eq4(impl, problem, data, alpha, mu_q, seed):
     weights = counts[support_s, support_a] / n / len(s_b)
     expected = losses.eq4_loss(q[d.s, d.a], q[d.s_next, problem.pi[d.s_next]], d.r, gammas,
                                q[support_s, support_a], weights, 2 * alpha, mu_q)
-    assert_allclose(loss, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("Alg. 2 loss L", loss, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL,
+                 expected_from="Eq. 4 with α doubled (erratum alg2-normaliser)")
 
 
 @clause("alg:2", needs=("alg2_critic_loss",))
 @given(problem=tabular_problems(), alpha=ALPHAS, mu_q=MU, n=st.integers(1, 3), seed=st.integers(0, 2**16))
 def test_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed):
+    check_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed)
+
+
+@check
+def check_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed):
     """Alg. 2's L = L_B + α/(|B|n) Σ (Q(s_p, a_p) - μ_Q)² for given pseudo-data, written out
     here term by term, and its gradient against central finite differences of the
     implementation's own loss."""
@@ -77,7 +90,8 @@ def test_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed):
         target = r + (0.0 if done else problem.gamma) * q[s2, problem.policy[s2]]
         expected += (q[s, a] - target) ** 2
     expected += alpha / (len(d) * n) * sum((q[s, a] - mu_q) ** 2 for s, a in zip(pseudo_states, pseudo_actions))
-    assert_allclose(loss, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("Alg. 2 loss L", loss, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL,
+                 expected_from="L_B + α/(|B|n) Σ (Q(s_p, a_p) - μ_Q)² written out term by term")
 
     fd = np.zeros_like(q)
     for idx in np.ndindex(q.shape):
@@ -85,7 +99,8 @@ def test_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed):
         e[idx] = FD_STEP
         fd[idx] = (_alg2(impl, problem, q + e, pseudo_states, pseudo_actions, n, alpha, mu_q)[0]
                    - _alg2(impl, problem, q - e, pseudo_states, pseudo_actions, n, alpha, mu_q)[0]) / (2 * FD_STEP)
-    assert_allclose(np.asarray(grad).reshape(q.shape), fd, rtol=1e-5, atol=FD_ATOL * (1 + np.abs(fd).max()))
+    assert_close("Alg. 2 gradient ∂L/∂Q", np.asarray(grad).reshape(q.shape), fd, rtol=1e-5,
+                 atol=FD_ATOL * (1 + np.abs(fd).max()), expected_from="central finite differences of the loss")
 
 
 def _pseudo_distribution(seed, shape):
@@ -102,6 +117,11 @@ def _fit(impl, problem, p_pseudo, alpha, mu_q):
 @clause("eq:8", needs=("fit_tabular_q",))
 @given(problem=tabular_problems(), alpha=ALPHAS, mu_q=MU, seed=st.integers(0, 2**16))
 def test_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed):
+    check_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed)
+
+
+@check
+def check_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed):
     """The implementation's own optimiser reaches the minimiser of Eq. 8: the closed-form
     solution of its normal equations, where the finite-difference gradient of Eq. 8 vanishes."""
     d = problem.dataset
@@ -112,13 +132,20 @@ def test_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed):
     grad = [(losses.eq8_loss(flat + FD_STEP * e, d, problem.policy, problem.gamma, p, alpha, mu_q)
              - losses.eq8_loss(flat - FD_STEP * e, d, problem.policy, problem.gamma, p, alpha, mu_q)) / (2 * FD_STEP)
             for e in np.eye(flat.size)]
-    assert_allclose(grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)))
-    assert_allclose(q_fit, q_star, atol=OPTIMISER_ATOL * (1 + abs(mu_q)))
+    assert_close("gradient of Eq. 8 at the reference minimiser", grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)),
+                 expected_from="the normal equations (a check of the reference)")
+    assert_close("the optimiser's Q table", q_fit, q_star, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
+                 expected_from="the minimiser of Eq. 8 in closed form")
 
 
 @clause("claim:5", needs=("fit_tabular_q",))
 @given(problem=tabular_problems(), mu_q=MU, sigma_r2=st.sampled_from([0.01, 0.1, 1.0]), seed=st.integers(0, 2**16))
 def test_claim5_minimiser_is_posterior_mean(impl, problem, mu_q, sigma_r2, seed):
+    check_claim5_minimiser_is_posterior_mean(impl, problem, mu_q, sigma_r2, seed)
+
+
+@check
+def check_claim5_minimiser_is_posterior_mean(impl, problem, mu_q, sigma_r2, seed):
     """Claim 5: with p_pseudo = σ_r²/(α σ_Q²(s,a)) the minimiser of Eq. 8 is the posterior mean
     under independent priors N(μ_Q, σ_Q²(s,a)), computed here by Gaussian conditioning."""
     d = problem.dataset
@@ -126,21 +153,30 @@ def test_claim5_minimiser_is_posterior_mean(impl, problem, mu_q, sigma_r2, seed)
     p, alpha = losses.claim5_pseudo_distribution(prior_variance, sigma_r2)
     q_fit = np.asarray(_fit(impl, problem, p, alpha, mu_q))
     expected = losses.gaussian_posterior_mean(d, problem.policy, problem.gamma, prior_variance, mu_q, sigma_r2)
-    assert_allclose(q_fit, expected, atol=OPTIMISER_ATOL * (1 + abs(mu_q)))
+    assert_close("the minimiser of Eq. 8 found by the optimiser", q_fit, expected, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
+                 expected_from="the posterior mean under N(μ_Q, σ_Q²(s,a)) by Gaussian conditioning")
 
 
 @clause("eq:9", needs=("fit_tabular_q", "tabular_posterior_mean"))
 @given(problem=tabular_problems(), alpha=ALPHAS, mu_q=MU, seed=st.integers(0, 2**16))
 def test_eq9_prior_variance(impl, problem, alpha, mu_q, seed):
+    check_eq9_prior_variance(impl, problem, alpha, mu_q, seed)
+
+
+@check
+def check_eq9_prior_variance(impl, problem, alpha, mu_q, seed):
     """Eq. 9: σ_Q² = σ_r²/(α p_pseudo) inverts Claim 5's p_pseudo; for uniform p_pseudo = 1/|X| it
     is a constant variance, so Eq. 8 is Eq. 5 with λ = α/|X| and its minimiser is Eq. 6's."""
     d = problem.dataset
     variance = np.random.default_rng(seed).uniform(0.1, 10.0, (d.n_states, d.n_actions))
     p, a = losses.claim5_pseudo_distribution(variance, 0.5)
-    assert_allclose(losses.eq9_prior_variance(p, a, 0.5), variance, rtol=1e-12)
+    assert_close("Eq. 9 σ_Q² of Claim 5's p_pseudo", losses.eq9_prior_variance(p, a, 0.5), variance, rtol=1e-12,
+                 expected_from="the prior variances it was built from (a check of the reference)")
 
     uniform = np.full((d.n_states, d.n_actions), 1.0 / d.n_state_actions)
-    assert_allclose(losses.eq9_prior_variance(uniform, alpha, 0.5), 0.5 * d.n_state_actions / alpha, rtol=1e-12)
+    assert_close("Eq. 9 σ_Q² for uniform p_pseudo", losses.eq9_prior_variance(uniform, alpha, 0.5),
+                 0.5 * d.n_state_actions / alpha, rtol=1e-12, expected_from="σ_r²|X|/α (a check of the reference)")
     q_fit = np.asarray(_fit(impl, problem, uniform, alpha, mu_q))
     q_eq6 = posterior(impl, problem, mu_q, alpha / d.n_state_actions)
-    assert_allclose(q_fit, q_eq6, atol=OPTIMISER_ATOL * (1 + abs(mu_q)))
+    assert_close("the minimiser of Eq. 8 (uniform p_pseudo)", q_fit, q_eq6, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
+                 expected_from="the implementation's own Eq. 6 with λ = α/|X|")

@@ -10,6 +10,7 @@ from scipy import stats
 
 from reference import model
 from reference.mdp import policy_evaluation
+from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
 from spec_tests.strategies import tabular_problems
 from spec_tests.tolerances import EXACT_ATOL, EXACT_RTOL
@@ -30,24 +31,34 @@ def independent_design_matrix(problem):
 @clause("eq:1", needs=("bellman_residuals",))
 @given(problem=tabular_problems(), data=st.data())
 def test_true_q_satisfies_eq1_without_noise(impl, problem, data):
+    check_true_q_satisfies_eq1_without_noise(impl, problem, data.draw(st.floats(-5, 5), label="junk"))
+
+
+@check
+def check_true_q_satisfies_eq1_without_noise(impl, problem, junk):
     """Eq. 1 with ε = 0 holds for the ground-truth Q^π on every transition of a deterministic
     MDP -- whatever values the table holds at terminal states, since γ_i = 0 there means
     Eq. 1 never bootstraps through them."""
     q = policy_evaluation(problem.mdp, problem.policy)
-    junk = data.draw(st.floats(-5, 5))
     q[problem.mdp.is_terminal] = junk
     eps = impl.bellman_residuals(q, *problem.data_args(), problem.pi, gamma=problem.gamma)
-    assert_allclose(eps, 0.0, atol=EXACT_ATOL)
+    assert_close("Eq. 1 residuals ε of the true Q^π", eps, 0.0, atol=EXACT_ATOL, expected_from="Eq. 1 (no noise)")
 
 
 @clause("eq:1", needs=("bellman_residuals",))
 @given(problem=tabular_problems(), seed=st.integers(0, 2**16))
 def test_residuals_are_r_minus_phi_q(impl, problem, seed):
+    check_residuals_are_r_minus_phi_q(impl, problem, seed)
+
+
+@check
+def check_residuals_are_r_minus_phi_q(impl, problem, seed):
     """ε = r - Φ Q for an arbitrary table Q, with Φ built independently from Eq. 1."""
     q = np.random.default_rng(seed).normal(size=(problem.dataset.n_states, problem.dataset.n_actions))
     eps = impl.bellman_residuals(q, *problem.data_args(), problem.pi, gamma=problem.gamma)
     expected = problem.dataset.r - independent_design_matrix(problem) @ q.ravel()
-    assert_allclose(eps, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("Eq. 1 residuals ε = r - ΦQ", eps, expected, rtol=EXACT_RTOL, atol=EXACT_ATOL,
+                 expected_from="Φ written from Eq. 1")
 
 
 @clause("eq:1")

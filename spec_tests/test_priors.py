@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from reference import priors
 from reference.mdp import TabularDataset, all_deterministic_policies, dataset_from_pairs, policy_evaluation
+from spec_tests.checks import assert_holds, check
 from spec_tests.marks import clause
 from spec_tests.strategies import GAMMAS, TabularProblem, mdps, tabular_problems
 from spec_tests.test_tabular import posterior
@@ -42,6 +43,11 @@ def test_definition1_by_enumeration(problem, mu_q, starts):
 @clause("def:1", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=MU, starts=st.lists(st.integers(0, 4), min_size=1))
 def test_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q, starts):
+    check_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q, starts)
+
+
+@check
+def check_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q, starts):
     """γ = 0: under a prior conservative w.r.t. π (Definition 1), at every visited state with
     observed and unobserved actions the greedy posterior action is an observed one."""
     starts = [s % problem.mdp.n_states for s in starts]
@@ -51,17 +57,24 @@ def test_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q
     for s in visited_by_simulation(problem.mdp, problem.policy, starts):
         observed = {a for s2, a in zip(d.states, d.actions) if s2 == s}
         if observed and len(observed) < d.n_actions:
-            assert int(np.argmax(q_hat[s])) in observed
+            assert_holds(f"greedy posterior action at visited state {s}", int(np.argmax(q_hat[s])) in observed,
+                         f"the greedy action {int(np.argmax(q_hat[s]))} (Q̂ = {q_hat[s].tolist()}) is not among the "
+                         f"observed actions {sorted(observed)}, although μ_Q = {mu_q:g} is conservative")
 
 
 @clause("def:1", needs=("tabular_posterior_mean",))
 @given(mdp=mdps(gammas=st.just(0.0)), data=st.data(), mu_q=MU)
 def test_definition1_is_necessary(impl, mdp, data, mu_q):
+    policy = data.draw(st.tuples(*[st.integers(0, mdp.n_actions - 1)] * mdp.n_states), label="policy")
+    check_definition1_is_necessary(impl, mdp, policy, mu_q)
+
+
+@check
+def check_definition1_is_necessary(impl, mdp, policy, mu_q):
     """App. B: Definition 1 is necessary. If μ_Q ≥ Q^π(s, a*) at a visited state, the dataset
     that observes only (s, a*) there makes the greedy posterior action not (strictly) a
     supported one."""
     assume(mdp.n_actions >= 2)
-    policy = data.draw(st.tuples(*[st.integers(0, mdp.n_actions - 1)] * mdp.n_states))
     q = policy_evaluation(mdp, policy)
     violations = [(s, a) for s in visited_by_simulation(mdp, policy, [0]) for a in range(mdp.n_actions)
                   if mu_q >= q[s, a]]
@@ -70,7 +83,10 @@ def test_definition1_is_necessary(impl, mdp, data, mu_q):
     problem = TabularProblem(mdp=mdp, dataset=dataset_from_pairs(mdp, [(s, a_star)]), policy=policy)
     q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA)
     others = [a for a in range(mdp.n_actions) if a != a_star]
-    assert q_hat[s, others].max() >= q_hat[s, a_star] - 1e-6
+    assert_holds(f"greedy posterior action at state {s}", q_hat[s, others].max() >= q_hat[s, a_star] - 1e-6,
+                 f"with μ_Q = {mu_q:g} ≥ Q^π({s}, {a_star}) = {q[s, a_star]:g} and only ({s}, {a_star}) observed, "
+                 f"the observed action's Q̂ = {q_hat[s, a_star]:.6g} exceeds every unobserved one "
+                 f"(max {q_hat[s, others].max():.6g}) by {q_hat[s, a_star] - q_hat[s, others].max():.3g} > 1e-6")
 
 
 @st.composite

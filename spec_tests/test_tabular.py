@@ -12,6 +12,7 @@ from numpy.testing import assert_allclose
 
 from reference import model, tabular
 from reference.mdp import policy_evaluation
+from spec_tests.checks import assert_close, assert_holds, check
 from spec_tests.marks import clause
 from spec_tests.strategies import POSITIVE_GAMMAS, tabular_problems
 from spec_tests.test_model import independent_design_matrix
@@ -64,6 +65,11 @@ def identified_by_rollout(problem) -> np.ndarray:
 @clause("eq:6", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(), mu_q=MU, lam=LAMBDAS)
 def test_eq6_minimises_eq5(impl, problem, mu_q, lam):
+    check_eq6_minimises_eq5(impl, problem, mu_q, lam)
+
+
+@check
+def check_eq6_minimises_eq5(impl, problem, mu_q, lam):
     """Eq. 6 is the minimiser of Eq. 5: its finite-difference gradient vanishes and SciPy's
     least-squares solver on Eq. 5 finds the same point."""
     q_hat = posterior(impl, problem, mu_q, lam)
@@ -75,13 +81,15 @@ def test_eq6_minimises_eq5(impl, problem, mu_q, lam):
     flat = q_hat.ravel()
     grad = np.array([(objective(flat + FD_STEP * e) - objective(flat - FD_STEP * e)) / (2 * FD_STEP)
                      for e in np.eye(flat.size)])
-    assert_allclose(grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)))
+    assert_close("finite-difference gradient of Eq. 5 at the implementation's Q̂", grad, 0.0,
+                 atol=FD_ATOL * (1 + abs(mu_q)), expected_from="a stationary point (Eq. 6 minimises Eq. 5)")
     # Eq. 5 is a sum of squares: [ε(Q); √λ (Q - μ_Q)]; SciPy's trust-region least squares
     def residuals(q):
         return np.concatenate([model.bellman_residuals(q, *args[:3]), np.sqrt(lam) * (q - mu_q)])
 
     result = scipy.optimize.least_squares(residuals, np.zeros(flat.size), xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    assert_allclose(result.x, flat, atol=OPTIMISER_ATOL * (1 + abs(mu_q)))
+    assert_close("Eq. 6 posterior mean Q̂", flat, result.x, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
+                 expected_from="SciPy's least-squares minimiser of Eq. 5")
 
 
 # ------------------------------------------------------------- partition (App. B)
@@ -106,21 +114,33 @@ def test_supported_iff_identifiable(problem):
 @clause("lem:3", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
 def test_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q):
+    check_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q)
+
+
+@check
+def check_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q):
     """Lemma 3: on supported components Q0 = Φ⁻¹r equals the true Q^π (exact policy
     evaluation of the MDP), and Q̂_λ → Q0 as λ → 0+ whatever μ_Q."""
     q_true = policy_evaluation(problem.mdp, problem.policy).ravel()
     q0 = tabular.supported_limit(problem.dataset, problem.policy, problem.gamma)
     assume(q0)
     nodes = np.array(sorted(q0))
-    assert_allclose([q0[x] for x in nodes], q_true[nodes], rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("Lemma 3 Q0 = Φ⁻¹r on supported nodes", [q0[x] for x in nodes], q_true[nodes], rtol=EXACT_RTOL,
+                 atol=EXACT_ATOL, expected_from="exact policy evaluation (a check of the reference)")
     q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
     scale = 1 + abs(mu_q) + np.abs(q_true).max()
-    assert_allclose(q_hat[nodes], q_true[nodes], atol=LIMIT_RTOL * scale)
+    assert_close(f"posterior mean at supported nodes {nodes.tolist()} (λ = {LIMIT_LAMBDA:g})", q_hat[nodes],
+                 q_true[nodes], atol=LIMIT_RTOL * scale, expected_from="the true Q^π (Lemma 3's limit)")
 
 
 @clause("lem:4", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
 def test_lemma4_unsupported_limit(impl, problem, mu_q):
+    check_lemma4_unsupported_limit(impl, problem, mu_q)
+
+
+@check
+def check_lemma4_unsupported_limit(impl, problem, mu_q):
     """Lemma 4: on unsupported nodes Q̂_λ → (Φ⁺r)_i + μ_Q C_i, with C from the sink distances;
     C is checked against the projection of μ onto ker Φ computed by SciPy."""
     coeff = tabular.unsupported_coefficients(problem.dataset, problem.policy, problem.gamma)
@@ -128,18 +148,26 @@ def test_lemma4_unsupported_limit(impl, problem, mu_q):
     null = scipy.linalg.null_space(Phi)
     projection = null @ null.T @ np.ones(Phi.shape[1])          # μ_N / μ_Q over all of X
     for x, c in coeff.items():
-        assert c > 0
-        assert_allclose(c, projection[x], rtol=1e-9, atol=1e-12)
+        assert_holds(f"Lemma 4 coefficient C_{x}", c > 0, f"C_{x} = {c:g} is not positive (a check of the reference)")
+        assert_close(f"Lemma 4 coefficient C_{x}", c, projection[x], rtol=1e-9, atol=1e-12,
+                     expected_from="the projection of 1 onto ker Φ (a check of the reference)")
     limit = np.linalg.pinv(Phi) @ problem.dataset.r + mu_q * projection
     q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
     unsupported = ~tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
     scale = 1 + abs(mu_q) + np.abs(problem.dataset.r).max() / (1 - problem.gamma)
-    assert_allclose(q_hat[unsupported], limit[unsupported], atol=LIMIT_RTOL * scale)
+    assert_close(f"posterior mean at unsupported nodes {np.flatnonzero(unsupported).tolist()} (λ = {LIMIT_LAMBDA:g})",
+                 q_hat[unsupported], limit[unsupported], atol=LIMIT_RTOL * scale,
+                 expected_from="Lemma 4's limit Φ⁺r + μ_Q C")
 
 
 @clause("cor:2", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(), mu_q=st.floats(-100, 100).map(lambda v: round(v, 1)))
 def test_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
+    check_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q)
+
+
+@check
+def check_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
     """Corollary 2: with σ_Q² large (λ small) every value the data identify -- found by
     following the data, not by the graph code -- is within ε of the true Q^π."""
     known = identified_by_rollout(problem).ravel()
@@ -147,7 +175,8 @@ def test_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
     q_true = policy_evaluation(problem.mdp, problem.policy).ravel()
     q_hat = posterior(impl, problem, mu_q, LIMIT_LAMBDA).ravel()
     eps = LIMIT_RTOL * (1 + abs(mu_q) + np.abs(q_true).max())
-    assert np.all(np.abs(q_hat[known] - q_true[known]) < eps)
+    assert_close(f"posterior mean at identified pairs {np.flatnonzero(known).tolist()} (λ = {LIMIT_LAMBDA:g})",
+                 q_hat[known], q_true[known], atol=eps, expected_from="the true Q^π")
 
 
 # ------------------------------------------------------------ Theorem 1 and Eq. 7
@@ -156,6 +185,11 @@ def test_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), delta=st.sampled_from([0.1, 1.0]),
        below=st.sampled_from([0.0, 0.5, 5.0]))
 def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
+    check_theorem1_unsupported_below_supported(impl, problem, delta, below)
+
+
+@check
+def check_theorem1_unsupported_below_supported(impl, problem, delta, below):
     """Theorem 1: with μ_Q < μ0 and λ = σ_r²/σ_Q² small enough, every unsupported posterior
     mean is below every supported one. λ is taken from a decreasing grid as the proof does:
     the first λ at which the posterior is within δ/4 of its limit (Lemmas 3, 4)."""
@@ -167,8 +201,11 @@ def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
         q_hat = posterior(impl, problem, mu_q, lam).ravel()
         if np.max(np.abs(q_hat - limit)) < delta / 4:
             break
-    assert q_hat[~mask].max() < q_hat[mask].min(), (
-        f"λ={lam:g}, μ_Q={mu_q:g}: max unsupported {q_hat[~mask].max():g} ≥ min supported {q_hat[mask].min():g}")
+    assert_holds("Theorem 1 ordering of posterior means", q_hat[~mask].max() < q_hat[mask].min(),
+                 f"at λ = {lam:g}, μ_Q = {mu_q:g} the largest unsupported mean {q_hat[~mask].max():.6g} "
+                 f"(node {np.flatnonzero(~mask)[np.argmax(q_hat[~mask])]}) is not below the smallest supported "
+                 f"mean {q_hat[mask].min():.6g} (node {np.flatnonzero(mask)[np.argmin(q_hat[mask])]}), "
+                 f"by {q_hat[~mask].max() - q_hat[mask].min():.3g}")
 
 
 @clause("eq:7")
@@ -193,6 +230,11 @@ def test_eq7_gaps_exceed_delta_below_mu0(problem, delta, below):
 @clause("appB:gamma0", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=MU, lam=LAMBDAS)
 def test_gamma0_closed_form(impl, problem, mu_q, lam):
+    check_gamma0_closed_form(impl, problem, mu_q, lam)
+
+
+@check
+def check_gamma0_closed_form(impl, problem, mu_q, lam):
     """γ = 0: Eq. 5 decouples; Q̂ = (n r + λμ_Q)/(n + λ) at pairs observed n times, μ_Q elsewhere
     (counted here directly from the transitions)."""
     d, n_a = problem.dataset, problem.dataset.n_actions
@@ -200,13 +242,20 @@ def test_gamma0_closed_form(impl, problem, mu_q, lam):
     for x in set(s * n_a + a for s, a in zip(d.states, d.actions)):
         rs = [r for s, a, r in zip(d.states, d.actions, d.rewards) if s * n_a + a == x]
         expected[x] = (sum(rs) + lam * mu_q) / (len(rs) + lam)
-    assert_allclose(posterior(impl, problem, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
-    assert_allclose(tabular.gamma_zero_posterior(d, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL, atol=EXACT_ATOL)
+    assert_close("posterior mean at γ = 0", posterior(impl, problem, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL,
+                 atol=EXACT_ATOL, expected_from="(n r + λμ_Q)/(n + λ) counted from the transitions")
+    assert_close("reference.tabular.gamma_zero_posterior", tabular.gamma_zero_posterior(d, mu_q, lam).ravel(),
+                 expected, rtol=EXACT_RTOL, atol=EXACT_ATOL, expected_from="(n r + λμ_Q)/(n + λ) (a check of the reference)")
 
 
 @clause("appB:gamma0", needs=("tabular_posterior_mean",))
 @given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=st.sampled_from([-1.1, -0.6, -0.1, 0.1, 0.6, 1.1]))
 def test_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
+    check_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q)
+
+
+@check
+def check_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
     """γ = 0, λ → 0: at a state with observed and unobserved actions, the greedy posterior
     action is an observed one iff μ_Q < the best observed reward there."""
     d = problem.dataset
@@ -216,7 +265,11 @@ def test_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
         if len(observed) == d.n_actions:
             continue
         greedy_observed = int(np.argmax(q_hat[s])) in observed and q_hat[s].max() > mu_q
-        assert greedy_observed == tabular.gamma_zero_greedy_is_supported(d, mu_q, s)
+        expected = tabular.gamma_zero_greedy_is_supported(d, mu_q, s)
+        assert_holds(f"greedy posterior action at state {s}", greedy_observed == expected,
+                     f"with μ_Q = {mu_q:g} the greedy action {int(np.argmax(q_hat[s]))} (Q̂ = {q_hat[s].tolist()}) is "
+                     f"{'an' if greedy_observed else 'not an'} observed action {sorted(observed)} above μ_Q, but App. B "
+                     f"says it {'is' if expected else 'is not'} (μ_Q {'<' if expected else '≥'} the best observed reward)")
 
 
 # ------------------------------------------------------------ hanging (App. F)
@@ -224,6 +277,11 @@ def test_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
 @clause("appF:hanging", needs=("gp_posterior",))
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), sigma_q2=st.sampled_from([0.5, 1.0, 4.0]))
 def test_posterior_variance_limit(impl, problem, sigma_q2):
+    check_posterior_variance_limit(impl, problem, sigma_q2)
+
+
+@check
+def check_posterior_variance_limit(impl, problem, sigma_q2):
     """As σ_r → 0 the posterior variance (Eq. 3, delta kernel) tends to σ_Q² z_i²/zᵀz on an
     unsupported tree, 0 on supported nodes and σ_Q² off the graph; a hanging node reached by
     a single transition keeps σ_Q²/(1+γ²)."""
@@ -232,12 +290,18 @@ def test_posterior_variance_limit(impl, problem, sigma_q2):
                                lengthscales=(), kernel_variance=sigma_q2, gamma=problem.gamma, mu_q=0.0,
                                sigma_r2=LIMIT_LAMBDA * sigma_q2)
     expected = tabular.posterior_variance_limit(problem.dataset, problem.policy, problem.gamma, sigma_q2).ravel()
-    assert_allclose(np.diag(cov), expected, atol=LIMIT_RTOL * sigma_q2)
+    assert_close(f"posterior variance as σ_r → 0 (σ_r² = {LIMIT_LAMBDA * sigma_q2:g})", np.diag(cov), expected,
+                 atol=LIMIT_RTOL * sigma_q2, expected_from="reference.tabular.posterior_variance_limit")
 
 
 @clause("appF:hanging", needs=("gp_posterior",))
 @given(gamma=POSITIVE_GAMMAS, sigma_q2=st.sampled_from([0.5, 1.0, 4.0]), reward=st.sampled_from([0.0, 1.0]))
 def test_single_hanging_transition(impl, gamma, sigma_q2, reward):
+    check_single_hanging_transition(impl, gamma, sigma_q2, reward)
+
+
+@check
+def check_single_hanging_transition(impl, gamma, sigma_q2, reward):
     """App. F's mechanism: one transition (s, a) → s' into a hanging state. Conditioning on
     Q(s,a) - γV(s') = r gives Var(V(s')) = σ²/(1+γ²) and Var(Q(s,a)) = σ²γ²/(1+γ²)."""
     x = np.array([[0.0, 0.0]])
@@ -245,5 +309,8 @@ def test_single_hanging_transition(impl, gamma, sigma_q2, reward):
     _, cov = impl.gp_posterior(x, x_next, np.array([reward]), np.array([False]), np.vstack([x, x_next]),
                                kernel="delta", lengthscales=(), kernel_variance=sigma_q2, gamma=gamma,
                                mu_q=0.0, sigma_r2=1e-12)
-    assert_allclose(np.diag(cov), [sigma_q2 * gamma**2 / (1 + gamma**2), sigma_q2 / (1 + gamma**2)], rtol=1e-6)
-    assert_allclose(np.sqrt(cov[1, 1] / sigma_q2), tabular.hanging_std_ratio(gamma), rtol=1e-6)
+    assert_close("posterior variances [Var Q(s,a), Var V(s')]", np.diag(cov),
+                 [sigma_q2 * gamma**2 / (1 + gamma**2), sigma_q2 / (1 + gamma**2)], rtol=1e-6,
+                 expected_from="[σ²γ²/(1+γ²), σ²/(1+γ²)]")
+    assert_close("std ratio at the hanging state", np.sqrt(cov[1, 1] / sigma_q2), tabular.hanging_std_ratio(gamma),
+                 rtol=1e-6, expected_from="reference.tabular.hanging_std_ratio")
