@@ -5,6 +5,7 @@
                                  e.g. nox -s spec -- --impl torch
     nox -s reproduce [-- WHAT]   the paper's experiments -> reports/ (WHAT: spec, gp; default: all)
     nox -s audit -- pkg.mod:IMPL conformance report for a CVP variant -> reports/audit/<name>.md
+                                 (cvp-audit options after the target, pytest arguments after a second --)
     nox -s bench                 pytest-benchmark timings (opt-in, slow)
     nox -s lint                  ruff
 
@@ -70,12 +71,13 @@ def reproduce(session: nox.Session) -> None:
 
 @nox.session(python=PYTHON)
 def audit(session: nox.Session) -> None:
-    """Check a third-party CVP variant: nox -s audit -- my_package.my_module:IMPL [pytest args]."""
+    """Check a third-party CVP variant: nox -s audit -- TARGET [cvp-audit options] [-- pytest args].
+    Everything after `nox -s audit --` is passed to cvp-audit (which makes the current directory
+    importable); exit status 1 if the variant breaks a clause, 2 on a usage or import error."""
     if not session.posargs:
-        session.error("usage: nox -s audit -- package.module:ATTRIBUTE [extra pytest arguments]")
+        session.error("usage: nox -s audit -- package.module:ATTRIBUTE [--profile quick] [-k EXPR] [--clause ID] "
+                      "[-- pytest arguments]")
     _install(session)
-    if os.path.isdir("examples"):
-        session.env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), session.env.get("PYTHONPATH")]))
     session.run("cvp-audit", *session.posargs)
 
 

@@ -67,7 +67,7 @@ def assert_close(quantity: str, actual, expected, *, rtol: float = 0.0, atol: fl
     if not bad.any():
         return
     with np.errstate(divide="ignore", invalid="ignore"):
-        excess = np.where(np.isnan(diff), np.inf, diff / np.where(tol > 0, tol, np.finfo(float).tiny))
+        excess = np.where(np.isnan(diff) | ((tol == 0) & (diff > 0)), np.inf, diff / np.where(tol > 0, tol, 1.0))
     worst = np.unravel_index(int(np.argmax(excess)), diff.shape) if diff.ndim else ()
     ratio = float(excess[worst])
     where = f" at index {tuple(int(i) for i in worst)}" if diff.ndim else ""
