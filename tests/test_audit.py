@@ -51,8 +51,7 @@ def _python_blocks(text: str) -> list[str]:
 
 def _run_fresh(code: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     """``python -`` with the snippet on stdin: a fresh interpreter, the working directory importable."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["OMP_NUM_THREADS"] = "1"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.run([sys.executable, "-"], input=code, text=True, capture_output=True, cwd=cwd, env=env,
                           timeout=120)
 
