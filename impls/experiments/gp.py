@@ -71,21 +71,25 @@ class RunSpec:
         """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
         used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
         if self.kind == "maze_deep":              # the deep agents' settings (App. F deep rows)
-            used["deep"] = cfg["deep"]
+            deep = cfg["deep"]
+            used["deep"] = {"common": deep["common"],
+                            "per_algorithm": deep.get("per_algorithm", {}).get(self.params["algorithm"]),
+                            "variant": deep.get("variants", {}).get(self.params.get("variant"))}
         blob = json.dumps({"spec": [self.kind, self.framework, self.seed, self.params], "cfg": used}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 #: run parameters that name a run (its file name)
-ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "algorithm")
+ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "algorithm", "variant")
 #: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
 RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
             "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
             "max_episode_steps", "action_grid", "goal_square_action")
 
 
-def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
-    """Every run of the experiment, with the config it depends on (duplicates merged)."""
+def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
+    """Every run of the experiment, with the config it depends on (duplicates merged).
+    ``profile="full"`` adds the sensitivity variants of the deep maze rows (deep.variants)."""
     main = {"expert": mc["expert"], "actor_input": mc["actor_input"]}
     runs: dict[str, tuple[RunSpec, dict]] = {}
 
@@ -119,6 +123,10 @@ def plan(mc: dict, maze: dict) -> list[tuple[RunSpec, dict]]:
         for algorithm in deep["algorithms"]:
             for seed in deep["seeds"]:
                 add(RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": "goal_directed"}), maze)
+        for variant, spec in (deep.get("variants", {}) if profile == "full" else {}).items():  # sensitivity
+            for seed in spec.get("seeds", deep["seeds"]):
+                add(RunSpec("maze_deep", "torch", seed, {"algorithm": spec["algorithm"], "dataset": "goal_directed",
+                                                         "variant": variant}), maze)
     # the slow runs first (naive TD3 on mountain car, then the CVP deep agents), so that they overlap
     # with everything else
     order = {"mc_td3": 0, "maze_deep": 1}
@@ -344,8 +352,10 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     from impls.train import build_configs
 
     deep, algorithm = cfg["deep"], spec.params["algorithm"]
-    settings = {**deep["common"], **deep.get("per_algorithm", {}).get(algorithm, {}), "seed": spec.seed,
-                "progress": False, "num_threads": 1, "eval_episodes": 0}
+    variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
+    settings = {**deep["common"], **deep.get("per_algorithm", {}).get(algorithm, {}),
+                **variant.get("overrides", {}), "seed": spec.seed, "progress": False, "num_threads": 1,
+                "eval_episodes": 0}
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
                                                       for k, v in settings.items()})
     data = maze_offline(spec.params["dataset"])
@@ -452,7 +462,7 @@ def _worker_environment():
                 os.environ[k] = v
 
 
-def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
+def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default") -> None:
     """Run (or resume) every run of the experiment, then write the figures and the report."""
     from impls.experiments import gp_report
 
@@ -460,7 +470,7 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2) -> None:
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
-    runs = plan(mc, maze)
+    runs = plan(mc, maze, profile)
     todo = [(s, c) for s, c in runs if not _is_done(s, c, runs_dir)]
     total = len(runs)
     print(f"[gp] {total - len(todo)}/{total} runs already done in {runs_dir}; running {len(todo)}", flush=True)

@@ -344,7 +344,7 @@ def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
     rows = []
     paper_cvp, paper_naive = (x.strip() for x in _paper_claim("maze_deep_agents")["paper"].split("/"))
     for algorithm, (fig, label) in DEEP_LABELS.items():
-        rs = _select(runs, kind="maze_deep", algorithm=algorithm)
+        rs = [r for r in _select(runs, kind="maze_deep", algorithm=algorithm) if not r["params"].get("variant")]
         steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
         if algorithm.startswith("cvp"):
             claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
@@ -356,7 +356,8 @@ def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
             paper = paper_naive
         rows.append((claim, paper, "; ".join(_deep_outcome(r) for r in rs) or "not run", steps,
                      ("yes" if ok else "no") if rs else "—"))
-    rs = [r for alg in ("cvp_sac", "cvp_td3", "td3") for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0)]
+    rs = [r for alg in ("cvp_sac", "cvp_td3", "td3") for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0)
+          if not r["params"].get("variant")]
     if rs:
         rows.append(("Maze (Figs. 8b-d): learned action at (2.5, 1.1) of CVP-SAC, CVP-TD3 (near (0, -0.6)) and naive TD3",
                      _paper_claim("maze_action_value")["paper"] + " for the CVP agents; an unsupported action for naive TD3",
@@ -365,9 +366,31 @@ def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
     return rows
 
 
+def deep_sensitivity_table(runs, maze) -> list[str]:
+    """The deep maze rows under the variants of gp_maze.yaml's deep.variants (one entry per seed)."""
+    variants = maze.get("deep", {}).get("variants", {})
+    if not variants:
+        return []
+    lines = ["| agent | setting changed | outcome per seed | updates |", "|---|---|---|---|"]
+    for alg in DEEP_LABELS:
+        base = [r for r in _select(runs, kind="maze_deep", algorithm=alg) if not r["params"].get("variant")]
+        if base:
+            lines.append(f"| {DEEP_LABELS[alg][1]} | none (the row above) | "
+                         + "; ".join(_deep_outcome(r) for r in base) + f" | {base[0]['steps']} |")
+        for name, v in variants.items():
+            if v["algorithm"] != alg:
+                continue
+            rs = _select(runs, kind="maze_deep", algorithm=alg, variant=name)
+            changed = ", ".join(f"{k} = {val}" for k, val in v.get("overrides", {}).items())
+            lines.append(f"| {DEEP_LABELS[alg][1]} | {changed} | " + ("; ".join(_deep_outcome(r) for r in rs) or "not run")
+                         + f" | {rs[0]['steps'] if rs else '—'} |")
+    return lines
+
+
 def figure_maze_deep(runs, out: Path) -> Path | None:
     """Figs. 7e-h: policy (arrows), rollouts from every fifth start and min_i Q_i(s, π(s)) of each deep agent."""
-    panels = [(alg, _select(runs, kind="maze_deep", algorithm=alg, seed=0)) for alg in DEEP_LABELS]
+    panels = [(alg, [r for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0) if not r["params"].get("variant")])
+              for alg in DEEP_LABELS]
     panels = [(alg, rs[0]) for alg, rs in panels if rs]
     if not panels:
         return None
@@ -399,7 +422,8 @@ def figure_maze_deep(runs, out: Path) -> Path | None:
 
 def figure_action_values_deep(runs, out: Path) -> Path | None:
     """Figs. 8b-d: min_i Q_i((2.5, 1.1), a) over the action square for CVP-SAC, CVP-TD3 and naive TD3."""
-    panels = [(alg, _select(runs, kind="maze_deep", algorithm=alg, seed=0)) for alg in ("cvp_sac", "cvp_td3", "td3")]
+    panels = [(alg, [r for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0) if not r["params"].get("variant")])
+              for alg in ("cvp_sac", "cvp_td3", "td3")]
     panels = [(alg, rs[0]) for alg, rs in panels if rs]
     if not panels:
         return None
@@ -476,6 +500,11 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
                      f"{_agreement(runs, 'maze_cvp', dataset=dataset)[0]}")
     lines += ["", "## Sensitivity: which unstated choices the mountain-car outcome depends on", ""]
     lines += sensitivity_table(runs, mc)
+    deep_sens = deep_sensitivity_table(runs, maze)
+    if deep_sens:
+        lines += ["", "## Sensitivity of the deep maze rows (Alg. 2 agents)", "",
+                  "What the deep rows depend on among the settings the paper leaves open (gp_maze.yaml, deep.variants).",
+                  ""] + deep_sens
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
     lines += ["", "Maze:"] + our_choices("maze")
     lines += ["", "## Runtimes", "", "| run | framework | wall s (train + evaluation) |", "|---|---|---|"]

@@ -1,6 +1,6 @@
 """Run the paper's experiments and write their reports.
 
-    python -m impls.experiments.reproduce [all | gp ...] [--smoke] [--out reports]
+    python -m impls.experiments.reproduce [all | gp ...] [--smoke] [--profile default|full] [--out reports]
 
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
 (few steps, few seeds) that exercises the whole pipeline, as CI does. The spec suite's
@@ -26,6 +26,8 @@ def main(argv=None) -> int:
     parser.add_argument("what", nargs="*", default=["all"],
                         help=f"experiments to run: all, spec (handled by nox), or any of {sorted(EXPERIMENTS)}")
     parser.add_argument("--smoke", action="store_true", help="a short version of each experiment (CI)")
+    parser.add_argument("--profile", choices=["default", "full"], default="default",
+                        help="full: add each experiment's extended sensitivity studies (longer)")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="report root (default: reports)")
     args = parser.parse_args(argv)
     names = [n for n in args.what if n != "spec"]
@@ -38,7 +40,7 @@ def main(argv=None) -> int:
         start = time.perf_counter()
         out_dir = args.out / (f"{name}_smoke" if args.smoke else name)
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
-        importlib.import_module(EXPERIMENTS[name]).run(out_dir, smoke=args.smoke)
+        importlib.import_module(EXPERIMENTS[name]).run(out_dir, smoke=args.smoke, profile=args.profile)
         print(f"[reproduce] {name} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0
 

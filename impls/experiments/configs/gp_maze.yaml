@@ -28,3 +28,8 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
   per_algorithm:
     cvp_sac: {alpha: 1.0e-3, mu_q: 0.0}   # paper: "μ_Q = 0, and ... α = 0.001 for both methods"
     cvp_td3: {alpha: 1.0e-3, mu_q: 0.0}   # paper
+  variants:                        # ours: sensitivity of the deep rows (reproduce gp --profile full)
+    cvp_sac_actor_lr_3e-4: {algorithm: cvp_sac, overrides: {actor_lr: 3.0e-4}}     # CORL's TD3 actor lr
+    sac_actor_lr_3e-4: {algorithm: sac, overrides: {actor_lr: 3.0e-4}}
+    cvp_td3_10k_updates: {algorithm: cvp_td3, overrides: {steps: 10000}, seeds: [0]}
+    cvp_td3_alpha_1e-2: {algorithm: cvp_td3, overrides: {alpha: 1.0e-2}, seeds: [0]}
