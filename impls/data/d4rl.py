@@ -146,7 +146,7 @@ def validate_d4rl_rows(raw: dict, *, obs_dim: int | None = None, action_dim: int
         bad = (out[k] != 0.0) & (out[k] != 1.0)
         if bad.any():
             i = _first_bad(bad)
-            raise ValueError(f"{where}: field {k!r} must be 0/1, got {out[k][i]!r} at row {i}")
+            raise ValueError(f"{where}: field {k!r} must be 0/1, got {float(out[k][i])!r} at row {i}")
     if action_low is not None:
         bad = (out["actions"] < action_low) | (out["actions"] > action_high)
         if bad.any():
