@@ -8,6 +8,9 @@
                                  (cvp-audit options after the target, pytest arguments after a second --)
     nox -s bench                 pytest-benchmark timings (opt-in, slow)
     nox -s lint                  ruff
+    nox -s datasets -- TASK KIND [KIND ...] [--size N] [--seed S]
+                                 forge D4RL-style datasets (impls/data/forge.py); TASK: hopper,
+                                 halfcheetah, walker2d or all; KIND: random, medium, medium-replay, ...
 
 Every session installs what it needs into its own virtualenv with pip (uv cannot see the
 local torch==2.13.0 CPU wheel). Arguments after `--` are passed on (session.posargs).
@@ -98,3 +101,12 @@ def bench(session: nox.Session) -> None:
 def lint(session: nox.Session) -> None:
     session.install("ruff")
     session.run("ruff", "check", "reference", "impls", "spec_tests", "noxfile.py", *session.posargs)
+
+
+@nox.session(python=PYTHON)
+def datasets(session: nox.Session) -> None:
+    """Forge D4RL-style datasets: nox -s datasets -- hopper random medium [--size 1000000] [--seed 0]."""
+    if not session.posargs:
+        session.error("usage: nox -s datasets -- TASK KIND [KIND ...] [--size N] [--seed S]  (cvp-datasets --help)")
+    session.install("-e", ".[mujoco]", "h5py>=3.8")  # h5py: Minari's hdf5 storage and D4RL files
+    session.run("cvp-datasets", *session.posargs)

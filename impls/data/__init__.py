@@ -1,1 +1,17 @@
-"""Datasets: the small GP-experiment datasets (``gp_datasets``: mountain car, maze)."""
+"""Datasets.
+
+* ``gp_datasets``: the small GP-experiment datasets (mountain car, maze);
+* ``offline``: :class:`OfflineDataset`, the one dataset type the deep trainers consume;
+* ``loaders.load_dataset(dataset_id)``: D4RL v2 hdf5 files (``d4rl``), Minari datasets
+  (``minari_io``) and datasets made by the forge (``forge``), all as OfflineDataset;
+* ``forge``, ``cli`` (``cvp-datasets``): D4RL-style datasets made from Gymnasium MuJoCo v5;
+* ``policies``, ``behaviour`` (``cvp-train-behaviour``): behaviour policies and the online SAC
+  that trains them; shipped policies in ``behaviour_policies/``.
+"""
+
+
+def load_dataset(dataset_id, **options):
+    """See :func:`impls.data.loaders.load_dataset`."""
+    from impls.data.loaders import load_dataset as _load
+
+    return _load(dataset_id, **options)

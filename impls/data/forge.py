@@ -122,9 +122,10 @@ def forge_settings(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int 
          "seed": int(seed), "ref_episodes": int(ref_episodes), "actions": "sampled", **_versions()}
     if kind in ("random", "medium", "expert"):
         s["policy_sha256"] = behaviour_policy(task, kind, seed, policy_path).checksum()
-    elif kind == "medium-replay":
+    elif kind == "medium-replay":  # the whole replay buffer of the medium run: its size is the run's
         from impls.data import behaviour
 
+        s["size"] = "replay buffer"
         s["replay_sha256"] = behaviour.replay_checksum(task, policy_path)
     else:  # medium-expert: the two halves' settings
         s["parts"] = [forge_settings(task, k, size=size, seed=seed + i, ref_episodes=ref_episodes)
@@ -360,7 +361,7 @@ def forge(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int = 0, poli
     elif kind == "medium-replay":
         from impls.data import behaviour
 
-        episodes = behaviour.replay_episodes(task, policy_path, limit=settings["size"])
+        episodes = behaviour.replay_episodes(task, policy_path)
         source = {"replay_sha256": settings["replay_sha256"]}
     else:
         parts = [forge(task, k, size=size, seed=seed + i, ref_episodes=ref_episodes, progress=progress,

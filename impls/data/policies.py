@@ -132,7 +132,7 @@ def from_torch_actor(actor, info: dict | None = None) -> TanhGaussianPolicy:
     return TanhGaussianPolicy(
         tuple(m.weight.detach().cpu().numpy().T.astype(np.float32).copy() for m in linears),
         tuple(m.bias.detach().cpu().numpy().astype(np.float32).copy() for m in linears),
-        float(actor.log_std_multiplier), float(actor.log_std_offset), float(actor.log_std_min),
+        float(actor.log_std_multiplier.detach()), float(actor.log_std_offset.detach()), float(actor.log_std_min),
         float(actor.log_std_max), float(actor.max_action), info=dict(info or {}))
 
 

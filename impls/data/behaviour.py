@@ -1,0 +1,339 @@
+"""Online SAC for the forge's behaviour policies (D4RL's ``medium``: stopped at about a third of
+expert return) and the replay buffer behind ``medium-replay``.
+
+    cvp-train-behaviour hopper                      # -> impls/data/behaviour_policies/hopper-medium.npz
+    cvp-train-behaviour walker2d --target-return 1530 --max-steps 500000
+
+The agent is the project's SAC backbone (impls/torch_impl/deep/sac.py, CORL's CQL backbone) with
+no critic regulariser; this module is only the online part D4RL's recipe needs: environment
+interaction, a replay buffer, periodic evaluation, stopping at the target return, saving the
+policy weights. Settings are standard online SAC (Haarnoja et al. 2018), not the paper's
+offline ones: learning rates 3e-4, the entropy term in the target, 2 x 256 networks, 5000
+uniform-random steps before the first update, one update per environment step.
+
+Stopping: every ``eval_every`` steps the policy runs ``eval_episodes`` episodes with *sampled*
+actions (how the forge will roll it out) and with its mean action; training stops when the
+sampled-action mean return reaches ``target_return`` (default: D4RL's expert reference / 3,
+e.g. 1078 for hopper), so the medium dataset's return is about the target.
+
+Resume: a checkpoint (agent, optimisers, replay buffer, generators, evaluation log) is written
+every ``checkpoint_every`` steps to ``$CVP_DATASETS_DIR/behaviour/<task>-medium/``; rerunning
+the same command continues from it (a resumed run restarts the episode it was in, so it is not
+bit-identical to an uninterrupted one). Changing a setting refuses to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import inspect
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from impls.data.offline import D4RL_REF_RETURNS
+from impls.data.policies import from_torch_actor, shipped_policy_path
+from impls.data.tasks import TASK_ENVS, check_task, env_spaces
+
+
+@dataclass(frozen=True)
+class OnlineSACSettings:
+    task: str
+    seed: int = 0
+    target_return: float | None = None  # None: D4RL expert reference / 3
+    max_steps: int = 1_000_000
+    start_steps: int = 5_000            # uniform random actions first (SAC, Haarnoja et al.)
+    batch_size: int = 256
+    lr: float = 3e-4                    # actor, critics and entropy coefficient
+    gamma: float = 0.99
+    tau: float = 5e-3
+    hidden: tuple = (256, 256)
+    eval_every: int = 5_000
+    eval_episodes: int = 10
+    checkpoint_every: int = 10_000
+
+    def resolved_target(self) -> float:
+        return self.target_return if self.target_return is not None else D4RL_REF_RETURNS[self.task][1] / 3.0
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        d["target_return"] = self.resolved_target()
+        return d
+
+
+def run_dir(task: str, kind: str = "medium") -> Path:
+    from impls.data.forge import forge_root
+
+    return forge_root() / "behaviour" / f"{task}-{kind}"
+
+
+def replay_path(task: str, policy_path: str | Path | None = None) -> Path:
+    """The replay buffer of the run that made ``task``'s medium policy (``policy_path``'s sidecar says where)."""
+    if policy_path is not None:
+        side = Path(policy_path).with_suffix(".json")
+        if side.is_file():
+            return Path(json.loads(side.read_text())["replay_file"])
+    return run_dir(task) / "replay.npz"
+
+
+def replay_checksum(task: str, policy_path: str | Path | None = None) -> str:
+    path = replay_path(task, policy_path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no replay buffer for {task}'s medium run at {path}: medium-replay data is the replay buffer of the "
+            f"online SAC run that trained the medium policy (not shipped: it is tens of MB). Make it with: "
+            f"cvp-train-behaviour {task}  (it retrains the medium policy and writes the buffer)")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def replay_episodes(task: str, policy_path: str | Path | None = None) -> list[dict]:
+    from impls.data.forge import episodes_from_transitions
+
+    with np.load(replay_path(task, policy_path)) as z:
+        return episodes_from_transitions({k: z[k] for k in z.files})
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
+    """The project's SACAgent with online-SAC settings (no regulariser, α = 0, no state normalisation)."""
+    import torch
+
+    from impls.torch_impl.deep.sac import SACAgent
+
+    try:
+        from impls.common.deep_configs import SACConfig
+    except ImportError:
+        from impls.torch_impl.deep.sac import SACConfig
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    want = dict(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
+                actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
+                critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
+                use_automatic_entropy_tuning=True, alpha_optimizer="adam", mu_q=0.0)
+    cfg = SACConfig(**{k: v for k, v in want.items() if k in fields})
+    params = list(inspect.signature(SACAgent.__init__).parameters)
+    if "data" in params:  # SACAgent(cfg, data: Prepared, seed): give it an empty stand-in dataset
+        from impls.common.preprocess import Prepared
+
+        z = np.zeros((1, obs_dim), np.float32)
+        data = Prepared(observations=z, actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
+                        next_observations=z, terminals=np.zeros(1, np.float32),
+                        state_mean=np.zeros(obs_dim, np.float32), state_std=np.ones(obs_dim, np.float32),
+                        reward_scale=1.0, reward_shift=0.0, mu_q=0.0, q_bound=float("inf"))
+        agent = SACAgent(cfg, data, seed=s.seed)
+    else:
+        agent = SACAgent(obs_dim, action_dim, cfg, seed=s.seed)
+    torch.set_num_threads(1)
+    return agent
+
+
+class ReplayBuffer:
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int):
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.actions = np.zeros((capacity, action_dim), np.float32)
+        self.rewards = np.zeros(capacity, np.float32)
+        self.terminals = np.zeros(capacity, np.float32)
+        self.timeouts = np.zeros(capacity, np.float32)
+        self.n = 0
+
+    def add(self, o, a, r, o2, term, trunc) -> None:
+        i = self.n
+        self.obs[i], self.actions[i], self.rewards[i], self.next_obs[i] = o, a, r, o2
+        self.terminals[i], self.timeouts[i] = float(term), float(trunc and not term)
+        self.n += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = self.n
+        return {"observations": self.obs[:n], "actions": self.actions[:n], "rewards": self.rewards[:n],
+                "next_observations": self.next_obs[:n], "terminals": self.terminals[:n], "timeouts": self.timeouts[:n]}
+
+    def load(self, arrays: dict) -> None:
+        n = len(arrays["rewards"])
+        self.obs[:n], self.actions[:n], self.rewards[:n] = arrays["observations"], arrays["actions"], arrays["rewards"]
+        self.next_obs[:n], self.terminals[:n], self.timeouts[:n] = (arrays["next_observations"], arrays["terminals"],
+                                                                    arrays["timeouts"])
+        self.n = n
+
+
+def _sample_action(agent, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    import torch
+
+    with torch.no_grad():
+        eps = torch.from_numpy(rng.standard_normal((1, agent.action_dim)).astype(np.float32))
+        a, _ = agent.actor.sample(torch.from_numpy(obs[None].astype(np.float32)), eps)
+    return a[0].numpy()
+
+
+def evaluate(policy, env_id: str, episodes: int, seed: int, sampled: bool) -> list[float]:
+    """Returns of ``policy`` (a policies.TanhGaussianPolicy) over fresh episodes, own seeds."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    out = []
+    for ep in range(episodes):
+        ss = np.random.SeedSequence([seed, 0xE7A1, ep])
+        rng = np.random.default_rng(ss)
+        obs, _ = env.reset(seed=int(ss.generate_state(1)[0]))
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy.act(obs, rng if sampled else None))
+            total += float(r)
+            done = term or trunc
+        out.append(total)
+    env.close()
+    return out
+
+
+def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool = True,
+          command: str | None = None) -> dict:
+    """Train until the sampled-action evaluation return reaches the target; returns the run summary."""
+    import gymnasium as gym
+    import torch
+
+    check_task(s.task)
+    env_id = TASK_ENVS[s.task]
+    sp = env_spaces(env_id)
+    work = run_dir(s.task)
+    work.mkdir(parents=True, exist_ok=True)
+    out = Path(out) if out is not None else shipped_policy_path(s.task, "medium")
+    ckpt_path = work / "checkpoint.pt"
+    agent = make_sac_agent(sp.obs_dim, sp.action_dim, s)
+    buf = ReplayBuffer(s.max_steps, sp.obs_dim, sp.action_dim)
+    rng = np.random.default_rng(np.random.SeedSequence([s.seed, 0x0411]))
+    state = {"t": 0, "episodes": 0, "evals": [], "wall_s": 0.0, "reached": False}
+    if ckpt_path.is_file():
+        ck = torch.load(ckpt_path, weights_only=False)
+        if ck["settings"] != s.as_dict():
+            raise ValueError(f"{ckpt_path} was made with other settings {ck['settings']}; delete it (or the directory "
+                             f"{work}) to start over with {s.as_dict()}")
+        agent.load_state_dict(ck["agent"])
+        buf.load(ck["buffer"])
+        rng.bit_generator.state = ck["rng"]
+        state = ck["state"]
+        if progress:
+            print(f"resuming {s.task} medium run at step {state['t']} from {ckpt_path}", file=sys.stderr)
+
+    def save_checkpoint():
+        tmp = ckpt_path.with_suffix(".tmp")
+        torch.save({"settings": s.as_dict(), "agent": agent.state_dict(), "buffer": buf.arrays(),
+                    "rng": rng.bit_generator.state, "state": state}, tmp)
+        tmp.replace(ckpt_path)
+
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=int(np.random.SeedSequence([s.seed, state["episodes"]]).generate_state(1)[0]))
+    ep_return, ep_returns = 0.0, []
+    t0 = time.perf_counter() - state["wall_s"]
+    last_print = 0.0
+    target = s.resolved_target()
+    while state["t"] < s.max_steps and not state["reached"]:
+        if state["t"] < s.start_steps:
+            a = rng.uniform(sp.action_low, sp.action_high).astype(np.float32)
+        else:
+            a = _sample_action(agent, obs, rng)
+        nxt, r, term, trunc, _ = env.step(a)
+        state["t"] += 1
+        if state["t"] == s.max_steps:
+            trunc = True
+        buf.add(obs, a, r, nxt, term, trunc)
+        ep_return += float(r)
+        obs = nxt
+        if term or trunc:
+            ep_returns.append(ep_return)
+            ep_return = 0.0
+            state["episodes"] += 1
+            obs, _ = env.reset(seed=int(np.random.SeedSequence([s.seed, state["episodes"]]).generate_state(1)[0]))
+        if state["t"] >= s.start_steps:
+            idx = torch.from_numpy(rng.integers(0, buf.n, s.batch_size))
+            batch = {k: torch.from_numpy(v)[idx] for k, v in buf.arrays().items() if k != "timeouts"}
+            agent.step += 1
+            agent.update(batch)
+        if state["t"] % s.eval_every == 0 and state["t"] >= s.start_steps:
+            policy = from_torch_actor(agent.actor)
+            sampled = evaluate(policy, env_id, s.eval_episodes, s.seed, sampled=True)
+            mean_act = evaluate(policy, env_id, s.eval_episodes, s.seed, sampled=False)
+            state["wall_s"] = time.perf_counter() - t0
+            state["evals"].append({"step": state["t"], "wall_s": state["wall_s"],
+                                   "return_sampled": float(np.mean(sampled)), "return_sampled_std": float(np.std(sampled)),
+                                   "return_mean_action": float(np.mean(mean_act))})
+            if progress:
+                e = state["evals"][-1]
+                print(f"\n{s.task} SAC step {state['t']}: return {e['return_sampled']:.1f} (sampled), "
+                      f"{e['return_mean_action']:.1f} (mean action), target {target:.1f}, {state['wall_s']:.0f} s",
+                      file=sys.stderr, flush=True)
+            if np.mean(sampled) >= target:
+                state["reached"] = True
+        if state["t"] % s.checkpoint_every == 0 or state["reached"]:
+            state["wall_s"] = time.perf_counter() - t0
+            save_checkpoint()
+        now = time.perf_counter()
+        if progress and now - last_print > 5:
+            last_print = now
+            rate = state["t"] / max(now - t0, 1e-9)
+            recent = np.mean(ep_returns[-10:]) if ep_returns else float("nan")
+            print(f"\r{s.task} SAC: step {state['t']}/{s.max_steps}, {rate:.0f} steps/s, "
+                  f"recent training return {recent:.1f}", end="", file=sys.stderr, flush=True)
+    env.close()
+    state["wall_s"] = time.perf_counter() - t0
+    if buf.n and buf.terminals[buf.n - 1] == 0:
+        buf.timeouts[buf.n - 1] = 1.0       # the run's last, unfinished episode ends the replay data
+    save_checkpoint()
+    np.savez(work / "replay.npz", **buf.arrays())
+    summary = {"task": s.task, "env_id": env_id, "settings": s.as_dict(), "reached_target": state["reached"],
+               "steps": state["t"], "episodes": state["episodes"], "wall_time_s": state["wall_s"],
+               "final_eval": state["evals"][-1] if state["evals"] else None, "evals": state["evals"],
+               "command": command or f"cvp-train-behaviour {s.task} --seed {s.seed}",
+               "replay_file": str(work / "replay.npz"), "replay_transitions": int(buf.n)}
+    import mujoco
+
+    from impls.common.provenance import git_commit
+
+    summary.update({"mujoco": mujoco.__version__, "torch": torch.__version__, "git_commit": git_commit(),
+                    "torch_threads": torch.get_num_threads()})
+    policy = from_torch_actor(agent.actor, info={"kind": "medium", "trained_by": "impls/data/behaviour.py",
+                                                 **{k: summary[k] for k in ("task", "steps", "command", "final_eval")}})
+    if state["reached"]:
+        policy.save(out)
+        summary["policy_file"] = str(out)
+        summary["policy_sha256"] = policy.checksum()
+        out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    (work / "summary.json").write_text(json.dumps(summary, indent=1))
+    if progress:
+        print(f"\n{s.task}: {'reached' if state['reached'] else 'did NOT reach'} the target {target:.1f} after "
+              f"{state['t']} steps, {state['wall_s']:.0f} s" + (f"; policy -> {out}" if state["reached"] else ""),
+              file=sys.stderr)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="cvp-train-behaviour", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("task", choices=sorted(TASK_ENVS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--target-return", type=float, default=None, help="stop at this sampled-action return "
+                   "(default: D4RL's expert reference / 3)")
+    p.add_argument("--max-steps", type=int, default=OnlineSACSettings.max_steps)
+    p.add_argument("--eval-every", type=int, default=OnlineSACSettings.eval_every)
+    p.add_argument("--out", default=None, help="policy file (default: the shipped location)")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+    s = OnlineSACSettings(args.task, seed=args.seed, target_return=args.target_return, max_steps=args.max_steps,
+                          eval_every=args.eval_every)
+    cmd = "cvp-train-behaviour " + " ".join(sys.argv[1:] if argv is None else argv)
+    try:
+        summary = train(s, out=args.out, progress=not args.quiet, command=cmd)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"cvp-train-behaviour: error: {exc}", file=sys.stderr)
+        return 2
+    return 0 if summary["reached_target"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
