@@ -1,0 +1,68 @@
+"""The online SAC behaviour trainer (impls/data/behaviour.py) and the medium / medium-replay forge,
+on runs of a few hundred steps with tiny networks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("impls.torch_impl.deep.sac")
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning:minari")
+
+from impls.data import behaviour, forge  # noqa: E402
+from impls.data.loaders import load_dataset  # noqa: E402
+from impls.data.policies import TanhGaussianPolicy  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _data_dirs(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(tmp_path / "cvp"))
+
+
+def tiny(**kw):
+    base = dict(max_steps=300, start_steps=150, batch_size=32, hidden=(16, 16), eval_every=150, eval_episodes=1,
+                checkpoint_every=100)
+    return behaviour.OnlineSACSettings("hopper", **{**base, **kw})
+
+
+def test_training_stops_at_the_target_and_ships_a_policy_and_its_replay(tmp_path):
+    out = tmp_path / "hopper-medium.npz"
+    summary = behaviour.train(tiny(target_return=-1e9), out=out, progress=False)   # reached at the first eval
+    assert summary["reached_target"] and summary["steps"] == 150
+    policy = TanhGaussianPolicy.load(out)
+    assert (policy.obs_dim, policy.action_dim) == (11, 3)
+    side = json.loads(out.with_suffix(".json").read_text())
+    assert side["policy_sha256"] == policy.checksum() and side["command"].startswith("cvp-train-behaviour hopper")
+    assert side["final_eval"]["step"] == 150
+    # the medium forge rolls out exactly that policy (its checksum is part of the settings)
+    forge.forge("hopper", "medium", size=80, policy_path=out, ref_episodes=1, progress=False, write_minari_copy=False)
+    medium = load_dataset("forged/hopper-medium-v0", size=80, policy_path=out, ref_episodes=1)
+    assert len(medium) == 80 and medium.provenance["settings"]["policy_sha256"] == policy.checksum()
+    # medium-replay is the run's replay buffer, transition for transition
+    forge.forge("hopper", "medium-replay", policy_path=out, ref_episodes=1, progress=False, write_minari_copy=False)
+    replay = load_dataset("forged/hopper-medium-replay-v0", policy_path=out, ref_episodes=1)
+    with np.load(summary["replay_file"]) as z:
+        assert len(replay) == len(z["rewards"]) == 150
+        for k in ("observations", "actions", "rewards", "next_observations", "terminals"):
+            np.testing.assert_array_equal(getattr(replay, k), z[k], err_msg=k)
+    # the first start_steps actions are uniform random, within the action space
+    assert np.abs(replay.actions).max() <= 1.0
+
+
+def test_a_finished_run_resumes_from_its_checkpoint_and_refuses_other_settings(tmp_path):
+    s = tiny(target_return=1e9)
+    first = behaviour.train(s, out=tmp_path / "p.npz", progress=False)
+    assert not first["reached_target"] and first["steps"] == 300 and not (tmp_path / "p.npz").exists()
+    assert [e["step"] for e in first["evals"]] == [150, 300]
+    again = behaviour.train(s, out=tmp_path / "p.npz", progress=False)   # resumes at 300: nothing left to do
+    assert again["steps"] == 300 and again["evals"] == first["evals"]
+    with pytest.raises(ValueError, match="other settings"):
+        behaviour.train(tiny(target_return=1e9, lr=1e-3), out=tmp_path / "p.npz", progress=False)
+
+
+def test_medium_replay_without_a_run_says_how_to_make_it():
+    with pytest.raises(FileNotFoundError, match="cvp-train-behaviour walker2d"):
+        forge.forge_settings("walker2d", "medium-replay")
