@@ -4,6 +4,7 @@
     cvp-datasets hopper random medium --size 100000
     cvp-datasets all random                        every task
     cvp-datasets --info forged/hopper-random-v0 --size 100000
+    cvp-datasets --report                          reports/data/README.md from the forge's metadata
 """
 
 from __future__ import annotations
@@ -27,12 +28,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-minari", action="store_true", help="write only the flat cache, not the Minari copy")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--info", metavar="DATASET_ID", help="load a dataset and print its summary as JSON")
+    p.add_argument("--report", nargs="?", const="reports/data/README.md", metavar="PATH",
+                   help="write the report of every forged dataset and shipped policy (default reports/data/README.md)")
     args = p.parse_args(argv)
     from impls.data import forge
 
     size = args.size or forge.DEFAULT_SIZE
     ref_episodes = args.ref_episodes or forge.DEFAULT_REF_EPISODES
     try:
+        if args.report:
+            from impls.data.report import write_report
+
+            print(f"wrote {write_report(args.report)}")
+            return 0
         if args.info:
             from impls.data.loaders import load_dataset
 
