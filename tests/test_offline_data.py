@@ -219,6 +219,16 @@ def test_minari_dataset_flattens_episode_by_episode():
     assert (d4.ref_min_score, d4.ref_max_score, d4.ref_source) == (*D4RL_REF_RETURNS["hopper"], "d4rl")
 
 
+def test_minari_terminal_that_is_also_truncated_is_a_terminal_and_unflagged_ends_are_timeouts():
+    a, b = hopper_episodes(n=2, steps=10)
+    a = {**a, "terminations": np.eye(1, 10, 9, dtype=bool)[0], "truncations": np.eye(1, 10, 9, dtype=bool)[0]}
+    b = {**b, "terminations": np.zeros(10, bool), "truncations": np.zeros(10, bool)}   # a cut-off recording
+    _minari_from_episodes("test/hopper/flags-v0", [a, b], env="Hopper-v5", author="t", author_email="t")
+    ds = load_dataset("test/hopper/flags-v0")
+    np.testing.assert_array_equal(ds.terminals, np.r_[np.eye(1, 10, 9)[0], np.zeros(10)])
+    np.testing.assert_array_equal(ds.timeouts, np.r_[np.zeros(10), np.eye(1, 10, 9)[0]])
+
+
 def test_malformed_minari_datasets_are_rejected():
     eps = hopper_episodes()
     nan = [dict(e) for e in eps]

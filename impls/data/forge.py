@@ -188,7 +188,7 @@ def rollout_episode(env, act, env_seed: int, max_steps: int | None = None) -> di
         observations.append(obs)
         actions.append(a)
         rewards.append(r)
-        if max_steps is not None and len(rewards) >= max_steps:
+        if max_steps is not None and len(rewards) >= max_steps and not term:
             trunc = True
         terms.append(term)
         truncs.append(trunc)

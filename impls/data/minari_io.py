@@ -7,9 +7,10 @@ hub for about 25 s when offline, so a missing dataset is reported at once, with 
 that downloads it.
 
 An episode of T steps in Minari holds T+1 observations; it becomes T flat transitions
-(o_t, a_t, r_t, o_{t+1}) with ``terminals = terminations`` and ``timeouts = truncations`` (the
-last observation is kept, so nothing is dropped, unlike D4RL's files). An episode that ends
-with neither flag set (a cut-off recording) gets ``timeouts = 1`` on its last step.
+(o_t, a_t, r_t, o_{t+1}) with ``terminals = terminations`` and ``timeouts = truncations and not
+terminations`` (the last observation is kept, so nothing is dropped, unlike D4RL's files). An
+episode that ends with neither flag set (a cut-off recording) gets ``timeouts = 1`` on its last
+step.
 """
 
 from __future__ import annotations
@@ -106,8 +107,8 @@ def episodes_to_transitions(episodes, *, where: str) -> tuple[dict[str, np.ndarr
             raise ValueError(f"{where}: episode {ep.id} is empty")
         term = np.asarray(ep.terminations, dtype=np.float32)
         trunc = np.asarray(ep.truncations, dtype=np.float32)
+        trunc = trunc * (1.0 - term)           # a terminal is a terminal, even when also cut by a time limit
         if term[-1] == 0 and trunc[-1] == 0:
-            trunc = trunc.copy()
             trunc[-1] = 1.0
         parts["observations"].append(obs[:-1])
         parts["next_observations"].append(obs[1:])
