@@ -106,18 +106,18 @@ def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
     """The project's SACAgent with online-SAC settings (no regulariser, α = 0, no state normalisation)."""
     import torch
 
-    from impls.torch_impl.deep.sac import SACAgent
+    from impls.torch_impl.deep.sac import SACAgent, SACConfig
 
-    try:
-        from impls.common.deep_configs import SACConfig
-    except ImportError:
-        from impls.torch_impl.deep.sac import SACConfig
     fields = {f.name for f in dataclasses.fields(SACConfig)}
     want = dict(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
                 actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
                 critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
                 use_automatic_entropy_tuning=True, alpha_optimizer="adam", mu_q=0.0)
     cfg = SACConfig(**{k: v for k, v in want.items() if k in fields})
+    if hasattr(SACAgent, "for_online"):  # an agent with no dataset (identity state normalisation)
+        agent = SACAgent.for_online(obs_dim, action_dim, cfg, seed=s.seed)
+        torch.set_num_threads(1)
+        return agent
     params = list(inspect.signature(SACAgent.__init__).parameters)
     if "data" in params:  # SACAgent(cfg, data: Prepared, seed): give it an empty stand-in dataset
         from impls.common.preprocess import Prepared
