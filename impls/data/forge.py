@@ -395,8 +395,14 @@ def forge(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int = 0, poli
                                                                    None if policy_path is None else str(policy_path)),
                 "argv": sys.argv, "git_commit": git_commit(), "reference_returns": refs, "source": source,
                 "statistics": episode_statistics(episodes, settings, refs)}
+    metadata["collect_s"] = time.perf_counter() - t0
     if write_minari_copy:
+        if progress:
+            print(f"writing the Minari copy ({len(episodes)} episodes; Minari stores each episode as its own "
+                  "HDF5 group, so short-episode data takes a while)", file=sys.stderr)
+        t1 = time.perf_counter()
         metadata["minari_id"] = write_minari(settings, episodes, metadata)
+        metadata["minari_write_s"] = time.perf_counter() - t1
     metadata["wall_time_s"] = time.perf_counter() - t0
     shutil.rmtree(work / "chunks", ignore_errors=True)
     tmp = work / "metadata.json.tmp"
