@@ -405,3 +405,17 @@ def test_policy_export_matches_the_torch_actor():
     np.testing.assert_allclose(pm, mean.numpy(), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(pl, log_std.numpy(), atol=1e-5)
     np.testing.assert_allclose(p.act(obs), det, atol=1e-5)
+
+
+def test_report_is_generated_from_the_forge_metadata(tmp_path):
+    from impls.data import report
+
+    forge.forge("hopper", "random", size=90, seed=2, ref_episodes=1, progress=False, write_minari_copy=False)
+    ds = load_dataset("forged/hopper-random-v0", size=90, seed=2, ref_episodes=1)
+    ends = np.flatnonzero((ds.terminals == 1) | (ds.timeouts == 1)) + 1
+    returns = [r.sum(dtype=np.float64) for r in np.split(ds.rewards, ends[:-1])]
+    out = report.write_report(tmp_path / "README.md")
+    text = out.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| hopper-random | 90 | 2 |"))
+    assert f"| {np.mean(returns):.1f} ± {np.std(returns):.1f} |" in row and f"| {len(returns)} |" in row
+    assert "cvp-datasets hopper random --size 90 --seed 2" in text
