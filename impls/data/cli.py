@@ -63,9 +63,8 @@ def main(argv: list[str] | None = None) -> int:
             for kind in args.kinds:
                 forge.forge(task, kind, size=size, seed=args.seed, policy_path=args.policy,
                             ref_episodes=ref_episodes, progress=not args.quiet,
-                            write_minari_copy=not args.no_minari, command="cvp-datasets " + " ".join(
-                                [task, kind, "--size", str(size), "--seed", str(args.seed)]
-                                + (["--policy", args.policy] if args.policy else [])))
+                            write_minari_copy=not args.no_minari,
+                            command=forge.forge_command(task, kind, size, args.seed, args.policy))
     except (FileNotFoundError, ValueError) as exc:
         print(f"cvp-datasets: error: {exc}", file=sys.stderr)
         return 2

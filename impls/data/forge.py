@@ -71,7 +71,8 @@ def parse_forged_id(dataset_id: str) -> tuple[str, str]:
 
 
 def forge_command(task: str, kind: str, size: int, seed: int, policy: str | None = None) -> str:
-    cmd = f"cvp-datasets {task} {kind} --size {size} --seed {seed}"
+    # medium-replay is the whole replay buffer of the medium run: no size setting
+    cmd = f"cvp-datasets {task} {kind}" + ("" if kind == "medium-replay" else f" --size {size}") + f" --seed {seed}"
     return cmd + (f" --policy {policy}" if policy else "")
 
 
