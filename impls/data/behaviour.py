@@ -75,10 +75,11 @@ def run_dir(task: str, kind: str = "medium") -> Path:
 
 def replay_path(task: str, policy_path: str | Path | None = None) -> Path:
     """The replay buffer of the run that made ``task``'s medium policy (``policy_path``'s sidecar says where)."""
-    if policy_path is not None:
-        side = Path(policy_path).with_suffix(".json")
-        if side.is_file():
-            return Path(json.loads(side.read_text())["replay_file"])
+    side = Path(policy_path if policy_path is not None else shipped_policy_path(task, "medium")).with_suffix(".json")
+    if side.is_file():
+        recorded = Path(json.loads(side.read_text())["replay_file"])
+        if recorded.is_file():
+            return recorded
     return run_dir(task) / "replay.npz"
 
 
@@ -87,7 +88,7 @@ def replay_checksum(task: str, policy_path: str | Path | None = None) -> str:
     if not path.is_file():
         raise FileNotFoundError(
             f"no replay buffer for {task}'s medium run at {path}: medium-replay data is the replay buffer of the "
-            f"online SAC run that trained the medium policy (not shipped: it is tens of MB). Make it with: "
+            f"online SAC run that trained the medium policy (not shipped: only the policy weights are). Make it with: "
             f"cvp-train-behaviour {task}  (it retrains the medium policy and writes the buffer)")
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
