@@ -419,3 +419,27 @@ def test_report_is_generated_from_the_forge_metadata(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| hopper-random | 90 | 2 |"))
     assert f"| {np.mean(returns):.1f} ± {np.std(returns):.1f} |" in row and f"| {len(returns)} |" in row
     assert "cvp-datasets hopper random --size 90 --seed 2" in text
+
+
+def test_medium_expert_is_medium_then_expert(tmp_path, monkeypatch):
+    from impls.data.policies import random_policy
+
+    files = {k: random_policy(11, 3, seed=s).save(tmp_path / f"hopper-{k}.npz") for s, k in ((10, "medium"), (11, "expert"))}
+    monkeypatch.setattr(forge, "shipped_policy_path", lambda task, kind: files[kind])
+    forge.forge("hopper", "medium-expert", size=50, ref_episodes=1, progress=False, write_minari_copy=False)
+    both = load_dataset("forged/hopper-medium-expert-v0", size=50, ref_episodes=1)
+    medium = load_dataset("forged/hopper-medium-v0", size=50, ref_episodes=1)
+    expert = load_dataset("forged/hopper-expert-v0", size=50, seed=1, ref_episodes=1)
+    assert len(both) == 100
+    for k in ("observations", "actions", "rewards", "terminals", "timeouts"):
+        np.testing.assert_array_equal(getattr(both, k), np.concatenate([getattr(medium, k), getattr(expert, k)]))
+
+
+def test_medium_expert_without_an_expert_policy_says_so(monkeypatch, tmp_path):
+    from impls.data import policies
+
+    monkeypatch.setattr(forge, "shipped_policy_path", lambda task, kind: policies.shipped_policy_path(task, kind)
+                        if kind == "medium" else tmp_path / f"{task}-{kind}.npz")
+    with pytest.raises(FileNotFoundError, match="no expert behaviour policy for hopper: .* cvp-train-behaviour hopper "
+                                                "--target-return"):
+        forge.forge_settings("hopper", "medium-expert")
