@@ -92,7 +92,7 @@ def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int
         bad = (out[name] != 0.0) & (out[name] != 1.0)
         if bad.any():
             i = _first_bad(bad)
-            raise ValueError(f"field {name!r} must be 0/1, got {out[name][i]!r} at index {i}")
+            raise ValueError(f"field {name!r} must be 0/1, got {out[name][i].item()!r} at index {i}")
     if action_low is not None or action_high is not None:
         lo = -np.inf if action_low is None else np.asarray(action_low, dtype=np.float32)
         hi = np.inf if action_high is None else np.asarray(action_high, dtype=np.float32)
