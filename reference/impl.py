@@ -1,7 +1,9 @@
 """The reference as an implementation of the contract (``impls/contract.py``).
 
-Each method only converts arrays to the reference's types and calls the function that
-states the equation; the suite checks every other implementation against these.
+Each method first checks its arguments with the contract's validation layer
+(``impls/validation.py``, NumPy only, shared by every built-in implementation), then
+converts arrays to the reference's types and calls the function that states the
+equation; the suite checks every other implementation against these.
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
+from impls import validation
 from reference import gp, losses, model, tabular
 from reference.mdp import TabularDataset
 
@@ -26,17 +29,23 @@ class ReferenceImplementation:
     name = "reference"
 
     def bellman_residuals(self, q, states, actions, rewards, next_states, terminals, policy, *, gamma):
+        validation.check_bellman_residuals(q, states, actions, rewards, next_states, terminals, policy, gamma=gamma)
         q = np.asarray(q, dtype=float)
         data = _dataset(states, actions, rewards, next_states, terminals, *q.shape)
         return model.bellman_residuals(q, data, np.asarray(policy), gamma)
 
     def tabular_posterior_mean(self, states, actions, rewards, next_states, terminals, policy, *,
                                n_states, n_actions, gamma, mu_q, sigma_q2, sigma_r2):
+        validation.check_tabular_posterior_mean(states, actions, rewards, next_states, terminals, policy,
+                                                n_states=n_states, n_actions=n_actions, gamma=gamma, mu_q=mu_q,
+                                                sigma_q2=sigma_q2, sigma_r2=sigma_r2)
         data = _dataset(states, actions, rewards, next_states, terminals, n_states, n_actions)
         return tabular.posterior_mean(data, np.asarray(policy), gamma, mu_q, sigma_r2 / sigma_q2)
 
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales,
                      kernel_variance, gamma, mu_q, sigma_r2):
+        validation.check_gp_posterior(x, x_next, rewards, terminals, x_query, kernel=kernel, lengthscales=lengthscales,
+                                      kernel_variance=kernel_variance, gamma=gamma, mu_q=mu_q, sigma_r2=sigma_r2)
         k = gp.Kernel(kernel, tuple(lengthscales), kernel_variance)
         gammas = model.discounts(terminals, gamma)
         return gp.posterior(k, np.asarray(x, float), np.asarray(x_next, float), np.asarray(rewards, float),
@@ -44,18 +53,26 @@ class ReferenceImplementation:
 
     def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,
                        lengthscales, kernel_variance, gamma, mu_q, sigma_r2):
+        validation.check_alg1_objective(params, states, actions, rewards, next_states, terminals,
+                                        lengthscales=lengthscales, kernel_variance=kernel_variance, gamma=gamma,
+                                        mu_q=mu_q, sigma_r2=sigma_r2)
         k = gp.Kernel("rbf", tuple(lengthscales), kernel_variance)
         return gp.alg1_objective(params, states, actions, rewards, next_states, terminals,
                                  kernel=k, gamma=gamma, mu_q=mu_q, sigma_r2=sigma_r2)
 
     def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
                          pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
+        validation.check_alg2_critic_loss(q, states, actions, rewards, next_states, terminals, next_actions,
+                                          pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
+                                          alpha=alpha, mu_q=mu_q)
         return losses.alg2_loss(q, states, actions, rewards, next_states, terminals, next_actions,
                                 pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
                                 alpha=alpha, mu_q=mu_q)
 
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
+        validation.check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy, p_pseudo,
+                                       gamma=gamma, alpha=alpha, mu_q=mu_q)
         # The reference's "own optimiser": Eq. 8 is a sum of squares [ΦQ - r; √(α p)(Q - μ_Q)],
         # minimised by SciPy's trust-region least-squares solver (robust when α p is small).
         p_pseudo = np.asarray(p_pseudo, dtype=float)

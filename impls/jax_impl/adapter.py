@@ -1,8 +1,9 @@
 """The contract adapter: NumPy in, NumPy out, the equations of ``core`` in between.
 
-Each method validates its arguments as the reference does, converts indices to flat
-state-action indices x = s·|A| + a, pads every array up to a bucket size (see ``core``'s
-docstring: padding is exact), calls one jitted function and slices the answer back.
+Each method checks its arguments with the contract's validation layer
+(``impls/validation.py``), converts indices to flat state-action indices x = s·|A| + a,
+pads every array up to a bucket size (see ``core``'s docstring: padding is exact), calls
+one jitted function and slices the answer back.
 
 Why buckets: XLA compiles per input shape, ≈0.1 s per jitted function (and more for
 op-by-op eager code, which compiles every primitive per shape). The spec suite draws a
@@ -17,6 +18,7 @@ from functools import partial
 import jax
 import numpy as np
 
+from impls import validation
 from impls.jax_impl import core
 
 # ------------------------------------------------------------------------- padding
@@ -53,19 +55,6 @@ def _gammas(terminals, gamma: float) -> np.ndarray:
     """γ_i of Eq. 1 (computed in NumPy here only to pad it; core.transition_discounts is the
     same where)."""
     return np.where(np.asarray(terminals, dtype=bool).reshape(-1), 0.0, float(gamma))
-
-
-def _check_kernel(kernel: str, lengthscales, variance: float, dim: int) -> None:
-    """The reference's Kernel checks (reference/gp.py), with the same messages."""
-    if kernel not in ("rbf", "delta"):
-        raise ValueError(f"unknown kernel {kernel!r}; use 'rbf' or 'delta'")
-    if kernel == "rbf":
-        if not lengthscales or min(lengthscales) <= 0:
-            raise ValueError("the RBF kernel needs positive lengthscales, one per input dimension")
-        if len(lengthscales) != dim:
-            raise ValueError(f"RBF kernel has {len(lengthscales)} lengthscales but inputs have {dim} dims")
-    if variance <= 0:
-        raise ValueError("kernel variance must be positive")
 
 
 # ------------------------------------------------------------------ jitted cores
@@ -139,6 +128,8 @@ class JaxImplementation:
     name = "jax"
 
     def bellman_residuals(self, q, states, actions, rewards, next_states, terminals, policy, *, gamma):
+        validation.check_bellman_residuals(q, states, actions, rewards, next_states, terminals, policy,
+                                           gamma=gamma)
         q = _floats(q)
         n_sa = q.size
         d = _TabularData(states, actions, rewards, next_states, terminals, policy, q.shape[1], gamma)
@@ -148,6 +139,9 @@ class JaxImplementation:
 
     def tabular_posterior_mean(self, states, actions, rewards, next_states, terminals, policy, *,
                                n_states, n_actions, gamma, mu_q, sigma_q2, sigma_r2):
+        validation.check_tabular_posterior_mean(states, actions, rewards, next_states, terminals, policy,
+                                                n_states=n_states, n_actions=n_actions, gamma=gamma, mu_q=mu_q,
+                                                sigma_q2=sigma_q2, sigma_r2=sigma_r2)
         n_sa = int(n_states) * int(n_actions)
         d = _TabularData(states, actions, rewards, next_states, terminals, policy, int(n_actions), gamma)
         q = _tabular_posterior_mean(d.x, d.x_next, d.rewards, d.gammas, d.valid, float(mu_q),
@@ -156,14 +150,14 @@ class JaxImplementation:
 
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales,
                      kernel_variance, gamma, mu_q, sigma_r2):
+        validation.check_gp_posterior(x, x_next, rewards, terminals, x_query, kernel=kernel,
+                                      lengthscales=lengthscales, kernel_variance=kernel_variance, gamma=gamma,
+                                      mu_q=mu_q, sigma_r2=sigma_r2)
         x = np.atleast_2d(_floats(x))
         x_next = np.atleast_2d(_floats(x_next))
         x_query = np.atleast_2d(_floats(x_query))
         rewards = _floats(rewards).reshape(-1)
         lengthscales = tuple(float(v) for v in lengthscales)
-        _check_kernel(kernel, lengthscales, float(kernel_variance), x.shape[1])
-        if not np.all(np.isfinite(rewards)):
-            raise ValueError("rewards contain NaN or inf; clean the dataset before inference")
         (n, dim), m = x.shape, x_query.shape[0]
         n_p, m_p, dim_p = _bucket(n), _bucket(m), _bucket(dim, minimum=4)
         # padded input dimensions are 0 in every vector (and have lengthscale 1): they add
@@ -177,6 +171,9 @@ class JaxImplementation:
 
     def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,
                        lengthscales, kernel_variance, gamma, mu_q, sigma_r2):
+        validation.check_alg1_objective(params, states, actions, rewards, next_states, terminals,
+                                        lengthscales=lengthscales, kernel_variance=kernel_variance, gamma=gamma,
+                                        mu_q=mu_q, sigma_r2=sigma_r2)
         W, b = _floats(params["W"]), _floats(params["b"]).reshape(-1)
         d_s, d_a = W.shape
         S = _floats(states).reshape(-1, d_s)
@@ -184,7 +181,6 @@ class JaxImplementation:
         A = _floats(actions).reshape(n, d_a)
         S2 = _floats(next_states).reshape(n, d_s)
         lengthscales = tuple(float(v) for v in lengthscales)
-        _check_kernel("rbf", lengthscales, float(kernel_variance), d_s + d_a)
         n_p, ds_p, da_p = _bucket(n), _bucket(d_s, minimum=2), _bucket(d_a, minimum=2)
         # padded state dims are 0 with zero weights, padded action dims are tanh(0) = 0 in every
         # action: both add nothing to the kernel, and get zero gradient (sliced off below)
@@ -199,6 +195,9 @@ class JaxImplementation:
 
     def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
                          pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
+        validation.check_alg2_critic_loss(q, states, actions, rewards, next_states, terminals, next_actions,
+                                          pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
+                                          alpha=alpha, mu_q=mu_q)
         q = _floats(q)
         n_a = q.shape[1]
         s, a, s2, a2 = _ints(states), _ints(actions), _ints(next_states), _ints(next_actions)
@@ -215,6 +214,8 @@ class JaxImplementation:
 
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
+        validation.check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy, p_pseudo,
+                                       gamma=gamma, alpha=alpha, mu_q=mu_q)
         # Our own optimiser: damped Newton in a lax.while_loop, Hessian by jax.hessian of Eq. 8,
         # started at μ_Q like the reference's L-BFGS (core.minimise_quadratic_newton).
         p_pseudo = _floats(p_pseudo)

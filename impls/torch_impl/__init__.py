@@ -1,6 +1,7 @@
 """PyTorch implementation of the CVP contract (``impls/contract.py``), in float64.
 
-Each method converts the NumPy arguments to float64 / int64 tensors, calls the torch
+Each method first checks its arguments with the contract's validation layer
+(``impls/validation.py``, shared by every built-in implementation), then converts the NumPy arguments to float64 / int64 tensors, calls the torch
 function in :mod:`impls.torch_impl.core` that states the equation, and returns NumPy
 arrays. Gradients (Alg. 1, Alg. 2) come from autograd; Eq. 8 is minimised with
 ``torch.optim.LBFGS``. The Alg. 1 training loop with a deep actor is in
@@ -12,25 +13,15 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from impls import validation
 from impls.torch_impl import core
 
 
-def _check_tabular(states, actions, rewards, next_states, terminals, n_states: int, n_actions: int):
-    """The dataset checks the reference's TabularDataset makes (same lengths, indices in
-    range, finite rewards); returns the arrays as int / float / bool NumPy arrays."""
+def _tabular_arrays(states, actions, rewards, next_states, terminals):
+    """The dataset as int / float / bool NumPy arrays (already checked by impls.validation)."""
     s, a, s2 = (np.asarray(v, dtype=np.int64).reshape(-1) for v in (states, actions, next_states))
     r = np.asarray(rewards, dtype=np.float64).reshape(-1)
     done = np.asarray(terminals, dtype=bool).reshape(-1)
-    lengths = [len(s), len(a), len(r), len(s2), len(done)]
-    if len(set(lengths)) != 1:
-        raise ValueError("states, actions, rewards, next_states and terminals must have the same "
-                         f"length; got {lengths}")
-    if np.any((s < 0) | (s >= n_states)) or np.any((s2 < 0) | (s2 >= n_states)):
-        raise ValueError(f"state indices must lie in [0, {n_states})")
-    if np.any((a < 0) | (a >= n_actions)):
-        raise ValueError(f"action indices must lie in [0, {n_actions})")
-    if not np.all(np.isfinite(r)):
-        raise ValueError("dataset rewards must be finite (found NaN or inf)")
     return s, a, r, s2, done
 
 
@@ -41,18 +32,20 @@ class TorchImplementation:
 
     # Eq. 1
     def bellman_residuals(self, q, states, actions, rewards, next_states, terminals, policy, *, gamma):
+        validation.check_bellman_residuals(q, states, actions, rewards, next_states, terminals, policy,
+                                           gamma=gamma)
         q_t = core.as_f64(q)
-        if q_t.dim() != 2:
-            raise ValueError("q must be an |S| x |A| table")
-        s, a, r, s2, done = _check_tabular(states, actions, rewards, next_states, terminals, *q_t.shape)
+        s, a, r, s2, done = _tabular_arrays(states, actions, rewards, next_states, terminals)
         eps = core.bellman_residuals(q_t, s, a, r, s2, done, policy, gamma)
         return core.to_numpy(eps)
 
     # Eq. 6
     def tabular_posterior_mean(self, states, actions, rewards, next_states, terminals, policy, *,
                                n_states, n_actions, gamma, mu_q, sigma_q2, sigma_r2):
-        s, a, r, s2, done = _check_tabular(states, actions, rewards, next_states, terminals,
-                                           n_states, n_actions)
+        validation.check_tabular_posterior_mean(states, actions, rewards, next_states, terminals, policy,
+                                                n_states=n_states, n_actions=n_actions, gamma=gamma, mu_q=mu_q,
+                                                sigma_q2=sigma_q2, sigma_r2=sigma_r2)
+        s, a, r, s2, done = _tabular_arrays(states, actions, rewards, next_states, terminals)
         phi = core.design_matrix(s, a, s2, done, policy, n_states=int(n_states),
                                  n_actions=int(n_actions), gamma=gamma)
         lam = float(sigma_r2) / float(sigma_q2)                      # λ = σ_r²/σ_Q² (Eq. 5)
@@ -62,7 +55,9 @@ class TorchImplementation:
     # Eq. 3
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales,
                      kernel_variance, gamma, mu_q, sigma_r2):
-        core.check_kernel(kernel, tuple(lengthscales), kernel_variance)
+        validation.check_gp_posterior(x, x_next, rewards, terminals, x_query, kernel=kernel,
+                                      lengthscales=lengthscales, kernel_variance=kernel_variance, gamma=gamma,
+                                      mu_q=mu_q, sigma_r2=sigma_r2)
         gammas = core.transition_discounts(np.asarray(terminals, dtype=bool).reshape(-1), gamma)
         mean, cov = core.gp_posterior(
             core.as_f64(x), core.as_f64(x_next), core.as_f64(rewards).reshape(-1), gammas,
@@ -73,7 +68,9 @@ class TorchImplementation:
     # Alg. 1 with the probe actor π_θ(s) = tanh(s W + b)
     def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,
                        lengthscales, kernel_variance, gamma, mu_q, sigma_r2):
-        core.check_kernel("rbf", tuple(lengthscales), kernel_variance)
+        validation.check_alg1_objective(params, states, actions, rewards, next_states, terminals,
+                                        lengthscales=lengthscales, kernel_variance=kernel_variance, gamma=gamma,
+                                        mu_q=mu_q, sigma_r2=sigma_r2)
         W = core.as_f64(params["W"]).clone().requires_grad_(True)
         b = core.as_f64(params["b"]).clone().requires_grad_(True)
         S = core.atleast_2d(core.as_f64(states))
@@ -90,6 +87,9 @@ class TorchImplementation:
     # Alg. 2 / Eq. 4
     def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
                          pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
+        validation.check_alg2_critic_loss(q, states, actions, rewards, next_states, terminals, next_actions,
+                                          pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
+                                          alpha=alpha, mu_q=mu_q)
         q_t = core.as_f64(q).clone().requires_grad_(True)
         gammas = core.transition_discounts(np.asarray(terminals, dtype=bool).reshape(-1), gamma)
         loss = core.alg2_loss(q_t, states, actions, rewards, next_states, gammas, next_actions,
@@ -101,10 +101,10 @@ class TorchImplementation:
     # Eq. 8 (App. E, Claim 5)
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
+        validation.check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy, p_pseudo,
+                                       gamma=gamma, alpha=alpha, mu_q=mu_q)
         p = core.as_f64(p_pseudo)
-        if p.dim() != 2:
-            raise ValueError("p_pseudo must be an |S| x |A| table")
-        s, a, r, s2, done = _check_tabular(states, actions, rewards, next_states, terminals, *p.shape)
+        s, a, r, s2, done = _tabular_arrays(states, actions, rewards, next_states, terminals)
         pi = np.asarray(policy, dtype=np.int64)
         gammas = core.transition_discounts(done, gamma)
         q = core.minimise_eq8(core.as_i64(s), core.as_i64(a), core.as_f64(r), core.as_i64(s2),
