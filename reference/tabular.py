@@ -191,9 +191,12 @@ def unsupported_coefficients(dataset: TabularDataset, policy, gamma: float) -> d
 
 
 def posterior_mean_limit(dataset: TabularDataset, policy, gamma: float, mu_q: float) -> np.ndarray:
-    """lim_{λ→0+} Q̂_λ over all of X (Lemmas 3 and 4), for γ ∈ (0, 1).
+    """lim_{λ→0+} Q̂_λ over all of X (Lemmas 3 and 4).
 
     supported: Q0;  unsupported nodes of G_π: (Φ⁺r)_i + μ_Q C_i;  nodes outside G_π: μ_Q.
+    Stated for γ ∈ (0, 1); the formula also holds at γ = 0 (with γ^0 = 1, C is 1 at a
+    tree's sink and 0 elsewhere, so observed pairs tend to r and the rest to μ_Q), which
+    the Eq. 7 test uses as an independent check of ``limit_gaps`` there.
     """
     limit = np.full(dataset.n_state_actions, float(mu_q))
     Phi = model.design_matrix(dataset, policy, gamma)
@@ -234,7 +237,11 @@ def hanging_std_ratio(gamma: float) -> float:
 
 # ------------------------------------------------------------- Theorem 1 and Eq. 7
 
-def _limits_on_partition(dataset, policy, gamma):
+def _limits_on_graph(dataset, policy, gamma):
+    """(Q0 on X_sup, Φ⁺r on X_unsup, C on X_unsup) from the partition of G_π (γ ∈ (0, 1)).
+
+    Both sets in flat-index order, as ``supported_mask`` lists them.
+    """
     sup = supported_limit(dataset, policy, gamma)
     coeff = unsupported_coefficients(dataset, policy, gamma)
     pinv_r = np.linalg.pinv(model.design_matrix(dataset, policy, gamma)) @ dataset.r
@@ -246,11 +253,40 @@ def _limits_on_partition(dataset, policy, gamma):
     return q0, base, c
 
 
+def _limits_at_gamma_zero(dataset):
+    """The same triple at γ = 0 (App. B, "γ = 0 case"): X_sup is the observed pairs, whose
+    limit is their reward (Q = r; duplicates of a deterministic transition agree, and the
+    λ → 0 limit of (n r̄ + λμ_Q)/(n + λ) is their mean r̄); every other pair tends to μ_Q,
+    i.e. Φ⁺r = 0 and C = 1 there.
+
+    The graph partition does not apply: at γ = 0 a source inside an unsupported tree of G_π
+    is identified (its row of Φ is e_x), its C_j = γ^d(j)(...) is 0, and μ0's division by
+    C_j would give ±inf or a wrong finite value.
+    """
+    x = sa_index(dataset.s, dataset.a, dataset.n_actions)
+    counts = np.bincount(x, minlength=dataset.n_state_actions)
+    reward_sum = np.bincount(x, weights=dataset.r, minlength=dataset.n_state_actions)
+    observed = counts > 0
+    q0 = reward_sum[observed] / counts[observed]
+    n_unsup = int((~observed).sum())
+    return q0, np.zeros(n_unsup), np.ones(n_unsup)
+
+
+def _limits_on_partition(dataset, policy, gamma):
+    """(Q0 on X_sup, Φ⁺r on X_unsup, C on X_unsup), X_sup / X_unsup as ``supported_mask``
+    partitions S × A (flat-index order): rows i and columns j of Eq. 7."""
+    if gamma == 0.0:
+        return _limits_at_gamma_zero(dataset)
+    return _limits_on_graph(dataset, policy, gamma)
+
+
 def theorem1_mu0(dataset: TabularDataset, policy, gamma: float, delta: float = 0.0) -> float:
     """Theorem 1's μ0(δ): any μ_Q < μ0 makes every limit gap Δ_ij of Eq. 7 exceed δ.
 
     μ0 = min_{i ∈ X_sup, j ∈ X_unsup} ((Q0)_i - (Φ⁺r)_j - δ) / C_j.
     (The paper prints the negated numerator; see erratum ``appB-mu0-sign``.)
+    For γ = 0 (App. B's separate case) X_sup is the observed pairs, Q0 = r, Φ⁺r = 0 and
+    C = 1 elsewhere, so μ0 = min_{(s,a) ∈ D} r(s, a) - δ.
     Returns +inf when X_sup or X_unsup is empty (Theorem 1 is then vacuous).
     """
     q0, base, c = _limits_on_partition(dataset, policy, gamma)
@@ -268,7 +304,8 @@ def theorem1_mu0_as_printed(dataset: TabularDataset, policy, gamma: float, delta
 
 
 def limit_gaps(dataset: TabularDataset, policy, gamma: float, mu_q: float) -> np.ndarray:
-    """Eq. 7: Δ_ij = (Q0)_i - (Φ⁺r)_j - C_j μ_Q, supported i (rows) × unsupported j (columns)."""
+    """Eq. 7: Δ_ij = (Q0)_i - (Φ⁺r)_j - C_j μ_Q, supported i (rows) × unsupported j (columns),
+    shape (|X_sup|, |X_unsup|) with both sets as ``supported_mask`` gives them (γ = 0 included)."""
     q0, base, c = _limits_on_partition(dataset, policy, gamma)
     return q0[:, None] - base[None, :] - c[None, :] * mu_q
 

@@ -142,7 +142,7 @@ def gp_problems(draw, max_points: int = 6) -> GPProblem:
         next_states=tuple(draw(_coords(d_s)) for _ in range(n)),
         terminals=tuple(draw(st.booleans()) for _ in range(n)),
         lengthscales=tuple(draw(st.sampled_from([0.3, 0.5, 1.0, 2.0])) for _ in range(d_s + d_a)),
-        gamma=draw(POSITIVE_GAMMAS),
+        gamma=draw(GAMMAS),
     )
 
 

@@ -25,6 +25,8 @@ from spec_tests import test_gp, test_model, test_tabular
 _original_posterior_mean = reference.tabular.posterior_mean
 _original_phi_row = reference.model.phi_row
 _original_discounts = reference.model.discounts
+_original_limits_on_partition = reference.tabular._limits_on_partition
+_original_limits_on_graph = reference.tabular._limits_on_graph
 
 
 def flipped_mu_sign(dataset, policy, gamma, mu_q, lam):
@@ -42,6 +44,12 @@ def reward_covariance_without_cross_term(kernel, X, X_next, gammas):
     g = np.asarray(gammas, dtype=float)
     k = reference.gp.kernel_matrix
     return k(kernel, X, X) - k(kernel, X, X_next) * g[None, :] + g[:, None] * g[None, :] * k(kernel, X_next, X_next)
+
+
+def limits_from_graph_at_every_gamma(dataset, policy, gamma):
+    """Theorem 1's Q0, Φ⁺r and C from the partition of G_π even at γ = 0 (where App. B
+    treats the observed pairs as supported): identical for γ > 0, wrong only at γ = 0."""
+    return _original_limits_on_graph(dataset, policy, gamma)
 
 
 def discounts_ignoring_terminals(terminals, gamma):
@@ -65,6 +73,10 @@ MUTANTS = {
                             [test_gp.test_delta_kernel_is_tabular_posterior,
                              test_gp.test_rbf_posterior_is_joint_gaussian_conditioning,
                              test_gp.test_prior_moments_match_monte_carlo]),
+    "mu0-graph-at-gamma0": (reference.tabular, "_limits_on_partition", limits_from_graph_at_every_gamma,
+                            [test_tabular.test_theorem1_unsupported_below_supported,
+                             test_tabular.test_eq7_gaps_exceed_delta_below_mu0,
+                             test_tabular.test_theorem1_at_gamma0_two_states]),
     "terminal-as-nonterminal": (reference.model, "discounts", discounts_ignoring_terminals,
                                 [test_model.test_true_q_satisfies_eq1_without_noise,
                                  test_tabular.test_lemma3_supported_limit_is_ground_truth,
@@ -90,6 +102,9 @@ def failing_fast(test_fn):
     Hypothesis fixes a test's settings when @given decorates it and reads them from this
     attribute at call time, so swapping it is the one way to change them for one call.
     """
+    if not hasattr(test_fn, "_hypothesis_internal_use_settings"):  # a plain example test
+        yield
+        return
     baked = test_fn._hypothesis_internal_use_settings
     test_fn._hypothesis_internal_use_settings = settings.get_profile("mutant")
     try:
@@ -131,4 +146,5 @@ def test_mutants_leave_the_reference_intact():
     assert reference.tabular.posterior_mean is _original_posterior_mean
     assert reference.model.phi_row is _original_phi_row
     assert reference.model.discounts is _original_discounts
+    assert reference.tabular._limits_on_partition is _original_limits_on_partition
 

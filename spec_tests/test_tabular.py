@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from reference import model, tabular
-from reference.mdp import policy_evaluation
+from reference.mdp import TabularDataset, TabularMDP, policy_evaluation
 from spec_tests.checks import assert_close, assert_holds, check
 from spec_tests.marks import clause
-from spec_tests.strategies import POSITIVE_GAMMAS, tabular_problems
+from spec_tests.strategies import GAMMAS, POSITIVE_GAMMAS, TabularProblem, tabular_problems
 from spec_tests.test_model import independent_design_matrix
 from spec_tests.tolerances import (EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL,
                                    OPTIMISER_ATOL)
@@ -182,7 +182,7 @@ def check_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
 # ------------------------------------------------------------ Theorem 1 and Eq. 7
 
 @clause("thm:1", needs=("tabular_posterior_mean",))
-@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), delta=st.sampled_from([0.1, 1.0]),
+@given(problem=tabular_problems(), delta=st.sampled_from([0.1, 1.0]),
        below=st.sampled_from([0.0, 0.5, 5.0]))
 def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
     check_theorem1_unsupported_below_supported(impl, problem, delta, below)
@@ -190,12 +190,16 @@ def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
 
 @check
 def check_theorem1_unsupported_below_supported(impl, problem, delta, below):
-    """Theorem 1: with μ_Q < μ0 and λ = σ_r²/σ_Q² small enough, every unsupported posterior
-    mean is below every supported one. λ is taken from a decreasing grid as the proof does:
-    the first λ at which the posterior is within δ/4 of its limit (Lemmas 3, 4)."""
+    """Theorem 1 (γ ∈ [0, 1); App. B proves γ = 0 separately): with μ_Q < μ0 and λ = σ_r²/σ_Q²
+    small enough, every unsupported posterior mean is below every supported one. λ is taken
+    from a decreasing grid as the proof does: the first λ at which the posterior is within
+    δ/4 of its limit (Lemmas 3, 4)."""
     mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
     assume(mask.any() and (~mask).any())
-    mu_q = tabular.theorem1_mu0(problem.dataset, problem.policy, problem.gamma, delta) - below - 1e-6
+    mu0 = tabular.theorem1_mu0(problem.dataset, problem.policy, problem.gamma, delta)
+    assert_holds("Theorem 1's μ0", bool(np.isfinite(mu0)),
+                 f"μ0 = {mu0} although X_sup and X_unsup are both non-empty (γ = {problem.gamma})")
+    mu_q = mu0 - below - 1e-6
     limit = tabular.posterior_mean_limit(problem.dataset, problem.policy, problem.gamma, mu_q).ravel()
     for lam in 10.0 ** -np.arange(2, 13):
         q_hat = posterior(impl, problem, mu_q, lam).ravel()
@@ -208,19 +212,44 @@ def check_theorem1_unsupported_below_supported(impl, problem, delta, below):
                  f"by {q_hat[~mask].max() - q_hat[mask].min():.3g}")
 
 
+@clause("thm:1", needs=("tabular_posterior_mean",))
+def test_theorem1_at_gamma0_two_states(impl):
+    """γ = 0, S = 2, A = 1, D = {(0, 0, r = 1, s' = 1)}: X_sup = {(0, 0)} with Q0 = 1, X_unsup =
+    {(1, 0)} which tends to μ_Q, so μ0(δ) = 1 - δ and Δ = 1 - μ_Q (one supported row, one
+    unsupported column). At μ_Q = 5 the unsupported pair sits above the supported one; just
+    below μ0 it sits below by more than δ."""
+    problem = TabularProblem(
+        mdp=TabularMDP(next_state=((1,), (1,)), reward=((1.0,), (0.0,)), terminal=(False, False), gamma=0.0),
+        dataset=TabularDataset(n_states=2, n_actions=1, states=(0,), actions=(0,), rewards=(1.0,),
+                               next_states=(1,), terminals=(False,)),
+        policy=(0, 0))
+    for delta in (0.0, 0.5):
+        assert tabular.theorem1_mu0(problem.dataset, problem.policy, 0.0, delta) == 1.0 - delta
+    gaps = tabular.limit_gaps(problem.dataset, problem.policy, 0.0, 5.0)
+    assert gaps.shape == (1, 1) and gaps[0, 0] == 1.0 - 5.0
+    q_hat = posterior(impl, problem, 5.0, LIMIT_LAMBDA).ravel()
+    assert q_hat[1] > q_hat[0]                                        # μ_Q = 5 ≥ μ0: not separated
+    q_hat = posterior(impl, problem, 0.5 - 1e-3, LIMIT_LAMBDA).ravel()
+    assert q_hat[0] - q_hat[1] > 0.5                                  # μ_Q < μ0(0.5): gap > δ
+
+
 @clause("eq:7")
-@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), delta=st.sampled_from([0.0, 0.5, 2.0]),
+@given(problem=tabular_problems(), delta=st.sampled_from([0.0, 0.5, 2.0]),
        below=st.sampled_from([1e-6, 1.0, 10.0]))
 def test_eq7_gaps_exceed_delta_below_mu0(problem, delta, below):
     """Eq. 7: for μ_Q < μ0(δ) every limit gap Δ_ij = (Q0)_i - (Φ⁺r)_j - C_j μ_Q exceeds δ, and
-    Δ_ij is the difference of the λ → 0 limits at i and j."""
+    Δ_ij (a |X_sup| x |X_unsup| table) is the difference of the λ → 0 limits at i and j.
+    At γ = 0 the limits come from the general Lemma 3/4 formula (γ^0 = 1), limit_gaps from
+    App. B's γ = 0 case: two routes to the same numbers."""
+    mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
+    assume(mask.any() and (~mask).any())
     mu0 = tabular.theorem1_mu0(problem.dataset, problem.policy, problem.gamma, delta)
-    assume(np.isfinite(mu0))
+    assert np.isfinite(mu0), f"μ0 = {mu0} although X_sup and X_unsup are both non-empty"
     mu_q = mu0 - below
     gaps = tabular.limit_gaps(problem.dataset, problem.policy, problem.gamma, mu_q)
+    assert gaps.shape == (mask.sum(), (~mask).sum())
     assert gaps.min() > delta
     limit = tabular.posterior_mean_limit(problem.dataset, problem.policy, problem.gamma, mu_q).ravel()
-    mask = tabular.supported_mask(problem.dataset, problem.policy, problem.gamma).ravel()
     direct = limit[mask][:, None] - limit[~mask][None, :]  # both in flat-index order, as limit_gaps lists them
     assert_allclose(gaps, direct, rtol=1e-9, atol=1e-9 * (1 + abs(mu_q)))
 
@@ -275,7 +304,7 @@ def check_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
 # ------------------------------------------------------------ hanging (App. F)
 
 @clause("appF:hanging", needs=("gp_posterior",))
-@given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), sigma_q2=st.sampled_from([0.5, 1.0, 4.0]))
+@given(problem=tabular_problems(), sigma_q2=st.sampled_from([0.5, 1.0, 4.0]))
 def test_posterior_variance_limit(impl, problem, sigma_q2):
     check_posterior_variance_limit(impl, problem, sigma_q2)
 
@@ -295,7 +324,7 @@ def check_posterior_variance_limit(impl, problem, sigma_q2):
 
 
 @clause("appF:hanging", needs=("gp_posterior",))
-@given(gamma=POSITIVE_GAMMAS, sigma_q2=st.sampled_from([0.5, 1.0, 4.0]), reward=st.sampled_from([0.0, 1.0]))
+@given(gamma=GAMMAS, sigma_q2=st.sampled_from([0.5, 1.0, 4.0]), reward=st.sampled_from([0.0, 1.0]))
 def test_single_hanging_transition(impl, gamma, sigma_q2, reward):
     check_single_hanging_transition(impl, gamma, sigma_q2, reward)
 
@@ -311,6 +340,7 @@ def check_single_hanging_transition(impl, gamma, sigma_q2, reward):
                                mu_q=0.0, sigma_r2=1e-12)
     assert_close("posterior variances [Var Q(s,a), Var V(s')]", np.diag(cov),
                  [sigma_q2 * gamma**2 / (1 + gamma**2), sigma_q2 / (1 + gamma**2)], rtol=1e-6,
+                 atol=1e-9 * sigma_q2,  # at γ = 0 Var(Q(s,a)) → 0: an absolute floor
                  expected_from="[σ²γ²/(1+γ²), σ²/(1+γ²)]")
     assert_close("std ratio at the hanging state", np.sqrt(cov[1, 1] / sigma_q2), tabular.hanging_std_ratio(gamma),
                  rtol=1e-6, expected_from="reference.tabular.hanging_std_ratio")
