@@ -22,11 +22,14 @@ What is checked (the domain on which the paper's equations are defined):
 
 This module imports NumPy only: it runs before any framework is touched, and the
 framework-free reference uses it too. Each ``check_*`` returns nothing; implementations
-keep their own conversions.
+keep their own conversions. A third-party variant can reuse the layer with the class
+decorator :func:`validate_inputs`.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import numbers
 
 import numpy as np
@@ -351,3 +354,31 @@ CHECKS = {
     "alg2_critic_loss": check_alg2_critic_loss,
     "fit_tabular_q": check_fit_tabular_q,
 }
+
+
+def validate_inputs(cls):
+    """Class decorator for a contract implementation: each contract method it defines checks
+    its arguments with ``CHECKS[method]`` before running (parameter names as in the contract).
+
+        @validate_inputs
+        class MyVariant:
+            name = "my-variant"
+            def tabular_posterior_mean(self, states, ...): ...
+    """
+    for method_name, check in CHECKS.items():
+        method = cls.__dict__.get(method_name)
+        if method is not None:
+            setattr(cls, method_name, _checked(method, check))
+    return cls
+
+
+def _checked(method, check):
+    signature = inspect.signature(method)
+
+    @functools.wraps(method)
+    def checked(self, *args, **kwargs):
+        arguments = signature.bind(self, *args, **kwargs).arguments
+        check(**{k: v for k, v in arguments.items() if k != "self"})
+        return method(self, *args, **kwargs)
+
+    return checked

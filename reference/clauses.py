@@ -18,6 +18,9 @@ class Clause:
     statement: str
     functions: tuple[str, ...]
     for_designers: str
+    #: the γ range the paper states the clause for: "[0, 1)", "(0, 1)" or "{0}"; the
+    #: conformance report sets it beside the γ values the strategies actually drew
+    gamma_domain: str = "[0, 1)"
 
 
 CLAUSES: dict[str, Clause] = {c.id: c for c in [
@@ -62,7 +65,8 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
            "For μ_Q < μ0(δ) every gap Δ_ij between the limit at a supported node i and an "
            "unsupported node j exceeds δ.",
            ("reference.tabular.theorem1_mu0", "reference.tabular.limit_gaps"),
-           "How conservative μ_Q must be depends on the data, through Q0, Φ⁺r and C."),
+           "How conservative μ_Q must be depends on the data, through Q0, Φ⁺r and C.",
+           gamma_domain="(0, 1)"),
     Clause("eq:8", "App. E, Eq. 8",
            "The tabular loss L_B(Q) + α E_{p_pseudo}(Q - μ_Q)² is a quadratic whose minimiser an "
            "optimiser must reach.",
@@ -90,12 +94,14 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
     Clause("lem:3", "App. B, Lemma 3",
            "On a supported component Q̂_λ → Q0 = Φ⁻¹r (the ground truth) as λ → 0+.",
            ("reference.tabular.supported_limit",),
-           "As the prior widens, supported posterior means tend to the true Q^π, whatever μ_Q."),
+           "As the prior widens, supported posterior means tend to the true Q^π, whatever μ_Q.",
+           gamma_domain="(0, 1)"),
     Clause("lem:4", "App. B, Lemma 4",
            "On an unsupported component Q̂_λ → Φ⁺r + μ_Q C with C_i = (Σγ^d(j)/Σγ^2d(k)) γ^d(i).",
            ("reference.tabular.unsupported_coefficients", "reference.tabular.posterior_mean_limit"),
            "As the prior widens, unsupported posterior means tend to Φ⁺r + μ_Q C with C > 0: they keep "
-           "a dependence on μ_Q, the lever a conservative prior pulls."),
+           "a dependence on μ_Q, the lever a conservative prior pulls.",
+           gamma_domain="(0, 1)"),
     Clause("cor:2", "Sec. 4, Corollary 2",
            "For any ε > 0 there is σ0² such that σ_Q² > σ0² puts every supported posterior mean "
            "within ε of Q^π.",
@@ -120,7 +126,8 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
            ("reference.tabular.gamma_zero_posterior", "reference.tabular.gamma_zero_greedy_is_supported"),
            "At γ = 0 each observed pair's posterior mean shrinks its mean reward towards μ_Q, "
            "unobserved pairs keep μ_Q, and greedy selection stays on observed actions iff μ_Q is below "
-           "the best observed reward."),
+           "the best observed reward.",
+           gamma_domain="{0}"),
     Clause("appC:rp", "Sec. 4 and App. C, reward preprocessing",
            "After r → r - r_min, with r_min the smallest reward and D containing it, every "
            "policy's Q is ≥ 0, so any μ_Q < 0 is globally conservative.",
@@ -147,8 +154,37 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
 ]}
 
 
+@dataclass(frozen=True)
+class ValidationClause(Clause):
+    """Not a statement of the paper: a contract method's domain (``impls/validation.py``).
+
+    Malformed input (one defect at a time) must raise a ValueError that names the argument,
+    never return a result. Reported apart from the paper's clauses.
+    """
+
+    method: str = ""
+
+
+def _validation_clause(method: str) -> ValidationClause:
+    return ValidationClause(
+        f"input:{method}", "Implementation contract (input validation)",
+        f"{method} rejects malformed input -- wrong lengths or shapes, out-of-range indices, non-finite values, "
+        "σ² ≤ 0, γ outside [0, 1), empty data where a mean needs some -- with a ValueError naming the argument.",
+        ("impls.validation.check_" + method,),
+        "A variant that returns numbers for malformed input gives silent garbage: a NaN loss, a padded or "
+        "clamped answer, a posterior for a γ the model does not define.",
+        method=method)
+
+
+#: one input-validation clause per contract method (same order as impls.contract.METHODS)
+VALIDATION_CLAUSES: dict[str, ValidationClause] = {c.id: c for c in map(_validation_clause, (
+    "bellman_residuals", "tabular_posterior_mean", "gp_posterior", "alg1_objective", "alg2_critic_loss",
+    "fit_tabular_q"))}
+
+
 def get_clause(clause_id: str) -> Clause:
     try:
-        return CLAUSES[clause_id]
+        return CLAUSES.get(clause_id) or VALIDATION_CLAUSES[clause_id]
     except KeyError:
-        raise KeyError(f"unknown clause {clause_id!r}; registered clauses: {', '.join(CLAUSES)}") from None
+        raise KeyError(f"unknown clause {clause_id!r}; registered clauses: "
+                       f"{', '.join([*CLAUSES, *VALIDATION_CLAUSES])}") from None

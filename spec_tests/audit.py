@@ -35,7 +35,7 @@ import traceback
 from pathlib import Path
 
 from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
-from reference.clauses import CLAUSES
+from reference.clauses import CLAUSES, VALIDATION_CLAUSES
 from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.report import clause_status, load_results, render_cell
 
@@ -133,7 +133,33 @@ def _not_run(meta: dict, tests: list[dict], impl) -> list[str]:
     left_out = meta.get("deselected", []) + [t for t in tests if t["outcome"] == "not run"]
     provided = set(provided_methods(impl))
     return sorted({c for d in left_out for c in d["clauses"]
-                   if c not in ran and set(d.get("needs", ())) <= provided}, key=list(CLAUSES).index)
+                   if c in CLAUSES and c not in ran and set(d.get("needs", ())) <= provided}, key=list(CLAUSES).index)
+
+
+def _input_validation_section(tests: list[dict], cells, name: str) -> list[str]:
+    """Input validation (spec_tests/test_validation.py), apart from the paper's clauses: which
+    contract methods reject malformed input with a clear ValueError, and each malformed input
+    that was not rejected (one line: method, defect, what the variant did)."""
+    rows = [(c, cells[c.id, name]) for c in VALIDATION_CLAUSES.values() if (c.id, name) in cells]
+    if not rows:
+        return []
+    bad = [c.method for c, cell in rows if cell["failed"]]
+    summary = ("Returns results or crashes for malformed input in: " + ", ".join(f"`{m}`" for m in bad) if bad
+               else "Rejects every malformed input tried with a clear error.")
+    out = ["", "## Input validation", "",
+           ("Not a clause of the paper (it does not change the verdict above): malformed input -- one defect at "
+            "a time -- must raise a ValueError naming the argument, never return a result."), "",
+           f"**{summary}**", "", "| contract method | result |", "|---|---|"]
+    out += [f"| `{c.method}` | {render_cell(cell)} |" for c, cell in rows]
+    lines = []
+    for t in tests:
+        if t["outcome"] == "failed" and t["clauses"] and t["clauses"][0] in VALIDATION_CLAUSES:
+            found = re.search(r"(\w+ \(.+?\): (returned|raised|the ValueError)[^\n]*)", t.get("failure", ""))
+            lines.append(found.group(1) if found else f"`{_test_name(t)}` failed")
+    if lines:
+        out += ["", "Malformed inputs not rejected (one defect each; `DEFECTS` in `spec_tests/strategies.py`):", ""]
+        out += [f"- {line}" for line in lines]
+    return out
 
 
 def audit_markdown(target: str, impl, results: dict, *, problems: list[str], selection: list[str]) -> tuple[str, int]:
@@ -141,9 +167,11 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     name = impl.name
     tests = [t for t in results["tests"] if t["impl"] == name]
     cells = clause_status(tests)
-    failing = sorted({cid for (cid, _), cell in cells.items() if cell["failed"]}, key=list(CLAUSES).index)
-    passing = sorted({cid for (cid, _), cell in cells.items() if cell["passed"] and not cell["failed"]},
+    # the verdict is on the paper's clauses; input validation is its own section below
+    failing = sorted({cid for (cid, _), cell in cells.items() if cell["failed"] and cid in CLAUSES},
                      key=list(CLAUSES).index)
+    passing = sorted({cid for (cid, _), cell in cells.items() if cell["passed"] and not cell["failed"]
+                      and cid in CLAUSES}, key=list(CLAUSES).index)
     not_run = _not_run(results["meta"], tests, impl)
     partial = bool(not_run) or bool(results["meta"].get("deselected"))
     status = 1 if failing else 0 if passing else 2
@@ -182,7 +210,8 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
             result += f": {why}" if why else ""
         out.append(f"| `{cid}` | {c.section} | {result} | {c.for_designers} |")
 
-    failures = [t for t in tests if t["outcome"] == "failed"]
+    out += _input_validation_section(tests, cells, name)
+    failures = [t for t in tests if t["outcome"] == "failed" and t["clauses"] and t["clauses"][0] in CLAUSES]
     if failures:
         out += ["", "## Counter-examples", "",
                 "Each failure below says what went wrong and gives the minimal inputs Hypothesis found as a "

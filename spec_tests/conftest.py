@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, Phase, settings
 from impls.common.provenance import git_commit
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from reference.clauses import get_clause
-from spec_tests import checks, marks
+from spec_tests import checks, domain, marks
 
 _COMMON = dict(deadline=None, print_blob=True,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
@@ -191,6 +191,7 @@ def pytest_sessionfinish(session, exitstatus):
         return
     for nodeid, info in _RESULTS.items():
         info["examples"] = marks.EXAMPLE_COUNTS.get(nodeid, 1 if info["outcome"] in ("passed", "failed") else 0)
+        info["domain"] = domain.as_json(nodeid)
     meta = {
         "commit": git_commit(),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),

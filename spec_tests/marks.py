@@ -7,7 +7,8 @@
 * an unknown clause id fails at import (so the whole run fails at collection);
 * ``needs`` lists the contract methods the test calls: an implementation without one of
   them gets the test skipped as "not provided", never a crash;
-* each Hypothesis example the test runs is counted for the conformance report.
+* each Hypothesis example the test runs is counted for the conformance report, and the
+  domain it was drawn from (γ, terminals, duplicates, |A|) noted (``spec_tests/domain.py``).
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ import collections
 import functools
 
 import pytest
+from hypothesis.errors import UnsatisfiedAssumption
 
 from reference.clauses import get_clause
+from spec_tests import domain
 
 #: examples executed per pytest node id (filled while tests run)
 EXAMPLE_COUNTS: collections.Counter = collections.Counter()
@@ -39,7 +42,15 @@ def clause(*clause_ids: str, needs: tuple[str, ...] = ()):
             @functools.wraps(inner)
             def counted(*args, **kwargs):
                 EXAMPLE_COUNTS[CURRENT_NODEID[0]] += 1
-                return inner(*args, **kwargs)
+                try:
+                    result = inner(*args, **kwargs)
+                except UnsatisfiedAssumption:
+                    raise                              # rejected by assume(): not part of the domain tested
+                except BaseException:
+                    domain.record(CURRENT_NODEID[0], kwargs)
+                    raise
+                domain.record(CURRENT_NODEID[0], kwargs)
+                return result
 
             handle.inner_test = counted
         fn = pytest.mark.clause(*clause_ids, needs=tuple(needs))(fn)

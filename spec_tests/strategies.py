@@ -7,9 +7,13 @@
 * ``policies``          deterministic policies
 * ``tabular_problems``  (MDP, dataset, policy) bundles, printed as pasteable Python
 * ``gp_problems``       small continuous datasets for the RBF kernel (Eq. 3, Alg. 1)
+* ``malformed_calls``   a valid contract call with one defect (``DEFECTS``), for the
+                        input-validation section (``test_validation.py``)
 
 Rewards are multiples of 1/4 in [-1, 1] and γ is rounded to two decimals so that
-counter-examples stay short and exactly reproducible.
+counter-examples stay short and exactly reproducible. γ is drawn from {0} ∪ [0.3, 0.95]
+wherever the paper states a clause for γ ∈ [0, 1); only Lemmas 3 and 4 (stated for
+γ ∈ (0, 1)) draw γ > 0 alone.
 """
 
 from __future__ import annotations
@@ -156,3 +160,224 @@ def tanh_actor_params(d_s: int, d_a: int):
 
 def flat(problem: TabularProblem, s, a):
     return sa_index(s, a, problem.dataset.n_actions)
+
+
+# ------------------------------------------------------- malformed contract calls
+
+@dataclass(frozen=True, eq=False)
+class MalformedCall:
+    """A contract call with exactly one defect (``spec_tests/test_validation.py``).
+
+    ``valid`` is the call before the defect (it passes ``impls.validation``); ``kwargs`` the
+    call with it; an implementation must raise a ValueError whose message names one of
+    ``arguments`` (usually one; an empty batch may be blamed on any of its arrays).
+    """
+
+    method: str
+    defect: str
+    arguments: tuple[str, ...]
+    kwargs: dict
+    valid: dict
+
+
+def _rounded_table(draw, shape):
+    return np.asarray(draw(st.lists(st.sampled_from([-1.0, -0.5, 0.0, 0.5, 1.0]), min_size=int(np.prod(shape)),
+                                    max_size=int(np.prod(shape))))).reshape(shape)
+
+
+@st.composite
+def valid_calls(draw, method: str) -> dict:
+    """Keyword arguments of a valid call of ``method`` (small problems from the strategies above)."""
+    if method in ("gp_posterior", "alg1_objective"):
+        g = draw(gp_problems(max_points=4))
+        S, A, R, S2, T = g.arrays()
+        if method == "alg1_objective":
+            return dict(params=draw(tanh_actor_params(S.shape[1], A.shape[1])), states=S, actions=A, rewards=R,
+                        next_states=S2, terminals=T, lengthscales=g.lengthscales, kernel_variance=1.0,
+                        gamma=g.gamma, mu_q=0.0, sigma_r2=0.1)
+        x, x_next = np.hstack([S, A]), np.hstack([S2, A[::-1]])
+        kernel = draw(st.sampled_from(["rbf", "delta"]))
+        return dict(x=x, x_next=x_next, rewards=R, terminals=T, x_query=x[:draw(st.integers(1, len(x)))],
+                    kernel=kernel, lengthscales=g.lengthscales if kernel == "rbf" else (), kernel_variance=1.0,
+                    gamma=g.gamma, mu_q=0.0, sigma_r2=0.1)
+    p = draw(tabular_problems(max_states=4, max_actions=3, max_transitions=5))
+    d = p.dataset
+    data = dict(states=d.s, actions=d.a, rewards=d.r, next_states=d.s_next, terminals=d.done)
+    shape = (d.n_states, d.n_actions)
+    if method == "bellman_residuals":
+        return dict(q=_rounded_table(draw, shape), **data, policy=p.pi, gamma=p.gamma)
+    if method == "tabular_posterior_mean":
+        return dict(**data, policy=p.pi, n_states=d.n_states, n_actions=d.n_actions, gamma=p.gamma, mu_q=0.0,
+                    sigma_q2=1.0, sigma_r2=0.1)
+    if method == "fit_tabular_q":
+        return dict(**data, policy=p.pi, p_pseudo=np.full(shape, 1.0 / d.n_state_actions), gamma=p.gamma,
+                    alpha=1.0, mu_q=0.0)
+    n = draw(st.integers(1, 2))
+    pseudo_states = np.repeat(np.concatenate([d.s, d.s_next]), n)         # S_B: 2|B| states, n actions each
+    pseudo_actions = np.asarray(draw(st.lists(st.integers(0, d.n_actions - 1), min_size=pseudo_states.size,
+                                              max_size=pseudo_states.size)), dtype=int)
+    return dict(q=_rounded_table(draw, shape), **data, next_actions=p.pi[d.s_next], pseudo_states=pseudo_states,
+                pseudo_actions=pseudo_actions, n_samples=n, gamma=p.gamma, alpha=1.0, mu_q=0.0)
+
+
+def _set(name, value):
+    """A defect that replaces one argument by a fixed bad value."""
+    return lambda draw, kw: {name: value}
+
+
+def _entry(name, bad_value):
+    """A defect that puts ``bad_value(kwargs)`` at one drawn position of an array argument."""
+    def apply(draw, kw):
+        arr = np.array(kw[name])
+        flat = arr.reshape(-1).astype(np.result_type(arr, np.asarray(bad_value(kw))))
+        flat[draw(st.integers(0, flat.size - 1))] = bad_value(kw)
+        return {name: flat.reshape(arr.shape)}
+    return apply
+
+
+def _shorter(name):
+    return lambda draw, kw: {name: np.asarray(kw[name])[:-1]}
+
+
+def _longer(name):
+    return lambda draw, kw: {name: np.concatenate([np.asarray(kw[name]), np.asarray(kw[name])[:1]])}
+
+
+def _terminals_of_length_one(draw, kw):
+    n = len(kw["terminals"])
+    return {"terminals": np.zeros(1 if n > 1 else 2, dtype=bool)}
+
+
+def _n_states(kw):
+    return np.shape(kw["q"])[0] if "q" in kw else np.shape(kw["p_pseudo"])[0] if "p_pseudo" in kw else kw["n_states"]
+
+
+def _n_actions(kw):
+    return np.shape(kw["q"])[1] if "q" in kw else np.shape(kw["p_pseudo"])[1] if "p_pseudo" in kw else kw["n_actions"]
+
+
+_GAMMA_DEFECTS = {"γ = 1": (("gamma",), _set("gamma", 1.0)), "γ = 1.5": (("gamma",), _set("gamma", 1.5)),
+                  "γ < 0": (("gamma",), _set("gamma", -0.1)), "γ = NaN": (("gamma",), _set("gamma", float("nan")))}
+_MU_DEFECTS = {"μ_Q = NaN": (("mu_q",), _set("mu_q", float("nan"))), "μ_Q = inf": (("mu_q",), _set("mu_q", float("inf")))}
+
+
+def _dataset_defects(rewards_nonfinite=True) -> dict:
+    """Defects of the tabular dataset (states, actions, rewards, next_states, terminals)."""
+    return {
+        "NaN reward": (("rewards",), _entry("rewards", lambda kw: np.nan)),
+        "infinite reward": (("rewards",), _entry("rewards", lambda kw: np.inf)),
+        "rewards shorter than states": (("rewards",), _shorter("rewards")),
+        "actions shorter than states": (("actions",), _shorter("actions")),
+        "next_states longer than states": (("next_states",), _longer("next_states")),
+        "terminals of length 1": (("terminals",), _terminals_of_length_one),
+        "state index = |S|": (("states",), _entry("states", _n_states)),
+        "negative state index": (("states",), _entry("states", lambda kw: -1)),
+        "action index = |A|": (("actions",), _entry("actions", _n_actions)),
+        "next state index = |S|": (("next_states",), _entry("next_states", _n_states)),
+        "non-integer action index": (("actions",), _entry("actions", lambda kw: 0.5)),
+    }
+
+
+_POLICY_DEFECTS = {
+    "policy action = |A|": (("policy",), _entry("policy", _n_actions)),
+    "negative policy action": (("policy",), _entry("policy", lambda kw: -1)),
+    "policy shorter than |S|": (("policy",), _shorter("policy")),
+}
+
+
+def _empty_batch(names):
+    def apply(draw, kw):
+        out = {}
+        for name in names:
+            arr = np.asarray(kw[name])
+            out[name] = arr[:0]
+        return out
+    return apply
+
+
+#: contract method -> {defect: (arguments an error may name, how to apply it)}
+DEFECTS: dict[str, dict] = {
+    "bellman_residuals": {
+        **_dataset_defects(), **_POLICY_DEFECTS, **_GAMMA_DEFECTS,
+        "NaN in q": (("q",), _entry("q", lambda kw: np.nan)),
+        "q flattened to 1-D": (("q",), lambda draw, kw: {"q": np.asarray(kw["q"]).ravel()}),
+    },
+    "tabular_posterior_mean": {
+        **_dataset_defects(), **_POLICY_DEFECTS, **_GAMMA_DEFECTS, **_MU_DEFECTS,
+        "σ_r² = 0": (("sigma_r2",), _set("sigma_r2", 0.0)),
+        "σ_r² < 0": (("sigma_r2",), _set("sigma_r2", -0.1)),
+        "σ_Q² = 0": (("sigma_q2",), _set("sigma_q2", 0.0)),
+        "σ_Q² < 0": (("sigma_q2",), _set("sigma_q2", -1.0)),
+        "n_actions = 0": (("n_actions",), _set("n_actions", 0)),
+    },
+    "fit_tabular_q": {
+        **_dataset_defects(), **_POLICY_DEFECTS, **_GAMMA_DEFECTS, **_MU_DEFECTS,
+        "p_pseudo not summing to 1": (("p_pseudo",), lambda draw, kw: {"p_pseudo": 2.0 * np.asarray(kw["p_pseudo"])}),
+        "negative p_pseudo": (("p_pseudo",), _entry("p_pseudo", lambda kw: -0.5)),
+        "α < 0": (("alpha",), _set("alpha", -1.0)),
+    },
+    "alg2_critic_loss": {
+        **_dataset_defects(), **_GAMMA_DEFECTS, **_MU_DEFECTS,
+        "NaN in q": (("q",), _entry("q", lambda kw: np.nan)),
+        "next action = |A|": (("next_actions",), _entry("next_actions", _n_actions)),
+        "next_actions shorter than states": (("next_actions",), _shorter("next_actions")),
+        "pseudo state = |S|": (("pseudo_states",), _entry("pseudo_states", _n_states)),
+        "pseudo action = |A|": (("pseudo_actions",), _entry("pseudo_actions", _n_actions)),
+        "a single pseudo pair": (("pseudo_states", "pseudo_actions"),
+                                 lambda draw, kw: {"pseudo_states": np.asarray(kw["pseudo_states"])[:1],
+                                                   "pseudo_actions": np.asarray(kw["pseudo_actions"])[:1]}),
+        "pseudo pairs for one state too many": (("pseudo_states", "pseudo_actions"),
+                                                lambda draw, kw: {"pseudo_states": _longer("pseudo_states")(draw, kw)["pseudo_states"],
+                                                                  "pseudo_actions": _longer("pseudo_actions")(draw, kw)["pseudo_actions"]}),
+        "n_samples = 0": (("n_samples",), _set("n_samples", 0)),
+        "n_samples = 1.5": (("n_samples",), _set("n_samples", 1.5)),
+        "empty batch": (("states", "actions", "rewards", "next_states", "terminals", "next_actions"),
+                        _empty_batch(["states", "actions", "rewards", "next_states", "terminals", "next_actions",
+                                      "pseudo_states", "pseudo_actions"])),
+        "α = NaN": (("alpha",), _set("alpha", float("nan"))),
+    },
+    "gp_posterior": {
+        **_GAMMA_DEFECTS, **_MU_DEFECTS,
+        "NaN reward": (("rewards",), _entry("rewards", lambda kw: np.nan)),
+        "rewards longer than x": (("rewards",), _longer("rewards")),
+        "terminals of length 1": (("terminals",), _terminals_of_length_one),
+        "x_next with one row fewer": (("x_next",), _shorter("x_next")),
+        "x_query of the wrong dimension": (("x_query",), lambda draw, kw: {
+            "x_query": np.hstack([kw["x_query"], np.zeros((len(kw["x_query"]), 1))])}),
+        "NaN in x": (("x",), _entry("x", lambda kw: np.nan)),
+        "x flattened to 1-D": (("x",), lambda draw, kw: {"x": np.asarray(kw["x"]).ravel()}),
+        "σ_r² = 0": (("sigma_r2",), _set("sigma_r2", 0.0)),
+        "σ_r² < 0": (("sigma_r2",), _set("sigma_r2", -0.1)),
+        "σ_Q² = 0 (kernel_variance)": (("kernel_variance",), _set("kernel_variance", 0.0)),
+        "unknown kernel": (("kernel",), _set("kernel", "matern")),
+        "RBF with one lengthscale too few": (("lengthscales",), lambda draw, kw: {
+            "kernel": "rbf", "lengthscales": (0.5,) * (np.shape(kw["x"])[1] - 1)}),
+        "RBF with a zero lengthscale": (("lengthscales",), lambda draw, kw: {
+            "kernel": "rbf", "lengthscales": (0.0,) + (0.5,) * (np.shape(kw["x"])[1] - 1)}),
+    },
+    "alg1_objective": {
+        **_GAMMA_DEFECTS, **_MU_DEFECTS,
+        "empty dataset": (("states", "actions", "rewards", "next_states", "terminals"),
+                          _empty_batch(["states", "actions", "rewards", "next_states", "terminals"])),
+        "NaN reward": (("rewards",), _entry("rewards", lambda kw: np.nan)),
+        "terminals of length 1": (("terminals",), _terminals_of_length_one),
+        "actions with one row fewer": (("actions",), _shorter("actions")),
+        "NaN in states": (("states",), _entry("states", lambda kw: np.nan)),
+        "states of the wrong dimension": (("states",), lambda draw, kw: {
+            "states": np.hstack([kw["states"], np.zeros((len(kw["states"]), 1))])}),
+        "W of the wrong shape": (("params", "states"), lambda draw, kw: {
+            "params": {"W": np.zeros((np.shape(kw["states"])[1] + 1, np.shape(kw["actions"])[1])), "b": kw["params"]["b"]}}),
+        "σ_r² = 0": (("sigma_r2",), _set("sigma_r2", 0.0)),
+        "σ_Q² = 0 (kernel_variance)": (("kernel_variance",), _set("kernel_variance", 0.0)),
+        "one lengthscale too many": (("lengthscales",), lambda draw, kw: {"lengthscales": tuple(kw["lengthscales"]) + (1.0,)}),
+    },
+}
+
+
+@st.composite
+def malformed_calls(draw, method: str, defect: str) -> MalformedCall:
+    """A valid call of ``method`` with the one defect named (see ``DEFECTS``)."""
+    arguments, apply = DEFECTS[method][defect]
+    valid = draw(valid_calls(method))
+    change = apply(draw, valid)
+    return MalformedCall(method=method, defect=defect, arguments=arguments, kwargs={**valid, **change}, valid=valid)

@@ -10,7 +10,7 @@ import pkgutil
 import pytest
 
 import spec_tests
-from reference.clauses import CLAUSES
+from reference.clauses import CLAUSES, VALIDATION_CLAUSES
 from reference.errata import ERRATA
 
 
@@ -30,7 +30,7 @@ def _cited(fn) -> set[str]:
 @pytest.mark.suite
 def test_registry_every_clause_has_a_test():
     cited = set().union(*(_cited(fn) for _, _, fn in _spec_test_functions()))
-    missing = sorted(set(CLAUSES) - cited)
+    missing = sorted((set(CLAUSES) | set(VALIDATION_CLAUSES)) - cited)
     assert not missing, f"registered clauses without a spec test: {missing}"
 
 
@@ -41,7 +41,8 @@ def test_registry_every_test_cites_a_known_clause():
             continue
         cited = _cited(fn)
         assert cited, f"{module}.{name} cites no clause"
-        assert cited <= set(CLAUSES), f"{module}.{name} cites unknown clauses {sorted(cited - set(CLAUSES))}"
+        known = set(CLAUSES) | set(VALIDATION_CLAUSES)
+        assert cited <= known, f"{module}.{name} cites unknown clauses {sorted(cited - known)}"
 
 
 @pytest.mark.suite
@@ -54,7 +55,7 @@ def test_registry_every_erratum_has_its_test():
 
 @pytest.mark.suite
 def test_registry_clause_functions_exist():
-    for clause in CLAUSES.values():
+    for clause in [*CLAUSES.values(), *VALIDATION_CLAUSES.values()]:
         for path in clause.functions:
             module, _, attr = path.rpartition(".")
             assert callable(getattr(importlib.import_module(module), attr)), (clause.id, path)
