@@ -8,9 +8,15 @@
                                  (cvp-audit options after the target, pytest arguments after a second --)
     nox -s bench                 pytest-benchmark timings (opt-in, slow)
     nox -s lint                  ruff
+    nox -s constraints           refresh constraints.txt from a fresh, unconstrained install
 
 Every session installs what it needs into its own virtualenv with pip (uv cannot see the
-local torch==2.13.0 CPU wheel). Arguments after `--` are passed on (session.posargs).
+local torch==2.13.0 CPU wheel), constrained by constraints.txt: every dependency but torch
+(pinned in pyproject.toml) at the version the reports were made with, so that a rerun
+draws the same Hypothesis examples (the `ci` profile is derandomised, but which examples
+a seed gives depends on the Hypothesis release) and computes with the same libraries.
+The reports record the versions they ran with. Arguments after `--` are passed on
+(session.posargs).
 """
 
 from __future__ import annotations
@@ -26,17 +32,41 @@ nox.options.reuse_existing_virtualenvs = True
 PYTHON = None  # the interpreter nox runs on
 EXTRAS = ".[dev,torch,jax,envs,reports]"
 SPEC_RESULTS = "reports/spec/results.json"
+CONSTRAINTS = "constraints.txt"
+#: not pinned by constraints.txt: torch is pinned exactly in pyproject.toml, the project is ours
+UNCONSTRAINED = ("torch", "cvp-suite")
 
 
 def _install(session: nox.Session) -> None:
-    session.install("-e", EXTRAS)
+    session.install("-c", CONSTRAINTS, "-e", EXTRAS)
+    session.env["CVP_CONSTRAINTS"] = CONSTRAINTS  # recorded in the results file's meta
+
+
+def constraints_text(freeze_output: str, source: str) -> str:
+    """constraints.txt from `pip freeze` output: one name==version per line, torch, the
+    project and editable installs left out."""
+    pins = []
+    for line in freeze_output.splitlines():
+        line = line.strip()
+        if not line or line.startswith(("#", "-e")) or "==" not in line:
+            continue
+        name = line.split("==", 1)[0]
+        if name.lower().replace("_", "-") in UNCONSTRAINED:
+            continue
+        pins.append(line)
+    header = [f"# Versions every nox session installs with (pip install -c {CONSTRAINTS}).",
+              f"# Generated from `pip freeze` of {source}; refresh with `nox -s constraints`.",
+              "# torch is pinned in pyproject.toml (torch==2.13.0) and is not listed here."]
+    return "\n".join(header + sorted(pins, key=str.lower)) + "\n"
 
 
 def _run_spec(session: nox.Session, pytest_args: list[str]) -> None:
     """Run the spec suite, write the conformance report even when a test fails, then fail."""
     profile = [] if any(a.startswith("--hypothesis-profile") for a in pytest_args) else ["--hypothesis-profile=ci"]
-    session.run("pytest", "spec_tests", *profile, f"--spec-results={SPEC_RESULTS}", *pytest_args,
-                success_codes=[0, 1])
+    ran = session.run("pytest", "spec_tests", *profile, f"--spec-results={SPEC_RESULTS}", *pytest_args,
+                      success_codes=[0, 1])
+    if ran is None:  # nox --install-only: nothing ran, so there is no results file to read
+        return
     session.run("python", "-m", "spec_tests.report", "--results", SPEC_RESULTS)
     with open(SPEC_RESULTS) as fh:
         if json.load(fh)["meta"]["exitstatus"] != 0:
@@ -92,6 +122,20 @@ def bench(session: nox.Session) -> None:
     session.run("pytest", "benchmarks", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
                 "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
     session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")
+
+
+@nox.session(python=PYTHON)
+def constraints(session: nox.Session) -> None:
+    """Refresh constraints.txt: install the project with its extras WITHOUT the old
+    constraints (the newest versions pyproject.toml allows), freeze, write. Review the diff,
+    rerun `nox -s reproduce`, and commit both together."""
+    session.install("-e", EXTRAS)
+    freeze = session.run("python", "-m", "pip", "freeze", "--exclude-editable", silent=True)
+    if freeze is None:  # --install-only
+        return
+    with open(CONSTRAINTS, "w") as fh:
+        fh.write(constraints_text(freeze, "a fresh `nox -s constraints` virtualenv"))
+    session.log(f"wrote {CONSTRAINTS}; commit it with the reports regenerated under it")
 
 
 @nox.session(python=PYTHON)

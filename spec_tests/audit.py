@@ -37,7 +37,7 @@ from pathlib import Path
 from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
 from reference.clauses import CLAUSES, VALIDATION_CLAUSES
 from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
-from spec_tests.report import clause_status, load_results, render_cell
+from spec_tests.report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
 USAGE = "cvp-audit TARGET [options] [-- PYTEST ARGS]"
@@ -188,7 +188,7 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     out = [f"# Audit: `{name}`", "",
            f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
            f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`).", "",
-           f"Finished {meta['finished']}.", "", verdict, ""]
+           f"Finished {meta['finished']}.", "", f"Versions: {versions_line(meta)}.", "", verdict, ""]
     if partial:
         out += [f"**Partial run** (selection: `{' '.join(selection) or 'pytest arguments'}`). "
                 + (f"Clauses not run: {', '.join(f'`{c}`' for c in not_run)}." if not_run

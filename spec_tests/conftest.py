@@ -19,7 +19,7 @@ import hypothesis
 import pytest
 from hypothesis import HealthCheck, Phase, settings
 
-from impls.common.provenance import git_commit
+from impls.common.provenance import git_commit, package_versions
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from reference.clauses import get_clause
 from spec_tests import checks, domain, marks
@@ -198,6 +198,9 @@ def pytest_sessionfinish(session, exitstatus):
         "hypothesis_profile": _profile_name(),
         "hypothesis_version": hypothesis.__version__,
         "python": platform.python_version(),
+        "versions": package_versions(),
+        # set by the nox sessions that install with the constraints file (noxfile.py)
+        "constraints": os.environ.get("CVP_CONSTRAINTS"),
         "implementations": {n: type(i).__module__ for n, i in _selected(session.config)},
         "unavailable": getattr(session.config, "_cvp_unavailable", {}),
         "exitstatus": int(exitstatus),

@@ -7,7 +7,7 @@ the paper's statement it exercises:
 * γ (0, or a value in (0, 1));
 * whether the data hold a terminal transition (γ_i = 0 in Eq. 1);
 * whether the data repeat a state-action pair (App. B assumes they do not);
-* |A| (tabular problems) -- continuous problems are listed as "continuous".
+* |A|, the number of actions per state (tabular problems; continuous ones: "continuous").
 
 The conformance report merges these per clause into its "domain tested" column and sets
 them beside the γ range the paper states the clause for (``Clause.gamma_domain``).
@@ -36,8 +36,14 @@ def record(nodeid: str, kwargs: dict) -> None:
     from spec_tests.strategies import GPProblem, TabularProblem  # noqa: PLC0415 -- strategies imports marks
 
     cell = DRAWN[nodeid]
-    for name, value in kwargs.items():
-        if isinstance(value, TabularProblem):
+    items = list(kwargs.items())
+    while items:
+        name, value = items.pop(0)
+        if isinstance(value, tuple) and not isinstance(value, (TabularProblem, GPProblem)):
+            items.extend((name, v) for v in value if isinstance(v, (TabularMDP, TabularDataset)))  # (mdp, dataset)
+        elif isinstance(value, TabularDataset):
+            _dataset_features(cell, value)
+        elif isinstance(value, TabularProblem):
             cell["gammas"].add(value.gamma)
             _dataset_features(cell, value.dataset)
         elif isinstance(value, GPProblem):
@@ -86,8 +92,9 @@ def describe(merged: dict[str, set]) -> str:
     discrete = sorted(v for v in merged["n_actions"] if v != "continuous")
     actions = ", ".join(str(v) for v in discrete) + (", continuous" if "continuous" in merged["n_actions"] and discrete
                                                     else "continuous" if "continuous" in merged["n_actions"] else "")
+    # (no "|" in the text: it is a markdown table cell)
     return (f"γ: {', '.join(parts) or '—'}; terminals: {_both(merged['terminals'], 'with', 'without')}; "
-            f"duplicates: {_both(merged['duplicates'], 'with', 'without')}; |A|: {actions or '—'}")
+            f"duplicates: {_both(merged['duplicates'], 'with', 'without')}; actions per state: {actions or '—'}")
 
 
 def gamma_gaps(merged: dict[str, set], paper_domain: str) -> list[str]:

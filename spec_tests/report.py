@@ -15,6 +15,7 @@ import json
 import sys
 from pathlib import Path
 
+from impls.common import provenance
 from reference.clauses import CLAUSES, VALIDATION_CLAUSES
 from reference.errata import ERRATA
 from spec_tests import domain
@@ -76,9 +77,8 @@ def domain_tested(tests: list[dict], clause_id: str) -> tuple[str, list[str]]:
 
 
 def versions_line(meta: dict) -> str:
-    """'Python 3.11.7, hypothesis 6.170.40, numpy ...' from the results file's meta."""
-    versions = meta.get("versions") or {"hypothesis": meta.get("hypothesis_version", "?")}
-    return ", ".join(f"{name} {version}" for name, version in versions.items())
+    """'python 3.11.7, hypothesis 6.170.40, numpy ...' from the results file's meta."""
+    return provenance.versions_line(meta.get("versions") or {"hypothesis": meta.get("hypothesis_version", "?")})
 
 
 def implementations(results: dict) -> list[str]:
@@ -95,7 +95,8 @@ def conformance_markdown(results: dict) -> str:
            f"(commit `{meta['commit']}`, finished {meta['finished']}, Hypothesis {meta['hypothesis_version']} "
            f"profile `{meta['hypothesis_profile']}`, Python {meta['python']}).", "",
            f"Versions: {versions_line(meta)}"
-           + (" (installed with `constraints.txt`; `nox -s constraints` refreshes it)." if meta.get("versions") else "."),
+           + (f" (installed by nox with `{meta['constraints']}`; `nox -s constraints` refreshes it)."
+              if meta.get("constraints") else " (not installed from `constraints.txt`: run `nox -s spec` to pin them)."),
            ""]
     if meta.get("unavailable"):
         out += ["Implementations not checked (their framework is not installed): "

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.common.provenance import git_commit
+from impls.common.provenance import git_commit, package_versions
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 
@@ -421,6 +421,7 @@ def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
         raise ValueError(f"unknown run kind {spec.kind!r}")
     record.update(run_id=spec.run_id, kind=spec.kind, framework=spec.framework, seed=spec.seed,
                   params=spec.params, config=cfg, fingerprint=spec.fingerprint(cfg), commit=git_commit(),
+                  versions=package_versions(),
                   wall_s=time.perf_counter() - start, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
     tmp = runs_dir / f".{spec.run_id}.tmp.npz"
     np.savez_compressed(tmp, **arrays)
