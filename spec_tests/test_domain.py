@@ -1,0 +1,58 @@
+"""The strategies cover the paper's domain: every clause stated for γ ∈ [0, 1) is drawn at
+γ = 0 and at γ > 0 (and one stated for γ = 0 alone at γ = 0).
+
+The conformance report's "domain tested" column shows what the examples that ran drew;
+this test makes a gap fail the suite instead of only showing in the report. It replays
+each clause test's strategies under the `ci` profile's settings with the test body
+replaced by a recorder, so it sees exactly what the strategies offer (before any
+``assume`` in the body).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+
+import pytest
+from hypothesis import Phase, settings
+
+from reference.clauses import CLAUSES
+from reference.impl import IMPLEMENTATION
+from spec_tests import domain
+from spec_tests.test_registry import _cited, _spec_test_functions
+
+
+@contextlib.contextmanager
+def _recording(fn, key: str):
+    """Run ``fn``'s strategies only: its body just records the drawn arguments."""
+    handle = fn.hypothesis
+    inner, baked = handle.inner_test, fn._hypothesis_internal_use_settings
+
+    def record(*args, **kwargs):
+        domain.record(key, kwargs)
+
+    handle.inner_test = record
+    fn._hypothesis_internal_use_settings = settings(settings.get_profile("ci"), phases=[Phase.generate])
+    try:
+        yield
+    finally:
+        handle.inner_test, fn._hypothesis_internal_use_settings = inner, baked
+
+
+@pytest.mark.suite
+def test_every_clause_is_drawn_on_the_gamma_range_the_paper_states():
+    drawn: dict[str, list[dict]] = {cid: [] for cid in CLAUSES}
+    for module, name, fn in _spec_test_functions():
+        clauses = _cited(fn) & set(CLAUSES)
+        if not clauses or getattr(fn, "hypothesis", None) is None or module.endswith("test_domain"):
+            continue
+        key = f"static::{module}.{name}"
+        takes_impl = "impl" in inspect.signature(fn).parameters
+        with _recording(fn, key):
+            fn(impl=IMPLEMENTATION) if takes_impl else fn()
+        for cid in clauses:
+            drawn[cid].append({k: set(v) for k, v in domain.DRAWN.pop(key, {}).items()})
+    gaps = {cid: domain.gamma_gaps(domain.merge(cells), CLAUSES[cid].gamma_domain)
+            for cid, cells in drawn.items() if cells}
+    gaps = {cid: g for cid, g in gaps.items() if g}
+    assert not gaps, f"clauses whose strategies never draw part of the paper's γ range: {gaps}"
