@@ -33,7 +33,10 @@ def _dataset_features(cell: dict, dataset: TabularDataset) -> None:
 
 def record(nodeid: str, kwargs: dict) -> None:
     """Note the domain features of one example's arguments (problems, MDPs, a bare γ)."""
-    from spec_tests.strategies import GPProblem, TabularProblem  # noqa: PLC0415 -- strategies imports marks
+    from spec_tests.strategies import (  # here: strategies imports marks, marks imports us
+        GPProblem,
+        TabularProblem,
+    )
 
     cell = DRAWN[nodeid]
     items = list(kwargs.items())
@@ -70,8 +73,8 @@ def as_json(nodeid: str) -> dict | None:
 def merge(cells: list[dict]) -> dict[str, set]:
     out = {"gammas": set(), "terminals": set(), "duplicates": set(), "n_actions": set()}
     for cell in cells:
-        for key in out:
-            out[key].update(cell.get(key, ()))
+        for key, values in out.items():
+            values.update(cell.get(key, ()))
     return out
 
 

@@ -113,9 +113,10 @@ def conformance_markdown(results: dict) -> str:
             "A cell counts the tests tagged with the clause that ran against the implementation, and the "
             "Hypothesis examples they tried. `—`: the clause is a construction of the reference itself "
             "(a graph, a limit, a bound) that no contract method provides; it is checked once, on the reference.",
-            "\"paper's γ\" is the range the paper states the clause for; \"domain tested\" is what the "
-            "strategies drew in the examples that ran (γ values, datasets with and without a terminal transition "
-            "and with and without a repeated state-action, |A|), so a reader sees what was and was not drawn.",
+            "",
+            ("\"paper's γ\" is the range the paper states the clause for; \"domain tested\" is what the "
+             "strategies drew in the examples that ran (γ values, datasets with and without a terminal transition "
+             "and with and without a repeated state-action, |A|), so a reader sees what was and was not drawn."),
             "", "| clause | section | " + " | ".join(impls) + " | paper's γ | domain tested |",
             "|---|---|" + "---|" * len(impls) + "---|---|"]
     for cid, c in CLAUSES.items():
@@ -126,8 +127,9 @@ def conformance_markdown(results: dict) -> str:
     validation_cells = [(cid, c) for cid, c in VALIDATION_CLAUSES.items() if any((cid, n) in cells for n in impls)]
     if validation_cells:
         out += ["", "## Input validation", "",
-                "Not a clause of the paper: the contract's domain. Hypothesis builds a valid call, breaks one argument "
-                "(`spec_tests/test_validation.py`) and requires a `ValueError` that names it, never a result.", "",
+                ("Not a clause of the paper: the contract's domain. Hypothesis builds a valid call, breaks one "
+                 "argument (`spec_tests/test_validation.py`) and requires a `ValueError` that names it, never a "
+                 "result."), "",
                 "| contract method | " + " | ".join(impls) + " |", "|---|" + "---|" * len(impls)]
         for cid, c in validation_cells:
             out.append(f"| `{c.method}` | " + " | ".join(render_cell(cells.get((cid, n))) for n in impls) + " |")
