@@ -267,10 +267,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                          f"cvp-audit {args.target} -- {' '.join(unknown)} "
                          f"(with nox: nox -s audit -- {args.target} -- {' '.join(unknown)})")
     for cid in (c.strip() for arg in args.clause for c in arg.split(",")):
-        if cid and cid not in CLAUSES:
+        if cid and cid not in CLAUSES and cid not in VALIDATION_CLAUSES:
             close = difflib.get_close_matches(cid, CLAUSES, n=1)
             raise UsageError(f"--clause {cid}: no such clause" + (f" -- did you mean {close[0]}?" if close else "")
-                             + f" Clauses: {', '.join(CLAUSES)}")
+                             + f" Clauses: {', '.join([*CLAUSES, *VALIDATION_CLAUSES])}")
     return args, pytest_args
 
 

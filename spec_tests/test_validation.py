@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
 from impls import validation
@@ -49,13 +49,16 @@ def check_rejected(impl, call: MalformedCall) -> None:
 
 
 #: Each defect is its own parametrized test, so a quarter of the profile's examples per defect
-#: (10 under `ci`) still tries every method with hundreds of malformed calls.
+#: (10 under `ci`) still tries every method with hundreds of malformed calls. No shrinking:
+#: the defect, not a minimal problem, is the counter-example, and a variant without input
+#: validation fails every one of these tests (shrinking each would cost minutes per audit).
 EXAMPLES_PER_DEFECT = max(5, settings.default.max_examples // 4)
+NO_SHRINK = settings(max_examples=EXAMPLES_PER_DEFECT, phases=[Phase.explicit, Phase.reuse, Phase.generate])
 
 
 def _defects(method: str):
     def decorate(fn):
-        return pytest.mark.parametrize("defect", sorted(DEFECTS[method]))(settings(max_examples=EXAMPLES_PER_DEFECT)(fn))
+        return pytest.mark.parametrize("defect", sorted(DEFECTS[method]))(NO_SHRINK(fn))
     return decorate
 
 
