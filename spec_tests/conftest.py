@@ -19,10 +19,10 @@ import hypothesis
 import pytest
 from hypothesis import HealthCheck, Phase, settings
 
-from impls.common.provenance import git_commit
+from impls.common.provenance import git_commit, package_versions
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from reference.clauses import get_clause
-from spec_tests import checks, marks
+from spec_tests import checks, domain, marks
 
 _COMMON = dict(deadline=None, print_blob=True,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
@@ -191,12 +191,16 @@ def pytest_sessionfinish(session, exitstatus):
         return
     for nodeid, info in _RESULTS.items():
         info["examples"] = marks.EXAMPLE_COUNTS.get(nodeid, 1 if info["outcome"] in ("passed", "failed") else 0)
+        info["domain"] = domain.as_json(nodeid)
     meta = {
         "commit": git_commit(),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "hypothesis_profile": _profile_name(),
         "hypothesis_version": hypothesis.__version__,
         "python": platform.python_version(),
+        "versions": package_versions(),
+        # set by the nox sessions that install with the constraints file (noxfile.py)
+        "constraints": os.environ.get("CVP_CONSTRAINTS"),
         "implementations": {n: type(i).__module__ for n, i in _selected(session.config)},
         "unavailable": getattr(session.config, "_cvp_unavailable", {}),
         "exitstatus": int(exitstatus),
