@@ -319,3 +319,17 @@ def test_task_configs_load_and_cvp_values_are_table4s():
         algo, _ = build_configs("cvp_sac", yaml.safe_load((config_dir / "cvp_sac" / f"{row['Task']}.yaml").read_text()), {})
         assert algo.alpha == float(row["alpha"])
         assert algo.mu_q == ("rp" if row["mu_Q"] == "RP" else float(row["mu_Q"]))
+
+
+def test_a_finished_run_extends_to_the_same_state_as_a_longer_run(tmp_path):
+    """Rerunning with more steps continues from the checkpoint: 20 then 40 updates = 40 updates."""
+    cfg = small_cfg("cvp_sac")
+    train("cvp_sac", cfg, run_cfg(steps=20, eval_every=20), tiny_dataset(), tmp_path / "ext", echo=lambda m: None)
+    res = train("cvp_sac", cfg, run_cfg(steps=40, eval_every=20), tiny_dataset(), tmp_path / "ext", echo=lambda m: None)
+    assert res.resumed_from == 20
+    train("cvp_sac", cfg, run_cfg(steps=40, eval_every=20), tiny_dataset(), tmp_path / "direct", echo=lambda m: None)
+    a = torch.load(tmp_path / "ext" / "checkpoint.pt", weights_only=False)["agent"]
+    b = torch.load(tmp_path / "direct" / "checkpoint.pt", weights_only=False)["agent"]
+    for name in ("actor", "critics", "target_critics"):
+        assert all(torch.equal(a[name][k], b[name][k]) for k in a[name])
+    assert (tmp_path / "ext" / "metrics.jsonl").read_text() == (tmp_path / "direct" / "metrics.jsonl").read_text()

@@ -82,8 +82,11 @@ def _framework(name: str):
 
 def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
     """What a run's results depend on (not how often it logs, prints or checkpoints)."""
-    run = {k: v for k, v in deep_configs.to_dict(run_cfg).items()
-           if k not in ("progress", "checkpoint_every", "log_every")}
+    # The step count does not change what happens up to any step (except for IQL, whose cosine actor
+    # schedule spans the whole run), so a finished run can be extended by rerunning it with more steps.
+    ignored = ("progress", "checkpoint_every", "log_every") + (("steps",) if deep_configs.family_of(algorithm) != "iql"
+                                                              else ())
+    run = {k: v for k, v in deep_configs.to_dict(run_cfg).items() if k not in ignored}
     blob = json.dumps({"algorithm": algorithm, "cfg": deep_configs.to_dict(algo_cfg), "run": run,
                        "data": dataset.fingerprint()}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -218,6 +221,9 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print) ->
             ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
             if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
                 raise RunDirectoryMismatch(f"{ckpt_path} was written by another run or format; delete it")
+            if int(ck["step"]) > run_cfg.steps:
+                raise RunDirectoryMismatch(f"{ckpt_path} is at step {ck['step']}, beyond steps={run_cfg.steps}; "
+                                           "use another --out or more steps")
             agent.load_state_dict(ck["agent"])
             start = int(ck["step"])
             evals = list(ck["evals"])
