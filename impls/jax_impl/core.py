@@ -231,19 +231,30 @@ def alg1_objective(actor, params, states, actions, rewards, next_states, gammas,
 
 def alg2_critic_loss(q_flat, x, x_next_sampled, rewards, gammas, x_pseudo, *, scale, mu_q,
                      valid=None, valid_pseudo=None):
-    """Alg. 2 for a tabular critic: L = Σ_B (Q(s,a) − r − γ_i Q(s',a'))² + α/(|B|n) Σ_p (Q(s_p,a_p) − μ_Q)².
+    """Alg. 2 for a tabular critic: L = Σ_B (Q(s,a) − r − γ_i Q(s',a'))² + α/(|B| n) Σ_p (Q(s_p,a_p) − μ_Q)².
 
     ``scale`` = α/(|B| n); the prior sum runs over the given pseudo pairs (2|B|n of them,
     erratum ``alg2-normaliser``). ``jax.grad`` w.r.t. ``q_flat`` is the full derivative,
     next-state terms included.
+
+    The loss itself is :func:`impls.jax_impl.deep.regularisers.cvp_critic_loss`, the function
+    the jax CVP-SAC trains with (one source of truth, as in torch). Padding rows are made exact
+    zeros of the loss: a padded transition gets Q = target = 0, a padded pseudo pair Q = μ_Q;
+    the normaliser is passed as ``alpha = scale`` with |B| n = 1.
     """
-    td = q_flat[x] - rewards - gammas * q_flat[x_next_sampled]
-    dev = q_flat[x_pseudo] - mu_q
+    from impls.jax_impl.deep import regularisers      # module attribute: one source of truth
+
+    q_pred = q_flat[x]
+    td_target = rewards + gammas * q_flat[x_next_sampled]
+    q_pseudo = q_flat[x_pseudo]
     if valid is not None:
-        td = jnp.where(valid > 0, td, 0.0)
+        q_pred = jnp.where(valid > 0, q_pred, 0.0)
+        td_target = jnp.where(valid > 0, td_target, 0.0)
     if valid_pseudo is not None:
-        dev = jnp.where(valid_pseudo > 0, dev, 0.0)
-    return td @ td + scale * (dev @ dev)
+        q_pseudo = jnp.where(valid_pseudo > 0, q_pseudo, mu_q)
+    bellman, prior = regularisers.cvp_critic_loss(q_pred, td_target, q_pseudo, alpha=scale, mu_q=mu_q,
+                                                  n_samples=1, batch_size=1, bellman_reduction="sum")
+    return bellman + prior
 
 
 def eq8_loss(q_flat, x, x_next, rewards, gammas, p_pseudo, *, alpha, mu_q, valid=None):
