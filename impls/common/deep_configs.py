@@ -90,6 +90,10 @@ class SACConfig:
                                       # paper's α were tuned at) or "sum" (Eq. 4 as printed)
     pseudo_next_eval: str = "next_state"  # paper (Alg. 2): Q(s', a ~ π(·|s')); "state" evaluates
                                       # Q(s, a ~ π(·|s')) as CORL's CQL term does
+    update_path: str = "faithful"     # ours, torch only: "faithful" (sac.py, CORL's structure), "fused"
+                                      # (fast_sac.py: the same update with fewer passes, float32) or
+                                      # "fused_bf16" (its pseudo-data pass in bfloat16; evidence in
+                                      # reports/bench). The jax trainer always runs its own fused update
     # --- CQL (CORL cql.py; per-task values in configs/cql/*.yaml)
     cql_alpha: float = 10.0           # CORL per-task yamls (TrainConfig default 10.0)
     cql_n_actions: int = 10           # CORL
@@ -189,6 +193,7 @@ _CHOICES = {
     "alpha_optimizer": ("adam", "sgd"),
     "bellman_reduction": ("mean", "sum"),
     "pseudo_next_eval": ("next_state", "state"),
+    "update_path": ("faithful", "fused", "fused_bf16"),
     "reward_normalization": ("none", "corl"),
     "framework": ("torch", "jax"),
 }
