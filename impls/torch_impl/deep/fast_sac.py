@@ -49,24 +49,46 @@ def squashed_sample(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor
     return max_action * torch.tanh(u), log_prob
 
 
+def _linear_relu(h: torch.Tensor, W: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """relu(h W + b) for one critic's layer (h (P, in), W (in, out), b (1, out)).
+
+    In bfloat16 this is oneDNN's matrix product with the bias and the ReLU fused into its epilogue
+    (``mkldnn._linear_pointwise``, the kernel torch.compile emits for Linear+ReLU on CPU): the
+    same float32 accumulation and single rounding as addmm followed by relu, without two extra
+    passes over the (P, out) activation."""
+    if h.dtype == torch.bfloat16 and _HAS_LINEAR_POINTWISE:
+        return torch.ops.mkldnn._linear_pointwise(h, W.t().contiguous(), b.reshape(-1), "relu", [], "")
+    return torch.addmm(b, h, W).relu_()
+
+
+_HAS_LINEAR_POINTWISE = bool(getattr(torch.backends, "mkldnn", None) and torch.backends.mkldnn.is_available()
+                             and hasattr(torch.ops.mkldnn, "_linear_pointwise"))
+
+
 @torch.no_grad()
 def pseudo_forward(weights, biases, x: torch.Tensor, hidden_dtype: torch.dtype):
     """Stacked critics on the pseudo rows x (P, d) -> (Q (C, P), acts, h_out).
 
-    weights[l] (C, in, out), biases[l] (C, 1, out). Hidden layers compute in ``hidden_dtype``;
-    the output layer in the weights' dtype (Q - μ_Q must not be rounded to bfloat16: with a
-    large μ_Q the difference would lose its leading digits). ``acts[l]`` is hidden layer l's
-    input in ``hidden_dtype`` (acts[0] = x, then the ReLU outputs), ``h_out`` the last hidden
+    weights[l] (C, in, out), biases[l] (C, 1, out); critic by critic (2-d products, which oneDNN
+    runs with fused epilogues). Hidden layers compute in ``hidden_dtype``; the output layer in
+    the weights' dtype (Q - μ_Q must not be rounded to bfloat16: with a large μ_Q the difference
+    would lose its leading digits). ``acts[c][l]`` is critic c's hidden layer l input in
+    ``hidden_dtype`` (acts[c][0] = x, then the ReLU outputs); ``h_out[c]`` its last hidden
     activation in the weights' dtype (the output layer's input)."""
     C = weights[0].shape[0]
-    h = x.to(hidden_dtype).unsqueeze(0).expand(C, -1, -1)
-    acts = [h]
-    for W, b in zip(weights[:-1], biases[:-1]):
-        h = torch.baddbmm(b.to(hidden_dtype), h, W.to(hidden_dtype)).relu_()
-        acts.append(h)
-    h_out = h.to(weights[-1].dtype)
-    q = torch.baddbmm(biases[-1], h_out, weights[-1])
-    return q.squeeze(-1), acts, h_out
+    x_h = x.to(hidden_dtype)
+    acts, h_out, q = [], [], []
+    for c in range(C):
+        h = x_h
+        acts_c = [h]
+        for W, b in zip(weights[:-1], biases[:-1]):
+            h = _linear_relu(h, W[c].to(hidden_dtype), b[c].to(hidden_dtype))
+            acts_c.append(h)
+        h32 = h.to(weights[-1].dtype)
+        q.append(torch.addmm(biases[-1][c], h32, weights[-1][c]).squeeze(-1))
+        acts.append(acts_c)
+        h_out.append(h32)
+    return torch.stack(q), acts, h_out
 
 
 @torch.no_grad()
@@ -76,24 +98,26 @@ def pseudo_backward(weights, acts, h_out, grad_q: torch.Tensor, hidden_dtype: to
     ``acts``, ``h_out``: from :func:`pseudo_forward`. ReLU'(z) = [relu(z) > 0] is applied by aten's
     own ReLU backward (``threshold_backward``). Bias gradients Σ_p (dL/dz_p) are products with a
     ones row (a matrix-vector product, no reduction with a dtype conversion). Returns
-    ([dW_l], [db_l]) in the weights' dtype."""
+    ([dW_l (C, in, out)], [db_l (C, 1, out)]) in the weights' dtype."""
     out_dtype = weights[-1].dtype
     L = len(weights)
     C, P = grad_q.shape
-    g = grad_q.unsqueeze(-1)                                            # (C, P, 1)
-    dW, db = [None] * L, [None] * L
-    dW[-1] = torch.bmm(h_out.transpose(1, 2), g)
-    db[-1] = g.sum(1, keepdim=True)
-    # dL/d(last hidden activation): an outer product, made directly in the hidden dtype
-    gh = torch.bmm(g.to(hidden_dtype), weights[-1].to(hidden_dtype).transpose(1, 2))
-    ones = torch.ones(C, 1, P, dtype=hidden_dtype)
-    for l in range(L - 2, -1, -1):
-        gh = torch.ops.aten.threshold_backward(gh, acts[l + 1], 0)        # ReLU'
-        dW[l] = torch.bmm(acts[l].transpose(1, 2), gh).to(out_dtype)
-        db[l] = torch.bmm(ones, gh).to(out_dtype)
-        if l > 0:
-            gh = torch.bmm(gh, weights[l].to(hidden_dtype).transpose(1, 2))
-    return dW, db
+    ones = torch.ones(1, P, dtype=hidden_dtype)
+    dW = [[None] * C for _ in range(L)]
+    db = [[None] * C for _ in range(L)]
+    for c in range(C):
+        g = grad_q[c].unsqueeze(-1)                                      # (P, 1)
+        dW[-1][c] = h_out[c].t() @ g
+        db[-1][c] = g.sum(0, keepdim=True)
+        # dL/d(last hidden activation): an outer product, made directly in the hidden dtype
+        gh = g.to(hidden_dtype) @ weights[-1][c].to(hidden_dtype).t()
+        for l in range(L - 2, -1, -1):
+            gh = torch.ops.aten.threshold_backward(gh, acts[c][l + 1], 0)     # ReLU'
+            dW[l][c] = (acts[c][l].t() @ gh).to(out_dtype)
+            db[l][c] = (ones @ gh).to(out_dtype)
+            if l > 0:
+                gh = gh @ weights[l][c].to(hidden_dtype).t()
+    return [torch.stack(d) for d in dW], [torch.stack(d) for d in db]
 
 
 class FastSACAgent(SACAgent):

@@ -1,0 +1,204 @@
+"""One CVP-SAC update, every path side by side (issue 8), halfcheetah shapes (observation 17,
+action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per path:
+
+    corl_cql      eager CORL-style CQL update (benchmarks/corl_style.py): the yardstick
+    corl_cvp      the same with the CVP term in place of CQL's
+    faithful      impls.torch_impl.deep.sac (the agents issue's CVP-SAC)
+    fused         impls.torch_impl.deep.fast_sac, float32
+    fused_bf16    the same with the pseudo-data pass's hidden layers in bfloat16 (AMX)
+    jax_scan      impls.jax_impl.deep.sac: jit + the compiled multi-step loop, one seed
+    jax_vmap5     the same vmapped over 5 seeds (seed-steps per second)
+    gemm_fp32/bf16  one (2, 5120, 256) x (2, 256, 256) batched matrix product: the roofline
+
+    nox -s bench   (pytest benchmarks/test_sac_update.py --benchmark-only --benchmark-json=FILE)
+
+Each round times ``STEPS[path]`` updates; benchmarks/sac_report.py turns the JSON into
+reports/bench/README.md (steps/s = updates per round / minimum round time). FLOPs per update
+are counted by torch.utils.flop_counter.FlopCounterMode on one update (matrix products), for
+jax by XLA's cost analysis of the compiled update.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+OBS, ACT, BATCH, N_SAMPLES, DATA = 17, 6, 256, 10, 100_000
+ROUNDS = int(os.environ.get("CVP_BENCH_ROUNDS", "3"))
+STEPS = {"corl_cql": 3, "corl_cvp": 3, "faithful": 3, "fused": 3, "fused_bf16": 5, "jax_scan": 10, "jax_vmap5": 4}
+
+
+@pytest.fixture(scope="module")
+def torch1():
+    torch = pytest.importorskip("torch")
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield torch
+    torch.set_num_threads(old)
+
+
+def halfcheetah_shaped(n=DATA, seed=0):
+    from impls.data.offline import OfflineDataset
+
+    rng = np.random.default_rng(seed)
+    s = rng.normal(size=(n, OBS))
+    a = rng.uniform(-1, 1, (n, ACT))
+    return OfflineDataset(s, a, rng.normal(size=n), s + 0.1 * rng.normal(size=(n, OBS)), np.zeros(n), np.zeros(n),
+                          name="halfcheetah-shaped")
+
+
+def _info(benchmark, path, **kw):
+    benchmark.extra_info.update(bench="sac_update", path=path, steps_per_round=STEPS.get(path, 1),
+                                load_average=list(os.getloadavg()), batch=BATCH, n=N_SAMPLES, **kw)
+
+
+def _count_flops(torch, fn):
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return int(counter.get_total_flops())
+
+
+def _torch_batch(torch, data, gen):
+    idx = torch.randint(len(data), (BATCH,), generator=gen)
+    return tuple(torch.as_tensor(getattr(data, k))[idx]
+                 for k in ("observations", "actions", "rewards", "next_observations", "terminals"))
+
+
+@pytest.mark.parametrize("regulariser", ["cql", "cvp"])
+def test_corl_style(benchmark, torch1, regulariser):
+    from benchmarks.corl_style import CorlStyleSAC
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+
+    torch = torch1
+    data = prepare(halfcheetah_shaped(), dc.algorithm_config("cvp_sac"))
+    agent = CorlStyleSAC(OBS, ACT, regulariser=regulariser, n_actions=N_SAMPLES)
+    gen = torch.Generator().manual_seed(0)
+    path = f"corl_{regulariser}"
+    flops = _count_flops(torch, lambda: agent.train(_torch_batch(torch, data, gen)))
+
+    def run():
+        for _ in range(STEPS[path]):
+            loss = agent.train(_torch_batch(torch, data, gen))
+        return loss
+
+    _info(benchmark, path, flops=flops)
+    assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
+
+
+def _suite_agent(update_path):
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+    from impls.torch_impl.deep.agents import make_agent
+
+    cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), {"update_path": update_path})
+    return make_agent("cvp_sac", cfg, prepare(halfcheetah_shaped(), cfg), 0, 10**6)
+
+
+@pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16"])
+def test_suite_torch(benchmark, torch1, path):
+    torch = torch1
+    agent = _suite_agent(path)
+    flops = _count_flops(torch, lambda: agent.train_steps(1, 1))
+    extra = {}
+    if path == "fused_bf16":
+        extra["flops_bf16"] = _bf16_flops(torch, agent)
+
+    def run():
+        logs = agent.train_steps(STEPS[path], STEPS[path])
+        return logs[-1][1]["qf1_loss"]
+
+    _info(benchmark, path, flops=flops, **extra)
+    assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
+
+
+def _bf16_flops(torch, agent):
+    """FLOPs of the pseudo pass alone (what fused_bf16 runs in bfloat16), counted on its functions."""
+    from impls.torch_impl.deep import fast_sac
+
+    W = [w.detach() for w in agent.critics.weights]
+    b = [x.detach() for x in agent.critics.biases]
+    rows = torch.randn(2 * BATCH * N_SAMPLES, OBS + ACT)
+
+    def pseudo():
+        q, acts, h_out = fast_sac.pseudo_forward(W, b, rows, torch.bfloat16)
+        fast_sac.pseudo_backward(W, acts, h_out, torch.ones_like(q), torch.bfloat16)
+
+    # the output layer (256 -> 1) runs in float32; count it out of the bf16 share
+    last = 2 * 2 * (2 * BATCH * N_SAMPLES) * W[-1].shape[1] * 3
+    return _count_flops(torch, pseudo) - last
+
+
+def _jax_setup():
+    pytest.importorskip("jax")
+    pytest.importorskip("optax")
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+
+    cfg = dc.algorithm_config("cvp_sac")
+    return cfg, prepare(halfcheetah_shaped(), cfg)
+
+
+def _jax_update_flops(agent):
+    import jax
+    import jax.numpy as jnp
+
+    from impls.jax_impl.deep import sac
+
+    key = jax.random.PRNGKey(0)
+    batch, noise = sac.sample_batch_and_noise(key, agent.data, agent.hp, jnp.float32)
+    compiled = jax.jit(sac.update, static_argnames=("hp",)).lower(agent.state, batch, noise, hp=agent.hp).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return int(cost.get("flops", 0))
+
+
+def test_jax_scan(benchmark):
+    cfg, data = _jax_setup()
+    from impls.jax_impl.deep.sac import JaxSACAgent
+
+    agent = JaxSACAgent(cfg, data, 0)
+    flops = _jax_update_flops(agent)
+
+    def run():
+        logs = agent.train_steps(STEPS["jax_scan"], STEPS["jax_scan"])
+        return logs[-1][1]["qf1_loss"]
+
+    _info(benchmark, "jax_scan", flops=flops)
+    assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
+
+
+def test_jax_vmap5(benchmark):
+    cfg, data = _jax_setup()
+    from impls.jax_impl.deep.sac import SeedBatch
+
+    seeds = SeedBatch(cfg, data, seeds=range(5))
+
+    def run():
+        diags = seeds.train_steps(STEPS["jax_vmap5"])
+        return float(np.asarray(diags["qf1_loss"]).sum())
+
+    _info(benchmark, "jax_vmap5", seeds=5)
+    assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_gemm(benchmark, torch1, dtype):
+    torch = torch1
+    dt = getattr(torch, dtype)
+    a = torch.randn(2, 2 * BATCH * N_SAMPLES, 256, dtype=dt)
+    b = torch.randn(2, 256, 256, dtype=dt)
+    reps = 10 if dtype == "float32" else 50
+
+    def run():
+        for _ in range(reps):
+            out = torch.bmm(a, b)
+        return out
+
+    _info(benchmark, f"gemm_{dtype}", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
+    benchmark.extra_info["steps_per_round"] = 1
+    benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
