@@ -6,7 +6,7 @@
     nox -s reproduce [-- WHAT]   the paper's experiments -> reports/ (WHAT: spec, gp; default: all)
     nox -s audit -- pkg.mod:IMPL conformance report for a CVP variant -> reports/audit/<name>.md
                                  (cvp-audit options after the target, pytest arguments after a second --)
-    nox -s bench                 pytest-benchmark timings (opt-in, slow)
+    nox -s bench                 pytest-benchmark timings -> reports/gp/bench.md, reports/bench/README.md (slow)
     nox -s lint                  ruff
     nox -s datasets -- TASK KIND [KIND ...] [--size N] [--seed S]
                                  forge D4RL-style datasets (impls/data/forge.py); TASK: hopper,
@@ -116,15 +116,27 @@ def audit(session: nox.Session) -> None:
 
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
-    """Benchmarks (pytest-benchmark): one Alg. 1 step for N = 100 ... 6400 in torch and jax;
-    writes reports/gp/bench.md with the scaling exponent (ratios measured in one process)."""
+    """Benchmarks (pytest-benchmark, one thread per path, ratios measured side by side in one run):
+    one Alg. 1 step for N = 100 ... 6400 -> reports/gp/bench.md; one CVP-SAC update on every path
+    (CORL-style yardsticks, faithful / fused / bf16 torch, jax, jax vmap), FLOPs, GEMM roofline and
+    peak memory with 2M transitions -> reports/bench/README.md (with the bf16 training check when
+    reports/bench/precision_check.json exists: python -m benchmarks.precision_check)."""
     _install(session)
     os.makedirs(".benchmarks", exist_ok=True)
     # jaxlib's CPU Cholesky calls OpenBLAS, whose threads otherwise fight XLA's thread pool
     session.env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    session.run("pytest", "benchmarks", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
+    session.env.setdefault("OMP_NUM_THREADS", "1")
+    session.env.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    columns = "--benchmark-columns=min,mean,stddev,rounds"
+    session.run("pytest", "benchmarks/test_alg1_step.py", "--benchmark-only", columns,
                 "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
     session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")
+    session.run("pytest", "benchmarks/test_sac_update.py", "--benchmark-only", columns,
+                "--benchmark-json=.benchmarks/sac_update.json", *session.posargs)
+    session.run("python", "-m", "benchmarks.memory", "--out", ".benchmarks/memory.json")
+    session.run("python", "-m", "benchmarks.sac_report", ".benchmarks/sac_update.json",
+                "--memory", ".benchmarks/memory.json", "--precision", "reports/bench/precision_check.json",
+                "--out", "reports/bench/README.md")
 
 
 @nox.session(python=PYTHON)

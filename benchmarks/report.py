@@ -23,6 +23,8 @@ def main(argv=None) -> int:
     rows: dict[str, dict[int, float]] = {}
     for b in data["benchmarks"]:
         info = b["extra_info"]
+        if info.get("bench") == "sac_update":          # the CVP-SAC bench has its own report
+            continue
         rows.setdefault(info["framework"], {})[int(info["n"])] = b["stats"]["min"]
     machine = data.get("machine_info", {})
     out = ["# Alg. 1 step: time and scaling", "",

@@ -38,7 +38,8 @@ def load_bench(path: Path) -> dict:
         rows[info["path"]] = {"min_s": b["stats"]["min"], "median_s": b["stats"]["median"],
                               "rounds": b["stats"]["rounds"], "steps_per_round": steps,
                               "rate": steps / b["stats"]["min"], "flops": info.get("flops"),
-                              "flops_bf16": info.get("flops_bf16"), "load": info.get("load_average")}
+                              "flops_bf16": info.get("flops_bf16"), "load": info.get("load_average"),
+                              "gemm_share": info.get("gemm_time_share")}
     return {"rows": rows, "machine": data.get("machine_info", {}), "datetime": data.get("datetime", "")}
 
 
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
            "fastest round.", "",
            "## Update steps per second", "",
            "| path | steps/s | × CORL CQL | × CORL CVP | GFLOP / update | achieved GFLOP/s | roofline steps/s | "
-           "% of roofline |", "|---|---|---|---|---|---|---|---|"]
+           "% of roofline | time in matrix products (%) |", "|---|---|---|---|---|---|---|---|---|"]
     for p in ORDER:
         if p not in rows:
             continue
@@ -92,7 +93,8 @@ def main(argv=None) -> int:
         roof = 1 / floor_s if floor_s else None
         out.append(f"| {LABELS[p]} | {fmt(r['rate'])} | {fmt(r['rate'] / cql)} | "
                    f"{fmt(r['rate'] / cvp) if cvp else '–'} | {fmt(flops / 1e9 if flops else None)} | "
-                   f"{fmt(achieved)} | {fmt(roof)} | {fmt(100 * r['rate'] / roof if roof else None, 2)} |")
+                   f"{fmt(achieved)} | {fmt(roof)} | {fmt(100 * r['rate'] / roof if roof else None, 2)} | "
+                   f"{fmt(100 * r['gemm_share'] if r.get('gemm_share') is not None else None, 2)} |")
     out += ["", f"Measured matrix-product rate (one (2, 5120, 256) × (2, 256, 256) batched product, the "
             f"pseudo pass's hidden layer): float32 **{gemm32 / 1e9:.1f} GFLOP/s**, bfloat16 "
             f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32, AMX).", "",
@@ -100,7 +102,11 @@ def main(argv=None) -> int:
             "update (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
             "of the compiled update (which also counts elementwise operations, hence slightly more). "
             "The roofline is the time the update's matrix products would take at the measured rates "
-            "(fused_bf16: its pseudo pass's hidden-layer FLOPs at the bfloat16 rate, the rest at float32's)."]
+            "(fused_bf16: its pseudo pass's hidden-layer FLOPs at the bfloat16 rate, the rest at float32's). "
+            "The last column is the share of one update's self CPU time (torch.profiler) spent in matrix-product "
+            "kernels (mm, bmm, addmm, baddbmm, oneDNN linear): the rest is what bounds a path beyond the "
+            "roofline (elementwise kernels such as ReLU and its backward, dtype conversions, copies, the "
+            "optimisers, dispatch)."]
     if "fused_bf16" in rows and rows["fused_bf16"].get("flops_bf16"):
         r = rows["fused_bf16"]
         share = r["flops_bf16"] / r["flops"]

@@ -62,6 +62,22 @@ def _count_flops(torch, fn):
     return int(counter.get_total_flops())
 
 
+GEMM_OPS = ("aten::mm", "aten::bmm", "aten::addmm", "aten::baddbmm", "mkldnn::_linear_pointwise")
+
+
+def _gemm_time_share(torch, fn):
+    """Share of one update's self CPU time spent in matrix products (torch.profiler): what the
+    roofline covers; the rest is elementwise work, copies, optimiser steps and dispatch."""
+    from torch.profiler import profile
+
+    with profile() as prof:
+        fn()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    gemm = sum(e.self_cpu_time_total for e in events if e.key in GEMM_OPS)
+    return gemm / total if total else None
+
+
 def _torch_batch(torch, data, gen):
     idx = torch.randint(len(data), (BATCH,), generator=gen)
     return tuple(torch.as_tensor(getattr(data, k))[idx]
@@ -80,13 +96,14 @@ def test_corl_style(benchmark, torch1, regulariser):
     gen = torch.Generator().manual_seed(0)
     path = f"corl_{regulariser}"
     flops = _count_flops(torch, lambda: agent.train(_torch_batch(torch, data, gen)))
+    share = _gemm_time_share(torch, lambda: agent.train(_torch_batch(torch, data, gen)))
 
     def run():
         for _ in range(STEPS[path]):
             loss = agent.train(_torch_batch(torch, data, gen))
         return loss
 
-    _info(benchmark, path, flops=flops)
+    _info(benchmark, path, flops=flops, gemm_time_share=share)
     assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
 
 
@@ -104,7 +121,7 @@ def test_suite_torch(benchmark, torch1, path):
     torch = torch1
     agent = _suite_agent(path)
     flops = _count_flops(torch, lambda: agent.train_steps(1, 1))
-    extra = {}
+    extra = {"gemm_time_share": _gemm_time_share(torch, lambda: agent.train_steps(1, 1))}
     if path == "fused_bf16":
         extra["flops_bf16"] = _bf16_flops(torch, agent)
 
