@@ -64,6 +64,8 @@ def main(argv=None) -> int:
     # per round: one gemm call count = flops already multiplied by the reps; rate = flops / time
     gemm32 = rows["gemm_float32"]["flops"] / rows["gemm_float32"]["min_s"]
     gemm16 = rows["gemm_bfloat16"]["flops"] / rows["gemm_bfloat16"]["min_s"]
+    gemm_jax = (rows["gemm_jax_float32"]["flops"] / rows["gemm_jax_float32"]["min_s"]
+                if "gemm_jax_float32" in rows else gemm32)
     cpu = bench["machine"].get("cpu", {})
     loads = [r["load"][0] for r in rows.values() if r.get("load")]
     cql, cvp = rows["corl_cql"]["rate"], rows.get("corl_cvp", {}).get("rate")
@@ -87,7 +89,7 @@ def main(argv=None) -> int:
         if flops and r.get("flops_bf16"):
             floor_s = (flops - r["flops_bf16"]) / gemm32 + r["flops_bf16"] / gemm16
         elif flops:
-            floor_s = flops / gemm32
+            floor_s = flops / (gemm_jax if p.startswith("jax") else gemm32)
         else:
             floor_s = None
         roof = 1 / floor_s if floor_s else None
@@ -97,7 +99,8 @@ def main(argv=None) -> int:
                    f"{fmt(100 * r['gemm_share'] if r.get('gemm_share') is not None else None, 2)} |")
     out += ["", f"Measured matrix-product rate (one (2, 5120, 256) × (2, 256, 256) batched product, the "
             f"pseudo pass's hidden layer): float32 **{gemm32 / 1e9:.1f} GFLOP/s**, bfloat16 "
-            f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32, AMX).", "",
+            f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32, AMX); the same product in XLA, float32: "
+            f"**{gemm_jax / 1e9:.1f} GFLOP/s** (the jax rows' roofline).", "",
             "FLOPs are counted, not guessed: torch paths by `torch.utils.flop_counter.FlopCounterMode` over one "
             "update (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
             "of the compiled update (which also counts elementwise operations, hence slightly more). "

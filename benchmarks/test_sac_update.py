@@ -9,6 +9,7 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
     jax_scan      impls.jax_impl.deep.sac: jit + the compiled multi-step loop, one seed
     jax_vmap5     the same vmapped over 5 seeds (seed-steps per second)
     gemm_fp32/bf16  one (2, 5120, 256) x (2, 256, 256) batched matrix product: the roofline
+    gemm_jax_float32  the same product in XLA (the jax paths' roofline)
 
     nox -s bench   (pytest benchmarks/test_sac_update.py --benchmark-only --benchmark-json=FILE)
 
@@ -119,11 +120,19 @@ def _suite_agent(update_path):
 @pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16"])
 def test_suite_torch(benchmark, torch1, path):
     torch = torch1
+    from impls.torch_impl.deep import fast_sac
+
     agent = _suite_agent(path)
-    flops = _count_flops(torch, lambda: agent.train_steps(1, 1))
+    # FlopCounterMode does not see oneDNN's fused Linear+ReLU: count with the same products as addmm
+    fused_op, fast_sac._HAS_LINEAR_POINTWISE = fast_sac._HAS_LINEAR_POINTWISE, False
+    try:
+        flops = _count_flops(torch, lambda: agent.train_steps(1, 1))
+        bf16_flops = _bf16_flops(torch, agent) if path == "fused_bf16" else None
+    finally:
+        fast_sac._HAS_LINEAR_POINTWISE = fused_op
     extra = {"gemm_time_share": _gemm_time_share(torch, lambda: agent.train_steps(1, 1))}
-    if path == "fused_bf16":
-        extra["flops_bf16"] = _bf16_flops(torch, agent)
+    if bf16_flops is not None:
+        extra["flops_bf16"] = bf16_flops
 
     def run():
         logs = agent.train_steps(STEPS[path], STEPS[path])
@@ -145,8 +154,9 @@ def _bf16_flops(torch, agent):
         q, acts, h_out = fast_sac.pseudo_forward(W, b, rows, torch.bfloat16)
         fast_sac.pseudo_backward(W, acts, h_out, torch.ones_like(q), torch.bfloat16)
 
-    # the output layer (256 -> 1) runs in float32; count it out of the bf16 share
-    last = 2 * 2 * (2 * BATCH * N_SAMPLES) * W[-1].shape[1] * 3
+    # the output layer (256 -> 1): its forward product and weight gradient run in float32 (the
+    # product giving dL/dh is made in bfloat16); count those two out of the bf16 share
+    last = 2 * 2 * (2 * BATCH * N_SAMPLES) * W[-1].shape[1] * 2
     return _count_flops(torch, pseudo) - last
 
 
@@ -217,5 +227,26 @@ def test_gemm(benchmark, torch1, dtype):
         return out
 
     _info(benchmark, f"gemm_{dtype}", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
+    benchmark.extra_info["steps_per_round"] = 1
+    benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
+
+
+def test_gemm_jax(benchmark):
+    """The same product in XLA (float32): the roofline of the jax paths."""
+    pytest.importorskip("jax")
+    import jax
+    import jax.numpy as jnp
+
+    a = jnp.asarray(np.random.default_rng(0).normal(size=(2, 2 * BATCH * N_SAMPLES, 256)), jnp.float32)
+    b = jnp.asarray(np.random.default_rng(1).normal(size=(2, 256, 256)), jnp.float32)
+    product = jax.jit(jnp.matmul)
+    reps = 10
+
+    def run():
+        for _ in range(reps):
+            out = product(a, b)
+        return out.block_until_ready()
+
+    _info(benchmark, "gemm_jax_float32", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
     benchmark.extra_info["steps_per_round"] = 1
     benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
