@@ -8,4 +8,16 @@ The whole update is one jitted function; many updates run per call in one compil
 every chunk length) with the batches drawn on the device from the dataset arrays; ``SeedBatch``
 vmaps the same loop over seeds. The critic loss is :func:`impls.jax_impl.deep.regularisers.cvp_critic_loss`, the function
 behind the jax contract's ``alg2_critic_loss``.
+
+Threads: ``RunConfig.num_threads`` sets torch's threads only. XLA's CPU thread pool is fixed when
+jax first starts, from the environment: ``XLA_FLAGS="--xla_cpu_multi_thread_eigen=false
+intra_op_parallelism_threads=1"`` gives one thread per run (what the benchmarks use).
+
+Randomness: JAX's PRNG (a key folded with the step number), not torch's generator, so a jax run
+and a torch run with the same seed see different batches and noise; the frameworks are compared
+on identical draws by passing them in (``JaxSACAgent.update(batch, noise)``).
+
+Implemented here: ``cvp_sac`` and ``sac``. Not yet: ``cql`` (CORL's CQL term), the TD3 family
+(``cvp_td3``, ``td3``, ``td3_bc``), ``iql`` and ``bc``; ``make_agent`` refuses them with a
+message pointing to ``--framework torch``.
 """
