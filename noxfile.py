@@ -120,7 +120,7 @@ def bench(session: nox.Session) -> None:
     one Alg. 1 step for N = 100 ... 6400 -> reports/gp/bench.md; one CVP-SAC update on every path
     (CORL-style yardsticks, faithful / fused / bf16 torch, jax, jax vmap), FLOPs, GEMM roofline and
     peak memory with 2M transitions -> reports/bench/README.md (with the bf16 training check when
-    reports/bench/precision_check.json exists: python -m benchmarks.precision_check)."""
+    reports/bench/precision_check*.json exist: python -m benchmarks.precision_check)."""
     _install(session)
     os.makedirs(".benchmarks", exist_ok=True)
     # jaxlib's CPU Cholesky calls OpenBLAS, whose threads otherwise fight XLA's thread pool
@@ -134,8 +134,11 @@ def bench(session: nox.Session) -> None:
     session.run("pytest", "benchmarks/test_sac_update.py", "--benchmark-only", columns,
                 "--benchmark-json=.benchmarks/sac_update.json", *session.posargs)
     session.run("python", "-m", "benchmarks.memory", "--out", ".benchmarks/memory.json")
+    import glob
+
     session.run("python", "-m", "benchmarks.sac_report", ".benchmarks/sac_update.json",
-                "--memory", ".benchmarks/memory.json", "--precision", "reports/bench/precision_check.json",
+                "--memory", ".benchmarks/memory.json",
+                "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")),
                 "--out", "reports/bench/README.md")
 
 

@@ -1,6 +1,6 @@
 """Training-unchanged evidence for the bfloat16 CVP-SAC path (issue 8).
 
-    python -m benchmarks.precision_check [--steps 1000] [--seeds 3] [--out reports/bench/precision_check.json]
+    python -m benchmarks.precision_check [--steps 1000] [--seeds 3] [--alpha A] [--out reports/bench/precision_check.json]
 
 On a HalfCheetah-v5 dataset made on the fly (random-policy episodes in MuJoCo; halfcheetah
 shapes, observation 17, action 6), the paper's CVP-SAC config (3 x 256 networks, batch 256,
@@ -101,6 +101,7 @@ def main(argv=None) -> int:
     parser.add_argument("--log-every", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--transitions", type=int, default=20_000)
+    parser.add_argument("--alpha", type=float, help="the prior weight α (default: the cvp_sac config's)")
     parser.add_argument("--out", type=Path, default=Path("reports/bench/precision_check.json"))
     args = parser.parse_args(argv)
     if args.steps % args.log_every or args.steps < 2 * args.log_every:
@@ -118,7 +119,8 @@ def main(argv=None) -> int:
     runs: dict = {p: {} for p in PATHS}
     timing = {}
     for path in PATHS:
-        cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), {"update_path": path})
+        overrides = {"update_path": path, **({"alpha": args.alpha} if args.alpha is not None else {})}
+        cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), overrides)
         data = prepare(dataset, cfg)
         t0 = time.perf_counter()
         for seed in range(args.seeds):
@@ -135,7 +137,8 @@ def main(argv=None) -> int:
     print(file=sys.stderr)
     result = {"dataset": {"name": dataset.name, "n_transitions": len(dataset), "env_id": dataset.env_id,
                           "provenance": dataset.provenance},
-              "config": "cvp_sac defaults (3x256, batch 256, n = 10)", "steps": args.steps,
+              "config": f"cvp_sac defaults (3x256, batch 256, n = 10) with α = {cfg.alpha:g}", "alpha": cfg.alpha,
+              "steps": args.steps,
               "log_every": args.log_every, "seeds": args.seeds, "seconds_per_update": timing,
               "load_average": os.getloadavg(), "runs": {p: {str(s): r for s, r in v.items()} for p, v in runs.items()},
               "comparison": compare(runs)}

@@ -2,7 +2,7 @@
 ratios to the CORL-style yardsticks, FLOPs and the roofline, peak memory with 2M transitions, the
 projected wall time of Table 1's CVP-SAC column, and the bfloat16 path's training-unchanged check.
 
-    python -m benchmarks.sac_report BENCH.json [--memory MEM.json] [--precision PREC.json] [--out FILE]
+    python -m benchmarks.sac_report BENCH.json [--memory MEM.json] [--precision PREC.json ...] [--out FILE]
 
 Every number in the report is computed here from those files.
 """
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("bench_json", type=Path)
     parser.add_argument("--memory", type=Path)
-    parser.add_argument("--precision", type=Path)
+    parser.add_argument("--precision", type=Path, nargs="*", default=[], help="precision_check JSON files")
     parser.add_argument("--out", type=Path, default=Path("reports/bench/README.md"))
     args = parser.parse_args(argv)
     bench = load_bench(args.bench_json)
@@ -149,10 +149,10 @@ def main(argv=None) -> int:
             out.append(f"| {LABELS.get(m['path'], m['path'])} | {m['dataset_arrays_mb']:.0f} | {m['baseline_mb']:.0f} | "
                        f"{m['peak_mb']:.0f} | {m['peak_minus_baseline_mb']:.0f} |")
 
-    if args.precision and args.precision.exists():
-        pc = json.loads(args.precision.read_text())
+    for prec_path in [p for p in args.precision if p.exists()]:
+        pc = json.loads(prec_path.read_text())
         comp = pc["comparison"]
-        out += ["", "## bfloat16: is training unchanged?", "",
+        out += ["", f"## bfloat16: is training unchanged? ({pc['config'].split(' with ')[-1]})", "",
                 f"`benchmarks/precision_check.py`: dataset `{pc['dataset']['name']}` ({pc['dataset']['n_transitions']:,} "
                 f"transitions from uniform-random episodes in MuJoCo {pc['dataset']['env_id']}, made on the fly), "
                 f"{pc['config']}, {pc['seeds']} seeds × {pc['steps']} updates for each of `fused` (float32) and "
@@ -165,6 +165,12 @@ def main(argv=None) -> int:
         for k, v in comp["per_diagnostic"].items():
             out.append(f"| {k} | {'yes' if v['passes'] else '**no**'} | {v['max_gap_over_bound']:.3f} | "
                        f"{v['paired_max_abs_diff']:.3g} | {v['seed_std_mean']:.3g} | {v['scale']:.3g} |")
+        fp32_runs = pc["runs"]["fused"].values()
+        share = [r / (b + r) for run in fp32_runs
+                 for b, r in zip(run["diagnostics"]["qf1_loss"], run["diagnostics"]["reg1_loss"])]
+        out += ["", f"Reach of this check: with the config's α the prior term (the only one computed in bfloat16) "
+                f"is {100 * min(share):.2g}–{100 * max(share):.2g}% of critic 1's loss over these runs (Table 4's α range "
+                "from 1e-5 to 0.1; `--alpha` sets it)."]
         fr = comp["final_returns"]
         out += ["", "Final deterministic-policy return, one episode per seed: " +
                 "; ".join(f"{p}: " + ", ".join(f"{x:.1f}" for x in v) for p, v in fr.items()) + ".", "",
