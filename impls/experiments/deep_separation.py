@@ -103,9 +103,9 @@ def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> P
              "run's training reward units (after RP's shift for CVP-SAC). Q columns: critic 1 on the batch's (s, a), "
              "from the Appendix H diagnostics.", "",
              "| algorithm | seed | updates done | supportable Q | mean Q at 25% / 50% / 100% | max Q (last log) | "
-             "mean / max Q at update {common} (all runs) | Bellman loss (last) | prior loss (last) | "
-             "final normalised score | stopped |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "mean / max Q at update {common} (all runs) | max Q / supportable Q (at update {common}; last) | "
+             "Bellman loss (last) | prior loss (last) | final normalised score | stopped |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = []
     for algorithm in ALGORITHMS:
         cfg = dc.apply_overrides(dc.algorithm_config(algorithm), dict(ALGORITHMS[algorithm]))
@@ -125,15 +125,17 @@ def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> P
             q = np.array([r["train/q1_mean"] for r in tr])
             at = [q[min(len(q) - 1, max(0, int(f * len(q)) - 1))] for f in (0.25, 0.5, 1.0)]
             score = f"{ev[-1]['eval/normalized_score']:.1f}" if ev else "—"
-            rows.append((tr, f"| {algorithm} | {seed} | {tr[-1]['step']} | {sup:.1f} | "
+            rows.append((tr, sup, f"| {algorithm} | {seed} | {tr[-1]['step']} | {sup:.1f} | "
                          + " / ".join(f"{v:.1f}" for v in at)
-                         + f" | {tr[-1]['train/q1_max']:.1f} | {{at_common}} | {tr[-1]['train/qf1_loss']:.3g} | "
+                         + f" | {tr[-1]['train/q1_max']:.1f} | {{at_common}} | {{ratio_common}}; "
+                         f"{tr[-1]['train/q1_max'] / sup:.2f} | {tr[-1]['train/qf1_loss']:.3g} | "
                          f"{tr[-1]['train/reg1_loss']:.3g} | {score} | {div[0]['reason'] if div else 'no'} |"))
-    common = min((tr[-1]["step"] for tr, _ in rows), default=0)
+    common = min((tr[-1]["step"] for tr, _, _ in rows), default=0)
     lines[-2] = lines[-2].replace("{common}", str(common))
-    for tr, row in rows:
+    for tr, sup, row in rows:
         rec = next(r for r in tr if r["step"] >= common)
-        lines.append(row.replace("{at_common}", f"{rec['train/q1_mean']:.1f} / {rec['train/q1_max']:.1f}"))
+        lines.append(row.replace("{at_common}", f"{rec['train/q1_mean']:.1f} / {rec['train/q1_max']:.1f}")
+                     .replace("{ratio_common}", f"{rec['train/q1_max'] / sup:.2f}"))
     lines += ["", "Learning curves: `separation_q.png` (mean Q of critic 1 over updates, every run).", ""]
     _plot(root, seeds)
     (root / "README.md").write_text("\n".join(lines))
