@@ -27,6 +27,12 @@ import numpy as np
 
 ENV_ID = "Hopper-v5"
 ALGORITHMS = {"sac": {}, "cvp_sac": {"alpha": 1e-4, "mu_q": "rp"}}     # Table 4: hopper-random
+#: sensitivity runs (``--variants``): label -> (algorithm, settings)
+VARIANTS = {"cvp_sac_alpha1e-2_mu0": ("cvp_sac", {"alpha": 1e-2, "mu_q": 0.0})}
+
+
+def _settings(label: str) -> tuple[str, dict]:
+    return VARIANTS[label] if label in VARIANTS else (label, ALGORITHMS[label])
 
 
 def random_dataset(n_transitions: int, seed: int, path: Path) -> Path:
@@ -71,20 +77,21 @@ def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
     return best
 
 
-def _run(algorithm: str, seed: int, steps: int, data_path: str, out: str) -> str:
+def _run(label: str, seed: int, steps: int, data_path: str, out: str) -> str:
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from impls.data.builtin import npz_offline
     from impls.common.training import TrainingDiverged, train
     from impls.train import build_configs
 
-    sets = {**ALGORITHMS[algorithm], "steps": steps, "seed": seed, "log_every": 500, "eval_every": 5000,
+    algorithm, overrides = _settings(label)
+    sets = {**overrides, "steps": steps, "seed": seed, "log_every": 500, "eval_every": 5000,
             "eval_episodes": 5, "checkpoint_every": 2000, "progress": False, "num_threads": 1}
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: str(v) for k, v in sets.items()})
     try:
         train(algorithm, algo_cfg, run_cfg, npz_offline(data_path), out, echo=lambda m: None)
     except TrainingDiverged as err:
-        return f"{algorithm} seed {seed}: {err}"
-    return f"{algorithm} seed {seed}: done"
+        return f"{label} seed {seed}: {err}"
+    return f"{label} seed {seed}: done"
 
 
 def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> Path:
@@ -107,12 +114,13 @@ def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> P
              "Bellman loss (last) | prior loss (last) | final normalised score | stopped |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = []
-    for algorithm in ALGORITHMS:
-        cfg = dc.apply_overrides(dc.algorithm_config(algorithm), dict(ALGORITHMS[algorithm]))
+    for label in (*ALGORITHMS, *VARIANTS):
+        algorithm, overrides = _settings(label)
+        cfg = dc.apply_overrides(dc.algorithm_config(algorithm), dict(overrides))
         p = prepare(data, cfg)
         sup = supportable_q(p.rewards, data.terminals, data.timeouts, cfg.gamma)
         for seed in seeds:
-            run = root / "runs" / f"{algorithm}_seed{seed}"
+            run = root / "runs" / f"{label}_seed{seed}"
             mpath = run / "metrics.jsonl"
             if not mpath.exists():
                 continue
@@ -125,7 +133,8 @@ def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> P
             q = np.array([r["train/q1_mean"] for r in tr])
             at = [q[min(len(q) - 1, max(0, int(f * len(q)) - 1))] for f in (0.25, 0.5, 1.0)]
             score = f"{ev[-1]['eval/normalized_score']:.1f}" if ev else "—"
-            rows.append((tr, sup, f"| {algorithm} | {seed} | {tr[-1]['step']} | {sup:.1f} | "
+            name = label if label in ALGORITHMS else f"{algorithm} ({', '.join(f'{k}={v}' for k, v in overrides.items())})"
+            rows.append((tr, sup, f"| {name} | {seed} | {tr[-1]['step']} | {sup:.1f} | "
                          + " / ".join(f"{v:.1f}" for v in at)
                          + f" | {tr[-1]['train/q1_max']:.1f} | {{at_common}} | {{ratio_common}}; "
                          f"{tr[-1]['train/q1_max'] / sup:.2f} | {tr[-1]['train/qf1_loss']:.3g} | "
@@ -149,7 +158,7 @@ def _plot(root: Path, seeds) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for algorithm, colour in zip(ALGORITHMS, ("tab:red", "tab:blue")):
+    for algorithm, colour in zip((*ALGORITHMS, *VARIANTS), ("tab:red", "tab:blue", "tab:green")):
         for seed in seeds:
             mpath = root / "runs" / f"{algorithm}_seed{seed}" / "metrics.jsonl"
             if not mpath.exists():
@@ -175,11 +184,13 @@ def main(argv=None) -> int:
     parser.add_argument("--naive-steps", type=int, help="updates for naive SAC (default: --steps); a finished "
                         "run is extended from its checkpoint")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--variants", nargs="*", default=[], choices=sorted(VARIANTS),
+                        help="sensitivity runs to add (seed 0 only)")
     parser.add_argument("--out", type=Path, default=Path("reports/deep/separation"))
     args = parser.parse_args(argv)
     data_path = random_dataset(args.transitions, 0, args.out / "_work" / f"hopper_random_{args.transitions}.npz")
-    jobs = [(a, s) for s in args.seeds for a in ("cvp_sac", "sac")]
-    steps = {"cvp_sac": args.steps, "sac": args.naive_steps or args.steps}
+    jobs = [(a, s) for s in args.seeds for a in ("cvp_sac", "sac")] + [(v, 0) for v in args.variants]
+    steps = {"cvp_sac": args.steps, "sac": args.naive_steps or args.steps, **{v: args.steps for v in VARIANTS}}
     t0 = time.perf_counter()
     os.environ.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE")
     with cf.ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
