@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.data.offline import D4RL_REF_RETURNS, OfflineDataset, _first_bad
+from impls.data.offline import D4RL_REF_RETURNS, OfflineDataset, validate_arrays
 from impls.data.tasks import D4RL_KINDS, TASK_ENVS, env_spaces
 
 D4RL_ID_RE = re.compile(r"^(?P<task>halfcheetah|hopper|walker2d)-(?P<kind>" + "|".join(D4RL_KINDS)
@@ -112,47 +112,12 @@ def read_d4rl_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
 
 def validate_d4rl_rows(raw: dict, *, obs_dim: int | None = None, action_dim: int | None = None,
                        action_low=None, action_high=None, where: str = "file") -> dict[str, np.ndarray]:
-    """Check the raw per-row arrays of a D4RL file; errors name the field and the file's row index."""
-    out = {}
-    for k in D4RL_KEYS:
-        try:
-            out[k] = np.asarray(raw[k], dtype=np.float32)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{where}: field {k!r} is not a numeric array: {exc}") from None
-    for k in ("observations", "actions"):
-        if out[k].ndim != 2:
-            raise ValueError(f"{where}: field {k!r} must be 2-D (N, dim), got shape {out[k].shape}")
-    for k in ("rewards", "terminals", "timeouts"):
-        if out[k].ndim == 2 and out[k].shape[1] == 1:
-            out[k] = out[k][:, 0]
-        if out[k].ndim != 1:
-            raise ValueError(f"{where}: field {k!r} must be 1-D (N,), got shape {out[k].shape}")
-    lengths = {k: len(v) for k, v in out.items()}
-    if len(set(lengths.values())) != 1:
-        raise ValueError(f"{where}: fields have different numbers of rows: {lengths}")
-    if lengths["rewards"] < 2:
-        raise ValueError(f"{where}: needs at least 2 rows to make one transition, has {lengths['rewards']}")
-    if obs_dim is not None and out["observations"].shape[1] != obs_dim:
-        raise ValueError(f"{where}: field 'observations' has dimension {out['observations'].shape[1]}, but the "
-                         f"environment's observations have dimension {obs_dim}")
-    if action_dim is not None and out["actions"].shape[1] != action_dim:
-        raise ValueError(f"{where}: field 'actions' has dimension {out['actions'].shape[1]}, but the "
-                         f"environment's actions have dimension {action_dim}")
-    for k in D4RL_KEYS:
-        bad = ~np.isfinite(out[k])
-        if bad.any():
-            raise ValueError(f"{where}: field {k!r} has a NaN or inf value at row {_first_bad(bad)}")
-    for k in ("terminals", "timeouts"):
-        bad = (out[k] != 0.0) & (out[k] != 1.0)
-        if bad.any():
-            i = _first_bad(bad)
-            raise ValueError(f"{where}: field {k!r} must be 0/1, got {float(out[k][i])!r} at row {i}")
-    if action_low is not None:
-        bad = (out["actions"] < action_low) | (out["actions"] > action_high)
-        if bad.any():
-            i = _first_bad(bad)
-            raise ValueError(f"{where}: field 'actions' lies outside the action space "
-                             f"[{np.min(action_low)}, {np.max(action_high)}] at row {i}: {out['actions'][i].tolist()}")
+    """Check the raw per-row arrays of a D4RL file (``offline.validate_arrays`` on D4RL's keys);
+    errors name the field and the file's row index. One transition needs two rows."""
+    out = validate_arrays(raw, obs_dim=obs_dim, action_dim=action_dim, action_low=action_low,
+                          action_high=action_high, fields=D4RL_KEYS, where=where, unit="row")
+    if len(out["rewards"]) < 2:
+        raise ValueError(f"{where}: needs at least 2 rows to make one transition, has {len(out['rewards'])}")
     return out
 
 

@@ -45,62 +45,67 @@ def _first_bad(mask: np.ndarray) -> int:
 
 def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int | None = None,
                     action_low: float | np.ndarray | None = None,
-                    action_high: float | np.ndarray | None = None) -> dict[str, np.ndarray]:
+                    action_high: float | np.ndarray | None = None, fields: tuple[str, ...] = FIELDS,
+                    where: str | None = None, unit: str = "index") -> dict[str, np.ndarray]:
     """Check a dict of transition arrays and return float32 copies; ValueError otherwise.
 
-    Every message names the field and, for bad values, the first bad index, and says what
+    Every message names the field and, for bad values, the first bad position, and says what
     was expected. ``obs_dim`` / ``action_dim`` / ``action_low`` / ``action_high`` (from the
-    evaluation environment's spaces) are checked when given.
+    evaluation environment's spaces) are checked when given. ``fields`` are the arrays to check
+    (D4RL files have no next_observations: ``impls.data.d4rl``), ``where`` prefixes every message
+    (a file name) and ``unit`` names a position ("index" of a transition, "row" of a file).
     """
-    missing = [k for k in FIELDS if k not in arrays]
+    pre = f"{where}: " if where else ""
+    count = {"index": "transitions", "row": "rows"}.get(unit, f"{unit}s")
+    missing = [k for k in fields if k not in arrays]
     if missing:
-        raise ValueError(f"dataset is missing field(s) {missing}; expected all of {list(FIELDS)}")
+        raise ValueError(f"{pre}dataset is missing field(s) {missing}; expected all of {list(fields)}")
     out = {}
-    for name in FIELDS:
+    for name in fields:
         try:
             out[name] = np.array(arrays[name], dtype=np.float32)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"field {name!r} is not a numeric array: {exc}") from None
+            raise ValueError(f"{pre}field {name!r} is not a numeric array: {exc}") from None
     for name in ("observations", "actions", "next_observations"):
-        if out[name].ndim != 2:
-            raise ValueError(f"field {name!r} must be 2-D (N, dim), got shape {out[name].shape}")
+        if name in out and out[name].ndim != 2:
+            raise ValueError(f"{pre}field {name!r} must be 2-D (N, dim), got shape {out[name].shape}")
     for name in ("rewards", "terminals", "timeouts"):
         if out[name].ndim == 2 and out[name].shape[1] == 1:
             out[name] = out[name][:, 0]
         if out[name].ndim != 1:
-            raise ValueError(f"field {name!r} must be 1-D (N,), got shape {out[name].shape}")
+            raise ValueError(f"{pre}field {name!r} must be 1-D (N,), got shape {out[name].shape}")
     n = len(out["observations"])
     if n == 0:
-        raise ValueError("dataset is empty (0 transitions)")
+        raise ValueError(f"{pre}dataset is empty (0 transitions)")
     lengths = {k: len(v) for k, v in out.items()}
     if len(set(lengths.values())) != 1:
-        raise ValueError(f"fields have different numbers of transitions: {lengths}")
-    if out["next_observations"].shape[1] != out["observations"].shape[1]:
-        raise ValueError(f"field 'next_observations' has dimension {out['next_observations'].shape[1]}, "
+        raise ValueError(f"{pre}fields have different numbers of {count}: {lengths}")
+    if "next_observations" in out and out["next_observations"].shape[1] != out["observations"].shape[1]:
+        raise ValueError(f"{pre}field 'next_observations' has dimension {out['next_observations'].shape[1]}, "
                          f"'observations' has {out['observations'].shape[1]}")
     if obs_dim is not None and out["observations"].shape[1] != obs_dim:
-        raise ValueError(f"field 'observations' has dimension {out['observations'].shape[1]}, but the "
+        raise ValueError(f"{pre}field 'observations' has dimension {out['observations'].shape[1]}, but the "
                          f"environment's observations have dimension {obs_dim}")
     if action_dim is not None and out["actions"].shape[1] != action_dim:
-        raise ValueError(f"field 'actions' has dimension {out['actions'].shape[1]}, but the "
+        raise ValueError(f"{pre}field 'actions' has dimension {out['actions'].shape[1]}, but the "
                          f"environment's actions have dimension {action_dim}")
-    for name in FIELDS:
+    for name in fields:
         bad = ~np.isfinite(out[name])
         if bad.any():
-            raise ValueError(f"field {name!r} has a NaN or inf value at index {_first_bad(bad)}")
+            raise ValueError(f"{pre}field {name!r} has a NaN or inf value at {unit} {_first_bad(bad)}")
     for name in ("terminals", "timeouts"):
         bad = (out[name] != 0.0) & (out[name] != 1.0)
         if bad.any():
             i = _first_bad(bad)
-            raise ValueError(f"field {name!r} must be 0/1, got {out[name][i].item()!r} at index {i}")
+            raise ValueError(f"{pre}field {name!r} must be 0/1, got {out[name][i].item()!r} at {unit} {i}")
     if action_low is not None or action_high is not None:
         lo = -np.inf if action_low is None else np.asarray(action_low, dtype=np.float32)
         hi = np.inf if action_high is None else np.asarray(action_high, dtype=np.float32)
         bad = (out["actions"] < lo) | (out["actions"] > hi)
         if bad.any():
             i = _first_bad(bad)
-            raise ValueError(f"field 'actions' lies outside the action space [{np.min(lo)}, {np.max(hi)}] "
-                             f"at index {i}: {out['actions'][i].tolist()}")
+            raise ValueError(f"{pre}field 'actions' lies outside the action space [{np.min(lo)}, {np.max(hi)}] "
+                             f"at {unit} {i}: {out['actions'][i].tolist()}")
     return out
 
 
