@@ -32,7 +32,6 @@ import torch
 import torch.nn.functional as F
 
 from impls.torch_impl.deep import regularisers
-from impls.torch_impl.deep.base import soft_update
 from impls.torch_impl.deep.sac import SACAgent
 
 UPDATE_PATHS = ("faithful", "fused", "fused_bf16")
@@ -181,33 +180,14 @@ class FastSACAgent(SACAgent):
         (grad_q_pseudo,) = torch.autograd.grad(reg.sum(), q_pseudo)
         dW, db = pseudo_backward(weights, acts, h_out, grad_q_pseudo, hidden_dtype)
 
-        # ---- optimiser steps in CORL's order: α, actor, critics (Bellman grads + prior grads), targets
-        self.alpha_opt.zero_grad(set_to_none=True)
-        self.actor_opt.zero_grad(set_to_none=True)
-        self.critic_opt.zero_grad(set_to_none=True)
-        if cfg.use_automatic_entropy_tuning:
-            alpha_loss.backward()
-            self.alpha_opt.step()
-        policy_loss.backward()
-        self.actor_opt.step()
-        bellman.sum().backward()
-        with torch.no_grad():
-            for p, g in zip(self.critics.weights, dW):
-                p.grad.add_(g)
-            for p, g in zip(self.critics.biases, db):
-                p.grad.add_(g)
-        self.critic_opt.step()
-        if self.step % cfg.target_update_period == 0:
-            soft_update(self.target_critics, self.critics, cfg.tau)
+        def critic_backward():                   # Bellman grads by autograd, prior grads by hand
+            bellman.sum().backward()
+            with torch.no_grad():
+                for p, g in zip(self.critics.weights, dW):
+                    p.grad.add_(g)
+                for p, g in zip(self.critics.biases, db):
+                    p.grad.add_(g)
 
-        qd = q_pred.detach()
-        return {
-            "q_pseudo_mean": q_pseudo.detach().mean(),
-            "qf1_loss": bellman[0].detach(), "qf2_loss": bellman[1].detach(),
-            "reg1_loss": reg[0].detach(), "reg2_loss": reg[1].detach(),
-            "q1_mean": qd[0].mean(), "q1_max": qd[0].max(), "q2_mean": qd[1].mean(), "q2_max": qd[1].max(),
-            "q_abs_max": qd.abs().max(),
-            "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
-            "entropy_coef": ent_coef.detach(), "alpha_loss": alpha_loss.detach(),
-            "log_pi": log_pi.detach().mean(), "policy_loss": policy_loss.detach(),
-        }
+        self.apply_steps(alpha_loss, policy_loss, critic_backward)
+        return {"q_pseudo_mean": q_pseudo.detach().mean(),
+                **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss)}

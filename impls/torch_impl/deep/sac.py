@@ -155,8 +155,14 @@ class SACAgent(TorchAgent):
             bellman = (td * td).mean(-1) if cfg.bellman_reduction == "mean" else (td * td).sum(-1)
             reg = torch.zeros(2)
         critic_loss = (bellman + reg).sum()
+        self.apply_steps(alpha_loss, policy_loss, critic_loss.backward)
+        diag.update(self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss))
+        return diag
 
-        # ---- optimiser steps in CORL's order: α, actor, critics, then targets
+    def apply_steps(self, alpha_loss, policy_loss, critic_backward) -> None:
+        """The optimiser steps in CORL's order: α, actor, critics (``critic_backward()`` fills the
+        critics' gradients), then the targets."""
+        cfg = self.cfg
         self.alpha_opt.zero_grad(set_to_none=True)
         self.actor_opt.zero_grad(set_to_none=True)
         self.critic_opt.zero_grad(set_to_none=True)
@@ -165,13 +171,16 @@ class SACAgent(TorchAgent):
             self.alpha_opt.step()
         policy_loss.backward()
         self.actor_opt.step()
-        critic_loss.backward()
+        critic_backward()
         self.critic_opt.step()
         if self.step % cfg.target_update_period == 0:
             soft_update(self.target_critics, self.critics, cfg.tau)
 
+    @staticmethod
+    def diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss) -> dict:
+        """The Appendix H diagnostics of one update (0-d tensors)."""
         qd = q_pred.detach()
-        diag.update({
+        return {
             "qf1_loss": bellman[0].detach(), "qf2_loss": bellman[1].detach(),
             "reg1_loss": reg[0].detach(), "reg2_loss": reg[1].detach(),
             "q1_mean": qd[0].mean(), "q1_max": qd[0].max(), "q2_mean": qd[1].mean(), "q2_max": qd[1].max(),
@@ -179,8 +188,7 @@ class SACAgent(TorchAgent):
             "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
             "entropy_coef": ent_coef.detach(), "alpha_loss": alpha_loss.detach(),
             "log_pi": log_pi.detach().mean(), "policy_loss": policy_loss.detach(),
-        })
-        return diag
+        }
 
 
 class _ParamHolder:
