@@ -114,19 +114,23 @@ def _truncate_metrics(path: Path, step: int) -> None:
 
 
 class _Progress:
-    """A one-line progress bar on stderr: steps, updates/s, ETA, latest score."""
+    """A one-line progress bar on stderr: steps, updates/s, ETA, latest score. With
+    ``$CVP_PROGRESS_LINES=N`` (set by the experiment runners, whose workers share one terminal)
+    it prints a whole line every N seconds instead of redrawing one."""
 
     def __init__(self, total: int, start: int, enabled: bool, label: str):
         self.total, self.start, self.enabled, self.label = total, start, enabled, label
         self.t0 = time.perf_counter()
         self.last_print = 0.0
         self.score = None
+        lines = os.environ.get("CVP_PROGRESS_LINES")
+        self.line_every = float(lines) if lines else None
 
     def update(self, step: int, force: bool = False) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if not force and now - self.last_print < 2.0:
+        if not force and now - self.last_print < (self.line_every or 2.0):
             return
         self.last_print = now
         rate = (step - self.start) / max(now - self.t0, 1e-9)
@@ -135,11 +139,15 @@ class _Progress:
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
         score = "" if self.score is None else f" score {self.score:.1f}"
         eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "?"
+        if self.line_every:
+            print(f"[{self.label}] {step}/{self.total} {rate:.1f} upd/s ETA {eta_s}{score}", file=sys.stderr,
+                  flush=True)
+            return
         print(f"\r[{self.label}] |{bar}| {step}/{self.total} {rate:.1f} upd/s ETA {eta_s}{score}   ",
               end="", file=sys.stderr, flush=True)
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and not self.line_every:
             print(file=sys.stderr, flush=True)
 
 
@@ -179,8 +187,9 @@ def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
 
 # ------------------------------------------------------------------------------- the loop
 
-def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print) -> TrainResult:
-    """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence."""
+def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None) -> TrainResult:
+    """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
+    ``label`` names the run in progress lines (default: algorithm and seed)."""
     family = deep_configs.family_of(algorithm)
     deep_configs.validate(algo_cfg, family)
     deep_configs.validate(run_cfg)
@@ -238,7 +247,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print) ->
                         "agent": agent.state_dict(), "evals": evals}, tmp)
             os.replace(tmp, ckpt_path)
 
-        progress = _Progress(run_cfg.steps, start, run_cfg.progress, f"{algorithm} seed {run_cfg.seed}")
+        progress = _Progress(run_cfg.steps, start, run_cfg.progress, label or f"{algorithm} seed {run_cfg.seed}")
         last_diag: dict = {}
         t0 = time.perf_counter()
         step = start

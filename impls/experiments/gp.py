@@ -9,26 +9,21 @@ Appendix F (continuous maze, Figs. 7b-d, 8a, 9b-d). Settings come from the YAML 
 Every run is one JSON file (+ an .npz of arrays for the figures) under ``<out>/runs/``,
 carrying its config, seed, framework, commit and wall time. A run whose file exists with
 the same config is not repeated, so an interrupted reproduction resumes where it stopped.
-Runs execute in two worker processes (one thread each: the machine has two cores). The
-figures and ``README.md`` are generated from the run files by :mod:`impls.experiments.gp_report`.
+Runs are planned and executed by :mod:`impls.experiments.runs` (the planner the D4RL
+reproduction uses too): two local worker processes by default (one thread each: the machine
+has two cores), or Ray (``--executor ray``). The figures and ``README.md`` are generated from the run files by :mod:`impls.experiments.gp_report`.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import contextlib
 import hashlib
 import json
-import multiprocessing
-import os
-import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from impls.common.provenance import git_commit, package_versions
+from impls.experiments import runs
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 
@@ -406,88 +401,40 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     return record, arrays
 
 
-def execute_run(spec: RunSpec, cfg: dict, runs_dir: Path) -> str:
-    """Train and evaluate one run; write <run_id>.json and .npz atomically. Returns the run id."""
-    start = time.perf_counter()
+def execute_run(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
+    """Train and evaluate one run (in a worker process): its record and arrays (runs.execute writes them)."""
+    work_dir.mkdir(parents=True, exist_ok=True)
     if spec.kind == "mc_cvp":
         record, arrays = _mc_cvp(spec, cfg)
     elif spec.kind == "mc_td3":
-        record, arrays = _mc_td3(spec, cfg, runs_dir)
+        record, arrays = _mc_td3(spec, cfg, work_dir)
     elif spec.kind == "maze_cvp":
         record, arrays = _maze_cvp(spec, cfg)
     elif spec.kind == "maze_deep":
-        record, arrays = _maze_deep(spec, cfg, runs_dir / "_work")
+        record, arrays = _maze_deep(spec, cfg, work_dir)
     else:
         raise ValueError(f"unknown run kind {spec.kind!r}")
-    record.update(run_id=spec.run_id, kind=spec.kind, framework=spec.framework, seed=spec.seed,
-                  params=spec.params, config=cfg, fingerprint=spec.fingerprint(cfg), commit=git_commit(),
-                  versions=package_versions(),
-                  wall_s=time.perf_counter() - start, finished=time.strftime("%Y-%m-%d %H:%M:%S"))
-    tmp = runs_dir / f".{spec.run_id}.tmp.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, runs_dir / f"{spec.run_id}.npz")
-    tmp_json = runs_dir / f".{spec.run_id}.tmp.json"
-    tmp_json.write_text(json.dumps(record, indent=1))
-    os.replace(tmp_json, runs_dir / f"{spec.run_id}.json")
-    return spec.run_id
+    record.update(kind=spec.kind, framework=spec.framework, seed=spec.seed, params=spec.params, config=cfg)
+    return record, arrays
 
 
-def _is_done(spec: RunSpec, cfg: dict, runs_dir: Path) -> bool:
-    path = runs_dir / f"{spec.run_id}.json"
-    if not path.exists() or not (runs_dir / f"{spec.run_id}.npz").exists():
-        return False
-    try:
-        return json.loads(path.read_text()).get("fingerprint") == spec.fingerprint(cfg)
-    except json.JSONDecodeError:
-        return False
+def as_run(spec: RunSpec, cfg: dict) -> runs.Run:
+    """The planner's view of a GP run (impls.experiments.runs)."""
+    cost = {"mc_td3": 20.0, "maze_deep": 20.0}.get(spec.kind, 1.0)   # rough relative wall time, for the ETA
+    return runs.Run(spec.run_id, spec.fingerprint(cfg), "impls.experiments.gp:execute_run", (spec, cfg), cost=cost)
 
 
-#: one thread per worker process (two workers share the machine's two cores). Set in the
-#: parent before the workers spawn, since OpenBLAS (which jaxlib's CPU Cholesky calls) and
-#: OpenMP read them when they load; threads that fight over a busy core make steps 5-10x slower.
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "OMP_WAIT_POLICY": "PASSIVE", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false", "MPLBACKEND": "Agg"}
-
-
-@contextlib.contextmanager
-def _worker_environment():
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    os.environ.update({k: v for k, v in WORKER_ENV.items() if k not in os.environ or k == "MPLBACKEND"})
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default") -> None:
+def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default",
+        executor: str = "local", address: str | None = None) -> None:
     """Run (or resume) every run of the experiment, then write the figures and the report."""
     from impls.experiments import gp_report
 
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
-    runs = plan(mc, maze, profile)
-    todo = [(s, c) for s, c in runs if not _is_done(s, c, runs_dir)]
-    total = len(runs)
-    print(f"[gp] {total - len(todo)}/{total} runs already done in {runs_dir}; running {len(todo)}", flush=True)
-    start = time.perf_counter()
-    failures = []
-    ctx = multiprocessing.get_context("spawn")
-    with _worker_environment(), cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(execute_run, spec, cfg, runs_dir): spec for spec, cfg in todo}
-        for k, fut in enumerate(cf.as_completed(futures), start=1):
-            spec = futures[fut]
-            try:
-                fut.result()
-                print(f"[gp] {k}/{len(todo)} {spec.run_id} done ({time.perf_counter() - start:.0f} s elapsed)", flush=True)
-            except Exception as err:  # keep the other runs going; report at the end
-                failures.append((spec.run_id, repr(err)))
-                print(f"[gp] {k}/{len(todo)} {spec.run_id} FAILED: {err!r}", file=sys.stderr, flush=True)
+    planned = [as_run(spec, cfg) for spec, cfg in plan(mc, maze, profile)]
+    failures = runs.execute_plan(planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
+                                 label="gp", echo=lambda m: print(m, flush=True))
     gp_report.write(out_dir, mc, maze, smoke=smoke)
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): {failures}")

@@ -1,10 +1,16 @@
 """Run the paper's experiments and write their reports.
 
-    python -m impls.experiments.reproduce [all | gp ...] [--smoke] [--profile default|full] [--out reports]
+    python -m impls.experiments.reproduce [all | gp | d4rl ...] [--smoke] [--profile NAME]
+                                          [--executor local|ray] [--address ADDR] [--workers N]
+                                          [--max-runs N] [--plan-only] [--out reports]
 
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
-(few steps, few seeds) that exercises the whole pipeline, as CI does. The spec suite's
-conformance report is written by ``nox -s spec`` / ``nox -s reproduce``, not here.
+(few steps, few seeds) that exercises the whole pipeline, as CI does. ``--profile`` picks an
+experiment's profile: gp ``default`` (<= 15 min here) or ``full`` (adds the sensitivity
+studies); d4rl ``quick`` (the default, <= 90 min here), ``full`` (the paper's protocol: a GPU
+or a cluster) or ``smoke``. Runs are planned and executed by :mod:`impls.experiments.runs`
+(local worker processes, or Ray with ``--executor ray``) and resume where they stopped.
+The spec suite's conformance report is written by ``nox -s spec`` / ``nox -s reproduce``.
 """
 
 from __future__ import annotations
@@ -15,9 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-#: experiment name -> module with run(out_dir: Path, smoke: bool) -> None
+#: experiment name -> (module with run(out_dir, smoke, profile, executor, workers, address, ...), its profiles)
 EXPERIMENTS = {
-    "gp": "impls.experiments.gp",
+    "gp": ("impls.experiments.gp", ("default", "full")),
+    "d4rl": ("impls.experiments.d4rl", ("default", "smoke", "quick", "full")),
 }
 
 
@@ -26,8 +33,14 @@ def main(argv=None) -> int:
     parser.add_argument("what", nargs="*", default=["all"],
                         help=f"experiments to run: all, spec (handled by nox), or any of {sorted(EXPERIMENTS)}")
     parser.add_argument("--smoke", action="store_true", help="a short version of each experiment (CI)")
-    parser.add_argument("--profile", choices=["default", "full"], default="default",
-                        help="full: add each experiment's extended sensitivity studies (longer)")
+    parser.add_argument("--profile", default="default",
+                        help="gp: default | full; d4rl: quick (default) | full | smoke")
+    parser.add_argument("--executor", choices=["local", "ray", "inline"], default="local",
+                        help="local worker processes (default), a Ray instance/cluster, or this process")
+    parser.add_argument("--address", help="Ray cluster address (with --executor ray; default: start a local Ray)")
+    parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
+    parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
+    parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="report root (default: reports)")
     args = parser.parse_args(argv)
     names = [n for n in args.what if n != "spec"]
@@ -37,10 +50,19 @@ def main(argv=None) -> int:
     if unknown:
         parser.error(f"unknown experiment(s) {unknown}; choose from all, spec, {', '.join(EXPERIMENTS)}")
     for name in names:
+        if args.profile not in EXPERIMENTS[name][1]:
+            parser.error(f"experiment {name!r} has no profile {args.profile!r}; choose from "
+                         f"{', '.join(EXPERIMENTS[name][1])}")
+    if args.address and args.executor != "ray":
+        parser.error("--address needs --executor ray")
+    for name in names:
         start = time.perf_counter()
         out_dir = args.out / (f"{name}_smoke" if args.smoke else name)
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
-        importlib.import_module(EXPERIMENTS[name]).run(out_dir, smoke=args.smoke, profile=args.profile)
+        extra = {"max_runs": args.max_runs, "plan_only": args.plan_only} if name == "d4rl" else {}
+        importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
+                                                          executor=args.executor, workers=args.workers,
+                                                          address=args.address, **extra)
         print(f"[reproduce] {name} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0
 

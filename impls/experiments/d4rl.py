@@ -1,0 +1,495 @@
+"""The D4RL reproduction (Section 6.2-6.3, Appendices G-I): Table 1, Tables 5-6, Figs. 3 and 10.
+
+    python -m impls.experiments.reproduce d4rl [--profile smoke|quick|full] [--executor local|ray]
+                                               [--address ADDR] [--workers N] [--max-runs N] [--plan-only]
+
+A **profile** (``configs/d4rl/<profile>.yaml``, each value marked as the paper's or ours) says
+which groups of runs to make -- Table 1's algorithms x tasks x seeds, the Fig. 3 and Fig. 10 α
+and μ_Q sweeps, the entropy-optimiser comparison, a rate calibration -- with which data,
+how many updates and how often to evaluate, and which claims the report decides.
+
+A **run** is (algorithm, task, dataset, seed, settings): its settings are the per-task YAML
+(``configs/deep/<algorithm>/<task>.yaml``: Table 4's α and μ_Q, CORL's per-task choices),
+then the profile's overrides, then the group's, then the swept value. Runs with the same
+settings are shared between groups. Each is trained by the one training loop
+(:mod:`impls.common.training`: checkpoints, resume, divergence stop) in
+``runs/_work/<run_id>-<key>/`` and summarised in ``runs/<run_id>.json`` (config, seed,
+framework, commit, dataset provenance, wall time, learning curves, diagnostics, final
+score); :mod:`impls.experiments.runs` plans, executes (local processes or Ray) and resumes
+them, and :mod:`impls.experiments.d4rl_report` writes ``reports/d4rl/`` from the run files.
+
+**Data.** A task's ``datasets`` entry lists where its data may come from, in order (a
+Minari id, a D4RL id, a forged id); the first that is on this machine is used, else the first
+that the forge can make (it is made in the worker, under a lock, on first use), else the
+task's runs are *blocked* and the plan says how to get the data. The source is part of a
+run's settings: data added later redoes the runs that used a stand-in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import itertools
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from impls.experiments import runs
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+PROFILE_DIR = CONFIG_DIR / "d4rl"
+TASK_CONFIG_DIR = CONFIG_DIR / "deep"
+PROFILES = ("smoke", "quick", "full")
+#: run-config keys a profile or group may set (everything else is an algorithm setting)
+RUN_KEYS = ("steps", "eval_every", "eval_episodes", "log_every", "checkpoint_every", "framework",
+            "divergence_stop", "divergence_q_factor")
+
+
+def load_profile(name: str) -> dict:
+    import yaml
+
+    path = PROFILE_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"unknown d4rl profile {name!r}; choose from "
+                         f"{', '.join(sorted(p.stem for p in PROFILE_DIR.glob('*.yaml')))}")
+    profile = yaml.safe_load(path.read_text())
+    profile.setdefault("profile", name)
+    for key in ("groups", "datasets", "seeds", "steps"):
+        if key not in profile:
+            raise ValueError(f"{path}: missing required key {key!r}")
+    return profile
+
+
+# ----------------------------------------------------------------------------- data
+
+def _candidates(entry) -> list[dict]:
+    entry = entry if isinstance(entry, list) else [entry]
+    out = []
+    for c in entry:
+        c = {"id": c} if isinstance(c, str) else dict(c)
+        if "id" not in c:
+            raise ValueError(f"dataset entry {c!r} has no 'id'")
+        out.append(c)
+    return out
+
+
+def _options(c: dict) -> dict:
+    return {k: v for k, v in c.items() if k != "id"}
+
+
+def _present(c: dict) -> bool:
+    """Is this candidate's data on this machine? (Never downloads.)"""
+    from impls.data.loaders import load_dataset
+
+    if c["id"].startswith("forged/"):
+        from impls.data import forge
+
+        task, kind = forge.parse_forged_id(c["id"])
+        try:
+            settings = forge.forge_settings(task, kind, **_options(c))
+        except FileNotFoundError:
+            return False
+        return (forge.cache_dir(settings) / "metadata.json").is_file()
+    try:
+        load_dataset(c["id"], **_options(c))
+    except FileNotFoundError:
+        return False
+    return True
+
+
+def _forge_blocker(c: dict) -> str | None:
+    """Why the forge cannot make this candidate (None: it can)."""
+    from impls.data import forge
+
+    task, kind = forge.parse_forged_id(c["id"])
+    try:
+        forge.forge_settings(task, kind, **_options(c))
+    except FileNotFoundError as err:
+        return str(err)
+    return None
+
+
+def resolve_dataset(task: str, entry) -> tuple[dict | None, str]:
+    """(the candidate to use, or None; how it was chosen / why the task is blocked)."""
+    cands = _candidates(entry)
+    for c in cands:
+        if _present(c):
+            return c, "present on this machine"
+    reasons = []
+    for c in cands:
+        if c["id"].startswith("forged/"):
+            why = _forge_blocker(c)
+            if why is None:
+                return c, "forged on first use (no D4RL/Minari copy of it on this machine)"
+            reasons.append(why)
+        else:
+            reasons.append(f"{c['id']}: not on this machine (see `python -c \"from impls.data.loaders import "
+                           f"load_dataset; load_dataset('{c['id']}')\"` for how to get it)")
+    return None, f"no data for {task}: " + " | ".join(reasons)
+
+
+def data_source(dataset_id: str) -> str:
+    if dataset_id.startswith("forged/"):
+        return "forged"
+    from impls.data import d4rl
+
+    return "d4rl" if d4rl.is_d4rl_id(dataset_id) or dataset_id.endswith((".hdf5", ".h5")) else "minari"
+
+
+@contextlib.contextmanager
+def _dataset_lock(key: str):
+    """One process at a time makes a given dataset (the others wait, then load it)."""
+    import fcntl
+
+    from impls.data.forge import forge_root
+
+    lock_dir = forge_root() / ".locks"
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    with open(lock_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def load_or_forge(dataset: dict):
+    from impls.data.loaders import load_dataset
+
+    opts = _options(dataset)
+    if not dataset["id"].startswith("forged/"):
+        return load_dataset(dataset["id"], **opts)
+    from impls.data import forge
+
+    with _dataset_lock(json.dumps(dataset, sort_keys=True)):
+        try:
+            return load_dataset(dataset["id"], **opts)
+        except FileNotFoundError:
+            task, kind = forge.parse_forged_id(dataset["id"])
+            forge_opts = {k: v for k, v in opts.items() if k in ("size", "seed", "policy_path", "ref_episodes")}
+            forge.forge(task, kind, **forge_opts, progress=True)
+            return load_dataset(dataset["id"], **opts)
+
+
+# ----------------------------------------------------------------------------- the plan
+
+@dataclass(frozen=True)
+class D4RLRun:
+    """One run of the reproduction (picklable: it travels to the worker)."""
+
+    algorithm: str
+    task: str
+    seed: int
+    label: str                 # "default", or the settings that differ from the task's defaults
+    settings: dict             # algorithm + run settings after every layer (what build_configs gets)
+    sweep: dict                # the swept / group-overridden settings that made the label
+    dataset: dict | None       # the data candidate used ({"id", options}); None when blocked
+    data_note: str             # how the data was chosen, or why the run is blocked
+    groups: tuple = ()
+    profile: str = ""
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.algorithm}__{self.task}__{self.label}__seed{self.seed}"
+
+    @property
+    def blocked(self) -> bool:
+        return self.dataset is None
+
+    def _hash(self, settings: dict) -> str:
+        blob = json.dumps({"algorithm": self.algorithm, "task": self.task, "seed": self.seed, "settings": settings,
+                           "dataset": self.dataset}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    @property
+    def fingerprint(self) -> str:
+        """Every setting the run reads (a change redoes it)."""
+        return self._hash(self.settings)
+
+    @property
+    def work_key(self) -> str:
+        """The settings that fix the training directory: all but the number of updates, so that a
+        run given more updates continues from its checkpoint instead of starting over."""
+        return self._hash({k: v for k, v in self.settings.items() if k != "steps"})
+
+
+def _task_defaults(algorithm: str, task: str) -> dict:
+    import yaml
+
+    path = TASK_CONFIG_DIR / algorithm / f"{task}.yaml"
+    return (yaml.safe_load(path.read_text()) or {}) if path.is_file() else {}
+
+
+def _overrides_for(layer: dict | None, algorithm: str) -> dict:
+    """A profile's or group's ``overrides``: {algorithm or family or "all": {setting: value}}."""
+    from impls.common.deep_configs import family_of
+
+    layer = layer or {}
+    unknown = set(layer) - {"all", "sac", "td3", "iql", "bc"} - set(_algorithms())
+    if unknown:
+        raise ValueError(f"overrides keys must be 'all', a family (sac, td3, iql, bc) or an algorithm; got "
+                         f"{sorted(unknown)}")
+    out = {}
+    for key in ("all", family_of(algorithm), algorithm):
+        out.update(layer.get(key) or {})
+    return out
+
+
+def _algorithms() -> list[str]:
+    from impls.common.deep_configs import ALGORITHMS
+
+    return list(ALGORITHMS)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, (list, tuple)):
+        return "-".join(_fmt(x) for x in v)
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+def _validate(algorithm: str, settings: dict, where: str) -> None:
+    from impls.train import build_configs
+
+    try:
+        build_configs(algorithm, settings, {})
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+
+
+def _resolved(algorithm: str, settings: dict) -> dict:
+    """Every setting's value (algorithm and run config) after defaults and ``settings``."""
+    from impls.common import deep_configs as dc
+    from impls.train import build_configs
+
+    algo_cfg, run_cfg = build_configs(algorithm, settings, {})
+    return {**dc.to_dict(run_cfg), **dc.to_dict(algo_cfg)}
+
+
+def _same(a, b) -> bool:
+    norm = (lambda x: list(x) if isinstance(x, tuple) else (float(x) if isinstance(x, int) and not isinstance(x, bool)
+                                                           else x))
+    return json.dumps(norm(a), default=str) == json.dumps(norm(b), default=str)
+
+
+def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
+    """Every run of a profile, shared between groups where the settings agree. With
+    ``resolve_data=False`` the data is not looked up (a plan for projecting wall time)."""
+    algorithms = _algorithms()
+    run_defaults = {k: profile[k] for k in RUN_KEYS if k in profile}
+    data_cache: dict[str, tuple[dict | None, str]] = {}
+    planned: dict[str, D4RLRun] = {}
+    for gname, group in profile["groups"].items():
+        for key in ("tasks", "algorithms"):
+            if not group.get(key):
+                raise ValueError(f"profile {profile['profile']!r}, group {gname!r}: missing {key!r}")
+        bad = [a for a in group["algorithms"] if a not in algorithms]
+        if bad:
+            raise ValueError(f"group {gname!r}: unknown algorithm(s) {bad}; choose from {algorithms}")
+        sweep = group.get("sweep") or {}
+        combos = [dict(zip(sweep, values)) for values in itertools.product(*sweep.values())] or [{}]
+        seeds = group.get("seeds", profile["seeds"])
+        for task in group["tasks"]:
+            if task not in profile["datasets"]:
+                raise ValueError(f"group {gname!r} uses task {task!r}, which has no entry under 'datasets'")
+            if task not in data_cache:
+                data_cache[task] = (resolve_dataset(task, profile["datasets"][task]) if resolve_data
+                                    else (_candidates(profile["datasets"][task])[0], "not resolved (projection)"))
+            dataset, note = data_cache[task]
+            for algorithm in group["algorithms"]:
+                base = {**_task_defaults(algorithm, task), **_overrides_for(profile.get("overrides"), algorithm)}
+                for combo in combos:
+                    changed = {**_overrides_for(group.get("overrides"), algorithm),
+                               **{k: v for k, v in group.items() if k in RUN_KEYS}, **combo}
+                    _validate(algorithm, {**run_defaults, **base, **changed}, f"group {gname!r}, {algorithm} on {task}")
+                    # every setting's resolved value: the fingerprint sees a changed default too
+                    settings = {k: v for k, v in _resolved(algorithm, {**run_defaults, **base, **changed}).items()
+                                if k not in ("progress", "num_threads", "seed")}
+                    resolved = _resolved(algorithm, {**run_defaults, **base})
+                    differs = {k: v for k, v in changed.items() if _same(resolved.get(k), v) is False}
+                    label = group.get("label") or (",".join(f"{k}={_fmt(v)}" for k, v in sorted(differs.items()))
+                                                   if differs else "default")
+                    for seed in seeds:
+                        run = D4RLRun(algorithm, task, int(seed), label, {**settings, "seed": int(seed)}, differs,
+                                      dataset, note, (gname,), profile["profile"])
+                        old = planned.get(run.run_id)
+                        if old is None:
+                            planned[run.run_id] = run
+                        elif old.fingerprint != run.fingerprint:
+                            raise ValueError(f"groups {old.groups} and {gname!r} both make run {run.run_id} with "
+                                             "different settings; give one group a 'label'")
+                        elif gname not in old.groups:
+                            planned[run.run_id] = D4RLRun(**{**old.__dict__, "groups": old.groups + (gname,)})
+    return list(planned.values())
+
+
+def as_runs(planned: list[D4RLRun]) -> list[runs.Run]:
+    return [runs.Run(r.run_id, r.fingerprint, "impls.experiments.d4rl:execute_run", (r,),
+                     cost=float(r.settings["steps"]) * _relative_cost(r.algorithm), arrays=False)
+            for r in planned if not r.blocked]
+
+
+def _relative_cost(algorithm: str) -> float:
+    """Rough cost of one update relative to CVP-SAC's (for the ETA only; measured on this machine)."""
+    return {"cvp_sac": 1.0, "cql": 2.3, "sac": 0.25, "cvp_td3": 0.9, "td3": 0.15, "td3_bc": 0.15,
+            "iql": 0.15, "bc": 0.05}.get(algorithm, 1.0)
+
+
+def plan_summary(planned: list[D4RLRun], runs_dir: Path) -> list[dict]:
+    """One dict per planned run, with its status (done / todo / failed / blocked) -- for the report."""
+    out = []
+    for r in planned:
+        status, reason = "todo", None
+        if r.blocked:
+            status, reason = "blocked", r.data_note
+        elif runs.is_done(runs.Run(r.run_id, r.fingerprint, "", arrays=False), runs_dir):
+            status = "done"
+        out.append({"run_id": r.run_id, "algorithm": r.algorithm, "task": r.task, "groups": list(r.groups),
+                    "seed": r.seed, "steps": int(r.settings["steps"]), "label": r.label, "status": status,
+                    "reason": reason, "eval_every": int(r.settings.get("eval_every", 0)),
+                    "eval_episodes": int(r.settings.get("eval_episodes", 0))})
+    return out
+
+
+# ----------------------------------------------------------------------------- one run (worker)
+
+def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
+    """The largest discounted return of any trajectory suffix in the data: what a critic of the
+    data's own behaviour can support. A dataset's last transition ends its trajectory."""
+    g, best = 0.0, -np.inf
+    for r, d, t in zip(rewards[::-1], terminals[::-1], timeouts[::-1]):
+        if d or t:
+            g = 0.0
+        g = float(r) + gamma * g
+        best = max(best, g)
+    return float(best)
+
+
+def _read_metrics(path: Path) -> tuple[dict, dict, dict | None]:
+    evals: dict[str, list] = {"step": []}
+    diags: dict[str, list] = {"step": []}
+    diverged = None
+    if not path.exists():
+        return evals, diags, None
+    for line in path.read_text().splitlines():
+        rec = json.loads(line)
+        if rec["kind"] == "eval":
+            evals["step"].append(rec["step"])
+            for k, v in rec.items():
+                if k.startswith("eval/") and not isinstance(v, list):
+                    evals.setdefault(k[5:], []).append(v)
+        elif rec["kind"] == "train":
+            diags["step"].append(rec["step"])
+            for k, v in rec.items():
+                if k.startswith("train/"):
+                    diags.setdefault(k[6:], []).append(v)
+        elif rec["kind"] == "divergence":
+            diverged = {"reason": rec.get("reason"), "step": rec.get("step")}
+    return evals, diags, diverged
+
+
+def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
+    """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json)."""
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+    from impls.common.training import TrainingDiverged, train
+    from impls.train import build_configs
+
+    if run.blocked:
+        raise RuntimeError(f"{run.run_id} is blocked: {run.data_note}")
+    os.environ.setdefault("CVP_PROGRESS_LINES", "60")   # one progress line a minute per run (several workers)
+    data = load_or_forge(run.dataset)
+    algo_cfg, run_cfg = build_configs(run.algorithm, {**run.settings, "progress": True, "num_threads": 1}, {})
+    out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
+    t0 = time.perf_counter()
+    diverged, rate = None, None
+    try:
+        result = train(run.algorithm, algo_cfg, run_cfg, data, out, echo=lambda m: print(m, file=sys.stderr),
+                       label=run.run_id)
+        rate = result.updates_per_s
+    except TrainingDiverged as err:          # a finding, not a failure: recorded with its diagnostics
+        diverged = {"reason": str(err), "step": None}
+    evals, diags, div_rec = _read_metrics(out / "metrics.jsonl")
+    if diverged is not None:
+        diverged["step"] = (div_rec or {}).get("step") or (diags["step"][-1] if diags["step"] else None)
+    prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
+    scores = evals.get("normalized_score", [])
+    record = {"experiment": "d4rl", "profile": run.profile, "groups": list(run.groups),
+              "algorithm": run.algorithm, "task": run.task, "seed": run.seed, "framework": run_cfg.framework,
+              "label": run.label, "sweep": run.sweep, "config": dc.to_dict(algo_cfg), "run": dc.to_dict(run_cfg),
+              "dataset": {"id": run.dataset["id"], "options": _options(run.dataset), "source": data_source(run.dataset["id"]),
+                          "note": run.data_note, "n_transitions": len(data), "fingerprint": data.fingerprint(),
+                          "provenance": data.provenance, "ref_min_score": data.ref_min_score,
+                          "ref_max_score": data.ref_max_score, "ref_source": data.ref_source},
+              "updates": int(diags["step"][-1]) if diverged and diags["step"] else int(run_cfg.steps),
+              "updates_per_s": rate, "train_wall_s": time.perf_counter() - t0,
+              "eval": evals, "diagnostics": diags,
+              "final_score": float(scores[-1]) if scores else None, "diverged": diverged,
+              "q_bound": float(prepared.q_bound),
+              "supportable_q": supportable_q(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma),
+              "work_dir": str(out)}
+    return record, None
+
+
+# ----------------------------------------------------------------------------- driver
+
+def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
+    by_group: dict[str, list] = {}
+    for r in planned:
+        for g in r.groups:
+            by_group.setdefault(g, []).append(r)
+    echo(f"[d4rl] plan: {len(planned)} runs, {sum(int(r.settings['steps']) for r in planned):,} updates in all")
+    for g, rs in by_group.items():
+        echo(f"[d4rl]   {g}: {len(rs)} runs over {len({r.task for r in rs})} task(s), "
+             f"{len({r.algorithm for r in rs})} algorithm(s), {len({r.seed for r in rs})} seed(s)")
+    tasks = {}
+    for r in planned:
+        tasks.setdefault(r.task, r)
+    for task, r in tasks.items():
+        echo(f"[d4rl]   data {task}: {r.dataset['id'] if r.dataset else 'BLOCKED'} ({r.data_note})")
+    counts = {s: sum(1 for x in summary if x["status"] == s) for s in ("done", "todo", "blocked")}
+    echo(f"[d4rl] status: {counts['done']} done, {counts['todo']} to do, {counts['blocked']} blocked (no data)")
+
+
+def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
+        workers: int = 2, address: str | None = None, max_runs: int | None = None,
+        plan_only: bool = False, echo=None) -> None:
+    """Plan, run (or resume) and report one profile of the D4RL reproduction."""
+    from impls.experiments import d4rl_report
+
+    echo = echo or (lambda m: print(m, flush=True))
+    name = "smoke" if smoke else (profile if profile not in (None, "default") else "quick")
+    prof = load_profile(name)
+    out_dir = Path(out_dir)
+    runs_dir = out_dir / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    planned = plan(prof)
+    summary = plan_summary(planned, runs_dir)
+    _print_plan(planned, summary, echo)
+    full = planned if name == "full" else plan(load_profile("full"), resolve_data=False)
+    full_summary = plan_summary(full, runs_dir) if name == "full" else [
+        {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
+    (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    if plan_only:
+        echo(f"[d4rl] --plan-only: wrote {out_dir / 'plan.json'}")
+        return
+    failures = runs.execute_plan(as_runs(planned), runs_dir, runs.make_executor(executor, workers=workers,
+                                                                                address=address),
+                                 label="d4rl", max_runs=max_runs, echo=echo)
+    summary = plan_summary(planned, runs_dir)
+    failed = dict(failures)
+    for s in summary:
+        if s["run_id"] in failed:
+            s["status"], s["reason"] = "failed", failed[s["run_id"]]
+    (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    report = d4rl_report.write(out_dir, prof, summary, full_summary)
+    echo(f"[d4rl] report: {report}")
+    if failures:
+        raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): "
+                           + "; ".join(f"{i}: {e}" for i, e in failures))

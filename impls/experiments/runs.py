@@ -1,0 +1,273 @@
+"""The one run planner and executor of every experiment (GP, deep maze, separation, D4RL).
+
+An experiment is a list of :class:`Run`: a run id (its file name), a fingerprint (a hash of
+every setting the run reads) and a worker -- a ``"module:function"`` called with the run's
+arguments in a worker process, returning ``(record, arrays)``. The driver writes each result
+as it arrives, atomically:
+
+    <runs_dir>/<run_id>.json    the record, plus fingerprint, commit, versions, wall time
+    <runs_dir>/<run_id>.npz     the arrays (figures), when the worker returns any
+
+A run whose JSON holds the same fingerprint (and whose .npz exists, if it has arrays) is done
+and is not repeated, so an interrupted reproduction resumes where it stopped, and changing a
+setting redoes exactly the runs that read it. Workers may keep their own resumable state
+under ``<runs_dir>/_work/`` (the deep trainer's checkpoints), so a run killed half-way also
+resumes from its last checkpoint (on Ray, where the cluster's nodes share that directory).
+
+Executors (``make_executor``):
+
+* ``local`` (default): ``workers`` spawned processes on this machine, each with one thread
+  per framework (:data:`WORKER_ENV`, set before the frameworks load: threads that fight over
+  a busy core make steps 5-10x slower);
+* ``ray``: one Ray task per run (``num_cpus=1``) on a local Ray instance or the cluster at
+  ``address``; results come back to the driver, which writes them as they finish. Every
+  node needs the suite installed (``pip install -e .[ray]``) and, for resume inside a run,
+  the same ``_work`` directory (a shared filesystem); without one an interrupted run restarts.
+* ``inline``: in this process, one run after another (tests, debugging).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import importlib
+import io
+import json
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+#: one thread per worker process; the workers share the machine's cores
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "OMP_WAIT_POLICY": "PASSIVE", "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false", "MPLBACKEND": "Agg"}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of an experiment."""
+
+    run_id: str          # file name of its results (letters, digits, . _ = , - only)
+    fingerprint: str     # hash of every setting the run reads: a changed one redoes the run
+    worker: str          # "package.module:function", called as function(*args, work_dir=Path)
+    args: tuple = ()     # picklable arguments of the worker
+    cost: float = 1.0    # relative cost (e.g. update steps): weights the ETA
+    arrays: bool = True  # whether the worker returns arrays (an .npz must exist for the run to be done)
+
+
+def is_done(run: Run, runs_dir: Path) -> bool:
+    path = Path(runs_dir) / f"{run.run_id}.json"
+    if not path.exists() or (run.arrays and not (Path(runs_dir) / f"{run.run_id}.npz").exists()):
+        return False
+    try:
+        return json.loads(path.read_text()).get("fingerprint") == run.fingerprint
+    except (json.JSONDecodeError, OSError):
+        return False
+
+
+def _resolve(worker: str) -> Callable:
+    module, _, name = worker.partition(":")
+    if not name:
+        raise ValueError(f"worker {worker!r} must be 'package.module:function'")
+    return getattr(importlib.import_module(module), name)
+
+
+def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
+    """Worker side: run the worker and stamp the record (fingerprint, commit, versions, wall time).
+    Returns the record and the arrays as .npz bytes (so they travel back to the driver from any node)."""
+    from impls.common.provenance import git_commit, package_versions
+
+    start = time.perf_counter()
+    record, arrays = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
+    record = {**record, "run_id": run.run_id, "fingerprint": run.fingerprint, "commit": git_commit(),
+              "versions": package_versions(), "wall_s": time.perf_counter() - start,
+              "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+    blob = None
+    if arrays is not None:
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        blob = buf.getvalue()
+    return record, blob
+
+
+def write_result(runs_dir: Path, record: dict, blob: bytes | None) -> None:
+    """Driver side: the .npz first, the JSON last (a JSON on disk means the run is complete)."""
+    runs_dir = Path(runs_dir)
+    run_id = record["run_id"]
+    if blob is not None:
+        tmp = runs_dir / f".{run_id}.tmp.npz"
+        tmp.write_bytes(blob)
+        os.replace(tmp, runs_dir / f"{run_id}.npz")
+    tmp_json = runs_dir / f".{run_id}.tmp.json"
+    tmp_json.write_text(json.dumps(record, indent=1, default=_json_default))
+    os.replace(tmp_json, runs_dir / f"{run_id}.json")
+
+
+def _json_default(x):
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+@contextlib.contextmanager
+def worker_environment():
+    """Set :data:`WORKER_ENV` (unless the user set a variable) for processes spawned inside."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update({k: v for k, v in WORKER_ENV.items() if k not in os.environ or k == "MPLBACKEND"})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+# ----------------------------------------------------------------------------- executors
+
+class InlineExecutor:
+    """Runs in this process, one after another."""
+
+    name = "inline"
+
+    def map(self, runs: list[Run], work_dir: Path) -> Iterator[tuple[Run, tuple | None, BaseException | None]]:
+        for run in runs:
+            try:
+                yield run, execute(run, str(work_dir)), None
+            except Exception as err:  # noqa: BLE001 -- reported by the driver, the other runs go on
+                yield run, None, err
+
+
+class LocalExecutor:
+    """``workers`` spawned processes on this machine (one thread each)."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 2):
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+
+    def map(self, runs, work_dir):
+        ctx = multiprocessing.get_context("spawn")
+        with worker_environment(), cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
+            futures = {pool.submit(execute, run, str(work_dir)): run for run in runs}
+            try:
+                for fut in cf.as_completed(futures):
+                    err = fut.exception()
+                    yield futures[fut], (None if err else fut.result()), err
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+
+
+class RayExecutor:
+    """One Ray task per run, on a local Ray instance (``address=None``) or a cluster."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+        try:
+            import ray
+        except ImportError:
+            raise ImportError("the ray executor needs Ray: pip install 'ray' (or pip install -e '.[ray]')") from None
+        self.ray, self.address, self.num_cpus = ray, address, num_cpus
+
+    def map(self, runs, work_dir):
+        ray = self.ray
+        started_here = not ray.is_initialized()
+        if started_here:
+            kwargs = {"address": self.address} if self.address else {"num_cpus": self.num_cpus,
+                                                                    "include_dashboard": False}
+            # thread settings reach the workers before they import a framework
+            ray.init(**kwargs, runtime_env={"env_vars": dict(WORKER_ENV)}, log_to_driver=True,
+                     configure_logging=False)
+        remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+        pending: dict = {}
+        try:
+            pending.update({remote.remote(run, str(work_dir)): run for run in runs})
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                for ref in ready:
+                    run = pending.pop(ref)
+                    try:
+                        yield run, ray.get(ref), None
+                    except Exception as err:  # noqa: BLE001 -- a failed task; the others go on
+                        yield run, None, err
+        finally:
+            for ref in pending:            # interrupted: stop what is still running
+                ray.cancel(ref, force=True)
+            if started_here:
+                ray.shutdown()
+
+
+EXECUTORS = ("local", "ray", "inline")
+
+
+def make_executor(name: str = "local", *, workers: int = 2, address: str | None = None):
+    if name == "local":
+        return LocalExecutor(workers)
+    if name == "ray":
+        return RayExecutor(address, num_cpus=None if address else workers)
+    if name == "inline":
+        return InlineExecutor()
+    raise ValueError(f"unknown executor {name!r}; choose from {', '.join(EXECUTORS)}")
+
+
+# ----------------------------------------------------------------------------- the driver
+
+def _fmt_s(seconds: float) -> str:
+    if seconds != seconds or seconds == float("inf"):
+        return "?"
+    return f"{seconds / 3600:.1f} h" if seconds >= 5400 else (f"{seconds / 60:.1f} min" if seconds >= 90
+                                                               else f"{seconds:.0f} s")
+
+
+def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str = "runs",
+                 max_runs: int | None = None, echo=print) -> list[tuple[str, str]]:
+    """Run every run of ``runs`` that is not done, write each result as it arrives, and print
+    progress (runs done / total, ETA weighted by each run's cost). ``max_runs`` stops after that
+    many new runs (the rest stay to do). Returns the failures [(run_id, error)]: a failed run
+    does not stop the others, and a rerun retries it."""
+    runs_dir = Path(runs_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise ValueError(f"two runs share an id: {dup[:5]}")
+    todo = [r for r in runs if not is_done(r, runs_dir)]
+    if max_runs is not None:
+        todo = todo[:max_runs]
+    executor = executor or LocalExecutor()
+    total = len(runs)
+    echo(f"[{label}] {total - len([r for r in runs if not is_done(r, runs_dir)])}/{total} runs already done in "
+         f"{runs_dir}; running {len(todo)} ({executor.name} executor)")
+    if not todo:
+        return []
+    failures: list[tuple[str, str]] = []
+    start = time.perf_counter()
+    cost_todo, cost_done = sum(r.cost for r in todo), 0.0
+    for k, (run, result, err) in enumerate(executor.map(todo, runs_dir / "_work"), start=1):
+        elapsed = time.perf_counter() - start
+        cost_done += run.cost
+        # the first result says little about the rest (start-up, data made on first use)
+        eta = elapsed / cost_done * (cost_todo - cost_done) if cost_done and k >= 2 else float("nan")
+        if err is not None:
+            failures.append((run.run_id, f"{type(err).__name__}: {err}"))
+            echo(f"[{label}] {k}/{len(todo)} {run.run_id} FAILED: {type(err).__name__}: {err}")
+            continue
+        write_result(runs_dir, *result)
+        echo(f"[{label}] {k}/{len(todo)} {run.run_id} done ({_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)})")
+    return failures
+
