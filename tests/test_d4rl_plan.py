@@ -1,0 +1,128 @@
+"""The D4RL planner (impls/experiments/d4rl.py): settings per run from Table 4 and the profile's
+layers, runs shared between groups, data that is missing, the full protocol's size."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from impls.experiments import d4rl
+
+PAPER = Path(__file__).resolve().parents[1] / "reports" / "paper"
+
+
+def _profile(**groups):
+    return {"profile": "test", "steps": 100, "eval_every": 50, "eval_episodes": 1, "seeds": [0, 1],
+            "datasets": {"hopper-medium": {"id": "forged/hopper-medium-v0", "size": 500}},
+            "groups": groups}
+
+
+@pytest.fixture(autouse=True)
+def _empty_data_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(tmp_path / "datasets"))
+
+
+def test_full_profile_is_the_papers_protocol():
+    prof = d4rl.load_profile("full")
+    planned = d4rl.plan(prof, resolve_data=False)
+    table1 = [r for r in planned if "table1" in r.groups]
+    # Table 1: 15 tasks x 6 algorithms x 5 seeds, 1M updates, evaluation every 5k with 10 episodes (App. G)
+    with open(PAPER / "table1_d4rl.csv") as fh:
+        n_tasks = sum(1 for row in csv.DictReader(fh) if row["Task"] != "Average")
+    assert len(table1) == n_tasks * 6 * 5
+    assert {r.settings["steps"] for r in planned} == {1_000_000}
+    assert {(r.settings["eval_every"], r.settings["eval_episodes"]) for r in planned} == {(5000, 10)}
+    assert {r.settings["actor_hidden"] == [256, 256, 256] for r in planned if r.algorithm in ("cvp_sac", "sac", "cql")} == {True}
+
+
+def test_cvp_runs_take_table_4s_alpha_and_mu_q():
+    planned = d4rl.plan(d4rl.load_profile("full"), resolve_data=False)
+    with open(PAPER / "table4_cvp_hyperparameters.csv") as fh:
+        table4 = {row["Task"]: row for row in csv.DictReader(fh)}
+    seen = 0
+    for r in planned:
+        if r.algorithm == "cvp_sac" and r.label == "default":
+            row = table4[r.task]
+            assert r.settings["alpha"] == pytest.approx(float(row["alpha"]))
+            mu = row["mu_Q"]
+            assert (r.settings["mu_q"] == "rp") if mu == "RP" else (float(r.settings["mu_q"]) == float(mu))
+            seen += 1
+    assert seen == 15 * 5
+
+
+def test_identical_runs_are_shared_between_groups_and_labels_name_what_differs():
+    prof = _profile(table1={"tasks": ["hopper-medium"], "algorithms": ["cvp_sac"]},
+                    sweep={"tasks": ["hopper-medium"], "algorithms": ["cvp_sac"],
+                           "sweep": {"alpha": [5e-4, 1e-2]}, "seeds": [0]})
+    planned = {r.run_id: r for r in d4rl.plan(prof)}
+    # hopper-medium's Table 4 alpha is 5e-4: the sweep's 5e-4 point is the Table 1 run
+    shared = planned["cvp_sac__hopper-medium__default__seed0"]
+    assert shared.groups == ("table1", "sweep")
+    assert planned["cvp_sac__hopper-medium__default__seed1"].groups == ("table1",)
+    assert planned["cvp_sac__hopper-medium__alpha=0.01__seed0"].settings["alpha"] == 1e-2
+    assert len(planned) == 3
+
+
+def test_two_groups_making_one_run_id_with_other_settings_is_an_error():
+    prof = _profile(a={"tasks": ["hopper-medium"], "algorithms": ["sac"], "label": "x"},
+                    b={"tasks": ["hopper-medium"], "algorithms": ["sac"], "label": "x", "steps": 7})
+    with pytest.raises(ValueError, match="different settings"):
+        d4rl.plan(prof)
+
+
+def test_bad_profiles_say_what_is_wrong():
+    with pytest.raises(ValueError, match="unknown algorithm"):
+        d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["ppo"]}))
+    with pytest.raises(ValueError, match="no entry under 'datasets'"):
+        d4rl.plan(_profile(g={"tasks": ["walker2d-medium"], "algorithms": ["sac"]}))
+    with pytest.raises(ValueError, match="unknown setting"):
+        d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["sac"], "sweep": {"alpah": [1.0]}}))
+    with pytest.raises(ValueError, match="unknown d4rl profile"):
+        d4rl.load_profile("huge")
+
+
+def test_more_updates_continue_a_run_other_settings_start_a_new_one():
+    base = d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["sac"], "seeds": [0]}))[0]
+    longer = d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["sac"], "seeds": [0], "steps": 200}))[0]
+    other = d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["sac"], "seeds": [0],
+                                  "overrides": {"sac": {"critic_lr": 1e-4}}}))[0]
+    assert longer.fingerprint != base.fingerprint and longer.work_key == base.work_key
+    assert other.work_key != base.work_key
+
+
+def test_missing_data_blocks_its_runs_with_how_to_get_it(tmp_path):
+    prof = _profile(g={"tasks": ["hopper-expert"], "algorithms": ["sac"]})
+    prof["datasets"]["hopper-expert"] = ["hopper-expert-v2", "forged/hopper-expert-v0"]
+    planned = d4rl.plan(prof)
+    assert all(r.blocked for r in planned)
+    note = planned[0].data_note
+    assert "hopper-expert-v2" in note and "cvp-train-behaviour" in note   # D4RL file missing, no expert policy
+    summary = d4rl.plan_summary(planned, tmp_path)
+    assert {s["status"] for s in summary} == {"blocked"} and d4rl.as_runs(planned) == []
+
+
+def test_forgeable_data_is_planned_as_forged():
+    planned = d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["sac"]}))
+    assert not planned[0].blocked and planned[0].dataset["id"] == "forged/hopper-medium-v0"
+    assert "forged on first use" in planned[0].data_note
+
+
+def test_supportable_q_is_the_best_discounted_suffix_return():
+    rng = np.random.default_rng(3)
+    r = rng.normal(size=40)
+    ends = np.zeros(40, bool)
+    ends[[9, 25, 39]] = True                              # three trajectories
+    terminals, timeouts = ends & (np.arange(40) != 25), ends & (np.arange(40) == 25)
+    gamma, best = 0.9, -np.inf
+    for i in range(40):                                   # brute force: each suffix's return
+        j, g, k = i, 0.0, 0
+        while True:
+            g += gamma ** k * r[j]
+            if ends[j]:
+                break
+            j, k = j + 1, k + 1
+        best = max(best, g)
+    assert d4rl.supportable_q(r, terminals, timeouts, gamma) == pytest.approx(best)
