@@ -33,7 +33,7 @@ nox.options.sessions = ["tests"]
 nox.options.reuse_existing_virtualenvs = True
 
 PYTHON = None  # the interpreter nox runs on
-EXTRAS = ".[dev,torch,jax,envs,mujoco,reports]"
+EXTRAS = ".[dev,torch,jax,envs,mujoco,reports,ray]"
 SPEC_RESULTS = "reports/spec/results.json"
 CONSTRAINTS = "constraints.txt"
 #: not pinned by constraints.txt: torch is pinned exactly in pyproject.toml, the project is ours
