@@ -9,21 +9,22 @@ hopper-random setting: α = 1e-4, μ_Q = RP) on it with the faithful torch agent
 training next to what the data can support -- the largest discounted return of any trajectory
 suffix in the dataset (in the training reward units, i.e. after RP for CVP-SAC).
 
-Runs go through the same training loop as cvp-train (checkpoints, resume): rerunning continues.
+Runs are planned and executed by impls.experiments.runs (the planner of every experiment) and go
+through the same training loop as cvp-train (checkpoints, resume): rerunning continues.
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
+import hashlib
 import json
-import multiprocessing
-import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+
+from impls.experiments import runs
+from impls.experiments.d4rl import supportable_q
 
 ENV_ID = "Hopper-v5"
 ALGORITHMS = {"sac": {}, "cvp_sac": {"alpha": 1e-4, "mu_q": "rp"}}     # Table 4: hopper-random
@@ -66,19 +67,8 @@ def random_dataset(n_transitions: int, seed: int, path: Path) -> Path:
     return path
 
 
-def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
-    """max over dataset transitions of the discounted return of the rest of its trajectory."""
-    g, best = 0.0, -np.inf
-    for r, d, t in zip(rewards[::-1], terminals[::-1], timeouts[::-1]):
-        if d or t:
-            g = 0.0
-        g = float(r) + gamma * g
-        best = max(best, g)
-    return best
-
-
-def _run(label: str, seed: int, steps: int, data_path: str, out: str) -> str:
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+def separation_run(label: str, seed: int, steps: int, data_path: str, out: str, *, work_dir: Path) -> tuple[dict, None]:
+    """One run (a worker of impls.experiments.runs): trains into ``out`` (the report reads its metrics)."""
     from impls.data.builtin import npz_offline
     from impls.common.training import TrainingDiverged, train
     from impls.train import build_configs
@@ -90,8 +80,8 @@ def _run(label: str, seed: int, steps: int, data_path: str, out: str) -> str:
     try:
         train(algorithm, algo_cfg, run_cfg, npz_offline(data_path), out, echo=lambda m: None)
     except TrainingDiverged as err:
-        return f"{label} seed {seed}: {err}"
-    return f"{label} seed {seed}: done"
+        return {"label": label, "seed": seed, "steps": steps, "diverged": str(err)}, None
+    return {"label": label, "seed": seed, "steps": steps, "diverged": None}, None
 
 
 def write_report(root: Path, data_path: Path, steps: int, seeds: list[int]) -> Path:
@@ -184,6 +174,7 @@ def main(argv=None) -> int:
     parser.add_argument("--naive-steps", type=int, help="updates for naive SAC (default: --steps); a finished "
                         "run is extended from its checkpoint")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--executor", choices=list(runs.EXECUTORS), default="local")
     parser.add_argument("--variants", nargs="*", default=[], choices=sorted(VARIANTS),
                         help="sensitivity runs to add (seed 0 only)")
     parser.add_argument("--out", type=Path, default=Path("reports/deep/separation"))
@@ -191,13 +182,16 @@ def main(argv=None) -> int:
     data_path = random_dataset(args.transitions, 0, args.out / "_work" / f"hopper_random_{args.transitions}.npz")
     jobs = [(a, s) for s in args.seeds for a in ("cvp_sac", "sac")] + [(v, 0) for v in args.variants]
     steps = {"cvp_sac": args.steps, "sac": args.naive_steps or args.steps, **{v: args.steps for v in VARIANTS}}
-    t0 = time.perf_counter()
-    os.environ.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OMP_WAIT_POLICY="PASSIVE")
-    with cf.ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futs = {pool.submit(_run, a, s, steps[a], str(data_path), str(args.out / "runs" / f"{a}_seed{s}")): (a, s)
-                for a, s in jobs}
-        for k, fut in enumerate(cf.as_completed(futs), 1):
-            print(f"[separation] {k}/{len(jobs)} {fut.result()} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    planned = []
+    for a, s in jobs:
+        fingerprint = hashlib.sha256(json.dumps([a, _settings(a), s, steps[a], str(data_path)]).encode()).hexdigest()[:16]
+        planned.append(runs.Run(f"{a}_seed{s}", fingerprint, "impls.experiments.deep_separation:separation_run",
+                                (a, s, steps[a], str(data_path), str(args.out / "runs" / f"{a}_seed{s}")),
+                                cost=steps[a] * (0.25 if a == "sac" else 1.0), arrays=False))
+    failures = runs.execute_plan(planned, args.out / "runs", runs.make_executor(args.executor, workers=args.workers),
+                                 label="separation", echo=lambda m: print(m, flush=True))
+    if failures:
+        print(f"[separation] {len(failures)} run(s) failed: {failures}", file=sys.stderr)
     print(f"[separation] report: {write_report(args.out, data_path, args.steps, args.seeds)}")
     return 0
 
