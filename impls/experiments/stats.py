@@ -1,0 +1,134 @@
+"""Aggregate statistics over runs x tasks score matrices, as thin wrappers of rliable.
+
+rliable (Agarwal et al., 2021) is the standard for reporting few-seed RL results: interquartile
+mean, optimality gap and probability of improvement with stratified-bootstrap confidence
+intervals. Each function here takes plain numpy score matrices of shape (runs, tasks), with
+scores normalised so that 1 = expert (D4RL normalised score / 100), and returns plain floats.
+
+Reproducibility: rliable's bootstrap classes draw their resampling indices from numpy's *global*
+generator (``np.random.choice`` in ``StratifiedBootstrap.update_indices``), not only from the
+``random_state`` they are given, so every function seeds both and restores the global state after.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import sys
+import types
+import warnings
+
+import numpy as np
+
+REPS = 2000  # bootstrap replications used by the report (rliable's own default is 50000)
+SEED = 0  # np.random.RandomState(SEED) for every bootstrap
+CONFIDENCE = 0.95
+METRICS = ("Median", "IQM", "Mean", "Optimality gap")  # rliable's order in its interval plots
+
+
+def _rliable():
+    """rliable's ``library`` and ``metrics`` modules, or ImportError saying how to install them."""
+    try:
+        from rliable import library, metrics
+    except ModuleNotFoundError as error:
+        raise ImportError(
+            f"rliable is not installed ({error}); install it with `pip install rliable` "
+            "(or `pip install -e .[reports]`)"
+        ) from error
+    except TypeError as error:
+        # arch 7.x's top-level package imports its ARCH models, whose decorators break under
+        # pandas 3 (pandas.util._decorators.deprecate_kwarg changed its signature). rliable only
+        # needs the arch.bootstrap subpackage, which does not touch those models, so load it
+        # without arch/__init__.py. `pip install -U arch` removes the need for this.
+        _load_arch_bootstrap_only(error)
+        from rliable import library, metrics
+    return library, metrics
+
+
+def _load_arch_bootstrap_only(original_error: Exception) -> None:
+    spec = importlib.util.find_spec("arch")
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError(f"rliable's dependency arch failed to import: {original_error}") from original_error
+    for name in [m for m in sys.modules if m == "arch" or m.startswith("arch.") or m.startswith("rliable")]:
+        del sys.modules[name]
+    package = types.ModuleType("arch")
+    package.__path__ = list(spec.submodule_search_locations)
+    sys.modules["arch"] = package
+    try:
+        import arch.bootstrap  # noqa: F401
+    except Exception as error:  # still broken: report both causes
+        del sys.modules["arch"]
+        raise ImportError(
+            f"rliable's dependency arch failed to import ({original_error}; arch.bootstrap alone: "
+            f"{error}); try `pip install -U arch rliable`"
+        ) from error
+
+
+def available() -> tuple[bool, str]:
+    """(True, "") if rliable imports, else (False, the ImportError's message)."""
+    try:
+        _rliable()
+    except ImportError as error:
+        return False, str(error)
+    return True, ""
+
+
+@contextlib.contextmanager
+def _seeded_global_rng(seed: int):
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            # arch deprecates random_state in favour of a Generator; rliable still passes it.
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(state)
+
+
+def _check_matrix(name: str, scores) -> np.ndarray:
+    scores = np.asarray(scores, dtype=float)
+    if scores.ndim != 2 or scores.shape[0] < 1 or scores.shape[1] < 1:
+        raise ValueError(f"{name}: expected a (runs, tasks) score matrix, got shape {scores.shape}")
+    if not np.all(np.isfinite(scores)):
+        raise ValueError(f"{name}: scores must be finite (a run without a score belongs out of the matrix)")
+    return scores
+
+
+def aggregate_metrics(score_matrices: dict[str, np.ndarray], reps: int = REPS,
+                      seed: int = SEED) -> dict[str, dict[str, tuple[float, float, float]]]:
+    """{algorithm: {metric: (point, ci_low, ci_high)}} for METRICS, stratified bootstrap over runs."""
+    library, metrics = _rliable()
+
+    def all_metrics(scores):
+        return np.array([metrics.aggregate_median(scores), metrics.aggregate_iqm(scores),
+                         metrics.aggregate_mean(scores), metrics.aggregate_optimality_gap(scores, gamma=1)])
+
+    out = {}
+    for algorithm, scores in score_matrices.items():
+        scores = _check_matrix(algorithm, scores)
+        # One call per algorithm, each from the same seed, so an algorithm's interval does not
+        # depend on which other algorithms are in the report.
+        with _seeded_global_rng(seed):
+            points, intervals = library.get_interval_estimates(
+                {algorithm: scores}, all_metrics, reps=reps, confidence_interval_size=CONFIDENCE,
+                random_state=np.random.RandomState(seed))
+        out[algorithm] = {name: (float(points[algorithm][i]), float(intervals[algorithm][0, i]),
+                                 float(intervals[algorithm][1, i])) for i, name in enumerate(METRICS)}
+    return out
+
+
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray, reps: int = REPS,
+                               seed: int = SEED) -> tuple[float, float, float]:
+    """P(X > Y) averaged over tasks (Mann-Whitney per task), with a stratified-bootstrap CI."""
+    library, metrics = _rliable()
+    scores_x, scores_y = _check_matrix("scores_x", scores_x), _check_matrix("scores_y", scores_y)
+    if scores_x.shape[1] != scores_y.shape[1]:
+        raise ValueError(f"probability_of_improvement: task counts differ ({scores_x.shape[1]} vs {scores_y.shape[1]})")
+    with _seeded_global_rng(seed):
+        points, intervals = library.get_interval_estimates(
+            {"x_over_y": [scores_x, scores_y]},
+            lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+            reps=reps, confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
+    return (float(points["x_over_y"][0]), float(intervals["x_over_y"][0, 0]),
+            float(intervals["x_over_y"][1, 0]))
