@@ -1,0 +1,821 @@
+"""The D4RL reproduction's report (Section 6.2-6.3, Apps. G-I), generated from run files only.
+
+``write(out_dir, profile, plan, full_plan)`` reads ``<out_dir>/runs/*.json`` (the run-file
+contract of the D4RL planner) and ``reports/paper/*.csv`` (the paper's numbers) and writes
+``<out_dir>/README.md`` and the figures next to it. Nothing in the report is typed by hand.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from impls.common.provenance import versions_line
+from impls.experiments import stats
+
+REPO = Path(__file__).resolve().parents[2]
+PAPER_DIR = REPO / "reports" / "paper"
+GPU_BENCH = REPO / "reports" / "bench" / "gpu.json"
+
+# Table 1's rows in the paper's order, with the paper's abbreviations.
+TABLE1_TASKS = [f"{env}-{kind}" for kind in ("random", "medium", "medium-replay", "medium-expert", "expert")
+                for env in ("halfcheetah", "hopper", "walker2d")]
+_ABBREVIATIONS = {"random": "r", "medium": "m", "medium-replay": "m-r", "medium-expert": "m-e", "expert": "e"}
+# Algorithm -> Table 1 column, in the paper's column order.
+TABLE1_COLUMNS = {"bc": "BC", "sac": "SAC", "cql": "CQL", "td3_bc": "TD3+BC", "iql": "IQL",
+                  "cvp_sac": "CVP-SAC (ours)"}
+OURS = "cvp_sac"
+TABLE1_GROUP = "table1"
+DEFAULT_LABEL = "default"
+CALIBRATION_GROUP = "calibration"
+
+
+def paper_task_name(task: str) -> str:
+    """'hopper-medium-replay' -> 'hopper-m-r' (Table 1's row names)."""
+    env, _, kind = task.partition("-")
+    if kind not in _ABBREVIATIONS:
+        raise ValueError(f"task {task!r}: not one of Table 1's dataset kinds {sorted(_ABBREVIATIONS)}")
+    return f"{env}-{_ABBREVIATIONS[kind]}"
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def load_runs(runs_dir: Path) -> dict[str, dict]:
+    runs = {}
+    for path in sorted(Path(runs_dir).glob("*.json")):
+        record = json.loads(path.read_text())
+        if "run_id" not in record:
+            raise ValueError(f"{path}: not a run file (no run_id)")
+        runs[record["run_id"]] = record
+    return runs
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def parse_mean_std(cell: str) -> tuple[float, float | None]:
+    """'72.2±20.0' -> (72.2, 20.0); '49.6' -> (49.6, None)."""
+    mean, _, std = cell.strip().partition("±")
+    return float(mean), (float(std) if std else None)
+
+
+def paper_table1(paper_dir: Path = PAPER_DIR) -> dict[str, dict[str, tuple[float, float | None]]]:
+    """{paper task name or 'Average': {algorithm: (mean, std)}} from table1_d4rl.csv."""
+    rows = _read_csv(Path(paper_dir) / "table1_d4rl.csv")
+    return {row["Task"]: {alg: parse_mean_std(row[col]) for alg, col in TABLE1_COLUMNS.items()} for row in rows}
+
+
+# ----------------------------------------------------------------------------- run selection
+
+def _setting(run: dict, key: str):
+    """A run's value of a swept/config setting (the sweep first: it is what the plan varied)."""
+    if key in run.get("sweep", {}):
+        return run["sweep"][key]
+    return run.get("config", {}).get(key)
+
+
+def table1_runs(runs: dict, algorithm: str, task: str) -> list[dict]:
+    """The default-label runs of (algorithm, task) in the table1 group, sorted by seed."""
+    return sorted((r for r in runs.values() if r["algorithm"] == algorithm and r["task"] == task
+                   and r.get("label") == DEFAULT_LABEL and TABLE1_GROUP in r.get("groups", [])),
+                  key=lambda r: r["seed"])
+
+
+def group_runs(runs: dict, group: str, task: str | None = None) -> list[dict]:
+    return sorted((r for r in runs.values() if group in r.get("groups", []) and (task is None or r["task"] == task)),
+                  key=lambda r: (r["algorithm"], r.get("label", ""), r["seed"]))
+
+
+def _scores(rs: list[dict]) -> list[float]:
+    return [float(r["final_score"]) for r in rs if r.get("final_score") is not None]
+
+
+def mean_std(values) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1, as the paper's Table 1); std 0 for one value."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return math.nan, math.nan
+    return float(values.mean()), (float(values.std(ddof=1)) if values.size > 1 else 0.0)
+
+
+def _fmt(x, digits=1) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    return f"{x:.{digits}f}"
+
+
+def _fmt_ms(values) -> str:
+    if len(values) == 0:
+        return "—"
+    m, s = mean_std(values)
+    return f"{m:.1f}±{s:.1f}"
+
+
+def _fmt_updates(n) -> str:
+    n = int(n)
+    if n >= 1_000_000 and n % 1_000_000 == 0:
+        return f"{n // 1_000_000}M"
+    if n >= 1000 and n % 1000 == 0:
+        return f"{n // 1000}k"
+    return str(n)
+
+
+def describe_runs(rs: list[dict]) -> str:
+    """'2 seeds × 20k updates, forged' (+ how many diverged or have no score)."""
+    if not rs:
+        return "—"
+    planned = sorted({int(r.get("run", {}).get("steps", r["updates"])) for r in rs})
+    sources = sorted({str(r.get("dataset", {}).get("source", "?")) for r in rs})
+    seeds = len({r["seed"] for r in rs})
+    text = (f"{seeds} seed{'s' if seeds != 1 else ''} × {'/'.join(_fmt_updates(p) for p in planned)} updates, "
+            f"{'/'.join(sources)}")
+    n_div = sum(1 for r in rs if r.get("diverged"))
+    n_none = sum(1 for r in rs if r.get("final_score") is None)
+    if n_div:
+        text += f"; {n_div} diverged"
+    if n_none:
+        text += f"; {n_none} without a score"
+    return text
+
+
+def _q_ratio_max(run: dict) -> float | None:
+    """max over training of q1_max / supportable_q (> 1: Q above any return the data supports)."""
+    q = [v for v in run.get("diagnostics", {}).get("q1_max", []) if v is not None]
+    sup = run.get("supportable_q")
+    if not q or not sup:
+        return None
+    return float(np.max(q)) / float(sup)
+
+
+def _last(run: dict, key: str):
+    values = [v for v in run.get("diagnostics", {}).get(key, []) if v is not None]
+    return float(values[-1]) if values else None
+
+
+# ----------------------------------------------------------------------------- claims
+
+def _planned_for(plan: list[dict], match) -> list[dict]:
+    return [p for p in plan if match(p)]
+
+
+def _missing_row(claim, n_have, n_planned) -> dict:
+    return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "—", "runs": "—",
+            "reproduced": f"not run ({n_have} of {n_planned} runs)", "details": []}
+
+
+def _claim_coverage(claim, plan, runs, match):
+    planned = _planned_for(plan, match)
+    have = [p for p in planned if p["run_id"] in runs]
+    return planned, have
+
+
+def claim_collapse(claim, runs, plan) -> dict:
+    tasks, naive, ours = claim["tasks"], claim["naive"], claim["ours"]
+    naive_below, ours_above = float(claim.get("naive_below", 10)), float(claim.get("ours_above", 20))
+    planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (naive, ours)
+                                    and p["task"] in tasks and TABLE1_GROUP in p.get("groups", [])
+                                    and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
+    if len(have) < len(planned) or not planned:
+        return _missing_row(claim, len(have), len(planned))
+    parts, ok, used = [], True, []
+    for task in tasks:
+        rn, ro = table1_runs(runs, naive, task), table1_runs(runs, ours, task)
+        used += rn + ro
+        naive_mean, ours_mean = mean_std(_scores(rn))[0], mean_std(_scores(ro))[0]
+        naive_all_diverged = bool(rn) and all(r.get("diverged") for r in rn)
+        ours_diverged = sum(1 for r in ro if r.get("diverged"))
+        naive_collapses = (not math.isnan(naive_mean) and naive_mean < naive_below) or naive_all_diverged
+        ours_holds = not math.isnan(ours_mean) and ours_mean >= ours_above and ours_diverged == 0
+        ok = ok and naive_collapses and ours_holds and bool(rn) and bool(ro)
+        ratios_n = [_q_ratio_max(r) for r in rn]
+        ratios_o = [_q_ratio_max(r) for r in ro]
+        parts.append(
+            f"{task}: {naive} {_fmt(naive_mean)} ({sum(1 for r in rn if r.get('diverged'))}/{len(rn)} diverged, "
+            f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_n)}), "
+            f"{ours} {_fmt(ours_mean)} ({ours_diverged}/{len(ro)} diverged, "
+            f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_o)})")
+    return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "; ".join(parts),
+            "runs": describe_runs(used), "reproduced": "yes" if ok else "no", "details": []}
+
+
+def claim_at_least(claim, runs, plan, reps) -> dict:
+    tasks, ours, baseline = claim["tasks"], claim["ours"], claim["baseline"]
+    planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (ours, baseline)
+                                    and p["task"] in tasks and TABLE1_GROUP in p.get("groups", [])
+                                    and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
+    if len(have) < len(planned) or not planned:
+        return _missing_row(claim, len(have), len(planned))
+    parts, ok, used = [], True, []
+    for task in tasks:
+        ro, rb = table1_runs(runs, ours, task), table1_runs(runs, baseline, task)
+        used += ro + rb
+        mo, mb = mean_std(_scores(ro))[0], mean_std(_scores(rb))[0]
+        holds = not (math.isnan(mo) or math.isnan(mb)) and mo >= mb
+        ok = ok and holds
+        parts.append(f"{task}: {ours} {_fmt_ms(_scores(ro))} vs {baseline} {_fmt_ms(_scores(rb))}")
+    x, y = score_matrix(runs, ours, tasks), score_matrix(runs, baseline, tasks)
+    if x is None or y is None:
+        parts.append("probability of improvement: no complete seeds × tasks matrix")
+    else:
+        try:
+            p, lo, hi = stats.probability_of_improvement(x, y, reps=reps)
+            parts.append(f"P({ours} > {baseline}) = {p:.2f} [{lo:.2f}, {hi:.2f}]")
+        except ImportError as error:
+            parts.append(f"probability of improvement: rliable not installed ({error})")
+    return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "; ".join(parts),
+            "runs": describe_runs(used), "reproduced": "yes" if ok else "no", "details": []}
+
+
+def _by_value(rs: list[dict], key: str) -> dict:
+    groups = defaultdict(list)
+    for r in rs:
+        groups[_setting(r, key)].append(r)
+    return dict(groups)
+
+
+def _exceeds_support(run) -> bool | None:
+    q, sup = _last(run, "q1_max"), run.get("supportable_q")
+    return None if q is None or sup is None else q > float(sup)
+
+
+def alpha_diagnostics_parts(rs: list[dict]) -> dict:
+    """The three Fig. 10 checks (App. H) on a sweep over alpha, each with its numbers."""
+    by_alpha = _by_value(rs, "alpha")
+    alphas = sorted(a for a in by_alpha if a is not None)
+    if len(alphas) != 3 or len(by_alpha) != 3:
+        raise ValueError(f"alpha_diagnostics: the group must sweep exactly 3 alpha values, found {sorted(by_alpha, key=str)}")
+    low, mid, high = (by_alpha[a] for a in alphas)
+    score = {a: mean_std(_scores(by_alpha[a]))[0] for a in alphas}
+    # Lowest alpha "diverges": every seed stopped diverged or ended with Q above what the data supports.
+    low_diverges = all(bool(r.get("diverged")) or bool(_exceeds_support(r)) for r in low)
+    # Highest alpha "stable": no seed diverged, every last q1_max within support, and it scores less than the middle.
+    high_stable = all(not r.get("diverged") and _exceeds_support(r) is False for r in high)
+    high_lower = score[alphas[2]] < score[alphas[1]]
+    # Middle alpha "in between": no seed diverged, scores at least the highest alpha's.
+    mid_ok = all(not r.get("diverged") for r in mid) and score[alphas[1]] >= score[alphas[2]]
+
+    def runs_text(group):
+        return "; ".join(f"seed {r['seed']}: {'diverged at ' + str(r['diverged'].get('step')) if r.get('diverged') else 'not diverged'}, "
+                         f"last q1_max {_fmt(_last(r, 'q1_max'))} vs supportable {_fmt(r.get('supportable_q'))}, "
+                         f"score {_fmt(r.get('final_score'))}" for r in group)
+    return {
+        "alphas": alphas, "scores": score,
+        "checks": [
+            (f"alpha={alphas[0]:g} diverges", low_diverges, runs_text(low)),
+            (f"alpha={alphas[2]:g} stable and scores lower than alpha={alphas[1]:g}", high_stable and high_lower,
+             f"{runs_text(high)}; mean score {_fmt(score[alphas[2]])} vs {_fmt(score[alphas[1]])}"),
+            (f"alpha={alphas[1]:g} in between (not diverged, score >= alpha={alphas[2]:g}'s)", mid_ok,
+             f"{runs_text(mid)}; mean score {_fmt(score[alphas[1]])} vs {_fmt(score[alphas[2]])}"),
+        ]}
+
+
+def claim_alpha_diagnostics(claim, runs, plan) -> dict:
+    task, group = claim["task"], claim["group"]
+    planned, have = _claim_coverage(claim, plan, runs, lambda p: group in p.get("groups", []) and p["task"] == task)
+    if len(have) < len(planned) or not planned:
+        return _missing_row(claim, len(have), len(planned))
+    rs = group_runs(runs, group, task)
+    parts = alpha_diagnostics_parts(rs)
+    ok = all(c[1] for c in parts["checks"])
+    we_get = "; ".join(f"{name}: {'yes' if passed else 'no'} ({numbers})" for name, passed, numbers in parts["checks"])
+    return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": we_get, "runs": describe_runs(rs),
+            "reproduced": "yes" if ok else "no", "details": []}
+
+
+def compare_settings_table(rs: list[dict], key: str) -> list[dict]:
+    rows = []
+    for value, group in sorted(_by_value(rs, key).items(), key=lambda kv: str(kv[0])):
+        m, s = mean_std(_scores(group))
+        coefs = [c for c in (_last(r, "entropy_coef") for r in group) if c is not None]
+        rows.append({"value": value, "mean": m, "std": s, "seeds": len(group),
+                     "entropy_coef": float(np.mean(coefs)) if coefs else None,
+                     "diverged": sum(1 for r in group if r.get("diverged"))})
+    return rows
+
+
+def claim_compare_settings(claim, runs, plan) -> dict:
+    task, group, key = claim["task"], claim["group"], claim["key"]
+    planned, have = _claim_coverage(claim, plan, runs, lambda p: group in p.get("groups", []) and p["task"] == task)
+    if len(have) < len(planned) or not planned:
+        return _missing_row(claim, len(have), len(planned))
+    rs = group_runs(runs, group, task)
+    rows = compare_settings_table(rs, key)
+    scored = [r for r in rows if not math.isnan(r["mean"])]
+    if len(scored) >= 2:
+        best, second = sorted(scored, key=lambda r: r["mean"], reverse=True)[:2]
+        verdict = f"measured: {key}={best['value']} scored higher by {best['mean'] - second['mean']:.1f}"
+    else:
+        verdict = "measured: fewer than two scored settings"
+    we_get = "; ".join(f"{key}={r['value']}: {_fmt(r['mean'])}±{_fmt(r['std'])}" for r in rows)
+    details = [f"| {key} | final score (mean ± std) | seeds | last entropy_coef (mean over seeds) | diverged |",
+               "|---|---|---|---|---|"]
+    details += [f"| {r['value']} | {_fmt(r['mean'])} ± {_fmt(r['std'])} | {r['seeds']} | "
+                f"{_fmt(r['entropy_coef'], 4)} | {r['diverged']} |" for r in rows]
+    return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": we_get, "runs": describe_runs(rs),
+            "reproduced": verdict, "details": details}
+
+
+def evaluate_claim(claim: dict, runs: dict, plan: list[dict], reps: int = stats.REPS) -> dict:
+    rule = claim.get("rule")
+    if rule == "collapse":
+        return claim_collapse(claim, runs, plan)
+    if rule == "at_least":
+        return claim_at_least(claim, runs, plan, reps)
+    if rule == "alpha_diagnostics":
+        return claim_alpha_diagnostics(claim, runs, plan)
+    if rule == "compare_settings":
+        return claim_compare_settings(claim, runs, plan)
+    raise ValueError(f"claim {claim.get('id')!r}: unknown rule {rule!r} "
+                     "(known: collapse, at_least, alpha_diagnostics, compare_settings)")
+
+
+# ----------------------------------------------------------------------------- Table 1
+
+def bold_mask(means: dict[str, float], stds: dict[str, float | None]) -> dict[str, bool]:
+    """Table 1's rule: bold the scores within one std of the method with the highest average.
+
+    A score is bold when it is strictly above best mean - best std (the paper leaves ties at
+    exactly that bound unbold: walker2d-m-e IQL 109.6 = 110.1 - 0.5, walker2d-e IQL 109.9 =
+    110.2 - 0.3); the best itself is always bold. Missing scores (NaN) are never bold.
+    """
+    present = {k: v for k, v in means.items() if v is not None and not math.isnan(v)}
+    if not present:
+        return {k: False for k in means}
+    best = max(present, key=present.get)
+    bound = present[best] - (stds.get(best) or 0.0)
+    return {k: (k == best or (k in present and present[k] > bound + 1e-9)) for k in means}
+
+
+def table1_ours(runs: dict) -> dict[str, dict[str, list[dict]]]:
+    """{task: {algorithm: runs}} for every Table 1 (algorithm, task) with runs."""
+    out = defaultdict(dict)
+    for task in TABLE1_TASKS:
+        for alg in TABLE1_COLUMNS:
+            rs = table1_runs(runs, alg, task)
+            if rs:
+                out[task][alg] = rs
+    return dict(out)
+
+
+def table1_markdown(runs: dict, paper_dir: Path = PAPER_DIR) -> list[str]:
+    paper = paper_table1(paper_dir)
+    ours = table1_ours(runs)
+    lines = ["| Task | " + " | ".join(TABLE1_COLUMNS.values()) + " |", "|---" * (len(TABLE1_COLUMNS) + 1) + "|"]
+    for task in TABLE1_TASKS:
+        p = paper[paper_task_name(task)]
+        p_bold = bold_mask({a: p[a][0] for a in TABLE1_COLUMNS}, {a: p[a][1] for a in TABLE1_COLUMNS})
+        o_stats = {a: mean_std(_scores(ours.get(task, {}).get(a, []))) for a in TABLE1_COLUMNS}
+        o_bold = bold_mask({a: o_stats[a][0] for a in TABLE1_COLUMNS}, {a: o_stats[a][1] for a in TABLE1_COLUMNS})
+        cells = []
+        for a in TABLE1_COLUMNS:
+            paper_cell = f"{p[a][0]:.1f}±{p[a][1]:.1f}"
+            paper_cell = f"**{paper_cell}**" if p_bold[a] else paper_cell
+            rs = ours.get(task, {}).get(a, [])
+            if _scores(rs):
+                our_cell = f"{o_stats[a][0]:.1f}±{o_stats[a][1]:.1f}"
+                our_cell = f"**{our_cell}**" if o_bold[a] else our_cell
+                our_cell += f" ({describe_runs(rs)})"
+            elif rs:
+                our_cell = f"no score ({describe_runs(rs)})"
+            else:
+                our_cell = "—"
+            cells.append(f"{paper_cell} \\| {our_cell}")
+        lines.append(f"| {paper_task_name(task)} | " + " | ".join(cells) + " |")
+    # Average row: the paper's over its 15 tasks; ours over the tasks every algorithm with runs ran.
+    p_avg = paper["Average"]
+    p_bold = bold_mask({a: p_avg[a][0] for a in TABLE1_COLUMNS}, {a: None for a in TABLE1_COLUMNS})
+    ran = [a for a in TABLE1_COLUMNS if any(a in ours[t] for t in ours)]
+    common = [t for t in TABLE1_TASKS if t in ours and all(_scores(ours[t].get(a, [])) for a in ran)]
+    o_avg = {a: (float(np.mean([mean_std(_scores(ours[t][a]))[0] for t in common])) if a in ran and common else math.nan)
+             for a in TABLE1_COLUMNS}
+    o_bold = bold_mask(o_avg, {a: None for a in TABLE1_COLUMNS})
+    cells = []
+    for a in TABLE1_COLUMNS:
+        paper_cell = f"**{p_avg[a][0]:.1f}**" if p_bold[a] else f"{p_avg[a][0]:.1f}"
+        if math.isnan(o_avg[a]):
+            our_cell = "—"
+        else:
+            our_cell = f"**{o_avg[a]:.1f}**" if o_bold[a] else f"{o_avg[a]:.1f}"
+            our_cell += f" ({len(common)} task{'s' if len(common) != 1 else ''})"
+        cells.append(f"{paper_cell} \\| {our_cell}")
+    lines.append("| Average | " + " | ".join(cells) + " |")
+    return lines
+
+
+# ----------------------------------------------------------------------------- Tables 5 and 6
+
+def comparison_table(runs: dict, csv_name: str, other: str, paper_dir: Path = PAPER_DIR) -> list[str]:
+    """Table 5 (MCQ) or 6 (ATAC): CVP-SAC's score as a % of the other method's, paper's and ours."""
+    rows = _read_csv(Path(paper_dir) / csv_name)
+    pct_col = [c for c in rows[0] if c.lower().startswith("percentage")][0]
+    lines = [f"| Task | {other} (paper) | CVP (paper) | % (paper) | CVP (ours) | % (ours) |", "|---|---|---|---|---|---|"]
+    ours_tasks, other_scores, our_scores = [], [], []
+    for row in rows:
+        if row["Task"] == "Average":
+            continue
+        rs = table1_runs(runs, OURS, row["Task"])
+        sc = _scores(rs)
+        if sc:
+            m = mean_std(sc)[0]
+            ours_tasks.append(row["Task"])
+            other_scores.append(float(row[other]))
+            our_scores.append(m)
+            ours_cells = f"{m:.1f} ({describe_runs(rs)}) | {100 * m / float(row[other]):.1f}%"
+        else:
+            ours_cells = "— | —"
+        lines.append(f"| {row['Task']} | {row[other]} | {row['CVP']} | {row[pct_col]} | {ours_cells} |")
+    avg = next(r for r in rows if r["Task"] == "Average")
+    if ours_tasks:
+        # The paper's % is of the averages (Table 5: 76.9 / 79.2 = 97.0%), so ours is too, over the tasks we ran.
+        ours_avg = f"{np.mean(our_scores):.1f} ({len(ours_tasks)} tasks) | {100 * np.mean(our_scores) / np.mean(other_scores):.1f}%"
+    else:
+        ours_avg = "— | —"
+    lines.append(f"| Average | {avg[other]} | {avg['CVP']} | {avg[pct_col]} | {ours_avg} |")
+    return lines
+
+
+# ----------------------------------------------------------------------------- aggregate statistics
+
+def score_matrix(runs: dict, algorithm: str, tasks: list[str]) -> np.ndarray | None:
+    """(seeds, tasks) normalised score / 100 over the seeds scored on every task; None if there are none."""
+    per_task = {t: {r["seed"]: r["final_score"] for r in table1_runs(runs, algorithm, t)
+                    if r.get("final_score") is not None} for t in tasks}
+    seeds = sorted(set.intersection(*(set(d) for d in per_task.values()))) if tasks else []
+    if not seeds:
+        return None
+    return np.array([[per_task[t][s] / 100.0 for t in tasks] for s in seeds])
+
+
+def aggregate_inputs(runs: dict) -> tuple[list[str], dict[str, np.ndarray]]:
+    """Tasks every compared algorithm ran, and each algorithm's score matrix over them."""
+    ours = table1_ours(runs)
+    algorithms = [a for a in TABLE1_COLUMNS if any(a in ours[t] for t in ours)]
+    tasks = [t for t in TABLE1_TASKS if t in ours and all(_scores(ours[t].get(a, [])) for a in algorithms)]
+    matrices = {}
+    for a in algorithms:
+        m = score_matrix(runs, a, tasks)
+        if m is not None:
+            matrices[a] = m
+    return tasks, matrices
+
+
+def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
+    tasks, matrices = aggregate_inputs(runs)
+    lines = [f"Score matrices: normalised final score / 100, runs × tasks, over the {len(tasks)} task(s) every "
+             f"compared algorithm ran ({', '.join(tasks) or 'none'}); per algorithm, the seeds scored on all of "
+             f"them. 95% stratified-bootstrap CIs (rliable, percentile method), {reps} replications, "
+             f"random state np.random.RandomState({stats.SEED}) (and numpy's global generator seeded with "
+             f"{stats.SEED}, which rliable's resampling uses). Optimality gap at gamma = 1 (expert).", ""]
+    if not matrices:
+        return lines + ["No Table 1 runs with scores: nothing to aggregate."]
+    available, why = stats.available()
+    if not available:
+        return lines + [f"rliable not installed: {why}"]
+    estimates = stats.aggregate_metrics(matrices, reps=reps)
+    lines += ["| algorithm | runs | " + " | ".join(stats.METRICS) + " |", "|---" * (len(stats.METRICS) + 2) + "|"]
+    for a, est in estimates.items():
+        lines.append(f"| {TABLE1_COLUMNS[a]} | {matrices[a].shape[0]} | " + " | ".join(
+            f"{est[m][0]:.3f} [{est[m][1]:.3f}, {est[m][2]:.3f}]" for m in stats.METRICS) + " |")
+    if OURS in matrices:
+        lines += ["", f"Probability of improvement of {TABLE1_COLUMNS[OURS]} over each baseline (P(X > Y), averaged over tasks):", "",
+                  "| baseline | P(CVP-SAC > baseline) [95% CI] |", "|---|---|"]
+        for a in matrices:
+            if a != OURS:
+                p, lo, hi = stats.probability_of_improvement(matrices[OURS], matrices[a], reps=reps)
+                lines.append(f"| {TABLE1_COLUMNS[a]} | {p:.2f} [{lo:.2f}, {hi:.2f}] |")
+    figure = _interval_plot(estimates, out_dir / "rliable_intervals.png")
+    lines += ["", f"![rliable interval estimates]({figure.name})"]
+    return lines
+
+
+# ----------------------------------------------------------------------------- figures
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    _plt().close(fig)
+    return path
+
+
+def _color(algorithm: str):
+    return {a: f"C{i}" for i, a in enumerate(TABLE1_COLUMNS)}.get(algorithm, "k")
+
+
+def _interval_plot(estimates, path: Path) -> Path:
+    plt = _plt()
+    algorithms = list(estimates)
+    fig, axes = plt.subplots(1, len(stats.METRICS), figsize=(3.2 * len(stats.METRICS), 0.5 * len(algorithms) + 1.2))
+    for ax, metric in zip(axes, stats.METRICS):
+        for i, a in enumerate(algorithms):
+            point, lo, hi = estimates[a][metric]
+            ax.barh(i, hi - lo, left=lo, height=0.6, color=_color(a), alpha=0.6)
+            ax.plot([point, point], [i - 0.3, i + 0.3], color="k", lw=1.5)
+        ax.set_yticks(range(len(algorithms)), [TABLE1_COLUMNS[a] for a in algorithms] if ax is axes[0] else [""] * len(algorithms))
+        ax.set_title(metric)
+        ax.set_xlabel("normalised score / 100")
+    return _save(fig, path)
+
+
+def _curve(run: dict) -> tuple[np.ndarray, np.ndarray]:
+    ev = run.get("eval", {})
+    steps, scores = ev.get("step", []), ev.get("normalized_score", [])
+    pairs = [(s, v) for s, v in zip(steps, scores) if v is not None]
+    return np.array([p[0] for p in pairs], dtype=float), np.array([p[1] for p in pairs], dtype=float)
+
+
+def _mean_curve(curves):
+    """Mean and std over seeds at each evaluation step, over the seeds evaluated there (diverged runs stop early)."""
+    steps = sorted({s for x, _ in curves for s in x})
+    mean, std = [], []
+    for s in steps:
+        vals = [y[x == s][0] for x, y in curves if np.any(x == s)]
+        mean.append(np.mean(vals))
+        std.append(np.std(vals, ddof=1) if len(vals) > 1 else 0.0)
+    return np.array(steps), np.array(mean), np.array(std)
+
+
+def learning_curves_figure(runs: dict, path: Path) -> Path | None:
+    ours = table1_ours(runs)
+    tasks = [t for t in TABLE1_TASKS if t in ours]
+    if not tasks:
+        return None
+    plt = _plt()
+    cols = min(3, len(tasks))
+    rows = math.ceil(len(tasks) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
+    for ax, task in zip(axes.flat, tasks):
+        for a, rs in ours[task].items():
+            curves = [c for c in (_curve(r) for r in rs) if c[0].size]
+            if not curves:
+                continue
+            for x, y in curves:
+                ax.plot(x, y, color=_color(a), alpha=0.25, lw=0.8)
+            x, m, s = _mean_curve(curves)
+            ax.plot(x, m, color=_color(a), lw=2, label=f"{TABLE1_COLUMNS[a]} ({len(curves)} seeds)")
+            ax.fill_between(x, m - s, m + s, color=_color(a), alpha=0.15)
+        ax.set_title(task)
+        ax.set_xlabel("updates")
+        ax.set_ylabel("normalised score")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    return _save(fig, path)
+
+
+def _is_rp(value) -> bool:
+    return isinstance(value, str) and value.lower() == "rp"
+
+
+def fig3_figure(runs: dict, path: Path) -> Path | None:
+    """Fig. 3: final score vs alpha (log x) and vs mu_Q on halfcheetah-medium, RP runs as a horizontal line."""
+    alpha_rs, mu_rs = group_runs(runs, "fig3_alpha"), group_runs(runs, "fig3_mu")
+    if not alpha_rs and not mu_rs:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    rp = [r for r in mu_rs if _is_rp(_setting(r, "mu_q"))]
+    rp_mean = mean_std(_scores(rp))[0] if _scores(rp) else None
+    for ax, rs, key, log in ((axes[0], alpha_rs, "alpha", True), (axes[1], mu_rs, "mu_q", False)):
+        points = sorted(((float(v), g) for v, g in _by_value(rs, key).items() if v is not None and not _is_rp(v)),
+                        key=lambda p: p[0])
+        if points:
+            xs = [p[0] for p in points]
+            ms = [mean_std(_scores(p[1])) for p in points]
+            ax.errorbar(xs, [m[0] for m in ms], yerr=[m[1] for m in ms], marker="o", capsize=3, color="C5",
+                        label=f"CVP-SAC (mean ± std, {max(len(p[1]) for p in points)} seeds)")
+        if rp_mean is not None:
+            ax.axhline(rp_mean, color="k", ls="--", label=f"RP ({len(_scores(rp))} seeds)")
+        if log:
+            ax.set_xscale("log")
+        ax.set_xlabel("alpha" if key == "alpha" else "mu_Q")
+        ax.set_ylabel("final normalised score")
+        ax.set_title(f"Fig. 3: score vs {ax.get_xlabel()}")
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig10_figure(rs: list[dict], path: Path) -> Path:
+    """Fig. 10 (App. H): columns = alpha (one exemplar seed each: the lowest), rows = diagnostics."""
+    plt = _plt()
+    by_alpha = _by_value(rs, "alpha")
+    alphas = sorted(a for a in by_alpha if a is not None)
+    rows = ["qf_loss", "ood_loss", "q", "score"]
+    fig, axes = plt.subplots(len(rows), len(alphas), figsize=(4.2 * len(alphas), 2.6 * len(rows)), squeeze=False)
+    for j, alpha in enumerate(alphas):
+        run = sorted(by_alpha[alpha], key=lambda r: r["seed"])[0]
+        d = run.get("diagnostics", {})
+        x = np.asarray(d.get("step", []), dtype=float)
+
+        def series(key):
+            return np.array([np.nan if v is None else v for v in d.get(key, [])], dtype=float)
+
+        for key in ("qf1_loss", "qf2_loss"):
+            if key in d:
+                axes[0, j].plot(x, series(key), label=key)
+        for key in ("reg1_loss", "reg2_loss"):
+            if key in d:
+                axes[1, j].plot(x, series(key), label=key.replace("reg", "ood"))
+        if "q1_mean" in d:
+            axes[2, j].plot(x, series("q1_mean"), label="q1_mean")
+        if run.get("supportable_q") is not None:
+            axes[2, j].axhline(run["supportable_q"], color="k", ls="--", label="supportable Q")
+        sx, sy = _curve(run)
+        axes[3, j].plot(sx, sy, marker="o", color="C5", label="normalised score")
+        for i, name in enumerate(rows):
+            ax = axes[i, j]
+            if name in ("qf_loss", "ood_loss"):
+                ys = [ln.get_ydata() for ln in ax.get_lines()]
+                if ys and all(np.nanmin(y) > 0 for y in ys if np.isfinite(y).any()):
+                    ax.set_yscale("log")  # losses span orders of magnitude when training diverges
+            ax.set_xlabel("updates")
+            ax.legend(fontsize=7)
+        title = f"alpha = {alpha:g}, seed {run['seed']}"
+        if run.get("diverged"):
+            title += f" (diverged at {run['diverged'].get('step')})"
+        axes[0, j].set_title(title)
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- projection
+
+def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path) -> list[str]:
+    if full_plan is None:
+        return ["No full plan was given: no projection."]
+    calib = [r for r in runs.values() if CALIBRATION_GROUP in r.get("groups", []) and r.get("updates_per_s")]
+    rate = {a: float(np.mean([r["updates_per_s"] for r in calib if r["algorithm"] == a]))
+            for a in sorted({r["algorithm"] for r in calib})}
+    steps_by_alg = defaultdict(list)
+    for p in full_plan:
+        steps_by_alg[p["algorithm"]].append(int(p["steps"]))
+    lines = [f"From the `{CALIBRATION_GROUP}` group's run files (updates/s per algorithm at the paper's widths, "
+             f"mean over its runs) and the full plan's {len(full_plan)} runs. Update time only: evaluation "
+             "is not included. Two at a time assumes each of the 2 cores keeps the rate measured for one run "
+             "(one thread per run).", "",
+             "| algorithm | runs | updates | updates/s (calibration) | hours, one at a time | hours, 2 at a time |",
+             "|---|---|---|---|---|---|"]
+    total, missing = 0.0, []
+    for a, steps in sorted(steps_by_alg.items()):
+        if a not in rate:
+            missing.append(a)
+            lines.append(f"| {a} | {len(steps)} | {sum(steps)} | no calibration run | — | — |")
+            continue
+        hours = sum(steps) / rate[a] / 3600
+        total += hours
+        lines.append(f"| {a} | {len(steps)} | {sum(steps)} | {rate[a]:.2f} | {hours:.1f} | {hours / 2:.1f} |")
+    lines.append(f"| **total** | {len(full_plan)} | {sum(sum(s) for s in steps_by_alg.values())} | | "
+                 f"**{total:.1f}** ({total / 24:.1f} days) | **{total / 2:.1f}** ({total / 48:.1f} days) |")
+    if missing:
+        lines += ["", f"Not in the total (no calibration run file): {', '.join(missing)}."]
+    # How much of a run's wall time is not updates (evaluation, data loading), from the other run files.
+    others = [r for r in runs.values() if CALIBRATION_GROUP not in r.get("groups", [])
+              and r.get("updates_per_s") and r.get("updates") and r.get("wall_s")]
+    if others:
+        share = [max(0.0, r["wall_s"] - r["updates"] / r["updates_per_s"]) / r["wall_s"] for r in others]
+        lines += ["", f"In this profile's {len(others)} other runs, time outside updates (evaluation, setup: "
+                  f"wall_s - updates / updates_per_s) was {100 * np.mean(share):.0f}% of wall time on average "
+                  f"(range {100 * min(share):.0f}–{100 * max(share):.0f}%); the full profile evaluates at its own "
+                  "frequency, so this share does not carry over directly."]
+    lines.append("")
+    if Path(gpu_bench).exists():
+        bench = json.loads(Path(gpu_bench).read_text())
+        gpu_rate = bench.get("updates_per_s", {})
+        lines += [f"GPU path (`{Path(gpu_bench).name}`: {bench.get('device', 'device not recorded')}):", "",
+                  "| algorithm | updates/s (GPU) | hours |", "|---|---|---|"]
+        gpu_total = 0.0
+        for a, steps in sorted(steps_by_alg.items()):
+            if a in gpu_rate:
+                hours = sum(steps) / float(gpu_rate[a]) / 3600
+                gpu_total += hours
+                lines.append(f"| {a} | {float(gpu_rate[a]):.1f} | {hours:.1f} |")
+            else:
+                lines.append(f"| {a} | not measured | — |")
+        lines.append(f"| **total** | | **{gpu_total:.1f}** |")
+    else:
+        lines.append(f"GPU: no `{Path(gpu_bench).name}` in reports/bench (no GPU was lent to measure one), "
+                     "so there is no GPU projection.")
+    return lines
+
+
+# ----------------------------------------------------------------------------- README
+
+def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
+    name = profile.get("profile", "?")
+    commits = sorted({str(r.get("commit")) for r in runs.values()})
+    versions = sorted({versions_line(r.get("versions")) for r in runs.values()})
+    done = [p for p in plan if p.get("status") == "done"]
+    lines = [f"# D4RL reproduction (Section 6.2–6.3, Apps. G–I): profile `{name}`", "",
+             f"Generated by `impls/experiments/d4rl_report.py` from the {len(runs)} run files in `runs/` and the "
+             "paper's numbers in `reports/paper/*.csv`; no number here is typed by hand. Regenerate with "
+             f"`nox -s reproduce -- d4rl --profile {name}` (finished runs are read, not rerun).", "",
+             f"- Runs done: **{len(done)} of {len(plan)}** planned.",
+             f"- Commit(s) of the runs: {', '.join(commits) or '—'}.",
+             f"- Versions: {'; '.join(versions) or '—'}.",
+             f"- Total compute (sum of wall_s): {sum(float(r.get('wall_s') or 0) for r in runs.values()) / 3600:.2f} h "
+             f"({sum(float(r.get('wall_s') or 0) for r in runs.values()):.0f} s).",
+             f"- Profile settings: {profile.get('steps', '?')} updates, eval every {profile.get('eval_every', '?')} "
+             f"updates with {profile.get('eval_episodes', '?')} episodes, seeds {profile.get('seeds', '?')}, "
+             f"overrides {profile.get('overrides', {})}."]
+    not_done = [p for p in plan if p.get("status") != "done"]
+    no_file = [p for p in done if p["run_id"] not in runs]
+    if not_done or no_file:
+        lines += ["", "Runs not done:", "", "| run | status | reason |", "|---|---|---|"]
+        lines += [f"| {p['run_id']} | {p.get('status')} | {p.get('reason') or '—'} |" for p in not_done]
+        lines += [f"| {p['run_id']} | done in the plan, but no run file | — |" for p in no_file]
+    return lines
+
+
+RULES_TEXT = [
+    "Decision rules (scores: mean final normalised score over seeds; Table 1 runs are the default-label runs of the `table1` group):",
+    "",
+    "- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default 10) or all its seeds "
+    "diverged, and ours' mean >= `ours_above` (default 20) with no seed diverged. Also shown: each run's max over "
+    "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
+    "means Q above anything the data supports).",
+    "- `at_least`: on every task, ours' mean >= the baseline's; also the probability of improvement "
+    "(rliable, 95% stratified-bootstrap CI) over the tasks.",
+    "- `alpha_diagnostics` (Fig. 10, App. H), on a sweep over 3 alpha values: the lowest *diverges* (every seed "
+    "diverged, or its last q1_max > supportable_q); the highest is *stable* (no seed diverged, last q1_max <= "
+    "supportable_q) and its mean score < the middle's; the middle is *in between* (no seed diverged, mean score "
+    ">= the highest's). Reproduced iff all three hold.",
+    "- `compare_settings`: measured, not decided — the paper contradicts itself (Table 3 says SGD for the entropy "
+    "coefficient, App. G says Adam); the column says which value scored higher and by how much.",
+    "- A claim with planned runs missing says `not run (N of M runs)`.",
+]
+
+
+def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] | None = None, *,
+          reps: int = stats.REPS, paper_dir: Path = PAPER_DIR, gpu_bench: Path = GPU_BENCH) -> Path:
+    out_dir = Path(out_dir)
+    runs = load_runs(out_dir / "runs")
+    lines = _header(profile, plan, runs)
+
+    claims = [evaluate_claim(c, runs, plan, reps=reps) for c in profile.get("claims", [])]
+    lines += ["", "## Claims", ""] + RULES_TEXT + ["",
+              "| claim | paper says | we get | runs (seeds × updates, data source) | reproduced |", "|---|---|---|---|---|"]
+    lines += [f"| {c['id']} | {c['paper']} | {c['we_get']} | {c['runs']} | {c['reproduced']} |" for c in claims]
+    for c in claims:
+        if c["details"]:
+            lines += ["", f"`{c['id']}`:", ""] + c["details"]
+
+    lines += ["", "## Table 1", "",
+              "Each cell: paper | ours (mean ± sample std of the final normalised score over seeds; seeds × updates, "
+              "data source). Bold by the paper's rule (within one std of the best average of the row: strictly above "
+              "best mean − best std), applied separately to the paper's numbers and to ours. Our average row is over "
+              "the tasks every algorithm with runs ran. Applied to the paper's numbers the rule reproduces the printed "
+              "bolding except TD3+BC on hopper-m-e, which the printed table leaves plain.", ""]
+    lines += table1_markdown(runs, paper_dir)
+
+    lines += ["", "## Tables 5 and 6 (App. I)", "", "% = CVP-SAC's score as a percentage of MCQ's (Table 5) or ATAC's "
+              "(Table 6); ours from our CVP-SAC Table 1 mean. Average row: % of the averages, ours over the tasks we ran.",
+              "", "### Table 5: MCQ", ""]
+    lines += comparison_table(runs, "table5_mcq.csv", "MCQ", paper_dir)
+    lines += ["", "### Table 6: ATAC", ""] + comparison_table(runs, "table6_atac.csv", "ATAC", paper_dir)
+
+    lines += ["", "## Aggregate statistics (rliable)", ""] + aggregate_section(runs, out_dir, reps)
+
+    lines += ["", "## Figures", ""]
+    figure = learning_curves_figure(runs, out_dir / "learning_curves.png")
+    lines.append(f"Learning curves (normalised score vs updates; mean ± std over seeds, each seed faint):\n\n![learning curves]({figure.name})"
+                 if figure else "Learning curves: no Table 1 runs.")
+    figure = fig3_figure(runs, out_dir / "fig3_alpha_mu.png")
+    lines.append("" if figure is None else f"\nFig. 3 (final score vs alpha and vs mu_Q; RP runs as the dashed line):\n\n![Fig. 3]({figure.name})")
+    if figure is None:
+        lines.append("Fig. 3: the fig3 groups did not run in this profile.")
+    fig10_claims = [c for c in profile.get("claims", []) if c.get("rule") == "alpha_diagnostics"]
+    for claim in fig10_claims:
+        rs = group_runs(runs, claim["group"], claim["task"])
+        if rs:
+            figure = fig10_figure(rs, out_dir / f"fig10_{claim['group']}.png")
+            lines.append(f"\nFig. 10 (`{claim['group']}`, {claim['task']}: rows qf1/qf2 loss, CVP (ood) loss, q1_mean "
+                         f"with supportable Q, normalised score; columns alpha):\n\n![Fig. 10]({figure.name})")
+        else:
+            lines.append(f"\nFig. 10 (`{claim['group']}`): not run.")
+
+    lines += ["", "## Projected wall time of the full profile", ""] + projection_section(runs, full_plan, gpu_bench)
+
+    lines += ["", "## Every run", "", "| run | groups | final score | updates | updates/s | wall (s) | diverged |",
+              "|---|---|---|---|---|---|---|"]
+    for run_id, r in sorted(runs.items()):
+        div = f"{r['diverged'].get('reason', '')} at {r['diverged'].get('step')}" if r.get("diverged") else "no"
+        lines.append(f"| {run_id} | {', '.join(r.get('groups', []))} | {_fmt(r.get('final_score'))} | {r.get('updates')} | "
+                     f"{_fmt(r.get('updates_per_s'), 2)} | {_fmt(r.get('wall_s'), 0)} | {div} |")
+
+    readme = out_dir / "README.md"
+    readme.write_text("\n".join(lines) + "\n")
+    return readme
