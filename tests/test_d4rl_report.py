@@ -1,0 +1,411 @@
+"""The D4RL report against independent computations on synthetic run files (issue 10, item 4).
+
+Every expected number is computed here from the synthetic inputs (numpy, the csv files, closed
+forms), never taken from the report's own helpers.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as scipy_stats
+
+from impls.experiments import d4rl_report, stats
+
+pytestmark = pytest.mark.suite
+
+REPS = 200  # small bootstrap in tests (the report's default is stats.REPS)
+PAPER = Path(__file__).resolve().parents[1] / "reports" / "paper"
+TASKS = ["hopper-medium", "hopper-medium-replay"]
+
+
+def run_record(algorithm, task, seed, score, *, label="default", groups=("table1",), sweep=None, diverged=None,
+               q1_max=(50.0, 60.0), supportable_q=100.0, entropy_coef=(0.1, 0.05), steps=1000, updates=None,
+               updates_per_s=20.0, wall_s=80.0, source="forged", config=None):
+    updates = steps if updates is None else updates
+    n = len(q1_max)
+    diag_steps = [int(round(updates * (i + 1) / n)) for i in range(n)]
+    eval_steps = [updates // 2, updates]
+    return {
+        "run_id": f"{algorithm}__{task}__{label}__seed{seed}", "experiment": "d4rl", "profile": "test",
+        "groups": list(groups), "algorithm": algorithm, "task": task, "seed": seed, "framework": "torch",
+        "label": label, "sweep": dict(sweep or {}), "config": dict(config or {}),
+        "run": {"steps": steps, "eval_every": steps // 2, "eval_episodes": 2},
+        "dataset": {"id": f"{source}/{task}-v0", "source": source, "n_transitions": 1000},
+        "commit": "abc1234", "versions": {"python": "3.11"}, "wall_s": wall_s, "updates": updates,
+        "updates_per_s": updates_per_s,
+        "eval": {"step": eval_steps, "normalized_score": [None if score is None else score / 2, score]},
+        "diagnostics": {"step": diag_steps, "qf1_loss": [1.0] * n, "qf2_loss": [1.1] * n, "reg1_loss": [0.5] * n,
+                        "reg2_loss": [0.6] * n, "q1_mean": [q / 2 for q in q1_max], "q1_max": list(q1_max),
+                        "entropy_coef": list(entropy_coef)[:n] + [entropy_coef[-1]] * max(0, n - len(entropy_coef))},
+        "final_score": score, "diverged": diverged, "q_bound": 1e4, "supportable_q": supportable_q,
+        "finished": "2026-12-16 05:01:02",
+    }
+
+
+def as_runs(*records):
+    return {r["run_id"]: r for r in records}
+
+
+def plan_of(records, extra=()):
+    plan = [{"run_id": r["run_id"], "algorithm": r["algorithm"], "task": r["task"], "groups": r["groups"],
+             "seed": r["seed"], "steps": r["run"]["steps"], "label": r["label"], "status": "done", "reason": None}
+            for r in records]
+    return plan + list(extra)
+
+
+def write_runs(out_dir: Path, records):
+    (out_dir / "runs").mkdir(parents=True, exist_ok=True)
+    for r in records:
+        (out_dir / "runs" / f"{r['run_id']}.json").write_text(json.dumps(r))
+
+
+# ----------------------------------------------------------------------------- a synthetic quick profile
+
+SCORES = {  # (algorithm, task) -> final scores of seeds 0, 1, 2
+    ("cvp_sac", "hopper-medium"): [60.0, 70.0, 65.0],
+    ("cvp_sac", "hopper-medium-replay"): [80.0, 90.0, 100.0],
+    ("sac", "hopper-medium"): [1.0, 2.0, 3.0],
+    ("sac", "hopper-medium-replay"): [5.0, 7.0, 6.0],
+    ("cql", "hopper-medium"): [50.0, 64.0, 55.0],
+    ("cql", "hopper-medium-replay"): [85.0, 95.0, 70.0],
+}
+MISSING = {"run_id": "cql__hopper-medium-replay__default__seed3", "algorithm": "cql", "task": "hopper-medium-replay",
+           "groups": ["table1"], "seed": 3, "steps": 1000, "label": "default", "status": "failed",
+           "reason": "worker killed (synthetic)"}
+CLAIMS = [
+    {"id": "sac_collapses", "rule": "collapse", "tasks": TASKS, "naive": "sac", "ours": "cvp_sac", "paper": "SAC collapses"},
+    {"id": "cvp_ge_cql", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql",
+     "paper": "CVP-SAC >= CQL"},
+    {"id": "cvp_ge_cql_mr", "rule": "at_least", "tasks": ["hopper-medium-replay"], "ours": "cvp_sac", "baseline": "cql",
+     "paper": "CVP-SAC >= CQL on m-r"},
+    {"id": "fig10", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10", "paper": "Fig. 10"},
+    {"id": "entropy_optimizer", "rule": "compare_settings", "task": "hopper-medium", "group": "entropy_optimizer",
+     "key": "alpha_optimizer", "paper": "SGD vs Adam"},
+]
+
+
+def fig10_records(low_diverged=True, high_score=30.0, mid_score=50.0, high_q=(80.0, 90.0), mid_diverged=None):
+    return [
+        run_record("cvp_sac", "hopper-medium", 0, 5.0, label="alpha=1e-06", groups=["fig10"], sweep={"alpha": 1e-6},
+                   diverged={"reason": "|Q| > bound", "step": 500} if low_diverged else None,
+                   q1_max=(200.0, 5e4) if low_diverged else (50.0, 60.0)),
+        run_record("cvp_sac", "hopper-medium", 0, mid_score, label="alpha=0.0001", groups=["fig10"],
+                   sweep={"alpha": 1e-4}, diverged=mid_diverged),
+        run_record("cvp_sac", "hopper-medium", 0, high_score, label="alpha=0.01", groups=["fig10"],
+                   sweep={"alpha": 1e-2}, q1_max=high_q),
+    ]
+
+
+ENTROPY = [run_record("cvp_sac", "hopper-medium", s, sc, label=f"alpha_optimizer={opt}", groups=["entropy_optimizer"],
+                      sweep={"alpha_optimizer": opt}, entropy_coef=(0.2, coef))
+           for opt, coef, scores in (("adam", 0.01, [40.0, 50.0]), ("sgd", 0.3, [60.0, 66.0]))
+           for s, sc in enumerate(scores)]
+CALIBRATION = [run_record(a, "hopper-medium", 0, None, label="actor_hidden=256", groups=["calibration"],
+                          steps=300, updates_per_s=rate, wall_s=300 / rate)
+               for a, rate in (("cvp_sac", 4.0), ("sac", 10.0), ("cql", 5.0))]
+
+
+def table1_records():
+    records = []
+    for (alg, task), scores in SCORES.items():
+        for seed, score in enumerate(scores):
+            diverged = {"reason": "|Q| > bound", "step": 800} if (alg == "sac" and seed == 1) else None
+            records.append(run_record(alg, task, seed, score, diverged=diverged,
+                                      q1_max=(100.0, 900.0) if alg == "sac" else (50.0, 60.0)))
+    return records
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("d4rl")
+    records = table1_records() + fig10_records() + ENTROPY + CALIBRATION
+    write_runs(out, records)
+    full_plan = [{"run_id": f"{a}__t__default__seed{s}", "algorithm": a, "task": "t", "groups": ["table1"], "seed": s,
+                  "steps": 1_000_000, "label": "default", "status": "todo", "reason": None}
+                 for a in ("cvp_sac", "sac", "cql", "iql") for s in range(5)]
+    readme = d4rl_report.write(out, {"profile": "test", "claims": CLAIMS, "steps": 1000}, plan_of(records, [MISSING]),
+                               full_plan, reps=REPS, gpu_bench=out / "no_gpu.json")
+    return out, readme.read_text(), records
+
+
+def _row(text: str, first_cell: str) -> list[str]:
+    for line in text.splitlines():
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
+        if cells and cells[0] == first_cell:
+            return cells
+    raise AssertionError(f"no row starting {first_cell!r}")
+
+
+def _our_part(cell: str) -> str:
+    return cell.split("\\|")[1].strip()
+
+
+def test_table1_cells_are_numpy_means_and_sample_stds(report):
+    _, text, _ = report
+    row = _row(text, "hopper-m")
+    columns = list(d4rl_report.TABLE1_COLUMNS)
+    for alg in ("cvp_sac", "sac", "cql"):
+        scores = np.array(SCORES[(alg, "hopper-medium")])
+        expected = f"{scores.mean():.1f}±{scores.std(ddof=1):.1f}"
+        cell = _our_part(row[1 + columns.index(alg)])
+        assert expected in cell
+        assert "3 seeds × 1k updates, forged" in cell
+    assert _our_part(row[1 + columns.index("bc")]) == "—"
+    # The paper's side of the cell is the csv's number.
+    with open(PAPER / "table1_d4rl.csv") as f:
+        paper = {r["Task"]: r for r in csv.DictReader(f)}
+    assert paper["hopper-m"]["CVP-SAC (ours)"] in row[1 + columns.index("cvp_sac")]
+    # The diverged SAC seed is counted.
+    assert "1 diverged" in _our_part(row[1 + columns.index("sac")])
+
+
+def test_table1_bolding_of_ours(report):
+    _, text, _ = report
+    columns = list(d4rl_report.TABLE1_COLUMNS)
+    # hopper-m: best is CVP-SAC (mean 65, std 5) -> bound 60: CQL (mean 56.33) is not bold, SAC not.
+    row = _row(text, "hopper-m")
+    assert _our_part(row[1 + columns.index("cvp_sac")]).startswith("**")
+    assert not _our_part(row[1 + columns.index("cql")]).startswith("**")
+    # hopper-m-r: best CVP-SAC (90, std 10) -> bound 80: CQL (83.33) is bold.
+    row = _row(text, "hopper-m-r")
+    assert _our_part(row[1 + columns.index("cvp_sac")]).startswith("**")
+    assert _our_part(row[1 + columns.index("cql")]).startswith("**")
+    assert not _our_part(row[1 + columns.index("sac")]).startswith("**")
+
+
+def test_bold_rule_by_hand():
+    means = {"a": 10.0, "b": 9.5, "c": 9.0, "d": 8.0, "e": float("nan")}
+    stds = {"a": 1.0, "b": 3.0, "c": 0.1, "d": 5.0, "e": None}
+    # Best a: bound 10 - 1 = 9; b (9.5) above it, c exactly at it (the paper leaves ties plain), d below.
+    assert d4rl_report.bold_mask(means, stds) == {"a": True, "b": True, "c": False, "d": False, "e": False}
+    # The paper's own hopper-m row: best CVP-SAC 72.2±20.0, bound 52.2 -> BC, CQL, TD3+BC, IQL bold, SAC not.
+    paper = d4rl_report.paper_table1(PAPER)["hopper-m"]
+    mask = d4rl_report.bold_mask({k: v[0] for k, v in paper.items()}, {k: v[1] for k, v in paper.items()})
+    assert mask == {"bc": True, "sac": False, "cql": True, "td3_bc": True, "iql": True, "cvp_sac": True}
+
+
+def test_task_names_map_to_the_papers():
+    assert d4rl_report.paper_task_name("hopper-medium-replay") == "hopper-m-r"
+    assert d4rl_report.paper_task_name("walker2d-medium-expert") == "walker2d-m-e"
+    assert d4rl_report.paper_task_name("halfcheetah-random") == "halfcheetah-r"
+    with pytest.raises(ValueError, match="hopper-foo"):
+        d4rl_report.paper_task_name("hopper-foo")
+
+
+def test_claims_rows_and_missing_run(report):
+    _, text, _ = report
+    # The collapse claim: SAC means 2.0 and 6.0 < 10, CVP-SAC means 65 and 90 >= 20, no CVP seed diverged.
+    assert _row(text, "sac_collapses")[-1] == "yes"
+    # cvp_ge_cql on hopper-medium: 65 >= 56.3.
+    assert _row(text, "cvp_ge_cql")[-1] == "yes"
+    # The CQL hopper-medium-replay seed 3 failed: the claim needing it says so, with counts.
+    assert _row(text, "cvp_ge_cql_mr")[-1] == "not run (6 of 7 runs)"
+    assert MISSING["run_id"] in text and MISSING["reason"] in text
+    assert f"Runs done: **{len(report[2])} of {len(report[2]) + 1}** planned" in text
+    assert _row(text, "fig10")[-1] == "yes"
+    # compare_settings: sgd mean 63 vs adam 45 -> sgd higher by 18.0.
+    assert _row(text, "entropy_optimizer")[-1] == "measured: alpha_optimizer=sgd scored higher by 18.0"
+    # Its table: last entropy_coef mean over seeds, seeds, diverged count.
+    assert _row(text, "sgd")[1:] == ["63.0 ± 4.2", "2", "0.3000", "0"]
+    # Total compute is the sum of wall_s.
+    total = sum(r["wall_s"] for r in report[2])
+    assert f"({total:.0f} s)" in text
+
+
+def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=()):
+    records = [run_record("sac", "hopper-medium", s, sc, diverged={"step": 1} if s in naive_diverged else None)
+               for s, sc in enumerate(naive_scores)]
+    records += [run_record("cvp_sac", "hopper-medium", s, sc, diverged={"step": 1} if s in ours_diverged else None)
+                for s, sc in enumerate(ours_scores)]
+    claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
+    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)["reproduced"]
+
+
+def test_collapse_rule_on_both_sides_of_each_threshold():
+    assert _collapse([9.8, 10.0], [30.0, 30.0]) == "yes"  # naive mean 9.9 < 10
+    assert _collapse([10.0, 10.2], [30.0, 30.0]) == "no"  # naive mean 10.1
+    assert _collapse([0.0, 0.0], [19.8, 20.0]) == "no"  # ours mean 19.9 < 20
+    assert _collapse([0.0, 0.0], [20.0, 20.0]) == "yes"  # ours mean exactly 20 (>=)
+    assert _collapse([50.0, 60.0], [30.0, 30.0], naive_diverged=(0, 1)) == "yes"  # all naive seeds diverged
+    assert _collapse([50.0, 60.0], [30.0, 30.0], naive_diverged=(0,)) == "no"  # only one did
+    assert _collapse([0.0, 0.0], [30.0, 30.0], ours_diverged=(1,)) == "no"  # an ours seed diverged
+
+
+def test_collapse_reports_q_over_supportable():
+    records = [run_record("sac", "hopper-medium", 0, 1.0, q1_max=(10.0, 450.0, 300.0), supportable_q=150.0),
+               run_record("cvp_sac", "hopper-medium", 0, 50.0, q1_max=(10.0, 75.0), supportable_q=150.0)]
+    claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
+    row = d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    assert "max Q/supportable 3.00" in row["we_get"] and "max Q/supportable 0.50" in row["we_get"]
+
+
+def _at_least(ours_scores, baseline_scores):
+    records = [run_record("cvp_sac", "hopper-medium", s, sc) for s, sc in enumerate(ours_scores)]
+    records += [run_record("cql", "hopper-medium", s, sc) for s, sc in enumerate(baseline_scores)]
+    claim = {"id": "c", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql"}
+    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+
+
+def test_at_least_rule_on_both_sides():
+    assert _at_least([50.0, 60.0], [40.0, 70.0])["reproduced"] == "yes"  # 55 >= 55
+    assert _at_least([50.0, 59.8], [40.0, 70.0])["reproduced"] == "no"  # 54.9 < 55
+    # Probability of improvement, closed form for 2 vs 2 runs on one task: pairs (x > y) + 0.5 ties over 4.
+    row = _at_least([50.0, 60.0], [40.0, 70.0])
+    assert "P(cvp_sac > cql) = 0.50" in row["we_get"]  # 50>40, 60>40, 50<70, 60<70
+
+
+def _fig10(**kwargs):
+    records = fig10_records(**kwargs)
+    claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}
+    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+
+
+def test_alpha_diagnostics_rule():
+    assert _fig10()["reproduced"] == "yes"
+    # Lowest alpha neither diverged nor above the supportable Q: not reproduced.
+    assert _fig10(low_diverged=False)["reproduced"] == "no"
+    # Highest alpha scores above the middle: fails both the "lower" and the "in between" parts.
+    assert _fig10(high_score=55.0)["reproduced"] == "no"
+    # Highest alpha ends with q1_max 101 > supportable 100: not stable.
+    assert _fig10(high_q=(50.0, 101.0))["reproduced"] == "no"
+    assert _fig10(high_q=(50.0, 100.0))["reproduced"] == "yes"  # exactly at the bound is within it
+    # Middle alpha diverged.
+    assert _fig10(mid_diverged={"step": 3})["reproduced"] == "no"
+    # Each part's numbers are shown.
+    text = _fig10()["we_get"]
+    assert "alpha=1e-06 diverges: yes" in text and "last q1_max 50000.0 vs supportable 100.0" in text
+
+
+def test_alpha_diagnostics_needs_three_alphas():
+    records = fig10_records()[:2]
+    claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}
+    with pytest.raises(ValueError, match="exactly 3 alpha values"):
+        d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+
+
+def test_unknown_rule_raises_naming_it():
+    with pytest.raises(ValueError, match="'beats_everything'"):
+        d4rl_report.evaluate_claim({"id": "x", "rule": "beats_everything"}, {}, [], reps=REPS)
+
+
+def test_claim_with_no_runs_says_not_run():
+    plan = [{"run_id": "cvp_sac__hopper-medium__default__seed0", "algorithm": "cvp_sac", "task": "hopper-medium",
+             "groups": ["table1"], "seed": 0, "steps": 10, "label": "default", "status": "todo", "reason": None},
+            {"run_id": "sac__hopper-medium__default__seed0", "algorithm": "sac", "task": "hopper-medium",
+             "groups": ["table1"], "seed": 0, "steps": 10, "label": "default", "status": "blocked", "reason": "no data"}]
+    claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
+    assert d4rl_report.evaluate_claim(claim, {}, plan, reps=REPS)["reproduced"] == "not run (0 of 2 runs)"
+
+
+def test_table5_percentages_from_the_csv(report):
+    _, text, _ = report
+    with open(PAPER / "table5_mcq.csv") as f:
+        mcq = {r["Task"]: float(r["MCQ"]) for r in csv.DictReader(f)}
+    for task in TASKS:
+        ours = np.mean(SCORES[("cvp_sac", task)])
+        row = _row(text, task)  # Table 5 is the first table with full task names
+        assert row[4].startswith(f"{ours:.1f} (")
+        assert row[5] == f"{100 * ours / mcq[task]:.1f}%"
+    with open(PAPER / "table6_atac.csv") as f:
+        atac = {r["Task"]: float(r["ATAC"]) for r in csv.DictReader(f)}
+    ours = [np.mean(SCORES[("cvp_sac", t)]) for t in TASKS]
+    table6 = text.split("### Table 6")[1]
+    assert _row(table6, "Average")[5] == f"{100 * np.mean(ours) / np.mean([atac[t] for t in TASKS]):.1f}%"
+
+
+def _iqm(x):
+    """Interquartile mean: the middle half of the sorted values (count divisible by 4 here)."""
+    v = np.sort(np.ravel(x))
+    q = v.size // 4
+    return v[q:v.size - q].mean()
+
+
+def test_rliable_estimates_match_closed_forms_contain_points_and_reproduce():
+    rng = np.random.RandomState(3)
+    x = rng.uniform(0, 1.2, size=(4, 3))  # 12 scores: IQM = mean of the middle 6
+    y = rng.uniform(0, 1.0, size=(4, 3))
+    first = stats.aggregate_metrics({"x": x, "y": y}, reps=REPS)
+    again = stats.aggregate_metrics({"x": x, "y": y}, reps=REPS)
+    assert first == again
+    est = first["x"]
+    assert est["Mean"][0] == pytest.approx(x.mean(axis=0).mean())
+    assert est["Median"][0] == pytest.approx(np.median(x.mean(axis=0)))
+    assert est["IQM"][0] == pytest.approx(_iqm(x))
+    assert est["Optimality gap"][0] == pytest.approx(1 - np.minimum(x, 1).mean())
+    for alg in first.values():
+        for point, lo, hi in alg.values():
+            assert lo <= point <= hi and lo < hi
+    # Probability of improvement: per task, P(X > Y) + 0.5 P(X = Y) over all run pairs (Mann-Whitney U / n m).
+    expected = np.mean([scipy_stats.mannwhitneyu(x[:, t], y[:, t]).statistic / 16 for t in range(3)])
+    p, lo, hi = stats.probability_of_improvement(x, y, reps=REPS)
+    assert p == pytest.approx(expected)
+    assert lo <= p <= hi
+    assert stats.probability_of_improvement(x, y, reps=REPS) == (p, lo, hi)
+    # The global numpy generator is left as it was.
+    np.random.seed(7)
+    before = np.random.rand()
+    np.random.seed(7)
+    stats.probability_of_improvement(x, y, reps=REPS)
+    assert np.random.rand() == before
+
+
+def test_stats_rejects_bad_matrices():
+    with pytest.raises(ValueError, match="runs, tasks"):
+        stats.aggregate_metrics({"a": np.ones(3)}, reps=REPS)
+    with pytest.raises(ValueError, match="finite"):
+        stats.probability_of_improvement(np.array([[np.nan]]), np.ones((1, 1)), reps=REPS)
+
+
+def test_aggregate_section_uses_common_tasks_and_reports_poi(report):
+    _, text, _ = report
+    section = text.split("## Aggregate statistics")[1].split("## Figures")[0]
+    assert f"{REPS} replications" in section and "RandomState(0)" in section
+    # CVP-SAC's mean over both tasks: mean of the per-task means, / 100.
+    expected = np.mean([np.mean(SCORES[("cvp_sac", t)]) for t in TASKS]) / 100
+    assert _row(section, "CVP-SAC (ours)")[4].startswith(f"{expected:.3f} [")
+    # CQL misses seed 3 only (planned, failed): its matrix has the 3 seeds scored on both tasks.
+    assert _row(section, "CQL")[1] == "3"
+    # P(CVP-SAC > SAC) = 1: every CVP-SAC score beats every SAC score.
+    poi = section.split("Probability of improvement")[1]
+    assert _row(poi, "SAC")[1].startswith("1.00 [")
+
+
+def test_projection_from_calibration_rates(report):
+    _, text, _ = report
+    section = text.split("## Projected wall time")[1].split("## Every run")[0]
+    # 5 runs x 1M updates at the calibration rate.
+    for alg, rate in (("cvp_sac", 4.0), ("sac", 10.0), ("cql", 5.0)):
+        assert _row(section, alg)[4] == f"{5e6 / rate / 3600:.1f}"
+        assert _row(section, alg)[5] == f"{5e6 / rate / 3600 / 2:.1f}"
+    assert _row(section, "iql")[3] == "no calibration run"
+    total = sum(5e6 / r / 3600 for r in (4.0, 10.0, 5.0))
+    assert _row(section, "**total**")[4].startswith(f"**{total:.1f}**")
+    assert "no GPU projection" in section and "evaluation is not included" in section
+
+
+def test_every_run_listed_and_figures_written(report):
+    out, text, records = report
+    section = text.split("## Every run")[1]
+    for r in records:
+        assert f"| {r['run_id']} |" in section
+    assert _row(section, "sac__hopper-medium__default__seed1")[-1].endswith("at 800")
+    for name in ("learning_curves.png", "fig10_fig10.png", "rliable_intervals.png"):
+        assert (out / name).stat().st_size > 1000
+    assert not (out / "fig3_alpha_mu.png").exists()  # no fig3 groups ran
+
+
+def test_fig3_figure_when_its_groups_ran(tmp_path):
+    records = [run_record("cvp_sac", "halfcheetah-medium", s, 40.0 + 10 * i, label=f"alpha={a:g}",
+                          groups=["fig3_alpha"], sweep={"alpha": a}) for i, a in enumerate((1e-5, 1e-3)) for s in (0, 1)]
+    records += [run_record("cvp_sac", "halfcheetah-medium", 0, sc, label=f"mu_q={m}", groups=["fig3_mu"],
+                           sweep={"mu_q": m}) for m, sc in ((-10, 20.0), (0, 50.0), ("rp", 45.0))]
+    write_runs(tmp_path, records)
+    d4rl_report.write(tmp_path, {"profile": "t", "claims": []}, plan_of(records), None, reps=REPS,
+                      gpu_bench=tmp_path / "none.json")
+    assert (tmp_path / "fig3_alpha_mu.png").stat().st_size > 1000
