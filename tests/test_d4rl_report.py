@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -409,3 +410,26 @@ def test_fig3_figure_when_its_groups_ran(tmp_path):
     d4rl_report.write(tmp_path, {"profile": "t", "claims": []}, plan_of(records), None, reps=REPS,
                       gpu_bench=tmp_path / "none.json")
     assert (tmp_path / "fig3_alpha_mu.png").stat().st_size > 1000
+    text = (tmp_path / "README.md").read_text()
+    assert "| alpha | 1e-05 | 40.0±0.0 | 2 seeds × 1k updates, forged |" in text
+    assert "| mu_q | rp | 45.0±0.0 | 1 seed × 1k updates, forged |" in text
+
+
+def test_stats_says_how_to_install_rliable(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rliable", None)  # makes `import rliable` fail as if not installed
+    with pytest.raises(ImportError, match="pip install rliable"):
+        stats.aggregate_metrics({"a": np.ones((2, 2))}, reps=REPS)
+    assert stats.available()[0] is False
+
+
+def test_report_without_rliable_says_so(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "rliable", None)
+    records = table1_records()
+    write_runs(tmp_path, records)
+    claims = [c for c in CLAIMS if c["rule"] == "at_least"][:1]
+    text = d4rl_report.write(tmp_path, {"profile": "t", "claims": claims}, plan_of(records), None, reps=REPS,
+                             gpu_bench=tmp_path / "none.json").read_text()
+    section = text.split("## Aggregate statistics")[1].split("## Figures")[0]
+    assert "rliable not installed" in section
+    assert "rliable not installed" in _row(text, "cvp_ge_cql")[2]
+    assert _row(text, "cvp_ge_cql")[-1] == "yes"  # the decision itself does not need rliable

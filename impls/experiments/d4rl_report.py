@@ -33,6 +33,10 @@ OURS = "cvp_sac"
 TABLE1_GROUP = "table1"
 DEFAULT_LABEL = "default"
 CALIBRATION_GROUP = "calibration"
+# `collapse` thresholds when a claim does not set its own: well below any offline method of Table 1 on
+# hopper-m / -m-r (lowest non-SAC: 16.6) and well above SAC's collapsed 0.8 and 7.4.
+NAIVE_BELOW = 10.0
+OURS_ABOVE = 20.0
 
 
 def paper_task_name(task: str) -> str:
@@ -103,6 +107,11 @@ def mean_std(values) -> tuple[float, float]:
     if values.size == 0:
         return math.nan, math.nan
     return float(values.mean()), (float(values.std(ddof=1)) if values.size > 1 else 0.0)
+
+
+def _cell(text) -> str:
+    """Free text (a divergence reason, the paper's words) made safe inside a markdown table cell."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
 
 
 def _fmt(x, digits=1) -> str:
@@ -178,7 +187,8 @@ def _claim_coverage(claim, plan, runs, match):
 
 def claim_collapse(claim, runs, plan) -> dict:
     tasks, naive, ours = claim["tasks"], claim["naive"], claim["ours"]
-    naive_below, ours_above = float(claim.get("naive_below", 10)), float(claim.get("ours_above", 20))
+    naive_below = float(claim.get("naive_below", NAIVE_BELOW))
+    ours_above = float(claim.get("ours_above", OURS_ABOVE))
     planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (naive, ours)
                                     and p["task"] in tasks and TABLE1_GROUP in p.get("groups", [])
                                     and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
@@ -201,6 +211,7 @@ def claim_collapse(claim, runs, plan) -> dict:
             f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_n)}), "
             f"{ours} {_fmt(ours_mean)} ({ours_diverged}/{len(ro)} diverged, "
             f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_o)})")
+    parts.append(f"thresholds: {naive} < {naive_below:g}, {ours} >= {ours_above:g}")
     return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "; ".join(parts),
             "runs": describe_runs(used), "reproduced": "yes" if ok else "no", "details": []}
 
@@ -474,7 +485,7 @@ def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
              f"random state np.random.RandomState({stats.SEED}) (and numpy's global generator seeded with "
              f"{stats.SEED}, which rliable's resampling uses). Optimality gap at gamma = 1 (expert).", ""]
     if not matrices:
-        return lines + ["No Table 1 runs with scores: nothing to aggregate."]
+        return lines + ["No task where every algorithm with Table 1 runs has scores: nothing to aggregate."]
     available, why = stats.available()
     if not available:
         return lines + [f"rliable not installed: {why}"]
@@ -610,6 +621,15 @@ def fig3_figure(runs: dict, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def fig3_table(runs: dict) -> list[str]:
+    lines = ["| sweep | value | final score (mean ± std) | runs (seeds × updates, data source) |", "|---|---|---|---|"]
+    for group, key in (("fig3_alpha", "alpha"), ("fig3_mu", "mu_q")):
+        for value, rs in sorted(_by_value(group_runs(runs, group), key).items(),
+                                key=lambda kv: (_is_rp(kv[0]), kv[0] if not _is_rp(kv[0]) else 0)):
+            lines.append(f"| {key} | {value} | {_fmt_ms(_scores(rs))} | {describe_runs(rs)} |")
+    return lines
+
+
 def fig10_figure(rs: list[dict], path: Path) -> Path:
     """Fig. 10 (App. H): columns = alpha (one exemplar seed each: the lowest), rows = diagnostics."""
     plt = _plt()
@@ -633,8 +653,13 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
                 axes[1, j].plot(x, series(key), label=key.replace("reg", "ood"))
         if "q1_mean" in d:
             axes[2, j].plot(x, series("q1_mean"), label="q1_mean")
+        if "q1_max" in d:
+            axes[2, j].plot(x, series("q1_max"), alpha=0.5, label="q1_max")
         if run.get("supportable_q") is not None:
             axes[2, j].axhline(run["supportable_q"], color="k", ls="--", label="supportable Q")
+            q = np.concatenate([series(k) for k in ("q1_mean", "q1_max") if k in d] or [np.zeros(1)])
+            if np.isfinite(q).any() and np.nanmax(np.abs(q)) > 10 * abs(float(run["supportable_q"])):
+                axes[2, j].set_yscale("symlog")  # a diverging Q would flatten the supportable line
         sx, sy = _curve(run)
         axes[3, j].plot(sx, sy, marker="o", color="C5", label="normalised score")
         for i, name in enumerate(rows):
@@ -655,6 +680,11 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
 # ----------------------------------------------------------------------------- projection
 
 def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path) -> list[str]:
+    """Hours of updates of the full plan at the calibration rates (and at a GPU bench's, if one exists).
+
+    The GPU bench file, when a session with a GPU writes one, is
+    {"device": "...", "updates_per_s": {"<algorithm>": rate, ...}} (per run, the rate one run gets).
+    """
     if full_plan is None:
         return ["No full plan was given: no projection."]
     calib = [r for r in runs.values() if CALIBRATION_GROUP in r.get("groups", []) and r.get("updates_per_s")]
@@ -735,7 +765,7 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     no_file = [p for p in done if p["run_id"] not in runs]
     if not_done or no_file:
         lines += ["", "Runs not done:", "", "| run | status | reason |", "|---|---|---|"]
-        lines += [f"| {p['run_id']} | {p.get('status')} | {p.get('reason') or '—'} |" for p in not_done]
+        lines += [f"| {p['run_id']} | {p.get('status')} | {_cell(p.get('reason') or '—')} |" for p in not_done]
         lines += [f"| {p['run_id']} | done in the plan, but no run file | — |" for p in no_file]
     return lines
 
@@ -743,8 +773,8 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
 RULES_TEXT = [
     "Decision rules (scores: mean final normalised score over seeds; Table 1 runs are the default-label runs of the `table1` group):",
     "",
-    "- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default 10) or all its seeds "
-    "diverged, and ours' mean >= `ours_above` (default 20) with no seed diverged. Also shown: each run's max over "
+    f"- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default {NAIVE_BELOW:g}) or all its "
+    f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
     "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
     "means Q above anything the data supports).",
     "- `at_least`: on every task, ours' mean >= the baseline's; also the probability of improvement "
@@ -768,7 +798,7 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     claims = [evaluate_claim(c, runs, plan, reps=reps) for c in profile.get("claims", [])]
     lines += ["", "## Claims", ""] + RULES_TEXT + ["",
               "| claim | paper says | we get | runs (seeds × updates, data source) | reproduced |", "|---|---|---|---|---|"]
-    lines += [f"| {c['id']} | {c['paper']} | {c['we_get']} | {c['runs']} | {c['reproduced']} |" for c in claims]
+    lines += [f"| {c['id']} | {_cell(c['paper'])} | {_cell(c['we_get'])} | {c['runs']} | {c['reproduced']} |" for c in claims]
     for c in claims:
         if c["details"]:
             lines += ["", f"`{c['id']}`:", ""] + c["details"]
@@ -797,6 +827,8 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines.append("" if figure is None else f"\nFig. 3 (final score vs alpha and vs mu_Q; RP runs as the dashed line):\n\n![Fig. 3]({figure.name})")
     if figure is None:
         lines.append("Fig. 3: the fig3 groups did not run in this profile.")
+    else:
+        lines += [""] + fig3_table(runs)
     fig10_claims = [c for c in profile.get("claims", []) if c.get("rule") == "alpha_diagnostics"]
     for claim in fig10_claims:
         rs = group_runs(runs, claim["group"], claim["task"])
@@ -812,7 +844,7 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines += ["", "## Every run", "", "| run | groups | final score | updates | updates/s | wall (s) | diverged |",
               "|---|---|---|---|---|---|---|"]
     for run_id, r in sorted(runs.items()):
-        div = f"{r['diverged'].get('reason', '')} at {r['diverged'].get('step')}" if r.get("diverged") else "no"
+        div = _cell(f"{r['diverged'].get('reason', '')} at {r['diverged'].get('step')}") if r.get("diverged") else "no"
         lines.append(f"| {run_id} | {', '.join(r.get('groups', []))} | {_fmt(r.get('final_score'))} | {r.get('updates')} | "
                      f"{_fmt(r.get('updates_per_s'), 2)} | {_fmt(r.get('wall_s'), 0)} | {div} |")
 
