@@ -231,6 +231,7 @@ def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=()):
 def test_collapse_rule_on_both_sides_of_each_threshold():
     assert _collapse([9.8, 10.0], [30.0, 30.0]) == "yes"  # naive mean 9.9 < 10
     assert _collapse([10.0, 10.2], [30.0, 30.0]) == "no"  # naive mean 10.1
+    assert _collapse([10.0, 10.0], [30.0, 30.0]) == "no"  # naive mean exactly 10 (strict <)
     assert _collapse([0.0, 0.0], [19.8, 20.0]) == "no"  # ours mean 19.9 < 20
     assert _collapse([0.0, 0.0], [20.0, 20.0]) == "yes"  # ours mean exactly 20 (>=)
     assert _collapse([50.0, 60.0], [30.0, 30.0], naive_diverged=(0, 1)) == "yes"  # all naive seeds diverged
@@ -433,3 +434,18 @@ def test_report_without_rliable_says_so(tmp_path, monkeypatch):
     assert "rliable not installed" in section
     assert "rliable not installed" in _row(text, "cvp_ge_cql")[2]
     assert _row(text, "cvp_ge_cql")[-1] == "yes"  # the decision itself does not need rliable
+
+
+def test_gpu_projection_when_a_gpu_bench_exists(tmp_path):
+    records = CALIBRATION
+    write_runs(tmp_path, records)
+    gpu = tmp_path / "gpu.json"
+    gpu.write_text(json.dumps({"device": "one test GPU", "updates_per_s": {"cvp_sac": 100.0}}))
+    full_plan = [{"run_id": f"cvp_sac__t__default__seed{s}", "algorithm": "cvp_sac", "task": "t", "groups": ["table1"],
+                  "seed": s, "steps": 1_000_000, "label": "default", "status": "todo", "reason": None} for s in range(3)]
+    text = d4rl_report.write(tmp_path, {"profile": "t", "claims": []}, plan_of(records), full_plan, reps=REPS,
+                             gpu_bench=gpu).read_text()
+    gpu_part = text.split("GPU path")[1]
+    assert "one test GPU" in gpu_part
+    assert _row(gpu_part, "cvp_sac")[2] == f"{3e6 / 100.0 / 3600:.1f}"
+    assert "no GPU projection" not in text
