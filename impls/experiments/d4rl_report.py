@@ -206,6 +206,9 @@ def claim_collapse(claim, runs, plan) -> dict:
         ok = ok and naive_collapses and ours_holds and bool(rn) and bool(ro)
         ratios_n = [_q_ratio_max(r) for r in rn]
         ratios_o = [_q_ratio_max(r) for r in ro]
+        if not rn or not ro:
+            parts.append(f"{task}: no runs of {' or '.join(a for a, r in ((naive, rn), (ours, ro)) if not r)}")
+            continue
         parts.append(
             f"{task}: {naive} {_fmt(naive_mean)} ({sum(1 for r in rn if r.get('diverged'))}/{len(rn)} diverged, "
             f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_n)}), "
@@ -251,6 +254,17 @@ def _by_value(rs: list[dict], key: str) -> dict:
     return dict(groups)
 
 
+def _alpha_groups(rs: list[dict]) -> dict[float, list[dict]]:
+    """Runs by their alpha as a float (a plan may write the swept value as "1e-06")."""
+    groups = defaultdict(list)
+    for r in rs:
+        alpha = _setting(r, "alpha")
+        if alpha is None:
+            raise ValueError(f"run {r['run_id']}: no alpha in its sweep or config")
+        groups[float(alpha)].append(r)
+    return dict(groups)
+
+
 def _exceeds_support(run) -> bool | None:
     q, sup = _last(run, "q1_max"), run.get("supportable_q")
     return None if q is None or sup is None else q > float(sup)
@@ -258,10 +272,10 @@ def _exceeds_support(run) -> bool | None:
 
 def alpha_diagnostics_parts(rs: list[dict]) -> dict:
     """The three Fig. 10 checks (App. H) on a sweep over alpha, each with its numbers."""
-    by_alpha = _by_value(rs, "alpha")
-    alphas = sorted(a for a in by_alpha if a is not None)
-    if len(alphas) != 3 or len(by_alpha) != 3:
-        raise ValueError(f"alpha_diagnostics: the group must sweep exactly 3 alpha values, found {sorted(by_alpha, key=str)}")
+    by_alpha = _alpha_groups(rs)
+    alphas = sorted(by_alpha)
+    if len(alphas) != 3:
+        raise ValueError(f"alpha_diagnostics: the group must sweep exactly 3 alpha values, found {alphas}")
     low, mid, high = (by_alpha[a] for a in alphas)
     score = {a: mean_std(_scores(by_alpha[a]))[0] for a in alphas}
     # Lowest alpha "diverges": every seed stopped diverged or ended with Q above what the data supports.
@@ -633,8 +647,8 @@ def fig3_table(runs: dict) -> list[str]:
 def fig10_figure(rs: list[dict], path: Path) -> Path:
     """Fig. 10 (App. H): columns = alpha (one exemplar seed each: the lowest), rows = diagnostics."""
     plt = _plt()
-    by_alpha = _by_value(rs, "alpha")
-    alphas = sorted(a for a in by_alpha if a is not None)
+    by_alpha = _alpha_groups(rs)
+    alphas = sorted(by_alpha)
     rows = ["qf_loss", "ood_loss", "q", "score"]
     fig, axes = plt.subplots(len(rows), len(alphas), figsize=(4.2 * len(alphas), 2.6 * len(rows)), squeeze=False)
     for j, alpha in enumerate(alphas):
