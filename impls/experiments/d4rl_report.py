@@ -3,6 +3,12 @@
 ``write(out_dir, profile, plan, full_plan)`` reads ``<out_dir>/runs/*.json`` (the run-file
 contract of the D4RL planner) and ``reports/paper/*.csv`` (the paper's numbers) and writes
 ``<out_dir>/README.md`` and the figures next to it. Nothing in the report is typed by hand.
+
+README sections: header (profile, commits, runs done / planned and why the rest are not, compute),
+claims (rules collapse / at_least / alpha_diagnostics / compare_settings, stated in the text),
+Table 1 (paper | ours, bolded by the paper's rule), Tables 5-6 (App. I), rliable aggregate
+statistics (``stats.py``), figures (learning curves, Fig. 3, Fig. 10, interval plot), the full
+profile's projected wall time from the calibration runs, and one row per run file.
 """
 
 from __future__ import annotations
