@@ -191,7 +191,7 @@ class RayExecutor:
             kwargs = {"address": self.address} if self.address else {"num_cpus": self.num_cpus,
                                                                     "include_dashboard": False}
             # thread settings reach the workers before they import a framework
-            ray.init(**kwargs, runtime_env={"env_vars": dict(WORKER_ENV)}, log_to_driver=True,
+            ray.init(**kwargs, runtime_env={"env_vars": ray_worker_env()}, log_to_driver=True,
                      configure_logging=False)
         remote = ray.remote(num_cpus=1, max_retries=0)(execute)
         pending: dict = {}
@@ -210,6 +210,16 @@ class RayExecutor:
                 ray.cancel(ref, force=True)
             if started_here:
                 ray.shutdown()
+
+
+#: environment variables that say where data lives: passed on to Ray's workers with WORKER_ENV
+DATA_ENV_PREFIXES = ("CVP_", "MINARI_", "D4RL_", "MUJOCO_GL")
+
+
+def ray_worker_env() -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k.startswith(DATA_ENV_PREFIXES)}
+    env.update({k: os.environ.get(k, v) for k, v in WORKER_ENV.items()})
+    return env
 
 
 EXECUTORS = ("local", "ray", "inline")

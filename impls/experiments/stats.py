@@ -13,9 +13,6 @@ generator (``np.random.choice`` in ``StratifiedBootstrap.update_indices``), not 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
-import sys
-import types
 import warnings
 
 import numpy as np
@@ -36,32 +33,12 @@ def _rliable():
             "(or `pip install -e .[reports]`)"
         ) from error
     except TypeError as error:
-        # arch 7.x's top-level package imports its ARCH models, whose decorators break under
-        # pandas 3 (pandas.util._decorators.deprecate_kwarg changed its signature). rliable only
-        # needs the arch.bootstrap subpackage, which does not touch those models, so load it
-        # without arch/__init__.py. `pip install -U arch` removes the need for this.
-        _load_arch_bootstrap_only(error)
-        from rliable import library, metrics
-    return library, metrics
-
-
-def _load_arch_bootstrap_only(original_error: Exception) -> None:
-    spec = importlib.util.find_spec("arch")
-    if spec is None or not spec.submodule_search_locations:
-        raise ImportError(f"rliable's dependency arch failed to import: {original_error}") from original_error
-    for name in [m for m in sys.modules if m == "arch" or m.startswith("arch.") or m.startswith("rliable")]:
-        del sys.modules[name]
-    package = types.ModuleType("arch")
-    package.__path__ = list(spec.submodule_search_locations)
-    sys.modules["arch"] = package
-    try:
-        import arch.bootstrap  # noqa: F401
-    except Exception as error:  # still broken: report both causes
-        del sys.modules["arch"]
+        # arch 7.2 (rliable's bootstrap) fails to import under pandas 3 (deprecate_kwarg changed)
         raise ImportError(
-            f"rliable's dependency arch failed to import ({original_error}; arch.bootstrap alone: "
-            f"{error}); try `pip install -U arch rliable`"
+            f"rliable's dependency arch failed to import ({error}): it needs pandas < 3; "
+            "pip install 'pandas<3' (constraints.txt pins 2.3.3)"
         ) from error
+    return library, metrics
 
 
 def available() -> tuple[bool, str]:
