@@ -357,6 +357,20 @@ def test_rliable_estimates_match_closed_forms_contain_points_and_reproduce():
     assert np.random.rand() == before
 
 
+def test_vectorised_poi_bootstrap_matches_rlibles_own():
+    """Our numpy stratified bootstrap of the probability of improvement against rliable's
+    (get_interval_estimates with its Mann-Whitney metric): same interval up to Monte Carlo error."""
+    from rliable import library, metrics
+
+    rng = np.random.default_rng(5)
+    x, y = rng.normal(0.3, 1, size=(5, 3)), rng.normal(0.0, 1, size=(5, 3))
+    _, lo, hi = stats.probability_of_improvement(x, y, reps=2000)
+    np.random.seed(1)
+    _, ci = library.get_interval_estimates({"p": [x, y]}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+                                           reps=2000, random_state=np.random.RandomState(1))
+    assert lo == pytest.approx(ci["p"][0, 0], abs=0.04) and hi == pytest.approx(ci["p"][1, 0], abs=0.04)
+
+
 def test_stats_rejects_bad_matrices():
     with pytest.raises(ValueError, match="runs, tasks"):
         stats.aggregate_metrics({"a": np.ones(3)}, reps=REPS)

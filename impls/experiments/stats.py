@@ -95,17 +95,29 @@ def aggregate_metrics(score_matrices: dict[str, np.ndarray], reps: int = REPS,
     return out
 
 
+def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) + P(X = Y) / 2 per task (the Mann-Whitney U over n m), averaged over tasks;
+    x (..., n, tasks), y (..., m, tasks) -> (...)."""
+    gt = (x[..., :, None, :] > y[..., None, :, :]).mean(axis=(-3, -2))
+    eq = (x[..., :, None, :] == y[..., None, :, :]).mean(axis=(-3, -2))
+    return (gt + 0.5 * eq).mean(axis=-1)
+
+
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray, reps: int = REPS,
                                seed: int = SEED) -> tuple[float, float, float]:
-    """P(X > Y) averaged over tasks (Mann-Whitney per task), with a stratified-bootstrap CI."""
-    library, metrics = _rliable()
+    """P(X > Y) averaged over tasks (rliable's metric: Mann-Whitney per task), with a stratified-
+    bootstrap percentile CI (runs resampled within each task, X and Y independently). The
+    bootstrap is vectorised here: rliable's loop calls scipy's Mann-Whitney once per replicate
+    and task pair, about 100x slower; the point estimate is rliable's own."""
+    _, metrics = _rliable()
     scores_x, scores_y = _check_matrix("scores_x", scores_x), _check_matrix("scores_y", scores_y)
     if scores_x.shape[1] != scores_y.shape[1]:
         raise ValueError(f"probability_of_improvement: task counts differ ({scores_x.shape[1]} vs {scores_y.shape[1]})")
-    with _seeded_global_rng(seed):
-        points, intervals = library.get_interval_estimates(
-            {"x_over_y": [scores_x, scores_y]},
-            lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
-            reps=reps, confidence_interval_size=CONFIDENCE, random_state=np.random.RandomState(seed))
-    return (float(points["x_over_y"][0]), float(intervals["x_over_y"][0, 0]),
-            float(intervals["x_over_y"][1, 0]))
+    point = float(metrics.probability_of_improvement(scores_x, scores_y))
+    rng = np.random.RandomState(seed)
+    tasks = np.arange(scores_x.shape[1])
+    boot = _poi(scores_x[rng.randint(0, scores_x.shape[0], (reps, *scores_x.shape)), tasks],
+                scores_y[rng.randint(0, scores_y.shape[0], (reps, *scores_y.shape)), tasks])
+    alpha = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(boot, [alpha, 100 - alpha])
+    return point, float(low), float(high)
