@@ -488,7 +488,9 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
         if s["run_id"] in failed:
             s["status"], s["reason"] = "failed", failed[s["run_id"]]
     (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
-    report = d4rl_report.write(out_dir, prof, summary, full_summary)
+    from impls.experiments import stats
+
+    report = d4rl_report.write(out_dir, prof, summary, full_summary, reps=int(prof.get("bootstrap_reps", stats.REPS)))
     echo(f"[d4rl] report: {report}")
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): "

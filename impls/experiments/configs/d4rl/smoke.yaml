@@ -9,6 +9,7 @@ eval_episodes: 1          # ours
 log_every: 10             # ours
 checkpoint_every: 20      # ours
 seeds: [0]                # ours
+bootstrap_reps: 200       # ours: rliable bootstrap replications (the report's default: 2000)
 overrides:                # ours: tiny networks and batches so that CI stays fast
   sac: {actor_hidden: [16, 16], critic_hidden: [16, 16], batch_size: 32}
   td3: {actor_hidden: [16, 16], critic_hidden: [16, 16], batch_size: 32}
