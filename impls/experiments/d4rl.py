@@ -479,7 +479,11 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     if plan_only:
         echo(f"[d4rl] --plan-only: wrote {out_dir / 'plan.json'}")
         return
-    failures = runs.execute_plan(as_runs(planned), runs_dir, runs.make_executor(executor, workers=workers,
+    # runs whose data is already here first (a forge waits for no one), then the longest first, so
+    # that the workers stay busy to the end
+    ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
+                                             -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
+    failures = runs.execute_plan(as_runs(ordered), runs_dir, runs.make_executor(executor, workers=workers,
                                                                                 address=address),
                                  label="d4rl", max_runs=max_runs, echo=echo)
     summary = plan_summary(planned, runs_dir)

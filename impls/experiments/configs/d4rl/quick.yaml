@@ -46,6 +46,7 @@ groups:
     tasks: [hopper-medium]
     algorithms: [cvp_sac, sac, cql, iql, td3_bc, bc]
     label: calibration
+    seeds: [0]
     steps: 300
     eval_episodes: 0
     overrides:
