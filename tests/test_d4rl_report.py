@@ -463,3 +463,22 @@ def test_gpu_projection_when_a_gpu_bench_exists(tmp_path):
     assert "one test GPU" in gpu_part
     assert _row(gpu_part, "cvp_sac")[2] == f"{3e6 / 100.0 / 3600:.1f}"
     assert "no GPU projection" not in text
+
+
+def test_the_plan_decides_which_runs_and_groups_the_report_uses(tmp_path):
+    """Groups come from the plan (a run's groups can grow without redoing it), a `table1_<x>` group
+    makes Table 1 cells, and a run file the plan does not list as done (another profile, stale
+    settings) stays out of every table."""
+    cql = [run_record("cql", "hopper-medium", s, sc, groups=["old_name"]) for s, sc in enumerate([40.0, 44.0])]
+    cvp = [run_record("cvp_sac", "hopper-medium", s, sc) for s, sc in enumerate([60.0, 62.0])]
+    stale = run_record("sac", "hopper-medium", 0, 99.0)
+    write_runs(tmp_path, cql + cvp + [stale])
+    plan = [{**p, "groups": ["table1_cql"]} if p["algorithm"] == "cql" else p for p in plan_of(cql + cvp)]
+    plan.append({**plan_of([stale])[0], "status": "todo"})
+    claim = {"id": "c", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql", "paper": "p"}
+    d4rl_report.write(tmp_path, {"profile": "test", "claims": [claim]}, plan, None, reps=REPS)
+    text = (tmp_path / "README.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| c |"))
+    assert "| yes |" in row and "42.0" in row                     # CQL's mean (40 + 44) / 2 counted
+    hopper_m = next(line for line in text.splitlines() if line.startswith("| hopper-m |"))
+    assert "99.0" not in hopper_m                                 # the stale SAC run is not in Table 1

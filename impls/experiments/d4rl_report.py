@@ -36,7 +36,11 @@ _ABBREVIATIONS = {"random": "r", "medium": "m", "medium-replay": "m-r", "medium-
 TABLE1_COLUMNS = {"bc": "BC", "sac": "SAC", "cql": "CQL", "td3_bc": "TD3+BC", "iql": "IQL",
                   "cvp_sac": "CVP-SAC (ours)"}
 OURS = "cvp_sac"
-TABLE1_GROUP = "table1"
+TABLE1_GROUP = "table1"  # a group named table1, or table1_<anything>, makes Table 1 cells
+
+
+def in_table1(groups) -> bool:
+    return any(g == TABLE1_GROUP or g.startswith(TABLE1_GROUP + "_") for g in groups)
 DEFAULT_LABEL = "default"
 CALIBRATION_GROUP = "calibration"
 # `collapse` thresholds when a claim does not set its own: well below any offline method of Table 1 on
@@ -94,7 +98,7 @@ def _setting(run: dict, key: str):
 def table1_runs(runs: dict, algorithm: str, task: str) -> list[dict]:
     """The default-label runs of (algorithm, task) in the table1 group, sorted by seed."""
     return sorted((r for r in runs.values() if r["algorithm"] == algorithm and r["task"] == task
-                   and r.get("label") == DEFAULT_LABEL and TABLE1_GROUP in r.get("groups", [])),
+                   and r.get("label") == DEFAULT_LABEL and in_table1(r.get("groups", []))),
                   key=lambda r: r["seed"])
 
 
@@ -196,7 +200,7 @@ def claim_collapse(claim, runs, plan) -> dict:
     naive_below = float(claim.get("naive_below", NAIVE_BELOW))
     ours_above = float(claim.get("ours_above", OURS_ABOVE))
     planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (naive, ours)
-                                    and p["task"] in tasks and TABLE1_GROUP in p.get("groups", [])
+                                    and p["task"] in tasks and in_table1(p.get("groups", []))
                                     and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
     if len(have) < len(planned) or not planned:
         return _missing_row(claim, len(have), len(planned))
@@ -228,7 +232,7 @@ def claim_collapse(claim, runs, plan) -> dict:
 def claim_at_least(claim, runs, plan, reps) -> dict:
     tasks, ours, baseline = claim["tasks"], claim["ours"], claim["baseline"]
     planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (ours, baseline)
-                                    and p["task"] in tasks and TABLE1_GROUP in p.get("groups", [])
+                                    and p["task"] in tasks and in_table1(p.get("groups", []))
                                     and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
     if len(have) < len(planned) or not planned:
         return _missing_row(claim, len(have), len(planned))
@@ -812,7 +816,10 @@ RULES_TEXT = [
 def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] | None = None, *,
           reps: int = stats.REPS, paper_dir: Path = PAPER_DIR, gpu_bench: Path = GPU_BENCH) -> Path:
     out_dir = Path(out_dir)
-    runs = load_runs(out_dir / "runs")
+    # the plan says which runs belong to this profile and to which groups (a run's groups can grow
+    # without redoing it); run files of other profiles or with stale settings stay out
+    done = {p["run_id"]: p for p in plan if p["status"] == "done"}
+    runs = {k: {**r, "groups": list(done[k]["groups"])} for k, r in load_runs(out_dir / "runs").items() if k in done}
     lines = _header(profile, plan, runs)
 
     claims = [evaluate_claim(c, runs, plan, reps=reps) for c in profile.get("claims", [])]

@@ -30,7 +30,7 @@ groups:
   table1:                 # Table 1 rows hopper-m, hopper-m-r for the three algorithms the claims need
     tasks: [hopper-medium, hopper-medium-replay]
     algorithms: [cvp_sac, sac]
-  cql:                    # CQL (CORL's per-task settings) on hopper-medium only: it is 2x CVP-SAC's cost
+  table1_cql:             # CQL (CORL's per-task settings) on hopper-medium only: it is 2x CVP-SAC's cost
     tasks: [hopper-medium]
     algorithms: [cql]
   fig10:                  # Fig. 10's three alphas (the paper shows one exemplar run of each)
