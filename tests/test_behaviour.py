@@ -66,3 +66,24 @@ def test_a_finished_run_resumes_from_its_checkpoint_and_refuses_other_settings(t
 def test_medium_replay_without_a_run_says_how_to_make_it():
     with pytest.raises(FileNotFoundError, match="cvp-train-behaviour walker2d"):
         forge.forge_settings("walker2d", "medium-replay")
+
+
+def test_shipped_replay_buffer_is_the_medium_runs_and_continuous():
+    """The shipped hopper replay buffer (behind forged medium-replay) has the length the medium
+    policy's sidecar records, and within an episode each next observation is the next row's."""
+    import json
+
+    import numpy as np
+
+    from impls.data import behaviour
+    from impls.data.policies import shipped_policy_path
+
+    path = behaviour.shipped_replay_path("hopper")
+    assert behaviour.replay_path("hopper") == path
+    side = json.loads(shipped_policy_path("hopper", "medium").with_suffix(".json").read_text())
+    with np.load(path) as z:
+        obs, nxt, term, tout = z["observations"], z["next_observations"], z["terminals"], z["timeouts"]
+    assert len(obs) == side["replay_transitions"] == side["steps"]
+    cont = ~((term > 0) | (tout > 0))[:-1]
+    np.testing.assert_array_equal(nxt[:-1][cont], obs[1:][cont])
+    assert tout[-1] == 1.0 or term[-1] == 1.0                       # the last episode is closed

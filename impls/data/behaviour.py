@@ -73,8 +73,16 @@ def run_dir(task: str, kind: str = "medium") -> Path:
     return forge_root() / "behaviour" / f"{task}-{kind}"
 
 
+def shipped_replay_path(task: str) -> Path:
+    """Where a shipped medium policy's replay buffer lies, next to the policy (hopper has one)."""
+    return shipped_policy_path(task, "medium").with_suffix(".replay.npz")
+
+
 def replay_path(task: str, policy_path: str | Path | None = None) -> Path:
-    """The replay buffer of the run that made ``task``'s medium policy (``policy_path``'s sidecar says where)."""
+    """The replay buffer of the run that made ``task``'s medium policy: the one shipped with the
+    policy, else where ``policy_path``'s sidecar says the run wrote it, else the run directory."""
+    if policy_path is None and shipped_replay_path(task).is_file():
+        return shipped_replay_path(task)
     side = Path(policy_path if policy_path is not None else shipped_policy_path(task, "medium")).with_suffix(".json")
     if side.is_file():
         recorded = Path(json.loads(side.read_text())["replay_file"])
@@ -88,7 +96,7 @@ def replay_checksum(task: str, policy_path: str | Path | None = None) -> str:
     if not path.is_file():
         raise FileNotFoundError(
             f"no replay buffer for {task}'s medium run at {path}: medium-replay data is the replay buffer of the "
-            f"online SAC run that trained the medium policy (not shipped: only the policy weights are). Make it with: "
+            f"online SAC run that trained the medium policy (none is shipped for {task}). Make it with: "
             f"cvp-train-behaviour {task}  (it retrains the medium policy and writes the buffer)")
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
