@@ -67,7 +67,8 @@ import torch  # noqa: E402
 from impls.common.actors import mlp_actor_numpy, mlp_init
 
 HIDDEN = (256, 256)
-CHECKPOINT_FORMAT = 1
+#: 2: the history also holds q_abs_data, q_abs_policy and q_policy_mean
+CHECKPOINT_FORMAT = 2
 
 
 @dataclass
@@ -79,7 +80,11 @@ class TD3Result:
     critic_params -- {"q1": [(W, b), ...], "q2": [...]} float64 (input cat(s, a)).
     history      -- every ``log_every`` steps: "step", "critic_loss" (MSE(Q1,y)+MSE(Q2,y)),
                     "actor_loss" (-mean Q1(s, π(s)) at the most recent actor update, i.e. at
-                    that step when log_every is even), "q_mean" (mean Q1 on the data's (s, a)).
+                    that step when log_every is even), "q_mean" (mean Q1 on the data's (s, a)),
+                    "q_abs_data" (mean |Q1(s, a)| on the data's (s, a)), "q_abs_policy" and
+                    "q_policy_mean" (mean |Q1(s, π(s))| and mean Q1(s, π(s)) at the data's states
+                    and the current actor's actions) -- the quantities that show whether the
+                    values diverge where the data has no support (App. D).
     wall_time_s / cpu_time_s -- wall-clock and process CPU time of the training loop of this
                     call (steps since resume); CPU time over all threads.
     """
@@ -243,7 +248,8 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
     opt_actor = torch.optim.Adam(_flat(actor), lr=config["lr_actor"], fused=True)
     opt_critic = torch.optim.Adam(_flat(critic), lr=config["lr_critic"], fused=True)
     gen = torch.Generator().manual_seed(config["seed"])
-    history = {"step": [], "critic_loss": [], "actor_loss": [], "q_mean": []}
+    history = {"step": [], "critic_loss": [], "actor_loss": [], "q_mean": [], "q_abs_data": [],
+               "q_abs_policy": [], "q_policy_mean": []}
     start = 0
 
     def state_dict(step):
@@ -329,9 +335,12 @@ def _train(s_np, a_np, r_np, s2_np, d_np, d_s, d_a, config, steps, progress, che
             pi_target_next = None
 
         if step % log_every == 0:
+            with torch.no_grad(), ctx():   # Q1 at the current actor's actions (no update)
+                q_pi = _q1_forward(critic, torch.cat([S, _actor_forward(actor, S).float()], dim=1)).float()
             rec = {"step": step, "critic_loss": critic_loss.item(),
                    "actor_loss": float("nan") if last_actor_loss is None else last_actor_loss.item(),
-                   "q_mean": q[0].mean().item()}
+                   "q_mean": q[0].mean().item(), "q_abs_data": q[0].abs().mean().item(),
+                   "q_abs_policy": q_pi.abs().mean().item(), "q_policy_mean": q_pi.mean().item()}
             for k, v in rec.items():
                 history[k].append(v)
             if progress:

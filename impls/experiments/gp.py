@@ -44,6 +44,10 @@ def load_config(name: str, smoke: bool) -> dict:
             cfg.update(td3_steps=200, sweep_kappas=[0.2, 1.0],
                        sensitivity={"experts": ["bang_bang", "proportional"], "actor_inputs": ["raw", "normalised"],
                                     "seeds": [0]})
+            # the extended study's run kinds, tiny, in every smoke run (CI exercises them)
+            cfg["full"] = {**cfg["full"], "in_every_profile": True, "sensitivity_seeds": [0], "bc_steps": 20,
+                           "sweep_seeds": [0, 1], "td3_seeds": [0], "td3_variant_seeds": [0],
+                           "td3_variants": {name: {**v, "steps": 100} for name, v in cfg["full"]["td3_variants"].items()}}
         else:
             cfg.update(action_grid=9)
             if "deep" in cfg:
@@ -80,7 +84,7 @@ class RunSpec:
 
 
 #: run parameters that name a run (its file name)
-ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "algorithm", "variant")
+ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "actor_init", "algorithm", "variant")
 #: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
 RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
             "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
@@ -89,7 +93,8 @@ RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hid
 
 def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
     """Every run of the experiment, with the config it depends on (duplicates merged).
-    ``profile="full"`` adds the sensitivity variants of the deep maze rows (deep.variants)."""
+    ``profile="full"`` adds the sensitivity variants of the deep maze rows (deep.variants) and the
+    mountain car's extended study (the ``full`` section of its config)."""
     main = {"expert": mc["expert"], "actor_input": mc["actor_input"]}
     runs: dict[str, tuple[RunSpec, dict]] = {}
 
@@ -114,6 +119,10 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
             add(RunSpec("mc_cvp", "torch", seed, {"kappa": float(kappa), **main, "maps": kappa in (0.2, 6.0)}), mc)
     for seed in mc["td3_seeds"]:
         add(RunSpec("mc_td3", "torch", seed, {"steps": mc["td3_steps"], **main}), mc)
+    full = mc.get("full", {})
+    if full and (profile == "full" or full.get("in_every_profile")):
+        for spec in _mc_extended_specs(mc, full):
+            add(spec, mc)
     for dataset in maze["datasets"]:
         for seed in maze["seeds"]:
             add(RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze)
@@ -132,6 +141,41 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
     order = {"mc_td3": 0, "maze_deep": 1}
     return sorted(runs.values(), key=lambda r: (order.get(r[0].kind, 2),
                                                 r[0].params.get("algorithm", "") not in ("cvp_sac", "cvp_td3")))
+
+
+def _mc_extended_specs(mc: dict, full: dict) -> list[RunSpec]:
+    """The mountain car's extended sensitivity study (profile full): actor initialisation x expert x
+    actor input, the lengthscale sweep with seeds under both input scalings, and naive TD3 with seeds
+    and with one App. D setting changed at a time."""
+    main = {"expert": mc["expert"], "actor_input": mc["actor_input"]}
+    specs = []
+    for actor_init in full["actor_inits"]:
+        if actor_init not in ("random", "bc"):
+            raise ValueError(f"unknown actor_init {actor_init!r} in full.actor_inits; use 'random' or 'bc'")
+        # random: the params of the default runs (so those are reused); bc: the warm start's settings too
+        init = {"actor_init": "bc", "bc_steps": full["bc_steps"], "bc_lr": full["bc_lr"]} if actor_init == "bc" else {}
+        for expert in mc["sensitivity"]["experts"]:
+            for actor_input in mc["sensitivity"]["actor_inputs"]:
+                for seed in full["sensitivity_seeds"]:
+                    specs.append(RunSpec("mc_cvp", "torch", seed, {"kappa": 1.0, "expert": expert,
+                                                                   "actor_input": actor_input, "maps": False, **init}))
+    for actor_input in full["sweep_actor_inputs"]:
+        for kappa in mc["sweep_kappas"]:
+            for seed in full["sweep_seeds"]:
+                specs.append(RunSpec("mc_cvp", "torch", seed, {"kappa": float(kappa), "expert": mc["expert"],
+                                                               "actor_input": actor_input, "maps": False}))
+    for seed in full["td3_seeds"]:
+        specs.append(RunSpec("mc_td3", "torch", seed, {"steps": mc["td3_steps"], **main}))
+    for name, variant in full["td3_variants"].items():
+        unknown = set(variant) - {"steps", "overrides", "n_trajectories"}
+        if unknown:
+            raise ValueError(f"td3 variant {name!r}: unknown keys {sorted(unknown)}; use steps, overrides, n_trajectories")
+        params = {"steps": int(variant["steps"]), **main, "variant": name, "td3": dict(variant.get("overrides", {}))}
+        if "n_trajectories" in variant:
+            params["n_trajectories"] = int(variant["n_trajectories"])
+        for seed in full["td3_variant_seeds"]:
+            specs.append(RunSpec("mc_td3", "torch", seed, params))
+    return specs
 
 
 def actor_input_transform(cfg: dict, actor_input: str):
@@ -165,7 +209,7 @@ def _alg1_module(framework: str):
 
 
 def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | None = None,
-               init_perturbation: float = 0.0) -> tuple:
+               init_perturbation: float = 0.0, init_params=None) -> tuple:
     from impls.common.actors import mlp_init
 
     alg1 = _alg1_module(framework or spec.framework)
@@ -173,7 +217,9 @@ def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | No
     config = alg1.Alg1Config(lengthscales=tuple(lengthscales), gamma=cfg["gamma"], kernel_variance=cfg["kernel_variance"],
                              mu_q=cfg["mu_q"], sigma_r2=cfg["sigma_r2"], hidden=tuple(cfg["hidden"]),
                              steps=cfg["steps"], lr=cfg["lr"], seed=spec.seed)
-    init = mlp_init(np.random.default_rng(spec.seed), (S.shape[1], *cfg["hidden"], A.shape[1]))
+    init = init_params
+    if init is None:
+        init = mlp_init(np.random.default_rng(spec.seed), (S.shape[1], *cfg["hidden"], A.shape[1]))
     if init_perturbation:
         noise = np.random.default_rng(12345)
         init = [(W + init_perturbation * noise.standard_normal(W.shape), b) for W, b in init]
@@ -230,7 +276,8 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     data = TransitionDataset(to_input(raw.states), raw.actions, raw.rewards, to_input(raw.next_states), raw.terminals)
     kappa = spec.params["kappa"]
     ell = [cfg["lengthscales"][0] * kappa / scale[0], cfg["lengthscales"][1] * kappa / scale[1], cfg["lengthscales"][2]]
-    alg1, config, result, posterior = _train_cvp(spec, cfg, data, ell)
+    init, warm = _mc_actor_init(spec, cfg, data, raw)
+    alg1, config, result, posterior = _train_cvp(spec, cfg, data, ell, init_params=init)
     policy = lambda s: alg1.act(result.params, to_input(s))  # noqa: E731  (environment states in)
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     data_mean, data_std = posterior(data.states)
@@ -245,6 +292,7 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
               "action_sign_agreement": float(np.mean(np.sign(policy(raw.states)[:, 0]) == np.sign(raw.actions[:, 0])))}
     if spec.framework == "jax":
         record["agreement_with_torch"] = agreement
+    record.update(warm)
     arrays = {"data_values": data_mean, "data_std": data_std, "rollout_states": ro.states.astype(np.float32),
               "rollout_lengths": ro.lengths, "dataset_states": raw.states}
     if spec.params.get("maps"):
@@ -257,17 +305,43 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     return record, arrays
 
 
+def _mc_actor_init(spec: RunSpec, cfg: dict, data, raw) -> tuple[list | None, dict]:
+    """The initial actor of a mountain-car run: None (Alg. 1's mlp_init from the seed) for
+    actor_init "random"; for "bc", those same weights first fitted to the dataset's actions
+    (impls.torch_impl.bc_warm_start). Returns (init_params, what to record of the warm start)."""
+    from impls.common.actors import mlp_actor_numpy, mlp_init
+
+    actor_init = spec.params.get("actor_init", "random")
+    if actor_init == "random":
+        return None, {"actor_init": "random"}
+    if actor_init != "bc" or spec.framework != "torch":
+        raise ValueError(f"actor_init {actor_init!r} with framework {spec.framework!r}: use 'random', or 'bc' with torch")
+    from impls.torch_impl.bc_warm_start import fit_actor_to_actions
+
+    start = mlp_init(np.random.default_rng(spec.seed), (data.states.shape[1], *cfg["hidden"], data.actions.shape[1]))
+    params, mse = fit_actor_to_actions(start, data.states, data.actions, steps=spec.params["bc_steps"],
+                                       lr=spec.params["bc_lr"])
+    fitted = mlp_actor_numpy(params, data.states)
+    return params, {"actor_init": "bc", "bc_mse_first": float(mse[0]),
+                    "bc_mse_last": float(np.mean(np.sum((fitted - data.actions) ** 2, axis=1))),
+                    "bc_action_sign_agreement": float(np.mean(np.sign(fitted[:, 0]) == np.sign(raw.actions[:, 0])))}
+
+
 def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     from impls.baselines.td3_naive import train_td3_naive
     from impls.data.gp_datasets import mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
 
-    data = mountain_car_expert_dataset(cfg["n_trajectories"], cfg["dataset_seed"], spec.params["expert"])
+    n_trajectories = spec.params.get("n_trajectories", cfg["n_trajectories"])   # a variant may use more data
+    data = mountain_car_expert_dataset(n_trajectories, cfg["dataset_seed"], spec.params["expert"])
     to_input, _ = actor_input_transform(cfg, spec.params["actor_input"])   # the same inputs CVP's actor sees
     S, A, R, S2, T = data.arrays()
+    overrides = dict(spec.params.get("td3", {}))           # a variant's App. D setting changed
+    if "hidden" in overrides:
+        overrides["hidden"] = tuple(overrides["hidden"])
     result = train_td3_naive(to_input(S), A, R, to_input(S2), T, gamma=cfg["gamma"], steps=spec.params["steps"],
                              seed=spec.seed, checkpoint_path=work_dir / f"{spec.run_id}.ckpt", num_threads=1,
-                             checkpoint_every=max(1, min(5_000, spec.params["steps"])))
+                             checkpoint_every=max(1, min(5_000, spec.params["steps"])), **overrides)
     policy = lambda s: result.policy(to_input(s))  # noqa: E731
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     hist = {k: np.asarray(v, dtype=float) for k, v in result.history.items()}
@@ -275,7 +349,12 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
               "steps_to_goal": ro.steps_to_goal.tolist(), "train_wall_s": float(result.wall_time_s),
               "critic_loss_first": float(hist["critic_loss"][0]), "critic_loss_last": float(hist["critic_loss"][-1]),
               "critic_loss_max": float(hist["critic_loss"].max()), "q_mean_last": float(hist["q_mean"][-1]),
-              "q_mean_max": float(np.abs(hist["q_mean"]).max()), "n_transitions": len(data)}
+              "q_mean_max": float(np.abs(hist["q_mean"]).max()), "n_transitions": len(data),
+              "n_trajectories": int(n_trajectories), "td3_settings": {k: v for k, v in result.config.items()
+                                                                     if k != "data_fingerprint"}}
+    for key in ("q_abs_data", "q_abs_policy"):
+        record[f"{key}_first"], record[f"{key}_last"] = float(hist[key][0]), float(hist[key][-1])
+        record[f"{key}_max"] = float(hist[key].max())
     arrays = {"rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,
               **{f"history_{k}": v for k, v in hist.items()}}
     nx, nv = cfg["map_grid"]

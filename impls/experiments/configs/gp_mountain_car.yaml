@@ -28,3 +28,19 @@ sensitivity:                       # ours: which unstated choices the outcome de
   actor_inputs: [raw, normalised]
   seeds: [0, 1]
 map_grid: [80, 80]                 # ours: resolution of the value / std maps (position x velocity)
+full:                              # ours: the extended sensitivity study (reproduce gp --profile full only)
+  sensitivity_seeds: [0, 1, 2]     # ours: actor seeds of each expert x actor input x actor init cell
+  actor_inits: [random, bc]        # ours: random = mlp_init as in every other run; bc = first fitted to the
+                                   # dataset's actions (behaviour cloning, full-batch Adam on the MSE), then Alg. 1
+  bc_steps: 300                    # ours: Adam steps of the behaviour-cloning warm start
+  bc_lr: 1.0e-3                    # ours: its learning rate
+  sweep_seeds: [0, 1, 2, 3, 4]     # ours: actor seeds per kappa of the lengthscale sweep
+  sweep_actor_inputs: [raw, normalised]   # ours: the sweep under the paper-literal inputs and ours
+  td3_seeds: [0, 1, 2]             # ours: naive TD3 with App. D's settings (td3_steps steps)
+  td3_variant_seeds: [0, 1, 2]     # ours
+  td3_variants:                    # ours: naive TD3 with one setting changed (compared with the App. D runs at
+                                   # the same step, from their loss histories)
+    lr_1e-3: {steps: 10000, overrides: {lr_actor: 1.0e-3, lr_critic: 1.0e-3}}   # App. D: 3e-4
+    no_target_noise: {steps: 10000, overrides: {policy_noise: 0.0}}           # App. D: 0.2 (clip 0.5)
+    width_64: {steps: 20000, overrides: {hidden: [64, 64]}}                   # App. D: 2 x 256
+    trajectories_8: {steps: 5000, n_trajectories: 8}                          # App. D: 4 trajectories
