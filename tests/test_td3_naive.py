@@ -100,3 +100,23 @@ def test_bad_inputs(data, change, match):
     kwargs.update(change)
     with pytest.raises(ValueError, match=match):
         train_td3_naive(s, a, r, s2, d, **kwargs)
+
+
+def test_logged_q_at_policy_actions_matches_a_numpy_forward_pass(data):
+    """At the last step (a logging step after the actor's update) q_abs_policy and q_policy_mean are
+    mean |Q1(s, π(s))| and mean Q1(s, π(s)) of the returned networks, recomputed here in NumPy."""
+    S = data[0]
+    res = train_td3_naive(*data, gamma=0.99, steps=40, seed=2, **SMALL)
+
+    def q1(sa):
+        h = sa
+        for W, b in res.critic_params["q1"][:-1]:
+            h = np.maximum(h @ W + b, 0.0)
+        W, b = res.critic_params["q1"][-1]
+        return (h @ W + b)[:, 0]
+
+    q_pi = q1(np.concatenate([S, mlp_actor_numpy(res.actor_params, S)], axis=1))
+    assert res.history["q_abs_policy"][-1] == pytest.approx(np.abs(q_pi).mean(), rel=1e-4, abs=1e-6)
+    assert res.history["q_policy_mean"][-1] == pytest.approx(q_pi.mean(), rel=1e-4, abs=1e-6)
+    # mean |Q| >= |mean Q| (the signed mean is logged as q_mean), at every logged step
+    assert np.all(res.history["q_abs_data"] >= np.abs(res.history["q_mean"]) - 1e-7)

@@ -39,6 +39,16 @@ def _select(runs, **match) -> list[dict]:
     return sorted(out, key=lambda r: (r["framework"], r["seed"]))
 
 
+def _random_init(rs) -> list[dict]:
+    """The runs whose actor started from mlp_init (not the BC warm start of the extended study)."""
+    return [r for r in rs if r["params"].get("actor_init", "random") == "random"]
+
+
+def _paper_td3(rs) -> list[dict]:
+    """Naive TD3 runs with App. D's settings (not a sensitivity variant)."""
+    return [r for r in rs if not r["params"].get("variant")]
+
+
 def _fmt_counts(rs, key="reached_goal", of="n_starts") -> str:
     if not rs:
         return "not run"
@@ -157,11 +167,19 @@ def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
               a["dataset_states"], extent_axes=lambda ax: _mc_axes(ax, ax.get_title()))
     ax = axes[-1]
     paper = _paper_claim("mc_sweep")["paper"]
-    ks = [k for k in kappas]
-    ours = [np.mean([r["reached_goal"] for r in _select(runs, kind="mc_cvp", kappa=float(k), framework="torch",
-                                                        **_main(mc))] or [np.nan]) for k in ks]
-    ax.plot(ks, ours, "o-", label="ours (mean over seeds)")
-    ax.plot([float(k) for k in paper], list(paper.values()), "s--", label="paper")
+    ks = [float(k) for k in kappas]
+    inputs = [mc["actor_input"]] + [a for a in mc.get("full", {}).get("sweep_actor_inputs", []) if a != mc["actor_input"]]
+    for i, (actor_input, colour) in enumerate(zip(inputs, ("tab:blue", "tab:orange", "tab:green"))):
+        per_k = [_sweep_runs(runs, mc, k, actor_input) for k in ks]
+        if not any(per_k):
+            continue
+        # every seed as a point, spread a little sideways (in log κ) so that equal counts stay visible
+        for k, rs in zip(ks, per_k):
+            offsets = (np.arange(len(rs)) - (len(rs) - 1) / 2) * 0.025 + (i - 0.5) * 0.06
+            ax.plot(k * 10 ** offsets, [r["reached_goal"] for r in rs], "o", color=colour, ms=3.5, alpha=0.8)
+        ax.plot(ks, [np.mean([r["reached_goal"] for r in rs]) if rs else np.nan for rs in per_k], "-", color=colour,
+                label=f"ours, {actor_input} inputs: each seed (dots), mean (line)")
+    ax.plot([float(k) for k in paper], list(paper.values()), "ks--", label="paper (one run)")
     ax.set_xscale("log")
     ax.set_xlabel("κ (lengthscales 0.02κ, 0.008κ)")
     ax.set_ylabel("starts reaching the goal (of 15)")
@@ -169,6 +187,12 @@ def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
     ax.legend(fontsize=8)
     ax.set_title("Lengthscale sweep (Fig. 6 / App. D)", fontsize=9)
     return _save(fig, out / "fig6_lengthscale_sweep.png")
+
+
+def _sweep_runs(runs, mc, kappa: float, actor_input: str) -> list[dict]:
+    """The sweep's torch runs (random actor init, the main expert) at one κ and input scaling."""
+    return _random_init(_select(runs, kind="mc_cvp", kappa=float(kappa), framework="torch", expert=mc["expert"],
+                                actor_input=actor_input))
 
 
 def _maze_axes(ax):
@@ -277,27 +301,26 @@ def _agreement(runs, kind, **match) -> tuple[str, bool]:
 def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
     rows = []
     paper_cvp = str(_paper_claim("mc_cvp_success")["paper"]) + "/15"
-    literal = _select(runs, kind="mc_cvp", kappa=1.0, expert=mc["expert"], actor_input="raw")
+    literal = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, expert=mc["expert"], actor_input="raw"))
     rows.append((f"Mountain car, paper's stated settings (raw actor inputs; {mc['expert']} expert): CVP reaches the "
                  "goal from the 15 uniform starts", paper_cvp, _fmt_counts(literal), _seeds_steps(literal),
                  "yes" if literal and all(r["reached_goal"] == r["n_starts"] for r in literal) else "no"))
-    main = _select(runs, kind="mc_cvp", kappa=1.0, **_main(mc))
+    main = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, **_main(mc)))
     rows.append((f"Mountain car, our configuration ({mc['actor_input']} actor inputs; {mc['expert']} expert): CVP "
                  "reaches the goal from the 15 uniform starts", paper_cvp, _fmt_counts(main), _seeds_steps(main),
                  "yes" if main and all(r["reached_goal"] == r["n_starts"] for r in main) else "no"))
-    td3 = _select(runs, kind="mc_td3", **_main(mc))
+    td3 = _paper_td3(_select(runs, kind="mc_td3", **_main(mc)))
     rows.append(("Mountain car: naive TD3 reaches the goal (same data and inputs as our configuration)",
                  _paper_claim("mc_td3_success")["paper"], _fmt_counts(td3), _seeds_steps(td3),
                  "yes" if td3 and all(r["reached_goal"] < r["n_starts"] for r in td3) else "no"))
     if td3:
-        diverged = all(r["critic_loss_max"] > 10 * max(r["critic_loss_first"], 1e-12) for r in td3)
         rows.append(("Mountain car: naive TD3 critic loss diverges", _paper_claim("mc_td3_diverges")["paper"],
                      "; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
                                f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}" for r in td3),
-                     _seeds_steps(td3), "yes" if diverged else "no"))
+                     _seeds_steps(td3), "yes" if all(td3_diverged(r) for r in td3) else "no"))
     paper_sweep = _paper_claim("mc_sweep")["paper"]
     for kappa in mc["sweep_kappas"]:
-        rs = _select(runs, kind="mc_cvp", kappa=float(kappa), framework="torch", **_main(mc))
+        rs = _sweep_runs(runs, mc, kappa, mc["actor_input"])
         paper = paper_sweep.get(f"{kappa:g}")
         ok = rs and paper is not None and all(r["reached_goal"] == paper for r in rs)
         rows.append((f"Lengthscale sweep (our configuration): starts reaching the goal at κ = {kappa:g}",
@@ -444,23 +467,284 @@ def figure_action_values_deep(runs, out: Path) -> Path | None:
     return _save(fig, out / "fig8bd_action_values_deep.png")
 
 
+ACTOR_INIT_LABELS = {"random": "random (mlp_init)", "bc": "BC warm start"}
+
+
+def _init_cell_runs(runs, expert: str, actor_input: str, actor_init: str) -> list[dict]:
+    rs = _select(runs, kind="mc_cvp", kappa=1.0, expert=expert, actor_input=actor_input, framework="torch")
+    return [r for r in rs if r["params"].get("actor_init", "random") == actor_init]
+
+
 def sensitivity_table(runs, mc) -> list[str]:
-    """Starts reaching the goal at κ = 1 for each expert profile × actor input (one entry per seed)."""
+    """Starts reaching the goal at κ = 1 for each expert profile × actor initialisation × actor input
+    (one entry per seed), with the action-sign agreement of the learned actor with the expert."""
     sens = mc["sensitivity"]
-    head = "| expert | " + " | ".join(f"{a} actor inputs" for a in sens["actor_inputs"]) + " |"
-    lines = [head, "|---|" + "---|" * len(sens["actor_inputs"])]
+    inits = [i for i in mc.get("full", {}).get("actor_inits", ["random"])
+             if any(_init_cell_runs(runs, e, a, i) for e in sens["experts"] for a in sens["actor_inputs"])] or ["random"]
+    head = "| expert | actor initialisation | " + " | ".join(f"{a} actor inputs" for a in sens["actor_inputs"]) + " |"
+    lines = [head, "|---|---|" + "---|" * len(sens["actor_inputs"])]
     for expert in sens["experts"]:
-        cells = []
-        for actor_input in sens["actor_inputs"]:
-            rs = [r for r in _select(runs, kind="mc_cvp", kappa=1.0, expert=expert, actor_input=actor_input,
-                                     framework="torch")]
-            agree = ", ".join(f"{r['action_sign_agreement']:.2f}" for r in rs)
-            cells.append(f"{_fmt_counts(rs)} (action-sign agreement with the expert: {agree})" if rs else "not run")
-        lines.append(f"| {expert} | " + " | ".join(cells) + " |")
-    steps = mc["steps"]
+        for actor_init in inits:
+            cells = []
+            for actor_input in sens["actor_inputs"]:
+                rs = _init_cell_runs(runs, expert, actor_input, actor_init)
+                agree = ", ".join(f"{r['action_sign_agreement']:.2f}" for r in rs)
+                cell = f"{_fmt_counts(rs)} (action-sign agreement with the expert: {agree}"
+                if actor_init == "bc" and rs:
+                    cell += "; after the warm start, before Alg. 1: " + ", ".join(
+                        f"{r['bc_action_sign_agreement']:.2f}" for r in rs)
+                cells.append(cell + ")" if rs else "not run")
+            lines.append(f"| {expert} | {ACTOR_INIT_LABELS[actor_init]} | " + " | ".join(cells) + " |")
+    full = mc.get("full", {})
     lines.append("")
-    lines.append(f"Each entry: starts reaching the goal (of {mc['n_eval_starts']}) for one actor seed "
-                 f"(seeds {sens['seeds']} and the main seeds where they coincide), {steps} Alg. 1 steps, κ = 1, γ = {mc['gamma']}.")
+    lines.append(f"Each entry: starts reaching the goal (of {mc['n_eval_starts']}) for one actor seed, {mc['steps']} "
+                 f"Alg. 1 steps, κ = 1, γ = {mc['gamma']} (seeds {sens['seeds']}, with --profile full "
+                 f"{full.get('sensitivity_seeds', sens['seeds'])}, and the main seeds where they coincide). The action-sign "
+                 "agreement is the fraction of the dataset's states where the learned actor pushes the same way as the "
+                 "expert." + (f" BC warm start: the seed's mlp_init actor first fitted to the dataset's actions by "
+                              f"{full['bc_steps']} full-batch Adam steps (learning rate {full['bc_lr']:g}) on the mean "
+                              "squared error, then Alg. 1 as for the random start." if "bc" in inits else ""))
+    return lines
+
+
+def sweep_table(runs, mc) -> list[str]:
+    """Starts reaching the goal per κ and actor-input scaling, every seed, next to the paper's single run."""
+    paper = _paper_claim("mc_sweep")["paper"]
+    inputs = [mc["actor_input"]] + [a for a in mc.get("full", {}).get("sweep_actor_inputs", []) if a != mc["actor_input"]]
+    lines = ["| κ | paper | " + " | ".join(f"ours, {a} inputs: per seed (mean, min-max)" for a in inputs) + " |",
+             "|---|---|" + "---|" * len(inputs)]
+    for kappa in mc["sweep_kappas"]:
+        cells = []
+        for actor_input in inputs:
+            rs = _sweep_runs(runs, mc, kappa, actor_input)
+            counts = [r["reached_goal"] for r in rs]
+            cells.append(f"{', '.join(map(str, counts))} ({np.mean(counts):.1f}, {min(counts)}-{max(counts)}; "
+                         f"{len(counts)} seeds)" if rs else "not run")
+        p = paper.get(f"{kappa:g}")
+        lines.append(f"| {kappa:g} | {p if p is not None else '—'} | " + " | ".join(cells) + " |")
+    lines += ["", f"Counts of {mc['n_eval_starts']} starts, {mc['expert']} expert, random actor initialisation, "
+              f"{mc['steps']} Alg. 1 steps; lengthscales (0.02κ, 0.008κ, 0.5) in environment units. "
+              "See fig6_lengthscale_sweep.png for every seed."]
+    return lines
+
+
+# ----------------------------------------------------------------------- naive TD3 diagnostics
+
+#: Rewards are 0 except 1 on reaching the goal, which ends the episode (App. D), so every true
+#: action value lies in [0, 1] (γ^k for a goal k steps away). A mean |Q| above 1 at the actor's
+#: actions is extrapolation, not value: we call that divergence of the values.
+Q_BOUND = 1.0
+#: The critic loss diverges when it ends this many times above its minimum over training (it
+#: grew again after fitting the data), or exceeds this many times its first logged value.
+LOSS_GROWTH = 10.0
+
+
+def _td3_history(r, upto: int | None = None) -> dict:
+    """A TD3 run's logged histories up to step ``upto``. Runs made before mean |Q| was logged
+    lack q_abs_*: their Q at the policy's actions is then |actor loss| = |mean Q1(s, π(s))|, a
+    lower bound of the mean |Q| (marked by "q_policy_is_abs_mean": False)."""
+    a = _arrays(r)
+    steps = a["history_step"]
+    keep = steps <= (upto if upto is not None else steps.max())
+    h = {"step": steps[keep], "critic_loss": a["history_critic_loss"][keep]}
+    if "history_q_abs_policy" in a:
+        h.update(q_data=a["history_q_abs_data"][keep], q_policy=a["history_q_abs_policy"][keep], q_policy_is_abs_mean=True)
+    else:
+        h.update(q_data=np.abs(a["history_q_mean"][keep]), q_policy=np.abs(a["history_actor_loss"][keep]),
+                 q_policy_is_abs_mean=False)
+    return h
+
+
+def td3_summary(r, upto: int | None = None) -> dict:
+    h = _td3_history(r, upto)
+    loss = h["critic_loss"]
+    q_policy = np.nan_to_num(h["q_policy"], nan=0.0)        # no actor update before the first log: nan
+    loss_diverged = bool(loss[-1] > LOSS_GROWTH * loss.min() or loss.max() > LOSS_GROWTH * loss[0])
+    q_diverged = bool(q_policy.max() > Q_BOUND)
+    return {"step": int(h["step"][-1]), "loss_first": float(loss[0]), "loss_min": float(loss.min()),
+            "loss_last": float(loss[-1]), "loss_max": float(loss.max()), "q_data_last": float(h["q_data"][-1]),
+            "q_data_max": float(h["q_data"].max()), "q_policy_last": float(q_policy[-1]),
+            "q_policy_max": float(q_policy.max()), "loss_diverged": loss_diverged, "q_diverged": q_diverged,
+            "diverged": loss_diverged or q_diverged, "q_policy_is_abs_mean": h["q_policy_is_abs_mean"]}
+
+
+def td3_diverged(r) -> bool:
+    return td3_summary(r)["diverged"]
+
+
+def _td3_groups(runs, mc) -> list[tuple[str, str, list[dict]]]:
+    """(variant name, what it changes, runs): App. D's settings first, then each variant of the config."""
+    base = _paper_td3(_select(runs, kind="mc_td3", **_main(mc)))
+    groups = [("app_d", "none (App. D's settings)", base)]
+    for name, v in mc.get("full", {}).get("td3_variants", {}).items():
+        changed = [f"{k} = {val}" for k, val in v.get("overrides", {}).items()]
+        if "n_trajectories" in v:
+            changed.append(f"n_trajectories = {v['n_trajectories']}")
+        rs = _select(runs, kind="mc_td3", variant=name, **_main(mc))
+        groups.append((name, ", ".join(changed), rs))
+    return groups
+
+
+def _per_seed(values, fmt="{:.3g}") -> str:
+    return ", ".join(fmt.format(v) for v in values)
+
+
+def td3_table(runs, mc) -> list[str]:
+    groups = _td3_groups(runs, mc)
+    base = groups[0][2]
+    if not base:
+        return []
+    lines = ["| setting changed | seeds × steps | critic loss first → min → last | mean abs Q at data actions, last | "
+             "mean abs Q at policy actions, max | diverges | goal reached | App. D runs at the same step: loss last; "
+             "abs Q at policy actions, max |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, changed, rs in groups:
+        if not rs:
+            lines.append(f"| {changed} | not run | | | | | | |")
+            continue
+        steps = rs[0]["params"]["steps"]
+        ss = [td3_summary(r) for r in rs]
+        ref = [td3_summary(r, upto=steps) for r in base] if name != "app_d" else []
+        loss = "; ".join(f"{x['loss_first']:.2g} → {x['loss_min']:.2g} → {x['loss_last']:.2g}" for x in ss)
+        ref_txt = ("; ".join(f"{x['loss_last']:.2g}" for x in ref) + "; " + _per_seed([x["q_policy_max"] for x in ref])
+                   if ref else "—")
+        lines.append(f"| {changed} | {len(rs)} × {steps} | {loss} | {_per_seed([x['q_data_last'] for x in ss])} | "
+                     f"{_per_seed([x['q_policy_max'] for x in ss])} | {_per_seed([x['diverged'] for x in ss], '{}')} | "
+                     f"{_fmt_counts(rs)} | {ref_txt} |")
+    lines += ["", f"One entry per seed (seeds in order). Diverges: the critic loss ends {LOSS_GROWTH:g}× above its "
+              f"minimum or rises {LOSS_GROWTH:g}× above its first value, or the mean abs Q at the actor's actions exceeds "
+              f"{Q_BOUND:g}, the largest true value (rewards 0/1, the episode ends at the reward). Logged every 100 steps, "
+              "full batch; the App. D runs' column reads their histories at the variant's last step."]
+    if any(not td3_summary(r)["q_policy_is_abs_mean"] for _, _, rs in groups for r in rs):
+        lines.append("Runs made before mean abs Q was logged (" + ", ".join(
+            f"seed {r['seed']}" for _, _, rs in groups for r in rs if not td3_summary(r)["q_policy_is_abs_mean"])
+            + " of App. D's settings) show abs(mean Q) instead, a lower bound.")
+    return lines
+
+
+def figure_td3(runs, out: Path, mc: dict) -> Path | None:
+    """Naive TD3 over training: critic loss, mean |Q| at the data's actions and at the actor's, each run."""
+    groups = [g for g in _td3_groups(runs, mc) if g[2]]
+    if not groups:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.0))
+    colours = ("k", "tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange")
+    for (name, changed, rs), colour in zip(groups, colours):
+        for j, r in enumerate(rs):
+            h = _td3_history(r)
+            label = (changed if name != "app_d" else "App. D settings") if j == 0 else None
+            style = "-" if h["q_policy_is_abs_mean"] else ":"
+            axes[0].plot(h["step"], h["critic_loss"], style, color=colour, lw=0.8, label=label)
+            axes[1].plot(h["step"], h["q_data"], style, color=colour, lw=0.8)
+            axes[2].plot(h["step"], h["q_policy"], style, color=colour, lw=0.8)
+    axes[0].set_yscale("log")
+    axes[0].set_title("critic loss MSE(Q1, y) + MSE(Q2, y)", fontsize=9)
+    axes[1].set_title("mean |Q1(s, a)| at the dataset's actions", fontsize=9)
+    axes[2].set_title("mean |Q1(s, π(s))| at the actor's actions", fontsize=9)
+    for ax in axes[1:]:
+        ax.axhline(Q_BOUND, color="grey", ls="--", lw=0.8)
+    for ax in axes:
+        ax.set_xlabel("training step (full batch)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Naive TD3 on the mountain-car data (App. D), one line per seed; dotted: a run logged before "
+                 "mean |Q| was (abs of mean Q shown); dashed grey: the largest true value, 1", fontsize=9)
+    return _save(fig, out / "fig_td3_diagnostics.png")
+
+
+# ------------------------------------------------------------- "we get X; it becomes Y when Z"
+
+def _counts_text(rs) -> str:
+    counts = [r["reached_goal"] for r in rs]
+    return f"{'/15, '.join(map(str, counts))}/15 ({_n_seeds(len(rs))})"
+
+
+def _n_seeds(n: int) -> str:
+    """"3 seeds"; a statement from fewer than 3 seeds says so (the study's standard is >= 3)."""
+    return f"{n} seed{'s' if n != 1 else ''}{'' if n >= 3 else ', FEWER THAN 3'}"
+
+
+def sensitivity_statements(runs, mc) -> list[str]:
+    """For each mountain-car claim that does not reproduce with the paper's settings, what we get and what
+    changes it -- every number from the run files."""
+    out = []
+    sens = mc["sensitivity"]
+    literal = _init_cell_runs(runs, mc["expert"], "raw", "random")
+    if literal:
+        cells = []
+        for expert in sens["experts"]:
+            for actor_input in sens["actor_inputs"]:
+                for actor_init in mc.get("full", {}).get("actor_inits", ["random"]):
+                    if (expert, actor_input, actor_init) == (mc["expert"], "raw", "random"):
+                        continue
+                    rs = _init_cell_runs(runs, expert, actor_input, actor_init)
+                    if rs:
+                        what = [f"the expert is {expert}" if expert != mc["expert"] else None,
+                                f"the actor's inputs are {actor_input}" if actor_input != "raw" else None,
+                                "the actor starts from the BC warm start" if actor_init == "bc" else None]
+                        cells.append(f"  - {_counts_text(rs)} when {' and '.join(w for w in what if w)}")
+        out.append(f"- **CVP reaches the goal from all 15 starts (paper: 15/15).** With the paper's settings (raw "
+                   f"actor inputs, a randomly initialised actor; our {mc['expert']} expert stands in for the paper's "
+                   f"SB3 agent) we get {_counts_text(literal)}. It becomes:")
+        out += cells
+
+    def edges(actor_input):
+        parts = []
+        for kappa in (0.2, 6.0):
+            c = [r["reached_goal"] for r in _sweep_runs(runs, mc, kappa, actor_input)]
+            parts.append(f"at κ = {kappa:g} {np.mean(c):.1f}/15 on average (per seed {', '.join(map(str, c))}; "
+                         f"{_n_seeds(len(c))})" if c else f"at κ = {kappa:g} not run")
+        return " and ".join(parts)
+
+    paper = _paper_claim("mc_sweep")["paper"]
+    out.append(f"- **The sweep's edges (paper: {paper['0.2']}/15 at κ = 0.2 and {paper['6']}/15 at κ = 6, one run "
+               f"each).** With the paper's settings (raw actor inputs, random initialisation) we get {edges('raw')}; it "
+               f"becomes {edges(mc['actor_input'])} when the actor's inputs are {mc['actor_input']} (our configuration).")
+    groups = _td3_groups(runs, mc)
+    base = groups[0][2]
+    if base:
+        ss = [td3_summary(r) for r in base]
+        text = (f"- **Naive TD3's losses diverge (paper: yes).** With the paper's settings (App. D; "
+                f"{_n_seeds(len(base))} × {base[0]['params']['steps']} steps) we get critic losses "
+                + "; ".join(f"{x['loss_first']:.2g} → {x['loss_last']:.2g} (max {x['loss_max']:.2g})" for x in ss)
+                + f", a mean abs Q at the actor's actions of at most {_per_seed([x['q_policy_max'] for x in ss])}, "
+                f"diverging in {sum(x['diverged'] for x in ss)} of {len(ss)} seeds. It becomes:")
+        out.append(text)
+        for name, changed, rs in groups[1:]:
+            if not rs:
+                continue
+            steps = rs[0]["params"]["steps"]
+            vs = [td3_summary(r) for r in rs]
+            ref = [td3_summary(r, upto=steps) for r in base]
+            out.append(f"  - critic loss at the end {_per_seed([x['loss_last'] for x in vs], '{:.2g}')}, mean abs Q at the "
+                       f"actor's actions at most {_per_seed([x['q_policy_max'] for x in vs], '{:.2g}')}, diverging in "
+                       f"{sum(x['diverged'] for x in vs)} of {len(vs)} seeds, when {changed} ({_n_seeds(len(rs))} × "
+                       f"{steps} steps; App. D's runs at step {steps}: loss {_per_seed([x['loss_last'] for x in ref], '{:.2g}')}, "
+                       f"abs Q at most {_per_seed([x['q_policy_max'] for x in ref], '{:.2g}')})")
+    return out
+
+
+def profile_wall_times(runs, mc, maze) -> list[str]:
+    """Σ wall time of the run files each profile needs (one worker's compute; run() uses two)."""
+    from impls.experiments.gp import plan
+
+    lines = []
+    default_ids = {s.run_id for s, _ in plan(mc, maze, "default")}
+    for profile in ("default", "full"):
+        ids = [s.run_id for s, _ in plan(mc, maze, profile)]
+        have = [runs[i] for i in ids if i in runs]
+        total = sum(r["wall_s"] for r in have)
+        line = (f"- `--profile {profile}`: {len(ids)} runs ({len(ids) - len(have)} without a run file), "
+                f"Σ wall time {total:.0f} s = {total / 60:.1f} min of one worker's compute")
+        if profile == "full":
+            extra = [runs[i] for i in ids if i in runs and i not in default_ids]
+            for task, prefix in (("mountain car", "mc_"), ("maze", "maze_")):
+                mine = [r for r in extra if r["kind"].startswith(prefix)]
+                line += (f"; the {len(mine)} {task} runs the default profile does not have: "
+                         f"{sum(r['wall_s'] for r in mine) / 60:.1f} min")
+        lines.append(line + ".")
+    lines.append("- Wall times are per run as recorded in its file (train + evaluation) on the machine that made it; "
+                 "`run()` runs two workers by default, so its elapsed time is roughly half of Σ when both are free.")
     return lines
 
 
@@ -486,7 +770,7 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
                figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
                figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
                figure_action_values(runs, out_dir), figure_maze_deep(runs, out_dir),
-               figure_action_values_deep(runs, out_dir)]
+               figure_action_values_deep(runs, out_dir), figure_td3(runs, out_dir, mc)]
     lines = ["# Exact-inference CVP (Alg. 1): mountain car and continuous maze", "",
              "Generated by `impls/experiments/gp_report.py` from the run files in `runs/` (ours) and "
              "`reports/paper/gp_claims.json` (the paper's). " + ("**Smoke run: few steps, not a reproduction.**" if smoke else ""),
@@ -503,7 +787,17 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
         lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): "
                      f"{_agreement(runs, 'maze_cvp', dataset=dataset)[0]}")
     lines += ["", "## Sensitivity: which unstated choices the mountain-car outcome depends on", ""]
+    statements = sensitivity_statements(runs, mc)
+    if statements:
+        lines += ["What the claims that do not reproduce rest on (generated from the run files below):", ""] + statements + [""]
+    lines += ["### Expert profile × actor input × actor initialisation (κ = 1)", ""]
     lines += sensitivity_table(runs, mc)
+    lines += ["", "### Lengthscale sweep with seeds", ""] + sweep_table(runs, mc)
+    td3 = td3_table(runs, mc)
+    if td3:
+        lines += ["", "### Naive TD3: what could make its losses diverge", "",
+                  "App. D's settings, then one setting changed at a time (`full.td3_variants`); critic loss and mean "
+                  "abs Q over training in fig_td3_diagnostics.png.", ""] + td3
     deep_sens = deep_sensitivity_table(runs, maze)
     if deep_sens:
         lines += ["", "## Sensitivity of the deep maze rows (Alg. 2 agents)", "",
@@ -511,6 +805,10 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
                   ""] + deep_sens
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
     lines += ["", "Maze:"] + our_choices("maze")
+    lines += ["", "## Closing note", "",
+              "The claims table at the top is generated from the run files that exist now; the sensitivity section "
+              "says what each claim that does not reproduce rests on. Compute of both profiles:", ""]
+    lines += profile_wall_times(runs, mc, maze)
     lines += ["", "## Runtimes", "", "| run | framework | wall s (train + evaluation) |", "|---|---|---|"]
     lines += [f"| {r['run_id']} | {r['framework']} | {r['wall_s']:.1f} |" for r in runs.values()]
     lines += ["", "## Figures", ""] + [f"![{p.name}]({p.name})" for p in figures if p is not None]
