@@ -158,7 +158,8 @@ def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
     kappas = mc["sweep_kappas"]
     with_maps = [r for r in _select(runs, kind="mc_cvp", framework="torch", maps=True, **_main(mc))
                  if r["params"]["kappa"] in (0.2, 1.0, 6.0) and r["seed"] == 0]
-    fig, axes = plt.subplots(1, len(with_maps) + 1, figsize=(4.2 * (len(with_maps) + 1), 3.6))
+    fig, axes = plt.subplots(1, len(with_maps) + 1, figsize=(4.2 * len(with_maps) + 6.0, 3.8),
+                             gridspec_kw={"width_ratios": [1] * len(with_maps) + [1.45]})
     axes = np.atleast_1d(axes)
     for ax, r in zip(axes, sorted(with_maps, key=lambda r: r["params"]["kappa"])):
         a = _arrays(r)
@@ -180,11 +181,16 @@ def figure_sweep(runs, out: Path, mc: dict) -> Path | None:
         ax.plot(ks, [np.mean([r["reached_goal"] for r in rs]) if rs else np.nan for rs in per_k], "-", color=colour,
                 label=f"ours, {actor_input} inputs: each seed (dots), mean (line)")
     ax.plot([float(k) for k in paper], list(paper.values()), "ks--", label="paper (one run)")
+    from matplotlib.ticker import NullFormatter
+
     ax.set_xscale("log")
+    ax.set_xticks(ks)
+    ax.set_xticklabels([f"{k:g}" for k in ks], fontsize=7)
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("κ (lengthscales 0.02κ, 0.008κ)")
     ax.set_ylabel("starts reaching the goal (of 15)")
     ax.set_ylim(-0.5, 15.5)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="center right")
     ax.set_title("Lengthscale sweep (Fig. 6 / App. D)", fontsize=9)
     return _save(fig, out / "fig6_lengthscale_sweep.png")
 
@@ -499,7 +505,7 @@ def sensitivity_table(runs, mc) -> list[str]:
     lines.append("")
     lines.append(f"Each entry: starts reaching the goal (of {mc['n_eval_starts']}) for one actor seed, {mc['steps']} "
                  f"Alg. 1 steps, κ = 1, γ = {mc['gamma']} (seeds {sens['seeds']}, with --profile full "
-                 f"{full.get('sensitivity_seeds', sens['seeds'])}, and the main seeds where they coincide). The action-sign "
+                 f"{full.get('sensitivity_seeds', sens['seeds'])}, and the main and sweep seeds where they coincide). The action-sign "
                  "agreement is the fraction of the dataset's states where the learned actor pushes the same way as the "
                  "expert." + (f" BC warm start: the seed's mlp_init actor first fitted to the dataset's actions by "
                               f"{full['bc_steps']} full-batch Adam steps (learning rate {full['bc_lr']:g}) on the mean "
@@ -561,7 +567,9 @@ def td3_summary(r, upto: int | None = None) -> dict:
     q_policy = np.nan_to_num(h["q_policy"], nan=0.0)        # no actor update before the first log: nan
     loss_diverged = bool(loss[-1] > LOSS_GROWTH * loss.min() or loss.max() > LOSS_GROWTH * loss[0])
     q_diverged = bool(q_policy.max() > Q_BOUND)
+    after_min = loss[int(np.argmin(loss)):]
     return {"step": int(h["step"][-1]), "loss_first": float(loss[0]), "loss_min": float(loss.min()),
+            "loss_rise": float(after_min.max() / loss.min()),
             "loss_last": float(loss[-1]), "loss_max": float(loss.max()), "q_data_last": float(h["q_data"][-1]),
             "q_data_max": float(h["q_data"].max()), "q_policy_last": float(q_policy[-1]),
             "q_policy_max": float(q_policy.max()), "loss_diverged": loss_diverged, "q_diverged": q_diverged,
@@ -594,13 +602,14 @@ def td3_table(runs, mc) -> list[str]:
     base = groups[0][2]
     if not base:
         return []
-    lines = ["| setting changed | seeds × steps | critic loss first → min → last | mean abs Q at data actions, last | "
+    lines = ["| setting changed | seeds × steps | critic loss first → min → last | largest rise after the minimum | "
+             "mean abs Q at data actions, last | "
              "mean abs Q at policy actions, max | diverges | goal reached | App. D runs at the same step: loss last; "
              "abs Q at policy actions, max |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, changed, rs in groups:
         if not rs:
-            lines.append(f"| {changed} | not run | | | | | | |")
+            lines.append(f"| {changed} | not run | | | | | | | |")
             continue
         steps = rs[0]["params"]["steps"]
         ss = [td3_summary(r) for r in rs]
@@ -608,10 +617,12 @@ def td3_table(runs, mc) -> list[str]:
         loss = "; ".join(f"{x['loss_first']:.2g} → {x['loss_min']:.2g} → {x['loss_last']:.2g}" for x in ss)
         ref_txt = ("; ".join(f"{x['loss_last']:.2g}" for x in ref) + "; " + _per_seed([x["q_policy_max"] for x in ref])
                    if ref else "—")
-        lines.append(f"| {changed} | {len(rs)} × {steps} | {loss} | {_per_seed([x['q_data_last'] for x in ss])} | "
+        lines.append(f"| {changed} | {len(rs)} × {steps} | {loss} | {_per_seed([x['loss_rise'] for x in ss], '{:.1f}×')} | "
+                     f"{_per_seed([x['q_data_last'] for x in ss])} | "
                      f"{_per_seed([x['q_policy_max'] for x in ss])} | {_per_seed([x['diverged'] for x in ss], '{}')} | "
                      f"{_fmt_counts(rs)} | {ref_txt} |")
-    lines += ["", f"One entry per seed (seeds in order). Diverges: the critic loss ends {LOSS_GROWTH:g}× above its "
+    lines += ["", f"One entry per seed (seeds in order). Largest rise: the critic loss's maximum after its minimum, "
+              f"over that minimum (it falls first as the critic fits the data). Diverges: the critic loss ends {LOSS_GROWTH:g}× above its "
               f"minimum or rises {LOSS_GROWTH:g}× above its first value, or the mean abs Q at the actor's actions exceeds "
               f"{Q_BOUND:g}, the largest true value (rewards 0/1, the episode ends at the reward). Logged every 100 steps, "
               "full batch; the App. D runs' column reads their histories at the variant's last step."]
@@ -706,7 +717,8 @@ def sensitivity_statements(runs, mc) -> list[str]:
         ss = [td3_summary(r) for r in base]
         text = (f"- **Naive TD3's losses diverge (paper: yes).** With the paper's settings (App. D; "
                 f"{_n_seeds(len(base))} × {base[0]['params']['steps']} steps) we get critic losses "
-                + "; ".join(f"{x['loss_first']:.2g} → {x['loss_last']:.2g} (max {x['loss_max']:.2g})" for x in ss)
+                + "; ".join(f"{x['loss_first']:.2g} → {x['loss_last']:.2g} (minimum {x['loss_min']:.2g}, then rising "
+                            f"at most {x['loss_rise']:.1f}×)" for x in ss)
                 + f", a mean abs Q at the actor's actions of at most {_per_seed([x['q_policy_max'] for x in ss])}, "
                 f"diverging in {sum(x['diverged'] for x in ss)} of {len(ss)} seeds. It becomes:")
         out.append(text)
@@ -716,7 +728,8 @@ def sensitivity_statements(runs, mc) -> list[str]:
             steps = rs[0]["params"]["steps"]
             vs = [td3_summary(r) for r in rs]
             ref = [td3_summary(r, upto=steps) for r in base]
-            out.append(f"  - critic loss at the end {_per_seed([x['loss_last'] for x in vs], '{:.2g}')}, mean abs Q at the "
+            out.append(f"  - critic loss at the end {_per_seed([x['loss_last'] for x in vs], '{:.2g}')} (rising at most "
+                       f"{_per_seed([x['loss_rise'] for x in vs], '{:.1f}×')} after its minimum), mean abs Q at the "
                        f"actor's actions at most {_per_seed([x['q_policy_max'] for x in vs], '{:.2g}')}, diverging in "
                        f"{sum(x['diverged'] for x in vs)} of {len(vs)} seeds, when {changed} ({_n_seeds(len(rs))} × "
                        f"{steps} steps; App. D's runs at step {steps}: loss {_per_seed([x['loss_last'] for x in ref], '{:.2g}')}, "
