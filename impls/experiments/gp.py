@@ -45,9 +45,11 @@ def load_config(name: str, smoke: bool) -> dict:
                        sensitivity={"experts": ["bang_bang", "proportional"], "actor_inputs": ["raw", "normalised"],
                                     "seeds": [0]})
             # the extended study's run kinds, tiny, in every smoke run (CI exercises them)
+            # (two TD3 variants: one changes a training setting, one the data)
             cfg["full"] = {**cfg["full"], "in_every_profile": True, "sensitivity_seeds": [0], "bc_steps": 20,
-                           "sweep_seeds": [0, 1], "td3_seeds": [0], "td3_variant_seeds": [0],
-                           "td3_variants": {name: {**v, "steps": 100} for name, v in cfg["full"]["td3_variants"].items()}}
+                           "sweep_seeds": [0], "td3_seeds": [0], "td3_variant_seeds": [0],
+                           "td3_variants": {name: {**v, "steps": 100} for name, v in cfg["full"]["td3_variants"].items()
+                                            if name in ("width_64", "trajectories_8")}}
         else:
             cfg.update(action_grid=9)
             if "deep" in cfg:

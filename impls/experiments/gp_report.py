@@ -619,7 +619,7 @@ def td3_table(runs, mc) -> list[str]:
                    if ref else "—")
         lines.append(f"| {changed} | {len(rs)} × {steps} | {loss} | {_per_seed([x['loss_rise'] for x in ss], '{:.1f}×')} | "
                      f"{_per_seed([x['q_data_last'] for x in ss])} | "
-                     f"{_per_seed([x['q_policy_max'] for x in ss])} | {_per_seed([x['diverged'] for x in ss], '{}')} | "
+                     f"{_per_seed([x['q_policy_max'] for x in ss])} | {', '.join('yes' if x['diverged'] else 'no' for x in ss)} | "
                      f"{_fmt_counts(rs)} | {ref_txt} |")
     lines += ["", f"One entry per seed (seeds in order). Largest rise: the critic loss's maximum after its minimum, "
               f"over that minimum (it falls first as the critic fits the data). Diverges: the critic loss ends {LOSS_GROWTH:g}× above its "
@@ -710,7 +710,8 @@ def sensitivity_statements(runs, mc) -> list[str]:
     paper = _paper_claim("mc_sweep")["paper"]
     out.append(f"- **The sweep's edges (paper: {paper['0.2']}/15 at κ = 0.2 and {paper['6']}/15 at κ = 6, one run "
                f"each).** With the paper's settings (raw actor inputs, random initialisation) we get {edges('raw')}; it "
-               f"becomes {edges(mc['actor_input'])} when the actor's inputs are {mc['actor_input']} (our configuration).")
+               f"becomes {edges(mc['actor_input'])} when the actor's inputs are {mc['actor_input']} (our configuration)."
+               + _all_or_nothing(runs, mc))
     groups = _td3_groups(runs, mc)
     base = groups[0][2]
     if base:
@@ -735,6 +736,18 @@ def sensitivity_statements(runs, mc) -> list[str]:
                        f"{steps} steps; App. D's runs at step {steps}: loss {_per_seed([x['loss_last'] for x in ref], '{:.2g}')}, "
                        f"abs Q at most {_per_seed([x['q_policy_max'] for x in ref], '{:.2g}')})")
     return out
+
+
+def _all_or_nothing(runs, mc) -> str:
+    """A note when every sweep run reaches the goal from all starts or from none (the paper's edge
+    counts, 11 and 13, lie in between)."""
+    inputs = {mc["actor_input"], *mc.get("full", {}).get("sweep_actor_inputs", [])}
+    counts = {r["reached_goal"] for a in inputs for k in mc["sweep_kappas"] for r in _sweep_runs(runs, mc, k, a)}
+    n = mc["n_eval_starts"]
+    if counts and counts <= {0, n}:
+        return (f" Every sweep run we have reaches the goal from all {n} starts or from none: the outcome is "
+                "all-or-nothing per actor seed, so a count like the paper's 11 or 13 does not occur here.")
+    return ""
 
 
 def profile_wall_times(runs, mc, maze) -> list[str]:
