@@ -735,6 +735,13 @@ def sensitivity_statements(runs, mc) -> list[str]:
                        f"{sum(x['diverged'] for x in vs)} of {len(vs)} seeds, when {changed} ({_n_seeds(len(rs))} × "
                        f"{steps} steps; App. D's runs at step {steps}: loss {_per_seed([x['loss_last'] for x in ref], '{:.2g}')}, "
                        f"abs Q at most {_per_seed([x['q_policy_max'] for x in ref], '{:.2g}')})")
+        n = mc["n_eval_starts"]
+        if not all(r["reached_goal"] < n for r in base):      # the paper's "fails" does not hold in every seed
+            out.append(f"- **Naive TD3 fails to reach the goal (paper: {_paper_claim('mc_td3_success')['paper']}).** With "
+                       f"the paper's settings (App. D, {base[0]['params']['steps']} steps) we get {_counts_text(base)}. "
+                       "It becomes (after the variant's steps, shorter than App. D's):")
+            out += [f"  - {_counts_text(rs)} when {changed} ({rs[0]['params']['steps']} steps)"
+                    for name, changed, rs in groups[1:] if rs]
     return out
 
 
