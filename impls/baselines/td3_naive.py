@@ -6,9 +6,8 @@ coefficient τ = 0.005, target policy noise 0.2 clipped at 0.5, policy (and targ
 every 2 critic updates -- and Adam with learning rate 3e-4 for actor and critic. The paper
 reports that, with no regularisation towards the data, actor and critic losses diverge; the
 loss histories are recorded (every ``log_every`` steps) so that a run shows whether they do.
-(On our physics-based mountain-car expert data with γ = 0.99 they stayed bounded over 50,000
-steps in three runs -- critic loss <= 0.011, mean Q on the data <= 0.93 -- while each learned
-policy reached the goal from none of the 15 uniform starts.)
+(What they do on our mountain-car data, over seeds and with App. D's settings varied, is in
+reports/gp/README.md, "Naive TD3: what could make its losses diverge".)
 
 Details the paper leaves to "default TD3" follow Fujimoto et al.'s reference implementation
 (``TD3.py``): twin critics Q1, Q2 on cat(s, a) with 2 x 256 ReLU layers; critic loss
