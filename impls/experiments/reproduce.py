@@ -57,7 +57,11 @@ def main(argv=None) -> int:
         parser.error("--address needs --executor ray")
     for name in names:
         start = time.perf_counter()
-        out_dir = args.out / (f"{name}_smoke" if args.smoke else name)
+        # one directory per profile, so that profiles never mix run files or overwrite each
+        # other's report: reports/gp, reports/d4rl (quick), reports/d4rl_full, reports/*_smoke
+        profile = "smoke" if args.smoke else args.profile
+        out_dir = args.out / (name if profile in ("default", "quick") or (name == "gp" and profile == "full")
+                              else f"{name}_{profile}")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = {"max_runs": args.max_runs, "plan_only": args.plan_only} if name == "d4rl" else {}
         importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
