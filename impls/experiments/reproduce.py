@@ -64,9 +64,15 @@ def main(argv=None) -> int:
                               else f"{name}_{profile}")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = {"max_runs": args.max_runs, "plan_only": args.plan_only} if name == "d4rl" else {}
-        importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
-                                                          executor=args.executor, workers=args.workers,
-                                                          address=args.address, **extra)
+        try:
+            importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
+                                                              executor=args.executor, workers=args.workers,
+                                                              address=args.address, **extra)
+        except KeyboardInterrupt:
+            print(f"[reproduce] {name} interrupted after {time.perf_counter() - start:.0f} s: finished runs are in "
+                  f"{out_dir / 'runs'}, interrupted ones keep their last checkpoint; rerun the same command to "
+                  "resume", file=sys.stderr, flush=True)
+            return 130
         print(f"[reproduce] {name} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0
 
