@@ -795,7 +795,7 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
 
 
 RULES_TEXT = [
-    "Decision rules (scores: mean final normalised score over seeds; Table 1 runs are the default-label runs of the `table1` group):",
+    "Decision rules (scores: mean final normalised score over seeds; Table 1 runs are the default-label runs of the `table1` group and of any `table1_<name>` group):",
     "",
     f"- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default {NAIVE_BELOW:g}) or all its "
     f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
