@@ -42,6 +42,11 @@ groups:
     tasks: [hopper-medium]
     algorithms: [cvp_sac]
     sweep: {alpha_optimizer: [adam, sgd]}
+  sensitivity_entropy_lr: # ours: does the slow entropy-coefficient decay (lr 3e-5, still ~0.64 after 15k updates)
+    tasks: [hopper-medium] #  hold the scores back at this length? 10x its learning rate, one seed each
+    algorithms: [cvp_sac, sac]
+    sweep: {alpha_lr: [3.0e-4]}
+    seeds: [0]
   calibration:            # update rates at the paper's widths, for the full profile's projected wall time
     tasks: [hopper-medium]
     algorithms: [cvp_sac, sac, cql, iql, td3_bc, bc]
