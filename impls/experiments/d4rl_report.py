@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from impls.common.provenance import versions_line
+from impls.experiments import plotting
 from impls.experiments import stats
 
 REPO = Path(__file__).resolve().parents[2]
@@ -195,15 +196,24 @@ def _claim_coverage(claim, plan, runs, match):
     return planned, have
 
 
+def _table1_missing(claim, plan, runs, algorithms) -> dict | None:
+    """The claim's "not run" row while any planned Table 1 run (default label) of ``algorithms`` on
+    its tasks has no run file, else None."""
+    planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in algorithms
+                                    and p["task"] in claim["tasks"] and in_table1(p.get("groups", []))
+                                    and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
+    if len(have) < len(planned) or not planned:
+        return _missing_row(claim, len(have), len(planned))
+    return None
+
+
 def claim_collapse(claim, runs, plan) -> dict:
     tasks, naive, ours = claim["tasks"], claim["naive"], claim["ours"]
     naive_below = float(claim.get("naive_below", NAIVE_BELOW))
     ours_above = float(claim.get("ours_above", OURS_ABOVE))
-    planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (naive, ours)
-                                    and p["task"] in tasks and in_table1(p.get("groups", []))
-                                    and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
-    if len(have) < len(planned) or not planned:
-        return _missing_row(claim, len(have), len(planned))
+    missing = _table1_missing(claim, plan, runs, (naive, ours))
+    if missing:
+        return missing
     parts, ok, used = [], True, []
     for task in tasks:
         rn, ro = table1_runs(runs, naive, task), table1_runs(runs, ours, task)
@@ -231,11 +241,9 @@ def claim_collapse(claim, runs, plan) -> dict:
 
 def claim_at_least(claim, runs, plan, reps) -> dict:
     tasks, ours, baseline = claim["tasks"], claim["ours"], claim["baseline"]
-    planned, have = _claim_coverage(claim, plan, runs, lambda p: p["algorithm"] in (ours, baseline)
-                                    and p["task"] in tasks and in_table1(p.get("groups", []))
-                                    and p.get("label", DEFAULT_LABEL) == DEFAULT_LABEL)
-    if len(have) < len(planned) or not planned:
-        return _missing_row(claim, len(have), len(planned))
+    missing = _table1_missing(claim, plan, runs, (ours, baseline))
+    if missing:
+        return missing
     parts, ok, used = [], True, []
     for task in tasks:
         ro, rb = table1_runs(runs, ours, task), table1_runs(runs, baseline, task)
@@ -532,20 +540,11 @@ def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
 
 # ----------------------------------------------------------------------------- figures
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+_plt = plotting.pyplot
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    _plt().close(fig)
-    return path
+    return plotting.save(fig, path, dpi=100)
 
 
 def _color(algorithm: str):

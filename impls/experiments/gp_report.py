@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from impls.common.provenance import versions_line
+from impls.experiments import plotting
 
 PAPER_CLAIMS = Path(__file__).resolve().parents[2] / "reports" / "paper" / "gp_claims.json"
 
@@ -65,22 +66,11 @@ def _seeds_steps(rs, steps_key="steps") -> str:
 
 # ----------------------------------------------------------------------------- figures
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+_plt = plotting.pyplot
 
 
 def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return plotting.save(fig, path, dpi=110)
 
 
 def _mc_axes(ax, title):
