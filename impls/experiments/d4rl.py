@@ -254,21 +254,16 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _validate(algorithm: str, settings: dict, where: str) -> None:
-    from impls.train import build_configs
-
-    try:
-        build_configs(algorithm, settings, {})
-    except ValueError as err:
-        raise ValueError(f"{where}: {err}") from None
-
-
-def _resolved(algorithm: str, settings: dict) -> dict:
-    """Every setting's value (algorithm and run config) after defaults and ``settings``."""
+def _resolved(algorithm: str, settings: dict, where: str) -> dict:
+    """Every setting's value (algorithm and run config) after defaults and ``settings``; a bad
+    setting is a ValueError that says ``where`` it came from."""
     from impls.common import deep_configs as dc
     from impls.train import build_configs
 
-    algo_cfg, run_cfg = build_configs(algorithm, settings, {})
+    try:
+        algo_cfg, run_cfg = build_configs(algorithm, settings, {})
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
     return {**dc.to_dict(run_cfg), **dc.to_dict(algo_cfg)}
 
 
@@ -303,16 +298,17 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
                                     else (_candidates(profile["datasets"][task])[0], "not resolved (projection)"))
             dataset, note = data_cache[task]
             for algorithm in group["algorithms"]:
-                base = {**_task_defaults(algorithm, task), **_overrides_for(profile.get("overrides"), algorithm)}
+                where = f"group {gname!r}, {algorithm} on {task}"
+                base = {**run_defaults, **_task_defaults(algorithm, task),
+                        **_overrides_for(profile.get("overrides"), algorithm)}
+                defaults = _resolved(algorithm, base, where)     # what the label compares against
                 for combo in combos:
                     changed = {**_overrides_for(group.get("overrides"), algorithm),
                                **{k: v for k, v in group.items() if k in RUN_KEYS}, **combo}
-                    _validate(algorithm, {**run_defaults, **base, **changed}, f"group {gname!r}, {algorithm} on {task}")
                     # every setting's resolved value: the fingerprint sees a changed default too
-                    settings = {k: v for k, v in _resolved(algorithm, {**run_defaults, **base, **changed}).items()
+                    settings = {k: v for k, v in _resolved(algorithm, {**base, **changed}, where).items()
                                 if k not in ("progress", "num_threads", "seed")}
-                    resolved = _resolved(algorithm, {**run_defaults, **base})
-                    differs = {k: v for k, v in changed.items() if _same(resolved.get(k), v) is False}
+                    differs = {k: v for k, v in changed.items() if not _same(defaults.get(k), v)}
                     label = group.get("label") or (",".join(f"{k}={_fmt(v)}" for k, v in sorted(differs.items()))
                                                    if differs else "default")
                     for seed in seeds:
