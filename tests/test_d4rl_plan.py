@@ -126,3 +126,29 @@ def test_supportable_q_is_the_best_discounted_suffix_return():
             j, k = j + 1, k + 1
         best = max(best, g)
     assert d4rl.supportable_q(r, terminals, timeouts, gamma) == pytest.approx(best)
+
+
+def test_an_extending_profile_adds_runs_and_keeps_every_base_run(tmp_path, monkeypatch):
+    """``extends``: the sensitivity profile is quick plus new runs; quick's runs keep their ids and
+    fingerprints (so their run files are shared), and the added groups each change one setting."""
+    quick = {r.run_id: r for r in d4rl.plan(d4rl.load_profile("quick"), resolve_data=False)}
+    sens = {r.run_id: r for r in d4rl.plan(d4rl.load_profile("sensitivity"), resolve_data=False)}
+    assert set(quick) < set(sens)
+    assert all(sens[k].fingerprint == quick[k].fingerprint for k in quick)
+    added = [sens[k] for k in set(sens) - set(quick)]
+    assert added and all(len(r.sweep) == 1 for r in added)
+    prof = d4rl.load_profile("sensitivity")
+    assert prof["profile"] == "sensitivity" and "extends" not in prof
+    assert {e["group"] for e in prof["sensitivity"]} <= set(prof["groups"])
+    assert [c["id"] for c in prof["claims"]] == [c["id"] for c in d4rl.load_profile("quick")["claims"]]
+
+    # an extension may not redefine a base group, nor change a setting every base run reads
+    monkeypatch.setattr(d4rl, "PROFILE_DIR", tmp_path)
+    (tmp_path / "base.yaml").write_text("steps: 10\nseeds: [0]\ndatasets: {hopper-medium: {id: forged/hopper-medium-v0}}\n"
+                                        "groups: {g: {tasks: [hopper-medium], algorithms: [sac]}}\n")
+    (tmp_path / "clash.yaml").write_text("extends: base\ngroups: {g: {tasks: [hopper-medium], algorithms: [cql]}}\n")
+    (tmp_path / "steps.yaml").write_text("extends: base\nsteps: 20\n")
+    with pytest.raises(ValueError, match=r"groups \['g'\] already in profile 'base'"):
+        d4rl.load_profile("clash")
+    with pytest.raises(ValueError, match=r"sets \['steps'\]"):
+        d4rl.load_profile("steps")

@@ -482,3 +482,29 @@ def test_the_plan_decides_which_runs_and_groups_the_report_uses(tmp_path):
     assert "| yes |" in row and "42.0" in row                     # CQL's mean (40 + 44) / 2 counted
     hopper_m = next(line for line in text.splitlines() if line.startswith("| hopper-m |"))
     assert "99.0" not in hopper_m                                 # the stale SAC run is not in Table 1
+
+
+def test_sensitivity_section_pairs_each_study_with_its_baseline_runs():
+    base = [run_record("cvp_sac", "hopper-medium", s, sc, config={"actor_lr": 3e-5}) for s, sc in ((0, 4.0), (1, 10.0))]
+    base += [run_record("sac", "hopper-medium", s, sc, config={"actor_lr": 3e-5}) for s, sc in ((0, 7.0), (1, 5.0))]
+    study = [run_record("cvp_sac", "hopper-medium", s, sc, label="actor_lr=0.0003", groups=("sens",),
+                        sweep={"actor_lr": 3e-4}, q1_max=(10.0, 250.0), supportable_q=200.0)
+             for s, sc in ((0, 30.0), (1, 50.0))]
+    other_task = run_record("cvp_sac", "hopper-medium-replay", 0, 99.0)
+    runs = as_runs(*base, *study, other_task)
+    entry = {"id": "actor_lr", "claims": ["sac_collapses"], "task": "hopper-medium", "group": "sens",
+             "baseline": "table1", "key": "actor_lr", "question": "faster actor?"}
+    rows = d4rl_report.sensitivity_rows(entry, runs)
+    # the study's algorithms only (no sac study runs, so no sac rows), baseline first
+    assert [(r["algorithm"], r["baseline"]) for r in rows] == [("cvp_sac", True), ("cvp_sac", False)]
+    assert rows[0]["scores"] == [4.0, 10.0] and rows[1]["scores"] == [30.0, 50.0]
+    assert rows[1]["mean"] == pytest.approx(40.0) and rows[1]["std"] == pytest.approx(np.std([30, 50], ddof=1))
+    assert rows[1]["q_ratio"] == [pytest.approx(250.0 / 200.0)] * 2
+    lines = d4rl_report.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study]))
+    text = "\n".join(lines)
+    assert "| cvp_sac | 3e-05 * | 0: 4.0, 1: 10.0 |" in text and "| cvp_sac | 0.0003 | 0: 30.0, 1: 50.0 | 40.0 ± 14.1 | 1.25, 1.25 |" in text
+    # a study whose runs are not all done says so instead of a table
+    missing = {"run_id": "x", "task": "hopper-medium", "groups": ["sens"], "status": "todo"}
+    lines = d4rl_report.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study], [missing]))
+    assert "Not run (2 of 3 runs)." in lines
+    assert d4rl_report.sensitivity_section({}, runs, []) == []

@@ -365,6 +365,71 @@ def claim_compare_settings(claim, runs, plan) -> dict:
             "reproduced": verdict, "details": details}
 
 
+# ----------------------------------------------------------------------------- sensitivity
+
+def _value_of(run: dict, key: str):
+    """A run's value of ``key``: swept, then its algorithm config, then its run config (steps)."""
+    value = _setting(run, key)
+    return value if value is not None else run.get("run", {}).get(key)
+
+
+def sensitivity_rows(entry: dict, runs: dict) -> list[dict]:
+    """One row per (algorithm, value of ``entry['key']``) over the study's group and its baseline
+    group (the runs at the profile's own value), on ``entry['task']``: each seed's final score, the
+    mean ± std, each seed's max q1_max / supportable_q, the last entropy coefficient, divergences."""
+    task, key = entry["task"], entry["key"]
+    study = group_runs(runs, entry["group"], task)
+    algorithms = sorted({r["algorithm"] for r in study})
+    base = [r for r in group_runs(runs, entry["baseline"], task) if r["algorithm"] in algorithms
+            and r["run_id"] not in {x["run_id"] for x in study}]
+    cells = defaultdict(list)
+    for r in base + study:
+        cells[(r["algorithm"], str(_value_of(r, key)), r in base)].append(r)
+    rows = []
+    for (algorithm, value, is_base), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], not kv[0][2], kv[0][1])):
+        rs = sorted(rs, key=lambda r: r["seed"])
+        m, sd = mean_std(_scores(rs))
+        coefs = [c for c in (_last(r, "entropy_coef") for r in rs) if c is not None]
+        rows.append({"algorithm": algorithm, "value": value, "baseline": is_base, "seeds": [r["seed"] for r in rs],
+                     "scores": [r.get("final_score") for r in rs], "mean": m, "std": sd,
+                     "q_ratio": [_q_ratio_max(r) for r in rs], "updates": sorted({int(r["updates"]) for r in rs}),
+                     "entropy_coef": float(np.mean(coefs)) if coefs else None,
+                     "diverged": sum(1 for r in rs if r.get("diverged"))})
+    return rows
+
+
+def sensitivity_section(profile: dict, runs: dict, plan: list[dict]) -> list[str]:
+    """The seeded sensitivity studies of the claims that do not reproduce (profile ``sensitivity``:
+    a list of {id, claims, question, group, baseline, key, task}); measured, not decided."""
+    entries = profile.get("sensitivity") or []
+    if not entries:
+        return []
+    lines = ["", "## Sensitivity of the claims that do not reproduce", "",
+             "Each study changes one setting of the runs behind a claim, seeds paired with the baseline runs "
+             "(the same seed draws the same batches and noise), and is reported as measured: what the claim's "
+             "outcome depends on, not a tuned result. Baseline rows (marked *) are the claim's own runs.", ""]
+    for entry in entries:
+        planned, have = _claim_coverage(entry, plan, runs, lambda p: entry["group"] in p.get("groups", [])
+                                        and p["task"] == entry["task"])
+        lines += [f"### `{entry['id']}` (claims {', '.join(entry.get('claims', [])) or '—'}): {_cell(entry.get('question', ''))}", ""]
+        if not planned or len(have) < len(planned):
+            lines += [f"Not run ({len(have)} of {len(planned)} runs).", ""]
+            continue
+        rows = sensitivity_rows(entry, runs)
+        lines += [f"Task {entry['task']}; group `{entry['group']}` against `{entry['baseline']}`; "
+                  f"{describe_runs(group_runs(runs, entry['group'], entry['task']))}.", "",
+                  f"| algorithm | {entry['key']} | final score per seed | mean ± std | max Q / supportable per seed | "
+                  "last entropy coef | updates | diverged |", "|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            per_seed = ", ".join(f"{sd}: {_fmt(x)}" for sd, x in zip(r["seeds"], r["scores"]))
+            ratios = ", ".join(_fmt(x, 2) for x in r["q_ratio"])
+            lines.append(f"| {r['algorithm']} | {r['value']}{' *' if r['baseline'] else ''} | {per_seed} | "
+                         f"{_fmt(r['mean'])} ± {_fmt(r['std'])} | {ratios} | {_fmt(r['entropy_coef'], 3)} | "
+                         f"{'/'.join(_fmt_updates(u) for u in r['updates'])} | {r['diverged']} |")
+        lines.append("")
+    return lines
+
+
 def evaluate_claim(claim: dict, runs: dict, plan: list[dict], reps: int = stats.REPS) -> dict:
     rule = claim.get("rule")
     if rule == "collapse":
@@ -828,6 +893,8 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     for c in claims:
         if c["details"]:
             lines += ["", f"`{c['id']}`:", ""] + c["details"]
+
+    lines += sensitivity_section(profile, runs, plan)
 
     lines += ["", "## Table 1", "",
               "Each cell: paper | ours (mean ± sample std of the final normalised score over seeds; seeds × updates, "

@@ -7,8 +7,9 @@
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
 (few steps, few seeds) that exercises the whole pipeline, as CI does. ``--profile`` picks an
 experiment's profile: gp ``default`` (<= 15 min here) or ``full`` (adds the sensitivity
-studies); d4rl ``quick`` (the default, <= 90 min here), ``full`` (the paper's protocol: a GPU
-or a cluster) or ``smoke``. Runs are planned and executed by :mod:`impls.experiments.runs`
+studies); d4rl ``quick`` (the default, <= 90 min here), ``sensitivity`` (quick plus the seeded
+sensitivity study of the claims quick does not reproduce, same directory), ``full`` (the paper's
+protocol: a GPU or a cluster) or ``smoke``. Runs are planned and executed by :mod:`impls.experiments.runs`
 (local worker processes, or Ray with ``--executor ray``) and resume where they stopped.
 The spec suite's conformance report is written by ``nox -s spec`` / ``nox -s reproduce``.
 """
@@ -24,7 +25,7 @@ from pathlib import Path
 #: experiment name -> (module with run(out_dir, smoke, profile, executor, workers, address, ...), its profiles)
 EXPERIMENTS = {
     "gp": ("impls.experiments.gp", ("default", "full")),
-    "d4rl": ("impls.experiments.d4rl", ("default", "smoke", "quick", "full")),
+    "d4rl": ("impls.experiments.d4rl", ("default", "smoke", "quick", "sensitivity", "full")),
 }
 
 
@@ -58,10 +59,11 @@ def main(argv=None) -> int:
     for name in names:
         start = time.perf_counter()
         # one directory per profile, so that profiles never mix run files or overwrite each
-        # other's report: reports/gp, reports/d4rl (quick), reports/d4rl_full, reports/*_smoke
+        # other's report: reports/gp, reports/d4rl (quick), reports/d4rl_full, reports/*_smoke; a
+        # profile that extends another (gp full, d4rl sensitivity) shares its directory and run files
         profile = "smoke" if args.smoke else args.profile
-        out_dir = args.out / (name if profile in ("default", "quick") or (name == "gp" and profile == "full")
-                              else f"{name}_{profile}")
+        shared = ("default", "quick") + (("full",) if name == "gp" else ("sensitivity",))
+        out_dir = args.out / (name if profile in shared else f"{name}_{profile}")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = {"max_runs": args.max_runs, "plan_only": args.plan_only} if name == "d4rl" else {}
         try:

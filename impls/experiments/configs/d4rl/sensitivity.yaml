@@ -1,0 +1,35 @@
+# D4RL reproduction, sensitivity profile: the quick profile plus a small seeded sensitivity study of
+# the claims the quick profile does not reproduce (issue 10: "report it as measured, then find out
+# what it depends on"). Every quick run is shared (same settings, same run files in reports/d4rl/);
+# this profile only adds runs, one setting changed at a time, on hopper-medium:
+#
+#   nox -s reproduce -- d4rl --profile sensitivity     (about 75 min of one core beyond quick)
+#
+# What the quick runs showed (reports/d4rl/README.md): after 15k updates CVP-SAC and naive SAC
+# both score < 16 (no separation, though naive SAC's Q is 7-39x what the data supports and
+# CVP-SAC's is below it); CQL scores 37; of Fig. 10's alphas 1e-2 scored highest; and a 10x
+# entropy-coefficient learning rate changed nothing. Three candidate causes, each tested alone:
+extends: quick
+groups:
+  sens_actor_lr:          # ours: is the actor's learning rate (paper: 3e-5) what keeps both policies poor at 15k?
+    tasks: [hopper-medium]
+    algorithms: [cvp_sac, sac]
+    sweep: {actor_lr: [3.0e-4]}
+    seeds: [0, 1]
+  sens_updates:           # ours: do the scores separate with 3x the updates (45k of the paper's 1M)?
+    tasks: [hopper-medium]
+    algorithms: [cvp_sac, sac]
+    sweep: {steps: [45000]}
+    seeds: [0]
+  fig10_seed1:            # ours: is Fig. 10's score order (1e-2 above 1e-4) a one-seed accident?
+    tasks: [hopper-medium]
+    algorithms: [cvp_sac]
+    sweep: {alpha: [1.0e-6, 1.0e-4, 1.0e-2]}
+    seeds: [1]
+sensitivity:
+  - {id: actor_lr, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_actor_lr, baseline: table1,
+     key: actor_lr, question: "do CVP-SAC and naive SAC separate at 15k updates when the actor learns 10x faster?"}
+  - {id: updates, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_updates, baseline: table1,
+     key: steps, question: "do CVP-SAC and naive SAC separate with 45k updates instead of 15k?"}
+  - {id: fig10_seeds, claims: [fig10], task: hopper-medium, group: fig10_seed1, baseline: fig10,
+     key: alpha, question: "does a second seed keep Fig. 10's order of scores (1e-2 above 1e-4)?"}
