@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-PATHS = ("corl_cvp", "faithful", "fused_bf16", "jax_scan")
+PATHS = ("corl_cvp", "faithful", "fused_bf16", "bf16", "jax_scan")
 OBS, ACT = 17, 6
 
 

@@ -1,10 +1,12 @@
-"""Training-unchanged evidence for the bfloat16 CVP-SAC path (issue 8).
+"""Training-unchanged evidence for the bfloat16 CVP-SAC paths (issue 8).
 
-    python -m benchmarks.precision_check [--steps 1000] [--seeds 3] [--alpha A] [--out reports/bench/precision_check.json]
+    python -m benchmarks.precision_check [--path fused_bf16|bf16] [--steps 1000] [--seeds 3] [--alpha A]
+                                         [--out reports/bench/precision_check.json]
 
 On a HalfCheetah-v5 dataset made on the fly (random-policy episodes in MuJoCo; halfcheetah
 shapes, observation 17, action 6), the paper's CVP-SAC config (3 x 256 networks, batch 256,
-n = 10) trains with ``update_path = "fused"`` (float32) and ``"fused_bf16"`` for the same seeds;
+n = 10) trains with ``update_path = "fused"`` (float32) and the reduced-precision ``--path``
+(``fused_bf16``: the pseudo pass in bfloat16; ``bf16``: every hidden layer) for the same seeds;
 the Appendix H diagnostics are logged every ``--log-every`` updates, and each run's
 deterministic policy is evaluated for one episode at the end.
 
@@ -27,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-PATHS = ("fused", "fused_bf16")
+REFERENCE = "fused"                       # float32
+REDUCED = ("fused_bf16", "bf16")
 KEYS = ("q1_mean", "q2_mean", "q1_max", "target_q_mean", "qf1_loss", "qf2_loss", "reg1_loss", "q_pseudo_mean",
         "entropy_coef", "log_pi", "policy_loss")
 
@@ -76,12 +79,16 @@ def evaluate_once(agent, seed: int) -> float:
 
 
 def compare(runs: dict) -> dict:
-    """runs[path][seed] = {"steps": [...], "diagnostics": {key: [...]}} -> the test's outcome."""
+    """runs[path][seed] = {"steps": [...], "diagnostics": {key: [...]}} for the float32 path and one
+    reduced-precision path -> the test's outcome."""
+    paths = [REFERENCE] + [p for p in runs if p != REFERENCE]
+    if len(paths) != 2:
+        raise ValueError(f"compare needs {REFERENCE!r} and one other path, got {sorted(runs)}")
     out = {}
-    seeds = sorted(runs[PATHS[0]])
+    seeds = sorted(runs[paths[0]])
     for k in KEYS:
-        a = np.array([runs[PATHS[0]][s]["diagnostics"][k] for s in seeds])      # (seeds, points)
-        b = np.array([runs[PATHS[1]][s]["diagnostics"][k] for s in seeds])
+        a = np.array([runs[paths[0]][s]["diagnostics"][k] for s in seeds])      # (seeds, points)
+        b = np.array([runs[paths[1]][s]["diagnostics"][k] for s in seeds])
         se = np.sqrt(a.var(0, ddof=1) / len(seeds) + b.var(0, ddof=1) / len(seeds))
         scale = float(np.abs(np.concatenate([a, b])).mean())
         gap = np.abs(a.mean(0) - b.mean(0))
@@ -90,13 +97,14 @@ def compare(runs: dict) -> dict:
                   "passes": bool(np.all(gap[1:] <= bound[1:])),
                   "paired_max_abs_diff": float(np.abs(a - b)[:, 1:].max()),
                   "seed_std_mean": float(a.std(0, ddof=1)[1:].mean()), "scale": scale}
-    returns = {p: [runs[p][s]["final_return"] for s in seeds] for p in PATHS}
+    returns = {p: [runs[p][s]["final_return"] for s in seeds] for p in paths}
     return {"per_diagnostic": out, "final_returns": returns,
             "verdict": "unchanged" if all(v["passes"] for v in out.values()) else "changed"}
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--path", choices=REDUCED, default="fused_bf16", help="the reduced-precision path to check")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--log-every", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=3)
@@ -116,9 +124,10 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     dataset = halfcheetah_dataset(args.transitions)
-    runs: dict = {p: {} for p in PATHS}
+    paths = (REFERENCE, args.path)
+    runs: dict = {p: {} for p in paths}
     timing = {}
-    for path in PATHS:
+    for path in paths:
         overrides = {"update_path": path, **({"alpha": args.alpha} if args.alpha is not None else {})}
         cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), overrides)
         data = prepare(dataset, cfg)
@@ -137,7 +146,7 @@ def main(argv=None) -> int:
     print(file=sys.stderr)
     result = {"dataset": {"name": dataset.name, "n_transitions": len(dataset), "env_id": dataset.env_id,
                           "provenance": dataset.provenance},
-              "config": f"cvp_sac defaults (3x256, batch 256, n = 10) with α = {cfg.alpha:g}", "alpha": cfg.alpha,
+              "paths": list(paths), "config": f"cvp_sac defaults (3x256, batch 256, n = 10) with α = {cfg.alpha:g}", "alpha": cfg.alpha,
               "steps": args.steps,
               "log_every": args.log_every, "seeds": args.seeds, "seconds_per_update": timing,
               "load_average": os.getloadavg(), "runs": {p: {str(s): r for s, r in v.items()} for p, v in runs.items()},

@@ -20,6 +20,7 @@ LABELS = {
     "faithful": "faithful PyTorch CVP-SAC (`update_path=faithful`)",
     "fused": "fused PyTorch, float32 (`update_path=fused`)",
     "fused_bf16": "fused PyTorch, bf16 pseudo pass (`update_path=fused_bf16`)",
+    "bf16": "fused PyTorch, every hidden layer in bf16 (`update_path=bf16`)",
     "jax_scan": "JAX jit + compiled loop, 1 seed (`--framework jax`)",
     "jax_vmap5": "JAX vmap over 5 seeds (`SeedBatch`), per seed-step",
 }
@@ -105,7 +106,8 @@ def main(argv=None) -> int:
             "update (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
             "of the compiled update (which also counts elementwise operations, hence slightly more). "
             "The roofline is the time the update's matrix products would take at the measured rates "
-            "(fused_bf16: its pseudo pass's hidden-layer FLOPs at the bfloat16 rate, the rest at float32's). "
+            "(the bf16 paths: the products that run in bfloat16, counted by dtype, at the bfloat16 rate, the rest at "
+            "float32's). "
             "The last column is the share of one update's self CPU time (torch.profiler) spent in matrix-product "
             "kernels (mm, bmm, addmm, baddbmm, oneDNN linear): the rest is what bounds a path beyond the "
             "roofline (elementwise kernels such as ReLU and its backward, dtype conversions, copies, the "
@@ -115,13 +117,23 @@ def main(argv=None) -> int:
         share = r["flops_bf16"] / r["flops"]
         out += ["", f"The pseudo-data pass's hidden layers are {100 * share:.0f}% of an update's FLOPs "
                 f"({r['flops_bf16'] / 1e9:.2f} of {r['flops'] / 1e9:.2f} GFLOP)."]
-    best = max((p for p in ("faithful", "fused", "fused_bf16", "jax_scan") if p in rows), key=lambda p: rows[p]["rate"])
+    checks = [json.loads(p.read_text()) for p in args.precision if p.exists()]
+    verdicts = {}                                  # reduced path -> every check's verdict
+    for pc in checks:
+        verdicts.setdefault(pc.get("paths", ["fused", "fused_bf16"])[1], []).append(pc["comparison"]["verdict"])
+    # a reduced-precision path counts as faithful only with training-unchanged evidence for it
+    evidenced = [p for p in ("fused_bf16", "bf16") if verdicts.get(p) and all(v == "unchanged" for v in verdicts[p])]
+    candidates = [p for p in ("faithful", "fused", *evidenced, "jax_scan") if p in rows]
+    best = max(candidates, key=lambda p: rows[p]["rate"])
     ratio = rows[best]["rate"] / cql
     ratio_cvp = rows[best]["rate"] / cvp if cvp else float("nan")
+    unproven = [p for p in ("fused_bf16", "bf16") if p in rows and p not in evidenced]
     out += ["", "## Acceptance", "",
             f"Fastest faithful path in this run: **{LABELS[best]}** at {ratio:.2f}× the CORL-style CQL yardstick "
             f"(target ≥ 5×: **{'met' if ratio >= 5 else 'not met'}**) and {ratio_cvp:.2f}× the CORL-style CVP "
-            f"update (target ≥ 4×: **{'met' if ratio_cvp >= 4 else 'not met'}**)."]
+            f"update (target ≥ 4×: **{'met' if ratio_cvp >= 4 else 'not met'}**). A reduced-precision path is a "
+            "candidate only where every precision check of it below says *unchanged*"
+            + (f"; left out for want of that evidence: {', '.join(f'`{p}`' for p in unproven)}." if unproven else ".")]
 
     out += ["", "## Projected wall time of Table 1's CVP-SAC column", "",
             "75 runs (15 tasks × 5 seeds) × 1M updates, at this run's rates, one thread per run (evaluation "
@@ -149,14 +161,16 @@ def main(argv=None) -> int:
             out.append(f"| {LABELS.get(m['path'], m['path'])} | {m['dataset_arrays_mb']:.0f} | {m['baseline_mb']:.0f} | "
                        f"{m['peak_mb']:.0f} | {m['peak_minus_baseline_mb']:.0f} |")
 
-    for prec_path in [p for p in args.precision if p.exists()]:
-        pc = json.loads(prec_path.read_text())
+    for pc in checks:
         comp = pc["comparison"]
-        out += ["", f"## bfloat16: is training unchanged? ({pc['config'].split(' with ')[-1]})", "",
+        ref, reduced = pc.get("paths", ["fused", "fused_bf16"])
+        rounded = ("the prior term (the only one computed in bfloat16)" if reduced == "fused_bf16" else
+                   "the prior term (every hidden layer, the Bellman term's included, is bfloat16 in this path)")
+        out += ["", f"## bfloat16: is training unchanged? (`{reduced}`, {pc['config'].split(' with ')[-1]})", "",
                 f"`benchmarks/precision_check.py`: dataset `{pc['dataset']['name']}` ({pc['dataset']['n_transitions']:,} "
                 f"transitions from uniform-random episodes in MuJoCo {pc['dataset']['env_id']}, made on the fly), "
-                f"{pc['config']}, {pc['seeds']} seeds × {pc['steps']} updates for each of `fused` (float32) and "
-                f"`fused_bf16`, Appendix H diagnostics every {pc['log_every']} updates. Test per diagnostic, at "
+                f"{pc['config']}, {pc['seeds']} seeds × {pc['steps']} updates for each of `{ref}` (float32) and "
+                f"`{reduced}`, Appendix H diagnostics every {pc['log_every']} updates. Test per diagnostic, at "
                 "every logged step after the first: |mean_fp32 − mean_bf16| over seeds ≤ 4 standard errors of the "
                 "difference + 2% of the diagnostic's scale. Same seed = same batches and noise, so the paired "
                 "difference is rounding alone; it is shown next to the seed-to-seed spread.", "",
@@ -165,10 +179,10 @@ def main(argv=None) -> int:
         for k, v in comp["per_diagnostic"].items():
             out.append(f"| {k} | {'yes' if v['passes'] else '**no**'} | {v['max_gap_over_bound']:.3f} | "
                        f"{v['paired_max_abs_diff']:.3g} | {v['seed_std_mean']:.3g} | {v['scale']:.3g} |")
-        fp32_runs = pc["runs"]["fused"].values()
+        fp32_runs = pc["runs"][ref].values()
         share = [r / (b + r) for run in fp32_runs
                  for b, r in zip(run["diagnostics"]["qf1_loss"], run["diagnostics"]["reg1_loss"])]
-        out += ["", f"Reach of this check: with the config's α the prior term (the only one computed in bfloat16) "
+        out += ["", f"Reach of this check: with the config's α {rounded} "
                 f"is {100 * min(share):.2g}–{100 * max(share):.2g}% of critic 1's loss over these runs (Table 4's α range "
                 "from 1e-5 to 0.1; `--alpha` sets it)."]
         fr = comp["final_returns"]

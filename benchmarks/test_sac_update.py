@@ -6,6 +6,7 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
     faithful      impls.torch_impl.deep.sac (the agents issue's CVP-SAC)
     fused         impls.torch_impl.deep.fast_sac, float32
     fused_bf16    the same with the pseudo-data pass's hidden layers in bfloat16 (AMX)
+    bf16          every hidden layer in bfloat16 (pseudo pass, Bellman term, actor, target), Q in float32
     jax_scan      impls.jax_impl.deep.sac: jit + the compiled multi-step loop, one seed
     jax_vmap5     the same vmapped over 5 seeds (seed-steps per second)
     gemm_fp32/bf16  one (2, 5120, 256) x (2, 256, 256) batched matrix product: the roofline
@@ -28,7 +29,8 @@ import pytest
 
 OBS, ACT, BATCH, N_SAMPLES, DATA = 17, 6, 256, 10, 100_000
 ROUNDS = int(os.environ.get("CVP_BENCH_ROUNDS", "3"))
-STEPS = {"corl_cql": 3, "corl_cvp": 3, "faithful": 3, "fused": 3, "fused_bf16": 5, "jax_scan": 10, "jax_vmap5": 4}
+STEPS = {"corl_cql": 3, "corl_cvp": 3, "faithful": 3, "fused": 3, "fused_bf16": 5, "bf16": 6, "jax_scan": 10,
+         "jax_vmap5": 4}
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +119,7 @@ def _suite_agent(update_path):
     return make_agent("cvp_sac", cfg, prepare(halfcheetah_shaped(), cfg), 0, 10**6)
 
 
-@pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16"])
+@pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16", "bf16"])
 def test_suite_torch(benchmark, torch1, path):
     torch = torch1
     from impls.torch_impl.deep import fast_sac
@@ -126,13 +128,13 @@ def test_suite_torch(benchmark, torch1, path):
     # FlopCounterMode does not see oneDNN's fused Linear+ReLU: count with the same products as addmm
     fused_op, fast_sac._HAS_LINEAR_POINTWISE = fast_sac._HAS_LINEAR_POINTWISE, False
     try:
-        flops = _count_flops(torch, lambda: agent.train_steps(1, 1))
-        bf16_flops = _bf16_flops(torch, agent) if path == "fused_bf16" else None
+        by_dtype = _flops_by_dtype(torch, lambda: agent.train_steps(1, 1))
     finally:
         fast_sac._HAS_LINEAR_POINTWISE = fused_op
     extra = {"gemm_time_share": _gemm_time_share(torch, lambda: agent.train_steps(1, 1))}
-    if bf16_flops is not None:
-        extra["flops_bf16"] = bf16_flops
+    flops = sum(by_dtype.values())
+    if by_dtype.get("torch.bfloat16"):
+        extra["flops_bf16"] = by_dtype["torch.bfloat16"]
 
     def run():
         logs = agent.train_steps(STEPS[path], STEPS[path])
@@ -142,22 +144,28 @@ def test_suite_torch(benchmark, torch1, path):
     assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
 
 
-def _bf16_flops(torch, agent):
-    """FLOPs of the pseudo pass alone (what fused_bf16 runs in bfloat16), counted on its functions."""
-    from impls.torch_impl.deep import fast_sac
+def _flops_by_dtype(torch, fn) -> dict[str, int]:
+    """Matrix-product FLOPs of ``fn`` by the dtype the product ran in (what the roofline needs: the
+    bf16 paths run some products at the bfloat16 rate, the rest at float32's). The formulas are
+    torch.utils.flop_counter's own (2·m·n·k per product, the backward's products included)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils.flop_counter import flop_registry
 
-    W = [w.detach() for w in agent.critics.weights]
-    b = [x.detach() for x in agent.critics.biases]
-    rows = torch.randn(2 * BATCH * N_SAMPLES, OBS + ACT)
+    counts: dict[str, int] = {}
 
-    def pseudo():
-        q, acts, h_out = fast_sac.pseudo_forward(W, b, rows, torch.bfloat16)
-        fast_sac.pseudo_backward(W, acts, h_out, torch.ones_like(q), torch.bfloat16)
+    class Count(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            out = func(*args, **kwargs)
+            formula = flop_registry.get(func._overloadpacket)
+            if formula is not None:
+                dtype = next(str(a.dtype) for a in args if isinstance(a, torch.Tensor) and a.dim() >= 2)
+                counts[dtype] = counts.get(dtype, 0) + int(formula(*args, **kwargs, out_val=out))
+            return out
 
-    # the output layer (256 -> 1): its forward product and weight gradient run in float32 (the
-    # product giving dL/dh is made in bfloat16); count those two out of the bf16 share
-    last = 2 * 2 * (2 * BATCH * N_SAMPLES) * W[-1].shape[1] * 2
-    return _count_flops(torch, pseudo) - last
+    with Count():
+        fn()
+    return counts
 
 
 def _jax_setup():

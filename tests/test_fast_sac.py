@@ -112,6 +112,47 @@ def test_bf16_path_stays_close_to_float32_over_one_update():
         assert float((g16 - g32).norm()) < 0.02 * float(g32.norm())
 
 
+def test_bf16_everywhere_path_stays_close_to_float32_over_one_update():
+    """``bf16`` (every hidden layer in bfloat16, Q and everything after it float32): one update
+    from the same state and draws gives the float32 path's losses and gradients to bfloat16's
+    relative precision -- Q and the Bellman loss within 1%, every parameter's gradient within 10%
+    of float32's by norm (2^-8 per rounded activation and backpropagated signal, compounded through
+    the layers; measured 0.1-8% at initialisation, where gradients are small sums that partly
+    cancel; minibatch noise is far larger) -- and does round (it is not float32 under another
+    name). Whether *training* is unchanged is benchmarks/precision_check.py's question."""
+    data = prepare(dataset(), cfg_for("fused"))
+    a32 = make_agent("cvp_sac", cfg_for("fused"), data, 2, 10)
+    a16 = make_agent("cvp_sac", cfg_for("bf16"), data, 2, 10)
+    batch, noise = draws(data, a32.cfg, np.random.default_rng(5), torch.float32)
+    d32, d16 = a32.update(batch, noise), a16.update(batch, noise)
+    for k in ("q1_mean", "q2_mean", "target_q_mean", "qf1_loss", "qf2_loss", "q_pseudo_mean", "policy_loss", "log_pi"):
+        assert float(d16[k]) == pytest.approx(float(d32[k]), rel=1e-2, abs=1e-3), k
+    assert float(d16["reg1_loss"]) == pytest.approx(float(d32["reg1_loss"]), rel=3e-2)
+    assert float(d16["qf1_loss"]) != float(d32["qf1_loss"])              # the Bellman term is rounded too
+    for m32, m16 in ((a32.critics, a16.critics), (a32.actor, a16.actor)):
+        for (name, p32), p16 in zip(m32.named_parameters(), m16.parameters()):
+            g32, g16 = p32.grad, p16.grad
+            assert float((g16 - g32).norm()) <= 0.10 * float(g32.norm()) + 1e-12, name
+
+
+def test_pseudo_pass_with_rounded_output_keeps_q_minus_mu_relative():
+    """``round_output`` (the ``bf16`` path's pseudo pass) folds μ_Q into the output layer's float32
+    bias: Q - μ_Q is rounded relative to itself, so with μ_Q = 1e4 and Q - μ_Q of order 1 it is
+    still right to bfloat16's precision (rounding Q first would leave an error of ~1e4 / 2^8 = 40)."""
+    torch.manual_seed(0)
+    C, P, d, H, mu = 2, 64, 7, 32, 1.0e4
+    weights = [torch.randn(C, d, H) / d ** 0.5, torch.randn(C, H, H) / H ** 0.5, torch.randn(C, H, 1) / H ** 0.5]
+    biases = [torch.zeros(C, 1, H), torch.zeros(C, 1, H), torch.full((C, 1, 1), mu)]
+    x = torch.randn(P, d)
+    q32, _, _ = fast_sac.pseudo_forward(weights, biases, x, torch.float32)
+    q16, acts, h_out = fast_sac.pseudo_forward(weights, biases, x, torch.bfloat16, round_output=True, mu_q=mu)
+    dev32, dev16 = q32 - mu, q16 - mu
+    assert float(dev32.abs().max()) < 10                                  # Q - μ_Q is of order 1
+    assert float((dev16 - dev32).abs().max()) < 0.05 * float(dev32.abs().max())
+    dW, db = fast_sac.pseudo_backward(weights, acts, h_out, torch.ones(C, P), torch.bfloat16)
+    assert [w.shape for w in dW] == [w.shape for w in weights] and all(w.dtype == torch.float32 for w in dW)
+
+
 def test_fused_path_uses_the_one_alg2_loss(monkeypatch):
     data = prepare(dataset(), cfg_for("fused"))
     a, b = agent_f64("fused", data), agent_f64("fused", data)

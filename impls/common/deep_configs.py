@@ -92,8 +92,9 @@ class SACConfig:
                                       # Q(s, a ~ π(·|s')) as CORL's CQL term does
     update_path: str = "faithful"     # ours, torch only: "faithful" (sac.py, CORL's structure), "fused"
                                       # (fast_sac.py: the same update with fewer passes, float32) or
-                                      # "fused_bf16" (its pseudo-data pass in bfloat16; evidence in
-                                      # reports/bench). The jax trainer always runs its own fused update
+                                      # "fused_bf16" (its pseudo-data pass in bfloat16) or "bf16" (every
+                                      # hidden layer in bfloat16, Q and losses float32; evidence for both
+                                      # in reports/bench). The jax trainer always runs its own fused update
     # --- CQL (CORL cql.py; per-task values in configs/cql/*.yaml)
     cql_alpha: float = 10.0           # CORL per-task yamls (TrainConfig default 10.0)
     cql_n_actions: int = 10           # CORL
@@ -193,7 +194,7 @@ _CHOICES = {
     "alpha_optimizer": ("adam", "sgd"),
     "bellman_reduction": ("mean", "sum"),
     "pseudo_next_eval": ("next_state", "state"),
-    "update_path": ("faithful", "fused", "fused_bf16"),
+    "update_path": ("faithful", "fused", "fused_bf16", "bf16"),
     "reward_normalization": ("none", "corl"),
     "framework": ("torch", "jax"),
 }

@@ -74,8 +74,20 @@ class TanhGaussianActor(nn.Module):
         self.log_std_multiplier = nn.Parameter(torch.tensor(float(log_std_multiplier)))
         self.log_std_offset = nn.Parameter(torch.tensor(float(log_std_offset)))
 
-    def mean_log_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mean, log_std = torch.split(self.base(obs), self.action_dim, dim=-1)
+    def mean_log_std(self, obs: torch.Tensor, hidden_dtype: torch.dtype | None = None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """μ(s), log σ(s). ``hidden_dtype`` (e.g. bfloat16): the hidden layers' products and
+        activations in that dtype (float32 accumulation), the output layer and all that follows in
+        the parameters' dtype (fast_sac's ``bf16`` path); None: the network as it is."""
+        if hidden_dtype is None:
+            out = self.base(obs)
+        else:
+            linears = [m for m in self.base if isinstance(m, nn.Linear)]
+            h = obs.to(hidden_dtype)
+            for layer in linears[:-1]:
+                h = torch.relu(F.linear(h, layer.weight.to(hidden_dtype), layer.bias.to(hidden_dtype)))
+            out = F.linear(h.to(obs.dtype), linears[-1].weight, linears[-1].bias)
+        mean, log_std = torch.split(out, self.action_dim, dim=-1)
         log_std = self.log_std_multiplier * log_std + self.log_std_offset
         return mean, torch.clamp(log_std, self.log_std_min, self.log_std_max)
 
@@ -146,23 +158,30 @@ class StackedCritics(nn.Module):
         pairs = list(zip(self.weights, self.biases))
         return [(W.detach(), b.detach()) for W, b in pairs] if detached else pairs
 
-    def forward_input(self, x: torch.Tensor, detached: bool = False) -> torch.Tensor:
-        """x (N, d_s + d_a) or (C, N, d) -> (C, N)."""
+    def forward_input(self, x: torch.Tensor, detached: bool = False,
+                      hidden_dtype: torch.dtype | None = None) -> torch.Tensor:
+        """x (N, d_s + d_a) or (C, N, d) -> (C, N). ``hidden_dtype``: as TanhGaussianActor.mean_log_std
+        (hidden layers in that dtype, the output layer -- so Q itself -- in the parameters' dtype)."""
         pairs = self.params(detached)
         h = x.unsqueeze(0).expand(self.n_critics, -1, -1) if x.dim() == 2 else x
+        if hidden_dtype is not None:
+            h = h.to(hidden_dtype)
+            pairs = [(W.to(hidden_dtype), b.to(hidden_dtype)) for W, b in pairs[:-1]] + [pairs[-1]]
         for W, b in pairs[:-1]:
             h = torch.relu(torch.baddbmm(b, h, W))
         W, b = pairs[-1]
-        return torch.baddbmm(b, h, W).squeeze(-1)
+        return torch.baddbmm(b, h.to(W.dtype), W).squeeze(-1)
 
-    def forward(self, obs: torch.Tensor, actions: torch.Tensor, detached: bool = False) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor, detached: bool = False,
+                hidden_dtype: torch.dtype | None = None) -> torch.Tensor:
         """Q at (obs, actions): obs (N, d_s), actions (N, d_a) -> (C, N); actions (N, n, d_a) -> (C, N, n)."""
         if actions.dim() == 3:
             n = actions.shape[1]
             obs_rep = obs.unsqueeze(1).expand(-1, n, -1).reshape(-1, obs.shape[-1])
-            q = self.forward_input(torch.cat([obs_rep, actions.reshape(-1, actions.shape[-1])], -1), detached)
+            q = self.forward_input(torch.cat([obs_rep, actions.reshape(-1, actions.shape[-1])], -1), detached,
+                                   hidden_dtype)
             return q.reshape(self.n_critics, obs.shape[0], n)
-        return self.forward_input(torch.cat([obs, actions], -1), detached)
+        return self.forward_input(torch.cat([obs, actions], -1), detached, hidden_dtype)
 
 
 class ValueNetwork(nn.Module):
