@@ -173,3 +173,21 @@ def test_fused_path_uses_the_one_alg2_loss(monkeypatch):
 def test_unknown_update_path_is_rejected():
     with pytest.raises(ValueError, match="update_path must be one of"):
         dc.validate(dc.apply_overrides(dc.algorithm_config("cvp_sac"), {"update_path": "fast"}), "sac")
+
+
+@pytest.mark.parametrize("path", ["fused", "bf16"])
+def test_fast_paths_resume_exactly_from_their_state(path):
+    """A checkpoint of a fast path (fused Adam's state included) continues bit for bit."""
+    data = prepare(dataset(), cfg_for(path))
+    straight = make_agent("cvp_sac", cfg_for(path), data, 3, 10)
+    straight.train_steps(6, 6)
+    first = make_agent("cvp_sac", cfg_for(path), data, 3, 10)
+    first.train_steps(4, 4)
+    state = first.state_dict()
+    resumed = make_agent("cvp_sac", cfg_for(path), data, 3, 10)
+    resumed.load_state_dict(state)
+    resumed.train_steps(2, 2)
+    want, got = straight.parameters_numpy(), resumed.parameters_numpy()
+    assert want.keys() == got.keys()
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
