@@ -319,3 +319,68 @@ def test_jax_contract_alg2_loss_is_the_trainers(monkeypatch):
         monkeypatch.undo()
         jax.clear_caches()
     assert swapped == pytest.approx(td @ td + 2 * 0.3 / (B * n) * dev @ dev, rel=1e-12)
+
+
+def _rc(seed, steps=40, **extra):
+    return dc.apply_overrides(dc.RunConfig(), {"steps": steps, "log_every": 10, "eval_every": 1000, "eval_episodes": 0,
+                                               "checkpoint_every": 20, "progress": False, "framework": "jax",
+                                               "seed": seed, **extra})
+
+
+def test_seed_batch_training_writes_what_train_writes_per_seed(tmp_path):
+    """training.train_seed_batch (vmap over seeds): each seed's directory gets the metrics and
+    checkpoint that train() gives that seed alone (to float32 rounding: the batched products may
+    sum in another order), and train() then finds the run finished -- one format for both."""
+    from impls.common.training import train_seed_batch
+
+    cfg = cfg_for("cvp_sac", alpha=0.5)
+    dataset = random_dataset()
+    seeds = [0, 3]
+    outs = [tmp_path / f"batch{s}" for s in seeds]
+    results = train_seed_batch("cvp_sac", cfg, [_rc(s) for s in seeds], dataset, outs, echo=lambda m: None)
+    assert [r.steps for r in results] == [40, 40] and not any(r.diverged for r in results)
+    for seed, out in zip(seeds, outs):
+        single = train("cvp_sac", cfg, _rc(seed), dataset, tmp_path / f"single{seed}", echo=lambda m: None)
+        got = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+        want = [json.loads(x) for x in (tmp_path / f"single{seed}" / "metrics.jsonl").read_text().splitlines()]
+        assert [x["step"] for x in got] == [x["step"] for x in want] == [10, 20, 30, 40]
+        for g, w in zip(got, want):
+            for k, v in w.items():
+                if k.startswith("train/"):
+                    assert g[k] == pytest.approx(v, rel=1e-4, abs=1e-6), (seed, g["step"], k)
+        for k, v in single.agent.parameters_numpy().items():
+            np.testing.assert_allclose(results[seeds.index(seed)].agent.parameters_numpy()[k], v, rtol=1e-4, atol=1e-6)
+        again = train("cvp_sac", cfg, _rc(seed), dataset, out, echo=lambda m: None)   # the batch's own directory
+        assert again.resumed_from == 40
+    assert json.loads((outs[0] / "config.json").read_text())["fingerprint"] != \
+        json.loads((outs[1] / "config.json").read_text())["fingerprint"]
+
+
+def test_seed_batch_resumes_and_records_divergence_per_seed(tmp_path):
+    from impls.common import training
+
+    cfg = cfg_for("cvp_sac", alpha=0.5)
+    dataset = random_dataset()
+    outs = [tmp_path / "a", tmp_path / "b"]
+    training.train_seed_batch("cvp_sac", cfg, [_rc(s, steps=20) for s in (0, 1)], dataset, outs, echo=lambda m: None)
+    # more updates continue from the step-20 checkpoints (the step count is not in the fingerprint)
+    msgs = []
+    res = training.train_seed_batch("cvp_sac", cfg, [_rc(s) for s in (0, 1)], dataset, outs, echo=msgs.append)
+    assert res[0].resumed_from == 20 and "resuming cvp_sac seeds [0, 1] from step 20" in msgs[0]
+    straight = training.train_seed_batch("cvp_sac", cfg, [_rc(s) for s in (0, 1)], dataset,
+                                         [tmp_path / "c", tmp_path / "d"], echo=lambda m: None)
+    for r, s in zip(res, straight):
+        for k, v in s.agent.parameters_numpy().items():
+            np.testing.assert_array_equal(r.agent.parameters_numpy()[k], v)
+    # a bound no Q can stay under: every seed is recorded as diverged at its first log and stops there
+    tiny = [_rc(s, divergence_q_factor=1e-9) for s in (0, 1)]
+    res = training.train_seed_batch("cvp_sac", cfg, tiny, dataset, [tmp_path / "e", tmp_path / "f"],
+                                    echo=lambda m: None)
+    assert all(r.diverged for r in res)
+    for out in (tmp_path / "e", tmp_path / "f"):
+        assert json.loads((out / "divergence.json").read_text())["step"] == 10
+        assert [json.loads(x)["step"] for x in (out / "metrics.jsonl").read_text().splitlines()] == [10, 10]
+    with pytest.raises(ValueError, match="differ only in their seed"):
+        training.train_seed_batch("cvp_sac", cfg, [_rc(0), _rc(1, steps=60)], dataset, outs)
+    with pytest.raises(ValueError, match="no jax implementation"):
+        training.train_seed_batch("cql", dc.algorithm_config("cql"), [_rc(0), _rc(1)], dataset, outs)

@@ -187,21 +187,18 @@ def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
 
 # ------------------------------------------------------------------------------- the loop
 
-def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None) -> TrainResult:
-    """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
-    ``label`` names the run in progress lines (default: algorithm and seed)."""
+def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
+    """Validate, fingerprint and prepare a run; write its config.json (or refuse a directory that
+    holds another run). Returns (fingerprint, prepared data)."""
     family = deep_configs.family_of(algorithm)
     deep_configs.validate(algo_cfg, family)
     deep_configs.validate(run_cfg)
     if algo_cfg.max_action != 1.0 and dataset.env_id is None:
         raise ValueError("max_action other than 1 needs an evaluation environment to check against")
-    fw = _framework(run_cfg.framework)
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fingerprint = run_fingerprint(algorithm, algo_cfg, run_cfg, dataset)
-    ckpt_path, metrics_path = out / "checkpoint.pt", out / "metrics.jsonl"
-
-    data = prepare(dataset, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
+    if data is None:
+        data = prepare(dataset, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
     config_record = {"algorithm": algorithm, "family": family, "fingerprint": fingerprint,
                      "config": deep_configs.to_dict(algo_cfg), "run": deep_configs.to_dict(run_cfg),
                      "framework": run_cfg.framework, "commit": git_commit(),
@@ -217,6 +214,66 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
                 f"{out} holds a run with other settings (fingerprint {old.get('fingerprint')} vs {fingerprint}: "
                 "a different algorithm, config, seed, step count or dataset); use another --out or delete it")
     _atomic_write_text(config_path, json.dumps(config_record, indent=1, default=str))
+    return fingerprint, data
+
+
+def _read_checkpoint(out: Path, fingerprint: str, steps: int) -> dict | None:
+    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run."""
+    import torch
+
+    ckpt_path, metrics_path = out / "checkpoint.pt", out / "metrics.jsonl"
+    if not ckpt_path.exists():
+        if metrics_path.exists():
+            metrics_path.unlink()                    # no checkpoint: start over
+        return None
+    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
+        raise RunDirectoryMismatch(f"{ckpt_path} was written by another run or format; delete it")
+    if int(ck["step"]) > steps:
+        raise RunDirectoryMismatch(f"{ckpt_path} is at step {ck['step']}, beyond steps={steps}; "
+                                   "use another --out or more steps")
+    _truncate_metrics(metrics_path, int(ck["step"]))
+    return ck
+
+
+def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list) -> None:
+    import torch
+
+    tmp = out / ".checkpoint.pt.tmp"
+    torch.save({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
+                "agent": agent_state, "evals": evals}, tmp)
+    os.replace(tmp, out / "checkpoint.pt")
+
+
+def _next_stop(step: int, run_cfg) -> int:
+    """The next step at which the loop logs, evaluates or checkpoints."""
+    return min(run_cfg.steps, *(((step // every) + 1) * every
+                                for every in (run_cfg.log_every, run_cfg.eval_every, run_cfg.checkpoint_every)))
+
+
+def _eval_due(step: int, run_cfg, dataset) -> bool:
+    return ((step % run_cfg.eval_every == 0 or step == run_cfg.steps) and run_cfg.eval_episodes > 0
+            and dataset.env_id is not None)
+
+
+def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, wall: float, last_diag: dict,
+                  evals: list, diverged: str | None = None) -> tuple[float, dict]:
+    rate = (int(last_diag.get("step", run_cfg.steps)) - start) / wall if wall > 0 else float("nan")
+    final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
+    result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
+              "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
+              "evals": evals, **({"diverged": diverged} if diverged else {})}
+    _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
+    return rate, final
+
+
+def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None) -> TrainResult:
+    """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
+    ``label`` names the run in progress lines (default: algorithm and seed)."""
+    fw = _framework(run_cfg.framework)
+    out = Path(out_dir)
+    fingerprint, data = _open_run(algorithm, algo_cfg, run_cfg, dataset, out)
+    metrics_path = out / "metrics.jsonl"
 
     import torch  # the checkpoint container (torch.save handles both frameworks' NumPy/tensor states)
 
@@ -226,26 +283,12 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
         agent = fw.make_agent(algorithm, algo_cfg, data, run_cfg.seed, run_cfg.steps)
         start = 0
         evals: list[dict] = []
-        if ckpt_path.exists():
-            ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-            if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
-                raise RunDirectoryMismatch(f"{ckpt_path} was written by another run or format; delete it")
-            if int(ck["step"]) > run_cfg.steps:
-                raise RunDirectoryMismatch(f"{ckpt_path} is at step {ck['step']}, beyond steps={run_cfg.steps}; "
-                                           "use another --out or more steps")
+        ck = _read_checkpoint(out, fingerprint, run_cfg.steps)
+        if ck is not None:
             agent.load_state_dict(ck["agent"])
             start = int(ck["step"])
             evals = list(ck["evals"])
-            _truncate_metrics(metrics_path, start)
             echo(f"[train] resuming {algorithm} from step {start} in {out}")
-        elif metrics_path.exists():
-            metrics_path.unlink()                    # no checkpoint: start over
-
-        def save(step: int) -> None:
-            tmp = out / ".checkpoint.pt.tmp"
-            torch.save({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
-                        "agent": agent.state_dict(), "evals": evals}, tmp)
-            os.replace(tmp, ckpt_path)
 
         progress = _Progress(run_cfg.steps, start, run_cfg.progress, label or f"{algorithm} seed {run_cfg.seed}")
         last_diag: dict = {}
@@ -257,50 +300,162 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
                 mfile.flush()
 
             while step < run_cfg.steps:
-                nxt = min(run_cfg.steps,
-                          *(((step // every) + 1) * every
-                            for every in (run_cfg.log_every, run_cfg.eval_every, run_cfg.checkpoint_every)))
+                nxt = _next_stop(step, run_cfg)
                 for s, diag in agent.train_steps(nxt - step, run_cfg.log_every):
                     last_diag = {"step": s, **diag}
                     log({"step": s, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
                 step = nxt
                 if run_cfg.divergence_stop and last_diag:
                     _check_divergence(last_diag, data.q_bound, out, algorithm, log)
-                if (step % run_cfg.eval_every == 0 or step == run_cfg.steps) and run_cfg.eval_episodes > 0 \
-                        and dataset.env_id is not None:
+                if _eval_due(step, run_cfg, dataset):
                     ev = evaluate(agent, dataset, run_cfg.eval_episodes, run_cfg.seed)
                     ev["step"] = step
                     evals.append(ev)
                     log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
                     progress.score = ev.get("normalized_score", ev.get("return_mean"))
                 if step % run_cfg.checkpoint_every == 0 or step == run_cfg.steps:
-                    save(step)
+                    _save_checkpoint(out, fingerprint, step, agent.state_dict(), evals)
                 progress.update(step, force=step == run_cfg.steps)
         progress.close()
         wall = time.perf_counter() - t0
-        rate = (run_cfg.steps - start) / wall if wall > 0 else float("nan")
-        final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
-        result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
-                  "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
-                  "evals": evals}
-        _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
+        rate, final = _write_result(out, algorithm, fingerprint, run_cfg, start, wall,
+                                    {"step": run_cfg.steps, **last_diag}, evals)
         return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals, agent=agent)
     finally:
         torch.set_num_threads(old_threads)
 
 
-def _check_divergence(diag: dict, q_bound: float, out: Path, algorithm: str, log) -> None:
+def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs: list, *, echo=print,
+                     label: str | None = None) -> list[TrainResult]:
+    """Several seeds of one run trained in one process, vmapped over the seed axis (the jax
+    trainer's :class:`~impls.jax_impl.deep.sac.SeedBatch`: on a GPU, seeds for the price of about
+    one). ``run_cfgs[i]`` (equal but for the seed) trains into ``out_dirs[i]``, which ends up holding
+    exactly what :func:`train` writes for that seed -- config, metrics, evaluations, checkpoints --
+    so either trainer resumes the other's runs. A seed that diverges is recorded (divergence.json,
+    ``TrainResult.diverged``) and leaves the batch's logs; the others go on."""
+    if not run_cfgs or len(run_cfgs) != len(out_dirs):
+        raise ValueError("train_seed_batch needs one run config per output directory")
+    base = {**deep_configs.to_dict(run_cfgs[0]), "seed": None}
+    if any({**deep_configs.to_dict(rc), "seed": None} != base for rc in run_cfgs):
+        raise ValueError("train_seed_batch: the run configs must differ only in their seed")
+    if run_cfgs[0].framework != "jax":
+        raise ValueError("seed batches are the jax trainer's (vmap); use framework 'jax' or train() per seed")
+    from impls.jax_impl.deep.agents import check_supported
+    from impls.jax_impl.deep.sac import SeedBatch, stack_states
+
+    check_supported(algorithm, algo_cfg)
+    outs = [Path(o) for o in out_dirs]
+    opened = []
+    data = None
+    for rc, out in zip(run_cfgs, outs):
+        fingerprint, data = _open_run(algorithm, algo_cfg, rc, dataset, out, data)
+        opened.append(fingerprint)
+    rc0 = run_cfgs[0]
+    seeds = [int(rc.seed) for rc in run_cfgs]
+    batch = SeedBatch(algo_cfg, data, seeds)
+    checkpoints = [_read_checkpoint(out, fp, rc0.steps) for out, fp in zip(outs, opened)]
+    evals: list[list[dict]] = [[] for _ in seeds]
+    start = 0
+    if any(ck is not None for ck in checkpoints):
+        steps_at = {None if ck is None else int(ck["step"]) for ck in checkpoints}
+        if len(steps_at) != 1:
+            raise RunDirectoryMismatch(
+                f"the seed batch's checkpoints are at different steps ({sorted(map(str, steps_at))}); "
+                "finish these runs one seed at a time (train(), or a profile without vmap_seeds)")
+        agents = []
+        for i, ck in enumerate(checkpoints):
+            agent = batch.agent(i)
+            agent.load_state_dict(ck["agent"])
+            agents.append(agent)
+            evals[i] = list(ck["evals"])
+        batch.states = stack_states([a.state for a in agents])
+        start = int(checkpoints[0]["step"])
+        echo(f"[train] resuming {algorithm} seeds {seeds} from step {start}")
+
+    name = label or f"{algorithm} seeds {seeds}"
+    progress = _Progress(rc0.steps, start, rc0.progress, name)
+    active = list(range(len(seeds)))
+    diverged: dict[int, str] = {}
+    last_diag: list[dict] = [{} for _ in seeds]
+    files = [(out / "metrics.jsonl").open("a") for out in outs]
+
+    def log(i: int, rec: dict) -> None:
+        files[i].write(json.dumps(rec) + "\n")
+        files[i].flush()
+
+    t0 = time.perf_counter()
+    step = start
+    try:
+        while step < rc0.steps and active:
+            nxt = _next_stop(step, rc0)
+            at = step
+            for mark in [*range((at // rc0.log_every + 1) * rc0.log_every, nxt + 1, rc0.log_every), nxt]:
+                if mark <= at:
+                    continue
+                diags = {k: np.asarray(v) for k, v in batch.train_steps(mark - at).items()}
+                at = mark
+                if mark % rc0.log_every == 0:
+                    for i in active:
+                        diag = {k: float(v[i]) for k, v in diags.items()}
+                        last_diag[i] = {"step": mark, **diag}
+                        log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
+            step = nxt
+            for i in list(active):
+                if rc0.divergence_stop and last_diag[i]:
+                    why = _divergence_reason(last_diag[i], data.q_bound)
+                    if why:
+                        _record_divergence(last_diag[i], why, data.q_bound, outs[i], algorithm, lambda r, i=i: log(i, r))
+                        diverged[i] = why
+                        active.remove(i)
+                        _save_checkpoint(outs[i], opened[i], step, batch.agent(i).state_dict(), evals[i])
+                        continue
+                if _eval_due(step, rc0, dataset) or (step % rc0.checkpoint_every == 0 or step == rc0.steps):
+                    agent = batch.agent(i)
+                    if _eval_due(step, rc0, dataset):
+                        ev = evaluate(agent, dataset, rc0.eval_episodes, seeds[i])
+                        ev["step"] = step
+                        evals[i].append(ev)
+                        log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
+                        progress.score = ev.get("normalized_score", ev.get("return_mean"))
+                    if step % rc0.checkpoint_every == 0 or step == rc0.steps:
+                        _save_checkpoint(outs[i], opened[i], step, agent.state_dict(), evals[i])
+            progress.update(step, force=step == rc0.steps)
+    finally:
+        for f in files:
+            f.close()
+    progress.close()
+    wall = time.perf_counter() - t0
+    results = []
+    for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
+        rate, final = _write_result(out, algorithm, opened[i], rc, start, wall, last_diag[i] or {"step": step},
+                                    evals[i], diverged.get(i))
+        results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
+                                   agent=batch.agent(i)))
+    return results
+
+
+def _divergence_reason(diag: dict, q_bound: float) -> str | None:
     bad = [k for k, v in diag.items() if k != "step" and not math.isfinite(v)]
     q_abs = max((abs(v) for k, v in diag.items() if k.startswith(("q1_", "q2_", "q_abs", "target_q"))
                  and math.isfinite(v)), default=0.0)
     if not bad and q_abs <= q_bound:
-        return
-    why = (f"non-finite diagnostics {bad}" if bad else
-           f"|Q| = {q_abs:.4g} exceeds the bound {q_bound:.4g} (divergence_q_factor x max|r| / (1 - gamma))")
+        return None
+    return (f"non-finite diagnostics {bad}" if bad else
+            f"|Q| = {q_abs:.4g} exceeds the bound {q_bound:.4g} (divergence_q_factor x max|r| / (1 - gamma))")
+
+
+def _record_divergence(diag: dict, why: str, q_bound: float, out: Path, algorithm: str, log) -> None:
     record = {"step": diag["step"], "algorithm": algorithm, "reason": why, "q_bound": q_bound,
               "last_diagnostics": diag}
     _atomic_write_text(out / "divergence.json", json.dumps(record, indent=1, default=str))
     log({"step": diag["step"], "kind": "divergence", "reason": why})
+
+
+def _check_divergence(diag: dict, q_bound: float, out: Path, algorithm: str, log) -> None:
+    why = _divergence_reason(diag, q_bound)
+    if why is None:
+        return
+    _record_divergence(diag, why, q_bound, out, algorithm, log)
     raise TrainingDiverged(f"{algorithm} diverged at step {diag['step']}: {why}. Last diagnostics in "
                            f"{out / 'divergence.json'}; the run stopped (raise alpha, or --set divergence_stop=false "
                            "to train on regardless)")

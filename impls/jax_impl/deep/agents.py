@@ -9,10 +9,15 @@ from impls.common.deep_configs import family_of
 JAX_ALGORITHMS = ("cvp_sac", "sac")
 
 
-def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int, **kw):
+def check_supported(algorithm: str, cfg) -> None:
+    """A ValueError unless the jax trainer implements ``algorithm`` with this config."""
     if algorithm not in JAX_ALGORITHMS or family_of(algorithm) != "sac" or cfg.regulariser not in ("cvp", "none"):
         raise ValueError(f"algorithm {algorithm!r} has no jax implementation yet (jax trains "
                          f"{list(JAX_ALGORITHMS)}); use --framework torch")
+
+
+def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int, **kw):
+    check_supported(algorithm, cfg)
     from impls.jax_impl.deep.sac import JaxSACAgent
 
     agent = JaxSACAgent(cfg, data, seed, **kw)

@@ -432,6 +432,11 @@ def _act_sample(actor, obs, eps, hp):
     return actor_sample(actor, obs, eps, hp)[0]
 
 
+def stack_states(states: list[dict]) -> dict:
+    """Per-seed training states -> one state with a leading seed axis (what SeedBatch trains)."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+
 class SeedBatch:
     """Several seeds of one config trained in one process: the loop of ``train_chunk`` vmapped over
     a leading seed axis (same dataset, per-seed initial weights and PRNG keys).
@@ -448,7 +453,7 @@ class SeedBatch:
         self.cfg, self.prepared, self.dtype = cfg, data, jnp.dtype(dtype)
         agents = [JaxSACAgent(cfg, data, s, dtype=dtype) for s in self.seeds]
         self.hp, self.data = agents[0].hp, agents[0].data
-        self.states = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[a.state for a in agents])
+        self.states = stack_states([a.state for a in agents])
 
     def train_steps(self, n_steps: int) -> dict:
         """``n_steps`` updates of every seed; the last update's diagnostics, {name: (n_seeds,)}."""
