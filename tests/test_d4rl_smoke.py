@@ -66,3 +66,56 @@ def test_ray_executor_gives_the_runs_of_the_inline_one(inline_out, data_dir, tmp
         assert a[run_id]["fingerprint"] == b[run_id]["fingerprint"]
         assert a[run_id]["final_score"] == b[run_id]["final_score"], run_id
         assert a[run_id]["diagnostics"] == b[run_id]["diagnostics"], run_id
+
+
+VMAP_PROFILE = """
+steps: 20
+eval_every: 20
+eval_episodes: 1
+log_every: 10
+checkpoint_every: 10
+seeds: [0, 1]
+bootstrap_reps: 50
+overrides:
+  sac: {actor_hidden: [16, 16], critic_hidden: [16, 16], batch_size: 32}
+  bc: {hidden: [16, 16], batch_size: 32}
+datasets:
+  hopper-medium: {id: forged/hopper-medium-v0, size: 2000, ref_episodes: 5}
+groups:
+  table1: {tasks: [hopper-medium], algorithms: [bc, sac, cvp_sac]}
+"""
+
+
+def test_jax_seed_batches_train_each_seed_as_its_own_run(data_dir, tmp_path, monkeypatch):
+    """``--framework jax --vmap-seeds``: the runs the jax trainer implements (CVP-SAC, naive SAC)
+    train their two seeds as one vmapped batch, every other run alone with torch; each seed still
+    gets its own run file, and its training matches the same run trained alone (to float32
+    rounding: the batched products may sum in another order)."""
+    pytest.importorskip("jax")
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(data_dir))
+    (tmp_path / "full.yaml").write_text((d4rl.PROFILE_DIR / "full.yaml").read_text())   # the report's projection
+    monkeypatch.setattr(d4rl, "PROFILE_DIR", tmp_path)
+    (tmp_path / "vmap.yaml").write_text(VMAP_PROFILE)
+    planned = d4rl.plan(d4rl.load_profile("vmap") | {"jax_where_supported": True})
+    work = d4rl.as_runs(planned, vmap_seeds=True)
+    batches = {r.run_id: [m[0] for m in r.members] for r in work if r.members}
+    assert batches == {f"{a}__hopper-medium__default__seeds0-1": [f"{a}__hopper-medium__default__seed{s}" for s in (0, 1)]
+                       for a in ("sac", "cvp_sac")}
+    assert len(work) == 4                                           # two batches + bc's two seeds
+
+    lines = []
+    d4rl.run(tmp_path / "vmap", profile="vmap", executor="inline", framework="jax", vmap_seeds=True, echo=lines.append)
+    d4rl.run(tmp_path / "single", profile="vmap", executor="inline", framework="jax", echo=lambda m: None)
+    batched, single = _records(tmp_path / "vmap" / "runs"), _records(tmp_path / "single" / "runs")
+    assert set(batched) == set(single) == {r.run_id for r in planned}
+    for run_id, rec in batched.items():
+        jax_run = rec["algorithm"] in ("sac", "cvp_sac")
+        assert rec["framework"] == ("jax" if jax_run else "torch") and ("seed_batch" in rec) == jax_run
+        assert rec["fingerprint"] == single[run_id]["fingerprint"]
+        for key, values in single[run_id]["diagnostics"].items():
+            assert rec["diagnostics"][key] == pytest.approx(values, rel=1e-4, abs=1e-6), (run_id, key)
+    # resume: a rerun finds every member done
+    d4rl.run(tmp_path / "vmap", profile="vmap", executor="inline", framework="jax", vmap_seeds=True, echo=lines.append)
+    assert any("4/4 runs already done" in line for line in lines)
+    with pytest.raises(ValueError, match="add --framework jax"):
+        d4rl.run(tmp_path / "x", profile="vmap", executor="inline", vmap_seeds=True, echo=lambda m: None)

@@ -272,6 +272,14 @@ def _overrides_for(layer: dict | None, algorithm: str) -> dict:
     return out
 
 
+def _framework_for(profile: dict, algorithm: str) -> dict:
+    """``jax_where_supported: true`` (``--framework jax``): the algorithms the jax trainer implements
+    train with it, the rest with torch."""
+    from impls.jax_impl.deep.agents import JAX_ALGORITHMS   # a list only: no jax import
+
+    return {"framework": "jax"} if profile.get("jax_where_supported") and algorithm in JAX_ALGORITHMS else {}
+
+
 def _algorithms() -> list[str]:
     from impls.common.deep_configs import ALGORITHMS
 
@@ -332,7 +340,7 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
             for algorithm in group["algorithms"]:
                 where = f"group {gname!r}, {algorithm} on {task}"
                 base = {**run_defaults, **_task_defaults(algorithm, task),
-                        **_overrides_for(profile.get("overrides"), algorithm)}
+                        **_overrides_for(profile.get("overrides"), algorithm), **_framework_for(profile, algorithm)}
                 defaults = _resolved(algorithm, base, where)     # what the label compares against
                 for combo in combos:
                     changed = {**_overrides_for(group.get("overrides"), algorithm),
@@ -357,10 +365,41 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
     return list(planned.values())
 
 
-def as_runs(planned: list[D4RLRun]) -> list[runs.Run]:
-    return [runs.Run(r.run_id, r.fingerprint, "impls.experiments.d4rl:execute_run", (r,),
-                     cost=float(r.settings["steps"]) * _relative_cost(r.algorithm), arrays=False)
-            for r in planned if not r.blocked]
+def _batchable(r: D4RLRun) -> bool:
+    from impls.jax_impl.deep.agents import JAX_ALGORITHMS   # a list only: no jax import
+
+    return r.settings.get("framework") == "jax" and r.algorithm in JAX_ALGORITHMS and not r.blocked
+
+
+def seed_batches(planned: list[D4RLRun]) -> list[list[D4RLRun]]:
+    """The jax runs that differ only in their seed, grouped (sorted by seed); every other run alone."""
+    groups: dict[tuple, list[D4RLRun]] = {}
+    for r in planned:
+        key = ((r.algorithm, r.task, r.label, r.dataset["id"] if r.dataset else None,
+                json.dumps({k: v for k, v in r.settings.items() if k != "seed"}, sort_keys=True, default=str))
+               if _batchable(r) else ("single", r.run_id))
+        groups.setdefault(key, []).append(r)
+    return [sorted(g, key=lambda r: r.seed) for g in groups.values()]
+
+
+def as_runs(planned: list[D4RLRun], vmap_seeds: bool = False) -> list[runs.Run]:
+    """One runs.Run per planned run; with ``vmap_seeds``, the jax runs that differ only in their
+    seed become one Run (its members the per-seed runs) trained by :func:`execute_seed_batch`."""
+    out = []
+    planned = [r for r in planned if not r.blocked]
+    for group in (seed_batches(planned) if vmap_seeds else [[r] for r in planned]):
+        cost = sum(float(r.settings["steps"]) * _relative_cost(r.algorithm) for r in group)
+        if len(group) == 1:
+            r = group[0]
+            out.append(runs.Run(r.run_id, r.fingerprint, "impls.experiments.d4rl:execute_run", (r,), cost=cost,
+                                arrays=False))
+        else:
+            first = group[0]
+            batch_id = f"{first.algorithm}__{first.task}__{first.label}__seeds{'-'.join(str(r.seed) for r in group)}"
+            out.append(runs.Run(batch_id, "+".join(r.fingerprint for r in group),
+                                "impls.experiments.d4rl:execute_seed_batch", (tuple(group),), cost=cost,
+                                arrays=False, members=tuple((r.run_id, r.fingerprint) for r in group)))
+    return out
 
 
 def _relative_cost(algorithm: str) -> float:
@@ -422,18 +461,21 @@ def _read_metrics(path: Path) -> tuple[dict, dict, dict | None]:
     return evals, diags, diverged
 
 
-def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
-    """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json)."""
-    from impls.common import deep_configs as dc
-    from impls.common.preprocess import prepare
-    from impls.common.training import TrainingDiverged, train
+def _run_configs(run: D4RLRun):
     from impls.train import build_configs
 
     if run.blocked:
         raise RuntimeError(f"{run.run_id} is blocked: {run.data_note}")
+    return build_configs(run.algorithm, {**run.settings, "progress": True, "num_threads": 1}, {})
+
+
+def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
+    """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json)."""
+    from impls.common.training import TrainingDiverged, train
+
+    algo_cfg, run_cfg = _run_configs(run)
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")   # one progress line a minute per run (several workers)
     data = load_or_forge(run.dataset)
-    algo_cfg, run_cfg = build_configs(run.algorithm, {**run.settings, "progress": True, "num_threads": 1}, {})
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
     t0 = time.perf_counter()
     diverged, rate = None, None
@@ -443,8 +485,37 @@ def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
         rate = result.updates_per_s
     except TrainingDiverged as err:          # a finding, not a failure: recorded with its diagnostics
         diverged = {"reason": str(err), "step": None}
+    return _record(run, algo_cfg, run_cfg, data, out, diverged, rate, time.perf_counter() - t0), None
+
+
+def execute_seed_batch(batch: tuple, work_dir: Path) -> list[tuple[dict, None]]:
+    """Train the seeds of one jax run together (vmap: :func:`impls.common.training.train_seed_batch`)
+    into the directories :func:`execute_run` would use, so either resumes the other; one record per
+    seed, in the batch's order."""
+    from impls.common.training import train_seed_batch
+
+    configs = [_run_configs(run) for run in batch]
+    os.environ.setdefault("CVP_PROGRESS_LINES", "60")
+    data = load_or_forge(batch[0].dataset)
+    outs = [Path(work_dir) / f"{run.run_id}-{run.work_key}" for run in batch]
+    t0 = time.perf_counter()
+    results = train_seed_batch(batch[0].algorithm, configs[0][0], [rc for _, rc in configs], data, outs,
+                               echo=lambda m: print(m, file=sys.stderr),
+                               label=f"{batch[0].run_id.rsplit('__seed', 1)[0]} seeds {[r.seed for r in batch]}")
+    wall = time.perf_counter() - t0
+    return [(_record(run, algo_cfg, rc, data, out, {"reason": None, "step": None} if res.diverged else None,
+                     res.updates_per_s, wall) | {"seed_batch": [r.run_id for r in batch]}, None)
+            for run, (algo_cfg, rc), out, res in zip(batch, configs, outs, results)]
+
+
+def _record(run: D4RLRun, algo_cfg, run_cfg, data, out: Path, diverged: dict | None, rate, train_wall: float) -> dict:
+    """A run's record from its training directory (metrics, evaluations, divergence)."""
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+
     evals, diags, div_rec = _read_metrics(out / "metrics.jsonl")
     if diverged is not None:
+        diverged["reason"] = diverged.get("reason") or (div_rec or {}).get("reason")
         diverged["step"] = (div_rec or {}).get("step") or (diags["step"][-1] if diags["step"] else None)
     prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
     scores = evals.get("normalized_score", [])
@@ -456,13 +527,13 @@ def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
                           "provenance": data.provenance, "ref_min_score": data.ref_min_score,
                           "ref_max_score": data.ref_max_score, "ref_source": data.ref_source},
               "updates": int(diags["step"][-1]) if diverged and diags["step"] else int(run_cfg.steps),
-              "updates_per_s": rate, "train_wall_s": time.perf_counter() - t0,
+              "updates_per_s": rate, "train_wall_s": train_wall,
               "eval": evals, "diagnostics": diags,
               "final_score": float(scores[-1]) if scores else None, "diverged": diverged,
               "q_bound": float(prepared.q_bound),
               "supportable_q": supportable_q(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma),
               "work_dir": str(out)}
-    return record, None
+    return record
 
 
 # ----------------------------------------------------------------------------- driver
@@ -487,13 +558,21 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
 
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
-        plan_only: bool = False, echo=None) -> None:
-    """Plan, run (or resume) and report one profile of the D4RL reproduction."""
+        plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None) -> None:
+    """Plan, run (or resume) and report one profile of the D4RL reproduction. ``framework="jax"``
+    trains the algorithms the jax trainer implements (CVP-SAC, naive SAC) with it; ``vmap_seeds``
+    then trains each such run's seeds together in one process (vmap: the GPU path)."""
     from impls.experiments import d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
     name = "smoke" if smoke else (profile if profile not in (None, "default") else "quick")
     prof = load_profile(name)
+    if framework not in (None, "torch", "jax"):
+        raise ValueError(f"framework must be 'torch' or 'jax', got {framework!r}")
+    if framework == "jax":
+        prof["jax_where_supported"] = True
+    if vmap_seeds and not prof.get("jax_where_supported"):
+        raise ValueError("vmap over seeds is the jax trainer's: add --framework jax")
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -504,6 +583,10 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     full_summary = plan_summary(full, runs_dir) if name == "full" else [
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
     (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    if vmap_seeds:
+        batches = [r for r in as_runs(planned, vmap_seeds=True) if r.members]
+        echo(f"[d4rl] vmap over seeds: {sum(len(b.members) for b in batches)} jax runs train in {len(batches)} "
+             "seed batches (one process each)")
     if plan_only:
         echo(f"[d4rl] --plan-only: wrote {out_dir / 'plan.json'}")
         return
@@ -511,7 +594,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     # that the workers stay busy to the end
     ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
                                              -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
-    failures = runs.execute_plan(as_runs(ordered), runs_dir, runs.make_executor(executor, workers=workers,
+    failures = runs.execute_plan(as_runs(ordered, vmap_seeds=vmap_seeds), runs_dir, runs.make_executor(executor, workers=workers,
                                                                                 address=address),
                                  label="d4rl", max_runs=max_runs, echo=echo)
     summary = plan_summary(planned, runs_dir)

@@ -2,7 +2,8 @@
 
     python -m impls.experiments.reproduce [all | gp | d4rl ...] [--smoke] [--profile NAME]
                                           [--executor local|ray] [--address ADDR] [--workers N]
-                                          [--max-runs N] [--plan-only] [--out reports]
+                                          [--max-runs N] [--plan-only] [--framework torch|jax] [--vmap-seeds]
+                                          [--out reports]
 
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
 (few steps, few seeds) that exercises the whole pipeline, as CI does. ``--profile`` picks an
@@ -42,6 +43,12 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
     parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
     parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
+    parser.add_argument("--framework", choices=("torch", "jax"),
+                        help="d4rl: train CVP-SAC and naive SAC with this framework (jax: the algorithms it "
+                             "implements; the rest stay torch; reports go to <dir>_jax)")
+    parser.add_argument("--vmap-seeds", action="store_true",
+                        help="d4rl, with --framework jax: train each run's seeds together in one process (vmap; "
+                             "pays off on a GPU)")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="report root (default: reports)")
     args = parser.parse_args(argv)
     names = [n for n in args.what if n != "spec"]
@@ -56,6 +63,8 @@ def main(argv=None) -> int:
                          f"{', '.join(EXPERIMENTS[name][1])}")
     if args.address and args.executor != "ray":
         parser.error("--address needs --executor ray")
+    if args.vmap_seeds and args.framework != "jax":
+        parser.error("--vmap-seeds needs --framework jax (vmap over seeds is the jax trainer's)")
     for name in names:
         start = time.perf_counter()
         # one directory per profile, so that profiles never mix run files or overwrite each
@@ -64,8 +73,11 @@ def main(argv=None) -> int:
         profile = "smoke" if args.smoke else args.profile
         shared = ("default", "quick") + (("full",) if name == "gp" else ("sensitivity",))
         out_dir = args.out / (name if profile in shared else f"{name}_{profile}")
+        if name == "d4rl" and args.framework == "jax":    # other runs (other fingerprints): their own files
+            out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
-        extra = {"max_runs": args.max_runs, "plan_only": args.plan_only} if name == "d4rl" else {}
+        extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
+                  "vmap_seeds": args.vmap_seeds} if name == "d4rl" else {})
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,

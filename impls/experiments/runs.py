@@ -58,16 +58,26 @@ class Run:
     args: tuple = ()     # picklable arguments of the worker
     cost: float = 1.0    # relative cost (e.g. update steps): weights the ETA
     arrays: bool = True  # whether the worker returns arrays (an .npz must exist for the run to be done)
+    # several runs executed as one (e.g. seeds trained together, vmapped): ((run_id, fingerprint), ...);
+    # the worker then returns one (record, arrays) per member, in this order, and each member is
+    # written, resumed and counted as done on its own
+    members: tuple = ()
+
+
+def _file_done(run_id: str, fingerprint: str, arrays: bool, runs_dir: Path) -> bool:
+    path = Path(runs_dir) / f"{run_id}.json"
+    if not path.exists() or (arrays and not (Path(runs_dir) / f"{run_id}.npz").exists()):
+        return False
+    try:
+        return json.loads(path.read_text()).get("fingerprint") == fingerprint
+    except (json.JSONDecodeError, OSError):
+        return False
 
 
 def is_done(run: Run, runs_dir: Path) -> bool:
-    path = Path(runs_dir) / f"{run.run_id}.json"
-    if not path.exists() or (run.arrays and not (Path(runs_dir) / f"{run.run_id}.npz").exists()):
-        return False
-    try:
-        return json.loads(path.read_text()).get("fingerprint") == run.fingerprint
-    except (json.JSONDecodeError, OSError):
-        return False
+    if run.members:
+        return all(_file_done(rid, fp, run.arrays, runs_dir) for rid, fp in run.members)
+    return _file_done(run.run_id, run.fingerprint, run.arrays, runs_dir)
 
 
 def _resolve(worker: str) -> Callable:
@@ -83,16 +93,29 @@ def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
     from impls.common.provenance import git_commit, package_versions
 
     start = time.perf_counter()
-    record, arrays = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
-    record = {**record, "run_id": run.run_id, "fingerprint": run.fingerprint, "commit": git_commit(),
-              "versions": package_versions(), "wall_s": time.perf_counter() - start,
-              "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
-    blob = None
-    if arrays is not None:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
-        blob = buf.getvalue()
-    return record, blob
+    out = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
+    wall = time.perf_counter() - start
+    stamp = {"commit": git_commit(), "versions": package_versions(), "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+    if run.members:                              # one result per member run, in the members' order
+        if len(out) != len(run.members):
+            raise RuntimeError(f"{run.worker} returned {len(out)} results for {len(run.members)} member runs")
+        # the members ran together: each is charged its share of the wall time
+        return [(_stamped(rec, rid, fp, wall / len(run.members), stamp), _npz(arrays))
+                for (rid, fp), (rec, arrays) in zip(run.members, out)]
+    record, arrays = out
+    return _stamped(record, run.run_id, run.fingerprint, wall, stamp), _npz(arrays)
+
+
+def _stamped(record: dict, run_id: str, fingerprint: str, wall: float, stamp: dict) -> dict:
+    return {**record, "run_id": run_id, "fingerprint": fingerprint, **stamp, "wall_s": wall}
+
+
+def _npz(arrays) -> bytes | None:
+    if arrays is None:
+        return None
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
 
 
 def write_result(runs_dir: Path, record: dict, blob: bytes | None) -> None:
@@ -252,7 +275,7 @@ def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str =
     does not stop the others, and a rerun retries it."""
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
-    ids = [r.run_id for r in runs]
+    ids = [m[0] for r in runs for m in (r.members or [(r.run_id, r.fingerprint)])]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"two runs share an id: {dup[:5]}")
@@ -277,7 +300,8 @@ def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str =
             failures.append((run.run_id, f"{type(err).__name__}: {err}"))
             echo(f"[{label}] {k}/{len(todo)} {run.run_id} FAILED: {type(err).__name__}: {err}")
             continue
-        write_result(runs_dir, *result)
+        for record, blob in (result if run.members else [result]):
+            write_result(runs_dir, record, blob)
         echo(f"[{label}] {k}/{len(todo)} {run.run_id} done ({_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)})")
     return failures
 
