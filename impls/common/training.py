@@ -2,6 +2,8 @@
 checkpoints, exact resume, divergence stop.
 
     result = train(algorithm, algo_cfg, run_cfg, dataset, out_dir)
+    results = train_seed_batch(algorithm, algo_cfg, [run_cfg per seed], dataset, [out_dir per seed])
+                                       # jax only: the seeds vmapped in one process, same files per seed
 
 A run directory holds
 
@@ -256,9 +258,10 @@ def _eval_due(step: int, run_cfg, dataset) -> bool:
             and dataset.env_id is not None)
 
 
-def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, wall: float, last_diag: dict,
-                  evals: list, diverged: str | None = None) -> tuple[float, dict]:
-    rate = (int(last_diag.get("step", run_cfg.steps)) - start) / wall if wall > 0 else float("nan")
+def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, end: int, wall: float,
+                  last_diag: dict, evals: list, diverged: str | None = None) -> tuple[float, dict]:
+    """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds."""
+    rate = (end - start) / wall if wall > 0 else float("nan")
     final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
     result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
               "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
@@ -318,8 +321,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
                 progress.update(step, force=step == run_cfg.steps)
         progress.close()
         wall = time.perf_counter() - t0
-        rate, final = _write_result(out, algorithm, fingerprint, run_cfg, start, wall,
-                                    {"step": run_cfg.steps, **last_diag}, evals)
+        rate, final = _write_result(out, algorithm, fingerprint, run_cfg, start, run_cfg.steps, wall, last_diag, evals)
         return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals, agent=agent)
     finally:
         torch.set_num_threads(old_threads)
@@ -427,8 +429,9 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
     wall = time.perf_counter() - t0
     results = []
     for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
-        rate, final = _write_result(out, algorithm, opened[i], rc, start, wall, last_diag[i] or {"step": step},
-                                    evals[i], diverged.get(i))
+        end = int(last_diag[i]["step"]) if i in diverged else step
+        rate, final = _write_result(out, algorithm, opened[i], rc, start, end, wall, last_diag[i], evals[i],
+                                    diverged.get(i))
         results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
                                    agent=batch.agent(i)))
     return results
