@@ -152,3 +152,17 @@ def test_an_extending_profile_adds_runs_and_keeps_every_base_run(tmp_path, monke
         d4rl.load_profile("clash")
     with pytest.raises(ValueError, match=r"sets \['steps'\]"):
         d4rl.load_profile("steps")
+
+
+def test_data_presence_is_checked_without_reading_the_data(tmp_path, monkeypatch):
+    """Planning the full profile must not load 15 datasets: a D4RL file's existence or a Minari
+    dataset's metadata decides presence (here both are placeholders no loader could read)."""
+    monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "d4rl"))
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    assert not d4rl._present({"id": "walker2d-medium-v2"}) and not d4rl._present({"id": "mujoco/walker2d/medium-v0"})
+    (tmp_path / "d4rl").mkdir()
+    (tmp_path / "d4rl" / "walker2d_medium-v2.hdf5").write_bytes(b"not an hdf5 file")
+    meta = tmp_path / "minari" / "mujoco" / "walker2d" / "medium-v0" / "data"
+    meta.mkdir(parents=True)
+    (meta / "metadata.json").write_text("{}")
+    assert d4rl._present({"id": "walker2d-medium-v2"}) and d4rl._present({"id": "mujoco/walker2d/medium-v0"})

@@ -115,8 +115,10 @@ def _options(c: dict) -> dict:
 
 
 def _present(c: dict) -> bool:
-    """Is this candidate's data on this machine? (Never downloads.)"""
-    from impls.data.loaders import load_dataset
+    """Is this candidate's data on this machine? (Never downloads, never reads the data: a D4RL
+    file's path or a Minari dataset's metadata is enough; the worker loads and checks the data.)"""
+    from impls.data import d4rl as d4rl_files
+    from impls.data import minari_io
 
     if c["id"].startswith("forged/"):
         from impls.data import forge
@@ -128,7 +130,10 @@ def _present(c: dict) -> bool:
             return False
         return (forge.cache_dir(settings) / "metadata.json").is_file()
     try:
-        load_dataset(c["id"], **_options(c))
+        if d4rl_files.is_d4rl_id(c["id"]) or c["id"].endswith((".hdf5", ".h5")):
+            d4rl_files.resolve_d4rl_path(c["id"])
+        else:
+            minari_io.read_metadata(c["id"])
     except FileNotFoundError:
         return False
     return True
