@@ -262,6 +262,22 @@ def test_at_least_rule_on_both_sides():
     assert "P(cvp_sac > cql) = 0.50" in row["we_get"]  # 50>40, 60>40, 50<70, 60<70
 
 
+def test_at_least_over_the_average_of_tasks():
+    """``over: average`` (Table 1's average row): a loss on one task is outweighed by the others."""
+    scores = {"hopper-medium": ([10.0, 20.0], [40.0, 50.0]), "hopper-medium-replay": ([90.0, 100.0], [40.0, 50.0])}
+    records = []
+    for task, (ours, base) in scores.items():
+        records += [run_record("cvp_sac", task, s, sc) for s, sc in enumerate(ours)]
+        records += [run_record("cql", task, s, sc) for s, sc in enumerate(base)]
+    claim = {"id": "c", "rule": "at_least", "tasks": list(scores), "ours": "cvp_sac", "baseline": "cql"}
+    every = d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    average = d4rl_report.evaluate_claim({**claim, "over": "average"}, as_runs(*records), plan_of(records), reps=REPS)
+    assert every["reproduced"] == "no" and average["reproduced"] == "yes"     # 15 < 45 on one task; 55 >= 45 on average
+    assert "average over the 2 tasks: cvp_sac 55.0 vs cql 45.0 (higher on 1 of 2 tasks)" in average["we_get"]
+    with pytest.raises(ValueError, match="'over' must be"):
+        d4rl_report.evaluate_claim({**claim, "over": "median"}, as_runs(*records), plan_of(records), reps=REPS)
+
+
 def _fig10(**kwargs):
     records = fig10_records(**kwargs)
     claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}

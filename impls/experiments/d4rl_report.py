@@ -244,14 +244,23 @@ def claim_at_least(claim, runs, plan, reps) -> dict:
     missing = _table1_missing(claim, plan, runs, (ours, baseline))
     if missing:
         return missing
-    parts, ok, used = [], True, []
+    over = claim.get("over", "every_task")
+    if over not in ("every_task", "average"):
+        raise ValueError(f"claim {claim['id']!r}: 'over' must be every_task or average, got {over!r}")
+    parts, ok, used, means = [], True, [], []
     for task in tasks:
         ro, rb = table1_runs(runs, ours, task), table1_runs(runs, baseline, task)
         used += ro + rb
         mo, mb = mean_std(_scores(ro))[0], mean_std(_scores(rb))[0]
         holds = not (math.isnan(mo) or math.isnan(mb)) and mo >= mb
         ok = ok and holds
+        means.append((mo, mb))
         parts.append(f"{task}: {ours} {_fmt_ms(_scores(ro))} vs {baseline} {_fmt_ms(_scores(rb))}")
+    if over == "average":           # Table 1's average row: the mean over tasks of the per-task means
+        avg_o, avg_b = (float(np.mean([m[i] for m in means])) for i in (0, 1))
+        ok = not (math.isnan(avg_o) or math.isnan(avg_b)) and avg_o >= avg_b
+        parts.append(f"average over the {len(tasks)} tasks: {ours} {_fmt(avg_o)} vs {baseline} {_fmt(avg_b)} "
+                     f"(higher on {sum(1 for mo, mb in means if mo >= mb)} of {len(tasks)} tasks)")
     x, y = score_matrix(runs, ours, tasks), score_matrix(runs, baseline, tasks)
     if x is None or y is None:
         parts.append("probability of improvement: no complete seeds × tasks matrix")
@@ -865,7 +874,8 @@ RULES_TEXT = [
     f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
     "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
     "means Q above anything the data supports).",
-    "- `at_least`: on every task, ours' mean >= the baseline's; also the probability of improvement "
+    "- `at_least`: on every task (`over: every_task`, the default), or on the average over the tasks as "
+    "Table 1's average row (`over: average`), ours' mean >= the baseline's; also the probability of improvement "
     "(rliable, 95% stratified-bootstrap CI) over the tasks.",
     "- `alpha_diagnostics` (Fig. 10, App. H), on a sweep over 3 alpha values: the lowest *diverges* (every seed "
     "diverged, or its last q1_max > supportable_q); the highest is *stable* (no seed diverged, last q1_max <= "

@@ -56,7 +56,7 @@ claims:
   - {id: sac_collapses, rule: collapse, naive: sac, ours: cvp_sac, naive_below: 10, ours_above: 20,
      tasks: [halfcheetah-medium-replay, hopper-medium, hopper-medium-replay, walker2d-medium, walker2d-medium-replay],
      paper: "naive SAC collapses on medium and medium-replay data (Table 1) while CVP-SAC does not"}
-  - {id: cvp_ge_cql, rule: at_least, ours: cvp_sac, baseline: cql,
+  - {id: cvp_ge_cql, rule: at_least, ours: cvp_sac, baseline: cql, over: average,
      tasks: [halfcheetah-random, hopper-random, walker2d-random, halfcheetah-medium, hopper-medium, walker2d-medium, halfcheetah-medium-replay, hopper-medium-replay, walker2d-medium-replay, halfcheetah-medium-expert, hopper-medium-expert, walker2d-medium-expert, halfcheetah-expert, hopper-expert, walker2d-expert],
      paper: "CVP-SAC scores at least as well as CQL (Table 1 averages: 76.9 vs 67.3)"}
   - {id: fig10, rule: alpha_diagnostics, task: halfcheetah-medium, group: fig10,
