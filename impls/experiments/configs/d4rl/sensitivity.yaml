@@ -3,7 +3,7 @@
 # what it depends on"). Every quick run is shared (same settings, same run files in reports/d4rl/);
 # this profile only adds runs, one setting changed at a time, on hopper-medium:
 #
-#   nox -s reproduce -- d4rl --profile sensitivity     (about 75 min of one core beyond quick)
+#   nox -s reproduce -- d4rl --profile sensitivity     (about 70 min of one core beyond quick)
 #
 # What the quick runs showed (reports/d4rl/README.md): after 15k updates CVP-SAC and naive SAC
 # both score < 16 (no separation, though naive SAC's Q is 7-39x what the data supports and
@@ -21,10 +21,10 @@ groups:
     algorithms: [cvp_sac, sac]
     sweep: {steps: [45000]}
     seeds: [0]
-  fig10_seed1:            # ours: is Fig. 10's score order (1e-2 above 1e-4) a one-seed accident?
-    tasks: [hopper-medium]
+  fig10_seed1:            # ours: is Fig. 10's score order (1e-2 above 1e-4) a one-seed accident? (1e-6's
+    tasks: [hopper-medium] #  divergence, 43x the supportable Q, needs no second seed)
     algorithms: [cvp_sac]
-    sweep: {alpha: [1.0e-6, 1.0e-4, 1.0e-2]}
+    sweep: {alpha: [1.0e-4, 1.0e-2]}
     seeds: [1]
 sensitivity:
   - {id: actor_lr, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_actor_lr, baseline: table1,
