@@ -280,7 +280,7 @@ def _overrides_for(layer: dict | None, algorithm: str) -> dict:
 def _framework_for(profile: dict, algorithm: str) -> dict:
     """``jax_where_supported: true`` (``--framework jax``): the algorithms the jax trainer implements
     train with it, the rest with torch."""
-    from impls.jax_impl.deep.agents import JAX_ALGORITHMS   # a list only: no jax import
+    from impls.jax_impl.deep.agents import JAX_ALGORITHMS  # a list only: no jax import
 
     return {"framework": "jax"} if profile.get("jax_where_supported") and algorithm in JAX_ALGORITHMS else {}
 
@@ -371,7 +371,7 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
 
 
 def _batchable(r: D4RLRun) -> bool:
-    from impls.jax_impl.deep.agents import JAX_ALGORITHMS   # a list only: no jax import
+    from impls.jax_impl.deep.agents import JAX_ALGORITHMS  # a list only: no jax import
 
     return r.settings.get("framework") == "jax" and r.algorithm in JAX_ALGORITHMS and not r.blocked
 

@@ -414,21 +414,23 @@ def sensitivity_section(profile: dict, runs: dict, plan: list[dict]) -> list[str
     if not entries:
         return []
     lines = ["", "## Sensitivity of the claims that do not reproduce", "",
-             "Each study changes one setting of the runs behind a claim, seeds paired with the baseline runs "
-             "(the same seed draws the same batches and noise), and is reported as measured: what the claim's "
-             "outcome depends on, not a tuned result. Baseline rows (marked *) are the claim's own runs.", ""]
+             ("Each study changes one setting of the runs behind a claim, seeds paired with the baseline runs "
+              "(the same seed draws the same batches and noise), and is reported as measured: what the claim's "
+              "outcome depends on, not a tuned result. Baseline rows (marked *) are the claim's own runs."), ""]
     for entry in entries:
-        planned, have = _claim_coverage(entry, plan, runs, lambda p: entry["group"] in p.get("groups", [])
-                                        and p["task"] == entry["task"])
+        def in_study(p, entry=entry):
+            return entry["group"] in p.get("groups", []) and p["task"] == entry["task"]
+
+        planned, have = _claim_coverage(entry, plan, runs, in_study)
         lines += [f"### `{entry['id']}` (claims {', '.join(entry.get('claims', [])) or '—'}): {_cell(entry.get('question', ''))}", ""]
         if not planned or len(have) < len(planned):
             lines += [f"Not run ({len(have)} of {len(planned)} runs).", ""]
             continue
         rows = sensitivity_rows(entry, runs)
-        lines += [f"Task {entry['task']}; group `{entry['group']}` against `{entry['baseline']}`; "
-                  f"{describe_runs(group_runs(runs, entry['group'], entry['task']))}.", "",
-                  f"| algorithm | {entry['key']} | final score per seed | mean ± std | max Q / supportable per seed | "
-                  "last entropy coef | updates | diverged |", "|---|---|---|---|---|---|---|---|"]
+        lines += [(f"Task {entry['task']}; group `{entry['group']}` against `{entry['baseline']}`; "
+                   f"{describe_runs(group_runs(runs, entry['group'], entry['task']))}."), "",
+                  (f"| algorithm | {entry['key']} | final score per seed | mean ± std | max Q / supportable per seed | "
+                   "last entropy coef | updates | diverged |"), "|---|---|---|---|---|---|---|---|"]
         for r in rows:
             per_seed = ", ".join(f"{sd}: {_fmt(x)}" for sd, x in zip(r["seeds"], r["scores"]))
             ratios = ", ".join(_fmt(x, 2) for x in r["q_ratio"])
