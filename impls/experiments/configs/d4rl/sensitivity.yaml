@@ -26,6 +26,11 @@ groups:
     algorithms: [cvp_sac]
     sweep: {alpha: [1.0e-4, 1.0e-2]}
     seeds: [1]
+  precision_bf16:         # ours: issue 8's bf16 path (every hidden layer in bfloat16) over a whole quick run, where
+    tasks: [hopper-medium] #  Q grows to hundreds (benchmarks/precision_check's runs stop at Q ~ 1)
+    algorithms: [cvp_sac]
+    sweep: {update_path: [bf16]}
+    seeds: [0, 1]
 sensitivity:
   - {id: actor_lr, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_actor_lr, baseline: table1,
      key: actor_lr, question: "do CVP-SAC and naive SAC separate at 15k updates when the actor learns 10x faster?"}
@@ -33,3 +38,5 @@ sensitivity:
      key: steps, question: "do CVP-SAC and naive SAC separate with 45k updates instead of 15k?"}
   - {id: fig10_seeds, claims: [fig10], task: hopper-medium, group: fig10_seed1, baseline: fig10,
      key: alpha, question: "does a second seed keep Fig. 10's order of scores (1e-2 above 1e-4)?"}
+  - {id: precision_bf16, claims: [], task: hopper-medium, group: precision_bf16, baseline: table1,
+     key: update_path, question: "does training with every hidden layer in bfloat16 (update_path bf16) change a 15k-update run?"}
