@@ -131,13 +131,15 @@ def bench(session: nox.Session) -> None:
     session.run("pytest", "benchmarks/test_alg1_step.py", "--benchmark-only", columns,
                 "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
     session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")
+    # the results files stay next to the report generated from them (python -m benchmarks.sac_report
+    # regenerates it from the committed files)
     session.run("pytest", "benchmarks/test_sac_update.py", "--benchmark-only", columns,
-                "--benchmark-json=.benchmarks/sac_update.json", *session.posargs)
-    session.run("python", "-m", "benchmarks.memory", "--out", ".benchmarks/memory.json")
+                "--benchmark-json=reports/bench/sac_update.json", *session.posargs)
+    session.run("python", "-m", "benchmarks.memory", "--out", "reports/bench/memory.json")
     import glob
 
-    session.run("python", "-m", "benchmarks.sac_report", ".benchmarks/sac_update.json",
-                "--memory", ".benchmarks/memory.json",
+    session.run("python", "-m", "benchmarks.sac_report", "reports/bench/sac_update.json",
+                "--memory", "reports/bench/memory.json",
                 "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")),
                 "--out", "reports/bench/README.md")
 
