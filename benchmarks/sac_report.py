@@ -102,8 +102,8 @@ def main(argv=None) -> int:
             f"pseudo pass's hidden layer): float32 **{gemm32 / 1e9:.1f} GFLOP/s**, bfloat16 "
             f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32, AMX); the same product in XLA, float32: "
             f"**{gemm_jax / 1e9:.1f} GFLOP/s** (the jax rows' roofline).", "",
-            "FLOPs are counted, not guessed: torch paths by `torch.utils.flop_counter.FlopCounterMode` over one "
-            "update (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
+            "FLOPs are counted, not guessed: torch paths with `torch.utils.flop_counter`'s formulas over one "
+            "update, per dtype (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
             "of the compiled update (which also counts elementwise operations, hence slightly more). "
             "The roofline is the time the update's matrix products would take at the measured rates "
             "(the bf16 paths: the products that run in bfloat16, counted by dtype, at the bfloat16 rate, the rest at "

@@ -16,8 +16,8 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
 
 Each round times ``STEPS[path]`` updates; benchmarks/sac_report.py turns the JSON into
 reports/bench/README.md (steps/s = updates per round / minimum round time). FLOPs per update
-are counted by torch.utils.flop_counter.FlopCounterMode on one update (matrix products), for
-jax by XLA's cost analysis of the compiled update.
+are counted on one update with torch.utils.flop_counter's formulas, per dtype (matrix products;
+``_flops_by_dtype``), for jax by XLA's cost analysis of the compiled update.
 """
 
 from __future__ import annotations
@@ -57,14 +57,6 @@ def _info(benchmark, path, **kw):
                                 load_average=list(os.getloadavg()), batch=BATCH, n=N_SAMPLES, **kw)
 
 
-def _count_flops(torch, fn):
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as counter:
-        fn()
-    return int(counter.get_total_flops())
-
-
 GEMM_OPS = ("aten::mm", "aten::bmm", "aten::addmm", "aten::baddbmm", "mkldnn::_linear_pointwise")
 
 
@@ -98,7 +90,7 @@ def test_corl_style(benchmark, torch1, regulariser):
     agent = CorlStyleSAC(OBS, ACT, regulariser=regulariser, n_actions=N_SAMPLES)
     gen = torch.Generator().manual_seed(0)
     path = f"corl_{regulariser}"
-    flops = _count_flops(torch, lambda: agent.train(_torch_batch(torch, data, gen)))
+    flops = sum(_flops_by_dtype(torch, lambda: agent.train(_torch_batch(torch, data, gen))).values())
     share = _gemm_time_share(torch, lambda: agent.train(_torch_batch(torch, data, gen)))
 
     def run():
@@ -125,7 +117,7 @@ def test_suite_torch(benchmark, torch1, path):
     from impls.torch_impl.deep import fast_sac
 
     agent = _suite_agent(path)
-    # FlopCounterMode does not see oneDNN's fused Linear+ReLU: count with the same products as addmm
+    # the flop formulas do not see oneDNN's fused Linear+ReLU: count with the same products as addmm
     fused_op, fast_sac._HAS_LINEAR_POINTWISE = fast_sac._HAS_LINEAR_POINTWISE, False
     try:
         by_dtype = _flops_by_dtype(torch, lambda: agent.train_steps(1, 1))

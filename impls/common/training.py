@@ -253,6 +253,10 @@ def _next_stop(step: int, run_cfg) -> int:
                                 for every in (run_cfg.log_every, run_cfg.eval_every, run_cfg.checkpoint_every)))
 
 
+def _checkpoint_due(step: int, run_cfg) -> bool:
+    return step % run_cfg.checkpoint_every == 0 or step == run_cfg.steps
+
+
 def _eval_due(step: int, run_cfg, dataset) -> bool:
     return ((step % run_cfg.eval_every == 0 or step == run_cfg.steps) and run_cfg.eval_episodes > 0
             and dataset.env_id is not None)
@@ -316,7 +320,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
                     evals.append(ev)
                     log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
                     progress.score = ev.get("normalized_score", ev.get("return_mean"))
-                if step % run_cfg.checkpoint_every == 0 or step == run_cfg.steps:
+                if _checkpoint_due(step, run_cfg):
                     _save_checkpoint(out, fingerprint, step, agent.state_dict(), evals)
                 progress.update(step, force=step == run_cfg.steps)
         progress.close()
@@ -390,18 +394,13 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
     try:
         while step < rc0.steps and active:
             nxt = _next_stop(step, rc0)
-            at = step
-            for mark in [*range((at // rc0.log_every + 1) * rc0.log_every, nxt + 1, rc0.log_every), nxt]:
-                if mark <= at:
-                    continue
-                diags = {k: np.asarray(v) for k, v in batch.train_steps(mark - at).items()}
-                at = mark
-                if mark % rc0.log_every == 0:
-                    for i in active:
-                        diag = {k: float(v[i]) for k, v in diags.items()}
-                        last_diag[i] = {"step": mark, **diag}
-                        log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
+            for mark, diags in batch.train_logged(nxt - step, rc0.log_every):
+                for i in active:
+                    diag = {k: float(v[i]) for k, v in diags.items()}
+                    last_diag[i] = {"step": mark, **diag}
+                    log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
             step = nxt
+            eval_due, checkpoint_due = _eval_due(step, rc0, dataset), _checkpoint_due(step, rc0)
             for i in list(active):
                 if rc0.divergence_stop and last_diag[i]:
                     why = _divergence_reason(last_diag[i], data.q_bound)
@@ -411,16 +410,14 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
                         active.remove(i)
                         _save_checkpoint(outs[i], opened[i], step, batch.agent(i).state_dict(), evals[i])
                         continue
-                if _eval_due(step, rc0, dataset) or (step % rc0.checkpoint_every == 0 or step == rc0.steps):
-                    agent = batch.agent(i)
-                    if _eval_due(step, rc0, dataset):
-                        ev = evaluate(agent, dataset, rc0.eval_episodes, seeds[i])
-                        ev["step"] = step
-                        evals[i].append(ev)
-                        log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
-                        progress.score = ev.get("normalized_score", ev.get("return_mean"))
-                    if step % rc0.checkpoint_every == 0 or step == rc0.steps:
-                        _save_checkpoint(outs[i], opened[i], step, agent.state_dict(), evals[i])
+                if eval_due:
+                    ev = evaluate(batch.agent(i), dataset, rc0.eval_episodes, seeds[i])
+                    ev["step"] = step
+                    evals[i].append(ev)
+                    log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
+                    progress.score = ev.get("normalized_score", ev.get("return_mean"))
+                if checkpoint_due:
+                    _save_checkpoint(outs[i], opened[i], step, batch.agent(i).state_dict(), evals[i])
             progress.update(step, force=step == rc0.steps)
     finally:
         for f in files:

@@ -588,18 +588,19 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     full_summary = plan_summary(full, runs_dir) if name == "full" else [
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
     (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    # runs whose data is already here first (a forge waits for no one), then the longest first, so
+    # that the workers stay busy to the end
+    ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
+                                             -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
+    work = as_runs(ordered, vmap_seeds=vmap_seeds)
     if vmap_seeds:
-        batches = [r for r in as_runs(planned, vmap_seeds=True) if r.members]
+        batches = [r for r in work if r.members]
         echo(f"[d4rl] vmap over seeds: {sum(len(b.members) for b in batches)} jax runs train in {len(batches)} "
              "seed batches (one process each)")
     if plan_only:
         echo(f"[d4rl] --plan-only: wrote {out_dir / 'plan.json'}")
         return
-    # runs whose data is already here first (a forge waits for no one), then the longest first, so
-    # that the workers stay busy to the end
-    ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
-                                             -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
-    failures = runs.execute_plan(as_runs(ordered, vmap_seeds=vmap_seeds), runs_dir, runs.make_executor(executor, workers=workers,
+    failures = runs.execute_plan(work, runs_dir, runs.make_executor(executor, workers=workers,
                                                                                 address=address),
                                  label="d4rl", max_runs=max_runs, echo=echo)
     summary = plan_summary(planned, runs_dir)

@@ -90,10 +90,12 @@ def paper_table1(paper_dir: Path = PAPER_DIR) -> dict[str, dict[str, tuple[float
 # ----------------------------------------------------------------------------- run selection
 
 def _setting(run: dict, key: str):
-    """A run's value of a swept/config setting (the sweep first: it is what the plan varied)."""
+    """A run's value of a setting: swept first (it is what the plan varied), then its algorithm
+    config, then its run config (steps, eval_every, ...)."""
     if key in run.get("sweep", {}):
         return run["sweep"][key]
-    return run.get("config", {}).get(key)
+    value = run.get("config", {}).get(key)
+    return value if value is not None else run.get("run", {}).get(key)
 
 
 def table1_runs(runs: dict, algorithm: str, task: str) -> list[dict]:
@@ -376,12 +378,6 @@ def claim_compare_settings(claim, runs, plan) -> dict:
 
 # ----------------------------------------------------------------------------- sensitivity
 
-def _value_of(run: dict, key: str):
-    """A run's value of ``key``: swept, then its algorithm config, then its run config (steps)."""
-    value = _setting(run, key)
-    return value if value is not None else run.get("run", {}).get(key)
-
-
 def sensitivity_rows(entry: dict, runs: dict) -> list[dict]:
     """One row per (algorithm, value of ``entry['key']``) over the study's group and its baseline
     group (the runs at the profile's own value), on ``entry['task']``: each seed's final score, the
@@ -392,8 +388,9 @@ def sensitivity_rows(entry: dict, runs: dict) -> list[dict]:
     base = [r for r in group_runs(runs, entry["baseline"], task) if r["algorithm"] in algorithms
             and r["run_id"] not in {x["run_id"] for x in study}]
     cells = defaultdict(list)
-    for r in base + study:
-        cells[(r["algorithm"], str(_value_of(r, key)), r in base)].append(r)
+    for is_base, group in ((True, base), (False, study)):
+        for r in group:
+            cells[(r["algorithm"], str(_setting(r, key)), is_base)].append(r)
     rows = []
     for (algorithm, value, is_base), rs in sorted(cells.items(), key=lambda kv: (kv[0][0], not kv[0][2], kv[0][1])):
         rs = sorted(rs, key=lambda r: r["seed"])

@@ -334,6 +334,19 @@ def data_arrays(data: Prepared, dtype) -> dict:
     return {k: jnp.asarray(getattr(data, k), dtype) for k in DATA_KEYS}
 
 
+def log_windows(start: int, n_steps: int, log_every: int) -> list[tuple[int, int, bool]]:
+    """The compiled-loop calls that take ``n_steps`` updates from step ``start``: (step reached,
+    updates in the call, whether the step is a multiple of ``log_every`` and so logged)."""
+    end = start + n_steps
+    marks = list(range((start // log_every + 1) * log_every, end + 1, log_every))
+    out, at = [], start
+    for mark in [*marks, end]:
+        if mark > at:
+            out.append((mark, mark - at, mark in marks))
+            at = mark
+    return out
+
+
 # ------------------------------------------------------------------------------- the agent
 
 class JaxSACAgent:
@@ -346,13 +359,15 @@ class JaxSACAgent:
 
     algorithm = "sac_family"
 
-    def __init__(self, cfg, data: Prepared, seed: int, *, initial_params: dict | None = None, dtype=jnp.float32):
+    def __init__(self, cfg, data: Prepared, seed: int, *, initial_params: dict | None = None, dtype=jnp.float32,
+                 arrays: dict | None = None):
         self.cfg, self.seed, self.dtype = cfg, int(seed), jnp.dtype(dtype)
         self.obs_dim, self.action_dim = data.observations.shape[1], data.actions.shape[1]
         if len(data) < 1:
             raise ValueError("the dataset is empty")
         self.hp = Hyper.from_config(cfg, self.obs_dim, self.action_dim, data.mu_q)
-        self.data = data_arrays(data, self.dtype)
+        # ``arrays``: data_arrays(data, dtype) made once elsewhere (SeedBatch's seeds share one copy)
+        self.data = data_arrays(data, self.dtype) if arrays is None else arrays
         self.state_mean = np.asarray(data.state_mean, np.float64)
         self.state_std = np.asarray(data.state_std, np.float64)
         if initial_params is None:
@@ -369,15 +384,10 @@ class JaxSACAgent:
         """``n_steps`` updates; the diagnostics of every update whose number is a multiple of
         ``log_every`` (one compiled loop per logged window, one host transfer per log)."""
         logs = []
-        start, end = self.step, self.step + int(n_steps)
-        marks = [s for s in range((start // log_every + 1) * log_every, end + 1, log_every)]
-        at = start
-        for mark in [*marks, end]:
-            if mark > at:
-                self.state, diag = train_chunk(self.state, self.data, self.hp, jnp.int32(mark - at))
-                at = mark
-                if mark in marks:
-                    logs.append((mark, {k: float(v) for k, v in jax.device_get(diag).items()}))
+        for mark, n, logged in log_windows(self.step, int(n_steps), log_every):
+            self.state, diag = train_chunk(self.state, self.data, self.hp, jnp.int32(n))
+            if logged:
+                logs.append((mark, {k: float(v) for k, v in jax.device_get(diag).items()}))
         return logs
 
     def update(self, batch: dict, noise: dict) -> dict:
@@ -443,6 +453,7 @@ class SeedBatch:
 
         seeds = SeedBatch(cfg, prepared, seeds=[0, 1, 2, 3, 4])
         diags = seeds.train_steps(1000)        # {name: (n_seeds,)}, the 1000th update's
+        logs = seeds.train_logged(1000, 100)   # [(step, {name: (n_seeds,)})] every 100th update
         seeds.agent(2)                          # seed 2 as a JaxSACAgent (for evaluation, checkpoints)
     """
 
@@ -451,16 +462,34 @@ class SeedBatch:
         if not self.seeds:
             raise ValueError("SeedBatch needs at least one seed")
         self.cfg, self.prepared, self.dtype = cfg, data, jnp.dtype(dtype)
-        agents = [JaxSACAgent(cfg, data, s, dtype=dtype) for s in self.seeds]
-        self.hp, self.data = agents[0].hp, agents[0].data
-        self.states = stack_states([a.state for a in agents])
+        first = JaxSACAgent(cfg, data, self.seeds[0], dtype=dtype)
+        # one device copy of the dataset for every seed (and every view below)
+        self._views = [first] + [JaxSACAgent(cfg, data, s, dtype=dtype, arrays=first.data) for s in self.seeds[1:]]
+        self.hp, self.data = first.hp, first.data
+        self.states = stack_states([a.state for a in self._views])
+
+    @property
+    def step(self) -> int:
+        return int(self.states["step"][0])
 
     def train_steps(self, n_steps: int) -> dict:
         """``n_steps`` updates of every seed; the last update's diagnostics, {name: (n_seeds,)}."""
         self.states, diags = train_chunk_seeds(self.states, self.data, self.hp, jnp.int32(n_steps))
         return diags
 
+    def train_logged(self, n_steps: int, log_every: int) -> list[tuple[int, dict]]:
+        """``n_steps`` updates of every seed; [(step, {name: (n_seeds,) array})] for every step that
+        is a multiple of ``log_every`` (the windows of JaxSACAgent.train_steps)."""
+        logs = []
+        for mark, n, logged in log_windows(self.step, int(n_steps), log_every):
+            diags = self.train_steps(n)
+            if logged:
+                logs.append((mark, {k: np.asarray(v) for k, v in jax.device_get(diags).items()}))
+        return logs
+
     def agent(self, index: int) -> JaxSACAgent:
-        agent = JaxSACAgent(self.cfg, self.prepared, self.seeds[index], dtype=self.dtype)
-        agent.state = jax.tree_util.tree_map(lambda x: x[index], self.states)
-        return agent
+        """Seed ``index`` as a JaxSACAgent holding the batch's current state (a view, reused between
+        calls: call again after training for the new state)."""
+        view = self._views[index]
+        view.state = jax.tree_util.tree_map(lambda x: x[index], self.states)
+        return view

@@ -38,6 +38,7 @@ Only the CVP regulariser is fused; ``sac`` (α = 0) and ``cql`` fall back to the
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -158,6 +159,11 @@ def pseudo_backward(weights, acts, h_out, grad_q: torch.Tensor, hidden_dtype: to
 class FastSACAgent(SACAgent):
     """SACAgent with the fused update for the CVP regulariser (see the module docstring)."""
 
+    # Adam as one fused kernel per optimiser (torch's fused=True, also on CPU): the same update rule
+    # as the default multi-tensor Adam, to the last bit or so (measured: 6e-8 apart after 20 steps
+    # in float32), ~6x faster for the critics' 270k parameters at 3 x 256
+    adam_options: ClassVar[dict] = {"fused": True}
+
     def build(self) -> None:
         super().build()
         path = getattr(self.cfg, "update_path", "fused")
@@ -167,11 +173,6 @@ class FastSACAgent(SACAgent):
         # "bf16": the actor's and the critics' hidden layers everywhere else too (Bellman term,
         # actor loss, target); None keeps those float32
         self.net_dtype = torch.bfloat16 if path == "bf16" else None
-        # Adam as one fused kernel per optimiser (torch's fused=True, also on CPU): the same update
-        # rule as the default multi-tensor Adam, to the last bit or so (measured: 6e-8 apart after 20
-        # steps in float32), ~6x faster for the critics' 270k parameters at 3 x 256
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.actor_lr, fused=True)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=self.cfg.critic_lr, fused=True)
 
     def update(self, batch: dict, noise: dict | None = None) -> dict:
         cfg = self.cfg

@@ -28,6 +28,7 @@ cql: ``cql_random`` (B, n, d_a) uniform in [-1, 1], ``cql_current`` and ``cql_ne
 from __future__ import annotations
 
 import copy
+from typing import ClassVar
 
 import torch
 
@@ -39,6 +40,8 @@ from impls.torch_impl.deep.networks import StackedCritics, TanhGaussianActor, bu
 
 class SACAgent(TorchAgent):
     algorithm = "sac_family"
+    #: extra options of the actor's and critics' Adam (CORL's defaults here; fast_sac fuses them)
+    adam_options: ClassVar[dict] = {}
 
     def build(self) -> None:
         cfg = self.cfg
@@ -63,8 +66,8 @@ class SACAgent(TorchAgent):
         self.log_alpha = torch.nn.Parameter(torch.zeros(()))           # CORL Scalar(0.0)
         self.target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
                                else float(cfg.target_entropy))
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, **self.adam_options)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr, **self.adam_options)
         if cfg.alpha_optimizer == "adam":
             self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
         else:
