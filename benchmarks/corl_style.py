@@ -16,6 +16,7 @@ CVP term of Alg. 2 in its place. Benchmark code only (the suite trains with
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 
 import numpy as np
@@ -35,7 +36,7 @@ class CorlQ(nn.Module):
         super().__init__()
         sizes = [obs_dim + action_dim] + [hidden] * layers
         mods = []
-        for a, b in zip(sizes[:-1], sizes[1:]):
+        for a, b in itertools.pairwise(sizes):
             mods += [nn.Linear(a, b), nn.ReLU()]
         self.net = nn.Sequential(*mods, nn.Linear(hidden, 1))
         for m in self.net[:-1]:
@@ -60,7 +61,7 @@ class CorlActor(nn.Module):
         super().__init__()
         sizes = [obs_dim] + [hidden] * layers
         mods = []
-        for a, b in zip(sizes[:-1], sizes[1:]):
+        for a, b in itertools.pairwise(sizes):
             mods += [nn.Linear(a, b), nn.ReLU()]
         self.base = nn.Sequential(*mods, nn.Linear(hidden, 2 * action_dim))
         nn.init.xavier_uniform_(self.base[-1].weight, gain=1e-2)

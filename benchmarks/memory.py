@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         print(f"[memory] {path} with {args.transitions} transitions", file=sys.stderr, flush=True)
         proc = subprocess.run([sys.executable, "-m", "benchmarks.memory", "--child", path,
                                "--transitions", str(args.transitions)], capture_output=True, text=True,
-                              env={**os.environ, "OMP_NUM_THREADS": "1"})
+                              env={**os.environ, "OMP_NUM_THREADS": "1"}, check=False)
         if proc.returncode != 0:
             raise SystemExit(f"memory child {path} failed:\n{proc.stderr[-2000:]}")
         results.append(json.loads(proc.stdout.strip().splitlines()[-1]))

@@ -13,11 +13,11 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("jax")
 
-from impls.common.actors import mlp_actor_numpy, mlp_init  # noqa: E402
-from impls.data.gp_datasets import mountain_car_expert_dataset  # noqa: E402
-from impls.jax_impl import alg1 as jax_alg1  # noqa: E402
-from impls.torch_impl import alg1 as torch_alg1  # noqa: E402
-from reference import gp  # noqa: E402
+from impls.common.actors import mlp_actor_numpy, mlp_init
+from impls.data.gp_datasets import mountain_car_expert_dataset
+from impls.jax_impl import alg1 as jax_alg1
+from impls.torch_impl import alg1 as torch_alg1
+from reference import gp
 
 
 @pytest.fixture(scope="module")

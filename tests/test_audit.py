@@ -46,14 +46,14 @@ def _run_audit(args, tmp_path, capsys=None) -> tuple[int, str]:
 
 
 def _python_blocks(text: str) -> list[str]:
-    return re.findall(r"^```python\n(.*?)^```$", text, flags=re.S | re.M)
+    return re.findall(r"^```python\n(.*?)^```$", text, flags=re.DOTALL | re.MULTILINE)
 
 
 def _run_fresh(code: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
     """``python -`` with the snippet on stdin: a fresh interpreter, the working directory importable."""
     env = dict(os.environ, OMP_NUM_THREADS="1")
     return subprocess.run([sys.executable, "-"], input=code, text=True, capture_output=True, cwd=cwd, env=env,
-                          timeout=120)
+                          timeout=120, check=False)
 
 
 # ------------------------------------------------------------ shipped reports
@@ -76,7 +76,7 @@ def test_shipped_reports_give_a_snippet_for_every_failure():
     """Each failing test in a shipped report comes with runnable snippets, never pytest's text."""
     for report in REPORTS.glob("*.md"):
         text = report.read_text()
-        sections = re.split(r"^### ", text, flags=re.M)[1:]
+        sections = re.split(r"^### ", text, flags=re.MULTILINE)[1:]
         for section in sections:
             assert _python_blocks(section), f"{report.name}: no runnable snippet under ### {section.splitlines()[0]}"
         assert "```text" not in text and "Falsifying example" not in text and " object at 0x" not in text
@@ -128,7 +128,7 @@ def _readme_audit_commands() -> list[str]:
     text = (ROOT / "README.md").read_text()
     section = text[text.index("## Auditing a variant"):]
     section = section[:section.index("\n## ", 3)]
-    block = re.search(r"```bash\n(.*?)```", section, flags=re.S).group(1)
+    block = re.search(r"```bash\n(.*?)```", section, flags=re.DOTALL).group(1)
     return [line.split("  #")[0].strip() for line in block.splitlines() if line.strip()]
 
 

@@ -30,7 +30,7 @@ def run_record(algorithm, task, seed, score, *, label="default", groups=("table1
                updates_per_s=20.0, wall_s=80.0, source="forged", config=None):
     updates = steps if updates is None else updates
     n = len(q1_max)
-    diag_steps = [int(round(updates * (i + 1) / n)) for i in range(n)]
+    diag_steps = [round(updates * (i + 1) / n) for i in range(n)]
     eval_steps = [updates // 2, updates]
     return {
         "run_id": f"{algorithm}__{task}__{label}__seed{seed}", "experiment": "d4rl", "profile": "test",

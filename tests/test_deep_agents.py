@@ -43,7 +43,7 @@ def tiny_dataset(n: int = 200, seed: int = 0, env: bool = True) -> OfflineDatase
 
 def small_cfg(algorithm: str, **extra):
     cfg = dc.algorithm_config(algorithm)
-    fields = {f for f in cfg.__dataclass_fields__}
+    fields = set(cfg.__dataclass_fields__)
     return dc.apply_overrides(cfg, {k: v for k, v in {**SMALL, **SMALL_IQL_BC, **extra}.items() if k in fields})
 
 
@@ -160,7 +160,7 @@ def test_evaluation_normalises_states_with_dataset_statistics():
 def test_unknown_override_is_rejected_with_valid_keys():
     from impls.train import build_configs
 
-    with pytest.raises(ValueError, match="unknown setting.*alpah.*valid algorithm keys"):
+    with pytest.raises(ValueError, match=r"unknown setting.*alpah.*valid algorithm keys"):
         build_configs("cvp_sac", {}, {"alpah": "1e-3"})
     with pytest.raises(ValueError, match="fixes regulariser"):
         build_configs("sac", {}, {"regulariser": "cvp"})
@@ -292,8 +292,9 @@ def test_changing_the_trainers_loss_breaks_clause_alg2(tmp_path):
     env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}", "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "pytest", "spec_tests/test_losses.py", "-q", "--impl", "torch", "-m", "clause",
            "-k", "test_alg2_loss_and_gradient", "--hypothesis-profile", "ci", "-p", "no:cacheprovider"]
-    ok = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    broken = subprocess.run(cmd + ["-p", "break_alg2"], cwd=ROOT, env=env, capture_output=True, text=True)
+    ok = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
+    broken = subprocess.run([*cmd, "-p", "break_alg2"], cwd=ROOT, env=env, capture_output=True, text=True,
+                            check=False)
     assert ok.returncode == 0, ok.stdout[-2000:]
     assert broken.returncode == 1 and "failed" in broken.stdout, broken.stdout[-2000:]
 

@@ -6,8 +6,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import impls.envs  # noqa: F401  (registers the ids)
-from impls.envs import maze, mountain_car as mc
+import impls.envs  # registers the ids
+from impls.envs import maze
+from impls.envs import mountain_car as mc
 
 # Gymnasium stores the mountain-car state as float32; our step_dynamics is float64.
 FLOAT32_STATE_TOL = 1e-6
@@ -36,7 +37,7 @@ def test_mountain_car_matches_gymnasium_step_for_random_actions():
         for _ in range(300):
             a = rng.uniform(-1.5, 1.5, size=1).astype(np.float32)  # includes clipped actions
             before = ref.state.astype(np.float64)
-            o_ref, r_ref, term_ref, _, _ = ref.step(a)
+            o_ref, _r_ref, term_ref, _, _ = ref.step(a)
             o_ours, r_ours, term_ours, _, _ = ours.step(a)
             np.testing.assert_array_equal(o_ref, o_ours)  # same dynamics, bit for bit
             assert term_ref == term_ours
@@ -100,7 +101,7 @@ def test_mountain_car_rollout_matches_gym_env_episode_lengths():
         t, done = 0, False
         obs = env.unwrapped.state.copy()
         while not done:
-            obs, r, term, trunc, _ = env.step(policy(np.asarray(obs, dtype=np.float64)[None])[0].astype(np.float32))
+            obs, _r, term, trunc, _ = env.step(policy(np.asarray(obs, dtype=np.float64)[None])[0].astype(np.float32))
             t += 1
             done = term or trunc
         assert term and t == ro.lengths[i] and ro.reached_goal[i]

@@ -149,7 +149,7 @@ def test_pseudo_pass_with_rounded_output_keeps_q_minus_mu_relative():
     dev32, dev16 = q32 - mu, q16 - mu
     assert float(dev32.abs().max()) < 10                                  # Q - μ_Q is of order 1
     assert float((dev16 - dev32).abs().max()) < 0.05 * float(dev32.abs().max())
-    dW, db = fast_sac.pseudo_backward(weights, acts, h_out, torch.ones(C, P), torch.bfloat16)
+    dW, _db = fast_sac.pseudo_backward(weights, acts, h_out, torch.ones(C, P), torch.bfloat16)
     assert [w.shape for w in dW] == [w.shape for w in weights] and all(w.dtype == torch.float32 for w in dW)
 
 

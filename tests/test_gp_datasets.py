@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from impls.data import gp_datasets as gd
-from impls.envs import maze, mountain_car as mc
+from impls.envs import maze
+from impls.envs import mountain_car as mc
 
 
 @pytest.mark.parametrize("expert", sorted(gd.MOUNTAIN_CAR_EXPERTS))
@@ -28,7 +29,7 @@ def test_mountain_car_dataset_structure():
     np.testing.assert_array_equal(np.flatnonzero(d.terminals), ends)
     np.testing.assert_array_equal(d.rewards, d.terminals)
     # consistent with the dynamics, and contiguous within each trajectory
-    nxt, rew, term = mc.step_dynamics(d.states, d.actions)
+    nxt, rew, _term = mc.step_dynamics(d.states, d.actions)
     np.testing.assert_array_equal(nxt, d.next_states)
     np.testing.assert_array_equal(rew, d.rewards)
     starts = d.metadata["trajectory_offsets"]

@@ -282,7 +282,7 @@ def test_training_loop_with_framework_jax_resumes_exactly(tmp_path):
 
 def test_jax_rejects_algorithms_it_does_not_implement():
     cfg = dc.algorithm_config("cql")
-    with pytest.raises(ValueError, match="no jax implementation.*--framework torch"):
+    with pytest.raises(ValueError, match=r"no jax implementation.*--framework torch"):
         make_jax_agent("cql", cfg, prepare(random_dataset(), cfg), 0, 10)
 
 

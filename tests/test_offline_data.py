@@ -6,17 +6,16 @@ environments, written in D4RL's hdf5 layout, in Minari's format, or by the forge
 
 from __future__ import annotations
 
-
 import gymnasium as gym
 import h5py
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.filterwarnings("ignore::UserWarning:minari")
-
 from impls.data import d4rl, forge, minari_io
 from impls.data.loaders import load_dataset
 from impls.data.offline import D4RL_REF_RETURNS
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning:minari")
 
 
 @pytest.fixture(autouse=True)
@@ -43,7 +42,7 @@ def hopper_rows(n_episodes=3, max_steps=25, seed=0):
         obs, _ = env.reset(seed=seed + ep)
         for t in range(max_steps):
             a = rng.uniform(-1, 1, 3).astype(np.float32)
-            nxt, r, term, trunc, _ = env.step(a)
+            nxt, r, term, _trunc, _ = env.step(a)
             timeout = (t == max_steps - 1) and not term
             for k, v in zip(d4rl.D4RL_KEYS, (obs, a, r, term, timeout)):
                 rows[k].append(v)
@@ -191,7 +190,7 @@ def hopper_episodes(n=2, steps=15, seed=0):
     out = []
     for ep in range(n):
         env_seed, rng = forge.episode_rng(seed, ep)
-        out.append(forge.rollout_episode(env, lambda o: rng.uniform(-1, 1, 3).astype(np.float32), env_seed,
+        out.append(forge.rollout_episode(env, lambda o, rng=rng: rng.uniform(-1, 1, 3).astype(np.float32), env_seed,
                                          max_steps=steps))
     return out
 
@@ -236,7 +235,7 @@ def test_malformed_minari_datasets_are_rejected():
     wide[0]["actions"][2, 0] = -3.0
     space = gym.spaces.Box(-5, 5, (3,), np.float32)
     _minari_from_episodes("test/hopper/wide-v0", wide, env="Hopper-v5", action_space=space, author="t", author_email="t")
-    with pytest.raises(ValueError, match="'actions' lies outside the action space .* at index 2"):
+    with pytest.raises(ValueError, match=r"'actions' lies outside the action space .* at index 2"):
         load_dataset("test/hopper/wide-v0")
     small = [{**e, "observations": e["observations"][:, :5]} for e in eps]
     _minari_from_episodes("test/hopper/small-v0", small, eval_env="Hopper-v5",
@@ -273,7 +272,7 @@ def test_forged_random_dataset_is_real_hopper_data_and_loads_three_ways():
         obs, _ = env.reset(seed=forge.episode_rng(3, ep)[0])
         np.testing.assert_allclose(ds.observations[s], obs, rtol=0, atol=1e-6)
         for i in range(s, e):
-            obs, r, term, trunc, _ = env.step(ds.actions[i])
+            obs, r, term, _trunc, _ = env.step(ds.actions[i])
             np.testing.assert_allclose(ds.next_observations[i], obs, rtol=0, atol=1e-5)
             assert np.isclose(ds.rewards[i], r, atol=1e-5) and ds.terminals[i] == term
         returns.append(ds.rewards[s:e].sum(dtype=np.float64))
@@ -339,7 +338,7 @@ def test_forged_id_and_settings_errors():
         load_dataset("forged/ant-medium-v0")
     with pytest.raises(ValueError, match="size must be a positive"):
         forge.forge_settings("hopper", "random", size=0)
-    with pytest.raises(FileNotFoundError, match="no medium behaviour policy for hopper: .* cvp-train-behaviour hopper"):
+    with pytest.raises(FileNotFoundError, match=r"no medium behaviour policy for hopper: .* cvp-train-behaviour hopper"):
         forge.forge_settings("hopper", "medium", policy_path="/nonexistent/policy.npz")
     with pytest.raises(ValueError, match="cannot tell what kind of dataset"):
         load_dataset("hopper")
@@ -431,6 +430,6 @@ def test_medium_expert_without_an_expert_policy_says_so(monkeypatch, tmp_path):
 
     monkeypatch.setattr(forge, "shipped_policy_path", lambda task, kind: policies.shipped_policy_path(task, kind)
                         if kind == "medium" else tmp_path / f"{task}-{kind}.npz")
-    with pytest.raises(FileNotFoundError, match="no expert behaviour policy for hopper: .* cvp-train-behaviour hopper "
-                                                "--target-return"):
+    with pytest.raises(FileNotFoundError, match=r"no expert behaviour policy for hopper: .* cvp-train-behaviour hopper "
+                                                r"--target-return"):
         forge.forge_settings("hopper", "medium-expert")

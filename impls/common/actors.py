@@ -8,13 +8,15 @@ the layer sizes (2 x 256, App. D); ReLU hidden units and a tanh output squashing
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 
 def mlp_init(rng: np.random.Generator, sizes: tuple[int, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
     """PyTorch's nn.Linear default: W, b ~ U(-1/sqrt(fan_in), 1/sqrt(fan_in)), float64."""
     params = []
-    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+    for fan_in, fan_out in itertools.pairwise(sizes):
         bound = 1.0 / np.sqrt(fan_in)
         W = rng.uniform(-bound, bound, (fan_in, fan_out))
         b = rng.uniform(-bound, bound, fan_out)

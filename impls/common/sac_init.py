@@ -17,6 +17,7 @@ xavier_uniform(1e-2) last layer with zero bias.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -48,7 +49,7 @@ def xavier_uniform(rng: np.random.Generator, fan_in: int, fan_out: int, gain: fl
 def _critic_layers(rng, sizes, orthogonal_init: bool):
     """One critic as CORL builds it: [(weight (out, in), bias (out,)), ...]."""
     layers = []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
         last = i == len(sizes) - 2
         if orthogonal_init:
             w = orthogonal(rng, fan_out, fan_in, 1e-2 if last else math.sqrt(2))
@@ -72,7 +73,7 @@ def sac_initial_parameters(obs_dim: int, action_dim: int, cfg, seed: int, *, n_c
         out[f"critics.weights.{l}"] = np.stack([c[l][0].T for c in critics]).astype(dtype)
         out[f"critics.biases.{l}"] = np.stack([c[l][1][None, :] for c in critics]).astype(dtype)
     actor_sizes = (obs_dim, *cfg.actor_hidden, 2 * action_dim)
-    for i, (fan_in, fan_out) in enumerate(zip(actor_sizes[:-1], actor_sizes[1:])):
+    for i, (fan_in, fan_out) in enumerate(itertools.pairwise(actor_sizes)):
         if i == len(actor_sizes) - 2:
             w, b = xavier_uniform(rng, fan_in, fan_out, 1e-2), np.zeros(fan_out)
         else:

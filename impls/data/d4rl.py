@@ -161,7 +161,7 @@ def load_d4rl(dataset_id_or_path: str | os.PathLike, *, env_id: str | None = Non
         **arrays, env_id=env_id,
         ref_min_score=None if ref is None else ref[0], ref_max_score=None if ref is None else ref[1],
         ref_source="d4rl" if ref is not None else "none",
-        provenance={"source": "d4rl", "path": str(path), "rows_in_file": int(len(rows["rewards"])),
+        provenance={"source": "d4rl", "path": str(path), "rows_in_file": len(rows["rewards"]),
                     "timeout_rows_dropped": int(rows["timeouts"][:-1].sum()),
                     "semantics": "d4rl.qlearning_dataset (timeout rows and the last row dropped)"},
         name=str(dataset_id_or_path) if is_d4rl_id(str(dataset_id_or_path)) else path.stem)

@@ -209,7 +209,7 @@ def uniform_random_return(env_id: str, episodes: int, seed: int) -> float:
     total = 0.0
     for ep in range(episodes):
         env_seed, rng = episode_rng(seed + 10_007, ep)
-        total += float(rollout_episode(env, lambda o: rng.uniform(low, high).astype(np.float32), env_seed)
+        total += float(rollout_episode(env, lambda o, rng=rng: rng.uniform(low, high).astype(np.float32), env_seed)
                        ["rewards"].sum(dtype=np.float64))
     env.close()
     return total / episodes
@@ -253,7 +253,7 @@ def collect_policy_episodes(settings: dict, policy: TanhGaussianPolicy, work: Pa
     pending, pending_steps = [], 0
     while done < settings["size"]:
         env_seed, rng = episode_rng(settings["seed"], len(episodes) + len(pending))
-        ep = rollout_episode(env, lambda o: policy.act(o, rng), env_seed, max_steps=settings["size"] - done)
+        ep = rollout_episode(env, lambda o, rng=rng: policy.act(o, rng), env_seed, max_steps=settings["size"] - done)
         pending.append(ep)
         done += len(ep["rewards"])
         pending_steps += len(ep["rewards"])
@@ -327,7 +327,7 @@ def episode_statistics(episodes: list[dict], settings: dict, refs: dict) -> dict
     # the last episode may be cut by the dataset size; D4RL's statistics include it too
     d4rl_lo, d4rl_hi = D4RL_REF_RETURNS[settings["task"]]
     lo, hi = refs["random"]["value"], refs["expert"]["value"]
-    return {"transitions": int(lengths.sum()), "episodes": int(len(episodes)),
+    return {"transitions": int(lengths.sum()), "episodes": len(episodes),
             "terminal_episodes": int(sum(bool(e["terminations"][-1]) for e in episodes)),
             "episode_length_mean": float(lengths.mean()),
             "return_mean": float(returns.mean()), "return_std": float(returns.std()),
@@ -437,8 +437,8 @@ def load_forged(dataset_id: str, *, size: int = DEFAULT_SIZE, seed: int = 0, pol
     settings = forge_settings(task, kind, size=size, seed=seed, policy_path=policy_path, ref_episodes=ref_episodes)
     work = cache_dir(settings)
     if not (work / "metadata.json").is_file():
-        lines = [f"forged dataset {dataset_id!r} with size={size}, seed={seed}, MuJoCo {settings['mujoco']} "
-                 f"is not in {forge_root()} (set $CVP_DATASETS_DIR to use another directory). Make it with:",
+        lines = [(f"forged dataset {dataset_id!r} with size={size}, seed={seed}, MuJoCo {settings['mujoco']} "
+                  f"is not in {forge_root()} (set $CVP_DATASETS_DIR to use another directory). Make it with:"),
                  f"    {forge_command(task, kind, size, seed, None if policy_path is None else str(policy_path))}"]
         others = _describe_caches(task, kind)
         if others:

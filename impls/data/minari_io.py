@@ -48,8 +48,8 @@ def list_local(prefix: str = "") -> list[str]:
 
 def missing_message(dataset_id: str) -> str:
     root = minari_root()
-    lines = [f"Minari dataset {dataset_id!r} is not in the local Minari store {root} "
-             "(set $MINARI_DATASETS_PATH to use another directory)."]
+    lines = [(f"Minari dataset {dataset_id!r} is not in the local Minari store {root} "
+              "(set $MINARI_DATASETS_PATH to use another directory).")]
     if "-v" not in dataset_id.rsplit("/", 1)[-1]:
         lines.append("Minari ids end in a version, e.g. 'mujoco/hopper/medium-v0'.")
     lines += ["Download it (needs internet) with:", f"    minari download {dataset_id}",
@@ -161,7 +161,7 @@ def load_minari(dataset_id: str, *, env_id: str | None = None, refs: str = "data
         raise ValueError(f"{where} (transitions flattened episode by episode): {exc}") from None
     lo, hi, source = _reference_returns(meta, task_of_env(env_id), refs, dataset_id)
     provenance = {"source": "minari", "dataset_id": dataset_id, "path": str(minari_data_dir(dataset_id)),
-                  "minari_version": meta.get("minari_version"), "total_episodes": int(len(lengths))}
+                  "minari_version": meta.get("minari_version"), "total_episodes": len(lengths)}
     if FORGE_METADATA_KEY in meta:
         provenance["forge"] = meta[FORGE_METADATA_KEY]
     return OfflineDataset(**arrays, env_id=env_id, ref_min_score=lo, ref_max_score=hi, ref_source=source,

@@ -13,6 +13,7 @@ JSON sidecar saying how they were trained (impls/data/behaviour.py).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,7 +92,7 @@ class TanhGaussianPolicy:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "TanhGaussianPolicy":
+    def load(cls, path: str | Path) -> TanhGaussianPolicy:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"behaviour policy file {path} does not exist")
@@ -116,7 +117,7 @@ def random_policy(obs_dim: int, action_dim: int, seed: int, hidden=(256, 256)) -
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0x7A11D]))
     sizes = (obs_dim, *hidden, 2 * action_dim)
     weights, biases = [], []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
         bound = 1e-3 if i == len(sizes) - 2 else 1.0 / np.sqrt(fan_in)
         weights.append(rng.uniform(-bound, bound, (fan_in, fan_out)).astype(np.float32))
         biases.append(rng.uniform(-bound, bound, fan_out).astype(np.float32))

@@ -49,14 +49,14 @@ class EnvSpaces:
     max_episode_steps: int | None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def env_spaces(env_id: str) -> EnvSpaces:
     """Observation / action dimensions and action bounds of a Gymnasium environment."""
     import gymnasium as gym
 
     try:
         env = gym.make(env_id)
-    except Exception as exc:  # gymnasium raises several error types for unknown / unbuildable ids
+    except Exception as exc:  # noqa: BLE001 - gymnasium raises several error types for unknown / unbuildable ids
         raise ValueError(f"cannot make the evaluation environment {env_id!r}: {exc}") from None
     try:
         obs, act = env.observation_space, env.action_space

@@ -8,8 +8,8 @@ one vectorised call of the environment's ``step_dynamics``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

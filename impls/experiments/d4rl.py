@@ -313,8 +313,9 @@ def _resolved(algorithm: str, settings: dict, where: str) -> dict:
 
 
 def _same(a, b) -> bool:
-    norm = (lambda x: list(x) if isinstance(x, tuple) else (float(x) if isinstance(x, int) and not isinstance(x, bool)
-                                                           else x))
+    def norm(x):
+        return list(x) if isinstance(x, tuple) else (float(x) if isinstance(x, int) and not isinstance(x, bool) else x)
+
     return json.dumps(norm(a), default=str) == json.dumps(norm(b), default=str)
 
 

@@ -22,8 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from impls.common.provenance import versions_line
-from impls.experiments import plotting
-from impls.experiments import stats
+from impls.experiments import plotting, stats
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_DIR = REPO / "reports" / "paper"
@@ -463,7 +462,7 @@ def bold_mask(means: dict[str, float], stds: dict[str, float | None]) -> dict[st
     """
     present = {k: v for k, v in means.items() if v is not None and not math.isnan(v)}
     if not present:
-        return {k: False for k in means}
+        return dict.fromkeys(means, False)
     best = max(present, key=present.get)
     bound = present[best] - (stds.get(best) or 0.0)
     return {k: (k == best or (k in present and present[k] > bound + 1e-9)) for k in means}
@@ -506,12 +505,12 @@ def table1_markdown(runs: dict, paper_dir: Path = PAPER_DIR) -> list[str]:
         lines.append(f"| {paper_task_name(task)} | " + " | ".join(cells) + " |")
     # Average row: the paper's over its 15 tasks; ours over the tasks every algorithm with runs ran.
     p_avg = paper["Average"]
-    p_bold = bold_mask({a: p_avg[a][0] for a in TABLE1_COLUMNS}, {a: None for a in TABLE1_COLUMNS})
+    p_bold = bold_mask({a: p_avg[a][0] for a in TABLE1_COLUMNS}, dict.fromkeys(TABLE1_COLUMNS))
     ran = [a for a in TABLE1_COLUMNS if any(a in ours[t] for t in ours)]
     common = [t for t in TABLE1_TASKS if t in ours and all(_scores(ours[t].get(a, [])) for a in ran)]
     o_avg = {a: (float(np.mean([mean_std(_scores(ours[t][a]))[0] for t in common])) if a in ran and common else math.nan)
              for a in TABLE1_COLUMNS}
-    o_bold = bold_mask(o_avg, {a: None for a in TABLE1_COLUMNS})
+    o_bold = bold_mask(o_avg, dict.fromkeys(TABLE1_COLUMNS))
     cells = []
     for a in TABLE1_COLUMNS:
         paper_cell = f"**{p_avg[a][0]:.1f}**" if p_bold[a] else f"{p_avg[a][0]:.1f}"
@@ -530,7 +529,7 @@ def table1_markdown(runs: dict, paper_dir: Path = PAPER_DIR) -> list[str]:
 def comparison_table(runs: dict, csv_name: str, other: str, paper_dir: Path = PAPER_DIR) -> list[str]:
     """Table 5 (MCQ) or 6 (ATAC): CVP-SAC's score as a % of the other method's, paper's and ours."""
     rows = _read_csv(Path(paper_dir) / csv_name)
-    pct_col = [c for c in rows[0] if c.lower().startswith("percentage")][0]
+    pct_col = next(c for c in rows[0] if c.lower().startswith("percentage"))
     lines = [f"| Task | {other} (paper) | CVP (paper) | % (paper) | CVP (ours) | % (ours) |", "|---|---|---|---|---|---|"]
     ours_tasks, other_scores, our_scores = [], [], []
     for row in rows:
@@ -584,11 +583,11 @@ def aggregate_inputs(runs: dict) -> tuple[list[str], dict[str, np.ndarray]]:
 
 def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
     tasks, matrices = aggregate_inputs(runs)
-    lines = [f"Score matrices: normalised final score / 100, runs × tasks, over the {len(tasks)} task(s) every "
-             f"compared algorithm ran ({', '.join(tasks) or 'none'}); per algorithm, the seeds scored on all of "
-             f"them. 95% stratified-bootstrap CIs (rliable, percentile method), {reps} replications, "
-             f"random state np.random.RandomState({stats.SEED}) (and numpy's global generator seeded with "
-             f"{stats.SEED}, which rliable's resampling uses). Optimality gap at gamma = 1 (expert).", ""]
+    lines = [(f"Score matrices: normalised final score / 100, runs × tasks, over the {len(tasks)} task(s) every "
+              f"compared algorithm ran ({', '.join(tasks) or 'none'}); per algorithm, the seeds scored on all of "
+              f"them. 95% stratified-bootstrap CIs (rliable, percentile method), {reps} replications, "
+              f"random state np.random.RandomState({stats.SEED}) (and numpy's global generator seeded with "
+              f"{stats.SEED}, which rliable's resampling uses). Optimality gap at gamma = 1 (expert)."), ""]
     if not matrices:
         return lines + ["No task where every algorithm with Table 1 runs has scores: nothing to aggregate."]
     available, why = stats.available()
@@ -734,11 +733,11 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
     rows = ["qf_loss", "ood_loss", "q", "score"]
     fig, axes = plt.subplots(len(rows), len(alphas), figsize=(4.2 * len(alphas), 2.6 * len(rows)), squeeze=False)
     for j, alpha in enumerate(alphas):
-        run = sorted(by_alpha[alpha], key=lambda r: r["seed"])[0]
+        run = min(by_alpha[alpha], key=lambda r: r["seed"])
         d = run.get("diagnostics", {})
         x = np.asarray(d.get("step", []), dtype=float)
 
-        def series(key):
+        def series(key, d=d):
             return np.array([np.nan if v is None else v for v in d.get(key, [])], dtype=float)
 
         for key in ("qf1_loss", "qf2_loss"):
@@ -789,10 +788,10 @@ def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path
     steps_by_alg = defaultdict(list)
     for p in full_plan:
         steps_by_alg[p["algorithm"]].append(int(p["steps"]))
-    lines = [f"From the `{CALIBRATION_GROUP}` group's run files (updates/s per algorithm at the paper's widths, "
-             f"mean over its runs) and the full plan's {len(full_plan)} runs. Update time only: evaluation "
-             "is not included. Two at a time assumes each of the 2 cores keeps the rate measured for one run "
-             "(one thread per run).", "",
+    lines = [(f"From the `{CALIBRATION_GROUP}` group's run files (updates/s per algorithm at the paper's widths, "
+              f"mean over its runs) and the full plan's {len(full_plan)} runs. Update time only: evaluation "
+              "is not included. Two at a time assumes each of the 2 cores keeps the rate measured for one run "
+              "(one thread per run)."), "",
              "| algorithm | runs | updates | updates/s (calibration) | hours, one at a time | hours, 2 at a time |",
              "|---|---|---|---|---|---|"]
     total, missing = 0.0, []
@@ -813,10 +812,10 @@ def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path
               and r.get("updates_per_s") and r.get("updates") and r.get("wall_s")]
     if others:
         share = [max(0.0, r["wall_s"] - r["updates"] / r["updates_per_s"]) / r["wall_s"] for r in others]
-        lines += ["", f"In this profile's {len(others)} other runs, time outside updates (evaluation, setup: "
-                  f"wall_s - updates / updates_per_s) was {100 * np.mean(share):.0f}% of wall time on average "
-                  f"(range {100 * min(share):.0f}–{100 * max(share):.0f}%); the full profile evaluates at its own "
-                  "frequency, so this share does not carry over directly."]
+        lines += ["", (f"In this profile's {len(others)} other runs, time outside updates (evaluation, setup: "
+                   f"wall_s - updates / updates_per_s) was {100 * np.mean(share):.0f}% of wall time on average "
+                   f"(range {100 * min(share):.0f}–{100 * max(share):.0f}%); the full profile evaluates at its own "
+                   "frequency, so this share does not carry over directly.")]
     lines.append("")
     if Path(gpu_bench).exists():
         bench = json.loads(Path(gpu_bench).read_text())
@@ -846,17 +845,17 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     versions = sorted({versions_line(r.get("versions")) for r in runs.values()})
     done = [p for p in plan if p.get("status") == "done"]
     lines = [f"# D4RL reproduction (Section 6.2–6.3, Apps. G–I): profile `{name}`", "",
-             f"Generated by `impls/experiments/d4rl_report.py` from the {len(runs)} run files in `runs/` and the "
-             "paper's numbers in `reports/paper/*.csv`; no number here is typed by hand. Regenerate with "
-             f"`nox -s reproduce -- d4rl --profile {name}` (finished runs are read, not rerun).", "",
+             (f"Generated by `impls/experiments/d4rl_report.py` from the {len(runs)} run files in `runs/` and the "
+              "paper's numbers in `reports/paper/*.csv`; no number here is typed by hand. Regenerate with "
+              f"`nox -s reproduce -- d4rl --profile {name}` (finished runs are read, not rerun)."), "",
              f"- Runs done: **{len(done)} of {len(plan)}** planned.",
              f"- Commit(s) of the runs: {', '.join(commits) or '—'}.",
              f"- Versions: {'; '.join(versions) or '—'}.",
-             f"- Total compute (sum of wall_s): {sum(float(r.get('wall_s') or 0) for r in runs.values()) / 3600:.2f} h "
-             f"({sum(float(r.get('wall_s') or 0) for r in runs.values()):.0f} s).",
-             f"- Profile settings: {profile.get('steps', '?')} updates, eval every {profile.get('eval_every', '?')} "
-             f"updates with {profile.get('eval_episodes', '?')} episodes, seeds {profile.get('seeds', '?')}, "
-             f"overrides {profile.get('overrides', {})}."]
+             (f"- Total compute (sum of wall_s): {sum(float(r.get('wall_s') or 0) for r in runs.values()) / 3600:.2f} h "
+              f"({sum(float(r.get('wall_s') or 0) for r in runs.values()):.0f} s)."),
+             (f"- Profile settings: {profile.get('steps', '?')} updates, eval every {profile.get('eval_every', '?')} "
+              f"updates with {profile.get('eval_episodes', '?')} episodes, seeds {profile.get('seeds', '?')}, "
+              f"overrides {profile.get('overrides', {})}.")]
     not_done = [p for p in plan if p.get("status") != "done"]
     no_file = [p for p in done if p["run_id"] not in runs]
     if not_done or no_file:
@@ -869,19 +868,19 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
 RULES_TEXT = [
     "Decision rules (scores: mean final normalised score over seeds; Table 1 runs are the default-label runs of the `table1` group and of any `table1_<name>` group):",
     "",
-    f"- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default {NAIVE_BELOW:g}) or all its "
-    f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
-    "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
-    "means Q above anything the data supports).",
-    "- `at_least`: on every task (`over: every_task`, the default), or on the average over the tasks as "
-    "Table 1's average row (`over: average`), ours' mean >= the baseline's; also the probability of improvement "
-    "(rliable, 95% stratified-bootstrap CI) over the tasks.",
-    "- `alpha_diagnostics` (Fig. 10, App. H), on a sweep over 3 alpha values: the lowest *diverges* (every seed "
-    "diverged, or its last q1_max > supportable_q); the highest is *stable* (no seed diverged, last q1_max <= "
-    "supportable_q) and its mean score < the middle's; the middle is *in between* (no seed diverged, mean score "
-    ">= the highest's). Reproduced iff all three hold.",
-    "- `compare_settings`: measured, not decided — the paper contradicts itself (Table 3 says SGD for the entropy "
-    "coefficient, App. G says Adam); the column says which value scored higher and by how much.",
+    (f"- `collapse`: on every task, the naive algorithm's mean < `naive_below` (default {NAIVE_BELOW:g}) or all its "
+     f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
+     "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
+     "means Q above anything the data supports)."),
+    ("- `at_least`: on every task (`over: every_task`, the default), or on the average over the tasks as "
+     "Table 1's average row (`over: average`), ours' mean >= the baseline's; also the probability of improvement "
+     "(rliable, 95% stratified-bootstrap CI) over the tasks."),
+    ("- `alpha_diagnostics` (Fig. 10, App. H), on a sweep over 3 alpha values: the lowest *diverges* (every seed "
+     "diverged, or its last q1_max > supportable_q); the highest is *stable* (no seed diverged, last q1_max <= "
+     "supportable_q) and its mean score < the middle's; the middle is *in between* (no seed diverged, mean score "
+     ">= the highest's). Reproduced iff all three hold."),
+    ("- `compare_settings`: measured, not decided — the paper contradicts itself (Table 3 says SGD for the entropy "
+     "coefficient, App. G says Adam); the column says which value scored higher and by how much."),
     "- A claim with planned runs missing says `not run (N of M runs)`.",
 ]
 
@@ -906,15 +905,15 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines += sensitivity_section(profile, runs, plan)
 
     lines += ["", "## Table 1", "",
-              "Each cell: paper | ours (mean ± sample std of the final normalised score over seeds; seeds × updates, "
-              "data source). Bold by the paper's rule (within one std of the best average of the row: strictly above "
-              "best mean − best std), applied separately to the paper's numbers and to ours. Our average row is over "
-              "the tasks every algorithm with runs ran. Applied to the paper's numbers the rule reproduces the printed "
-              "bolding except TD3+BC on hopper-m-e, which the printed table leaves plain.", ""]
+              ("Each cell: paper | ours (mean ± sample std of the final normalised score over seeds; seeds × updates, "
+               "data source). Bold by the paper's rule (within one std of the best average of the row: strictly above "
+               "best mean − best std), applied separately to the paper's numbers and to ours. Our average row is over "
+               "the tasks every algorithm with runs ran. Applied to the paper's numbers the rule reproduces the printed "
+               "bolding except TD3+BC on hopper-m-e, which the printed table leaves plain."), ""]
     lines += table1_markdown(runs, paper_dir)
 
-    lines += ["", "## Tables 5 and 6 (App. I)", "", "% = CVP-SAC's score as a percentage of MCQ's (Table 5) or ATAC's "
-              "(Table 6); ours from our CVP-SAC Table 1 mean. Average row: % of the averages, ours over the tasks we ran.",
+    lines += ["", "## Tables 5 and 6 (App. I)", "", ("% = CVP-SAC's score as a percentage of MCQ's (Table 5) or ATAC's "
+               "(Table 6); ours from our CVP-SAC Table 1 mean. Average row: % of the averages, ours over the tasks we ran."),
               "", "### Table 5: MCQ", ""]
     lines += comparison_table(runs, "table5_mcq.csv", "MCQ", paper_dir)
     lines += ["", "### Table 6: ATAC", ""] + comparison_table(runs, "table6_atac.csv", "ATAC", paper_dir)

@@ -35,11 +35,10 @@ import io
 import json
 import multiprocessing
 import os
-import sys
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 

@@ -20,9 +20,10 @@ can start from identical weights and exchange them.
 
 from __future__ import annotations
 
+import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -78,7 +79,7 @@ class MLPActor(nn.Module):
             layers.append(lin)
         if not layers:
             raise ValueError("actor params must hold at least one (W, b) layer")
-        for prev, nxt in zip(layers[:-1], layers[1:]):
+        for prev, nxt in itertools.pairwise(layers):
             if prev.out_features != nxt.in_features:
                 raise ValueError("consecutive actor layers have mismatched sizes")
         self.layers = nn.ModuleList(layers)
@@ -139,7 +140,7 @@ def _dataset(states, actions, rewards, next_states, terminals, gamma: float):
 
 # ------------------------------------------------------------------ training
 
-def _action_factor(U1: torch.Tensor, U2: torch.Tensor, out: Optional[torch.Tensor] = None) -> torch.Tensor:
+def _action_factor(U1: torch.Tensor, U2: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
     """k_a(a1, a2) = exp(-Σ_d (u1_d - u2_d)²) for actions pre-scaled to u = a / (√2 ℓ_a):
     the action factor of the product RBF kernel (Sec. 5.1), with unit variance.
 
@@ -223,7 +224,7 @@ def make_objective(actor: nn.Module, S: torch.Tensor, A: torch.Tensor, r: torch.
 
 
 def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Config,
-               init_params=None, progress: Optional[Callable[[int, float], None]] = None) -> Alg1Result:
+               init_params=None, progress: Callable[[int, float], None] | None = None) -> Alg1Result:
     """Run Alg. 1: ``config.steps`` Adam ascent steps on J(θ) (Eq. 2 with the Eq. 3 mean).
 
     init_params: optional list of (W, b) (e.g. ``impls.common.actors.mlp_init``) so that
@@ -233,7 +234,7 @@ def train_alg1(states, actions, rewards, next_states, terminals, config: Alg1Con
     """
     t0 = time.perf_counter()
     S, A, r, S2, g = _dataset(states, actions, rewards, next_states, terminals, config.gamma)
-    n, d_s = S.shape
+    _n, d_s = S.shape
     d_a = A.shape[1]
     _check_config(config, d_s, d_a)
     sizes = (d_s, *config.hidden, d_a)

@@ -74,7 +74,7 @@ class Hyper:
     alpha_optimizer: str
 
     @classmethod
-    def from_config(cls, cfg, obs_dim: int, action_dim: int, mu_q: float) -> "Hyper":
+    def from_config(cls, cfg, obs_dim: int, action_dim: int, mu_q: float) -> Hyper:
         if cfg.regulariser not in ("cvp", "none"):
             raise ValueError(f"the jax SAC implements regulariser 'cvp' and 'none', not {cfg.regulariser!r}; "
                              "use --framework torch for cql")

@@ -13,11 +13,15 @@ from __future__ import annotations
 import copy
 
 import torch
-import torch.nn.functional as F
 
 from impls.torch_impl.deep.base import TorchAgent, soft_update
-from impls.torch_impl.deep.networks import (DeterministicActor, GaussianActor, StackedCritics, ValueNetwork,
-                                            build_with_seed)
+from impls.torch_impl.deep.networks import (
+    DeterministicActor,
+    GaussianActor,
+    StackedCritics,
+    ValueNetwork,
+    build_with_seed,
+)
 
 
 class IQLAgent(TorchAgent):

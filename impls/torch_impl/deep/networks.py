@@ -18,6 +18,7 @@ element-wise).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -29,7 +30,7 @@ import torch.nn.functional as F
 def mlp(sizes: tuple[int, ...], output_activation: nn.Module | None = None) -> nn.Sequential:
     """Linear-ReLU-...-Linear (PyTorch default init)."""
     layers: list[nn.Module] = []
-    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
         layers.append(nn.Linear(fan_in, fan_out))
         if i < len(sizes) - 2:
             layers.append(nn.ReLU())
