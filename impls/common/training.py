@@ -274,9 +274,13 @@ def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: i
     return rate, final
 
 
-def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None) -> TrainResult:
+def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None,
+          evaluator=None) -> TrainResult:
     """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
-    ``label`` names the run in progress lines (default: algorithm and seed)."""
+    ``label`` names the run in progress lines (default: algorithm and seed). ``evaluator(agent) -> dict``
+    (JSON numbers), when given, is the evaluation at every ``eval_every`` updates and at the end instead
+    of the environment episodes (e.g. the maze's rollouts from every data state); it must not draw from
+    the agent's generator, so the training is the same with or without it."""
     fw = _framework(run_cfg.framework)
     out = Path(out_dir)
     fingerprint, data = _open_run(algorithm, algo_cfg, run_cfg, dataset, out)
@@ -314,7 +318,11 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
                 step = nxt
                 if run_cfg.divergence_stop and last_diag:
                     _check_divergence(last_diag, data.q_bound, out, algorithm, log)
-                if _eval_due(step, run_cfg, dataset):
+                if evaluator is not None and (step % run_cfg.eval_every == 0 or step == run_cfg.steps):
+                    ev = {**evaluator(agent), "step": step}
+                    evals.append(ev)
+                    log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
+                elif evaluator is None and _eval_due(step, run_cfg, dataset):
                     ev = evaluate(agent, dataset, run_cfg.eval_episodes, run_cfg.seed)
                     ev["step"] = step
                     evals.append(ev)
