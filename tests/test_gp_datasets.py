@@ -94,12 +94,45 @@ def test_maze_goal_directed_dataset():
     assert d.rewards[strip].sum() == 15  # x > 2 and y in {1.1, 1.3, 1.5}
 
 
-def test_maze_goal_action_variants():
-    stay = gd.maze_dataset(goal_action="stay")
-    g = stay.metadata["starts_in_goal"]
-    assert len(stay) == 100 and stay.terminals[g].sum() == 24  # all but the centre (2.5, 0.5)
-    drop = gd.maze_dataset(goal_action="drop")
+def test_maze_goal_directed_transitions_end_in_support_or_goal():
+    """App. F: every goal-directed action "makes progress towards the goal while remaining in the
+    in-support region" -- checked against the environment's own support and goal functions."""
+    d = gd.maze_dataset("goal_directed")
+    nxt, rew, term = maze.step_dynamics(d.states, d.actions)        # the environment, not the dataset code
+    assert (maze.in_support(nxt) | maze.in_goal(nxt)).all()
+    assert maze.in_support(d.states).all()
+    # inside the goal square: stay in the goal (reward 1, terminal) wherever a step of 0.6 can
+    g = maze.in_goal(d.states)
+    assert g.sum() == 25 and maze.in_goal(nxt[g]).sum() == 24 and rew[g].sum() == 24 and term[g].sum() == 24
+    centre = np.flatnonzero(np.all(np.isclose(d.states, [2.5, 0.5]), axis=1))[0]
+    np.testing.assert_allclose(d.actions[centre], [0.0, 0.6])      # the one goal state no step stays in G from
+    assert maze.in_support(nxt[centre:centre + 1])[0]
+
+
+def test_maze_named_datasets():
+    assert set(gd.MAZE_DATASETS) >= {"goal_directed", "all_directions"}
+    assert gd.MAZE_DATASETS["goal_directed"]["goal_action"] == "stay"
+    down = gd.maze_dataset("goal_directed_goal_down")
+    leave = ~maze.in_support(down.next_states) & ~maze.in_goal(down.next_states)
+    assert leave.sum() == 15                                            # the data the deep rows had before
+    drop = gd.build_maze_dataset("goal_directed", "drop")
     assert len(drop) == 75 and not drop.metadata["starts_in_goal"].any()
+    with pytest.raises(ValueError, match="unknown maze dataset"):
+        gd.maze_dataset("random")
+
+
+def test_gp_and_deep_rows_read_identical_arrays():
+    """The GP rows read gp_datasets.maze_dataset(name); the deep rows and cvp-train read
+    builtin.resolve_dataset('maze/<name>'): the same arrays for every named dataset."""
+    from impls.data.builtin import MAZE_IDS, resolve_dataset
+
+    assert set(MAZE_IDS) == {f"maze/{n}" for n in gd.MAZE_DATASETS}
+    for name in gd.MAZE_DATASETS:
+        gp_data, deep = gd.maze_dataset(name), resolve_dataset(f"maze/{name}")
+        for a, b in zip(gp_data.arrays(), (deep.observations, deep.actions, deep.rewards, deep.next_observations,
+                                            deep.terminals)):
+            # OfflineDataset keeps float32 (what the deep agents compute in): the same arrays, rounded once
+            np.testing.assert_array_equal(np.asarray(a, dtype=np.float32), np.asarray(b))
 
 
 def test_maze_all_directions_dataset():
@@ -113,14 +146,15 @@ def test_maze_all_directions_dataset():
     np.testing.assert_array_equal(d.rewards, rew)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"kind": "random"}, "unknown maze dataset kind"),
-    ({"goal_action": "left"}, "unknown goal_action"),
-    ({"kind": "all_directions", "goal_action": "stay"}, "applies to kind=.goal_directed. only"),
+@pytest.mark.parametrize("args, match", [
+    (("random", None), "unknown maze dataset kind"),
+    (("goal_directed", "left"), "unknown goal_action"),
+    (("goal_directed", None), "unknown goal_action"),
+    (("all_directions", "stay"), "applies to kind=.goal_directed. only"),
 ])
-def test_maze_dataset_bad_arguments(kwargs, match):
+def test_maze_dataset_bad_arguments(args, match):
     with pytest.raises(ValueError, match=match):
-        gd.maze_dataset(**kwargs)
+        gd.build_maze_dataset(*args)
 
 
 def test_transition_validation():

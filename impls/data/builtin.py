@@ -1,6 +1,7 @@
 """Datasets the suite builds in, as OfflineDatasets: the App. F maze datasets, and ``.npz`` files.
 
-    maze/goal_directed, maze/all_directions   App. F (impls.data.gp_datasets.maze_dataset), evaluated in
+    maze/<name>                               App. F: the datasets named in impls.data.gp_datasets.MAZE_DATASETS
+                                              (maze/goal_directed, maze/all_directions, ...), evaluated in
                                               cvp/ContinuousMaze-v0 (no reference returns)
     path/to/file.npz                          arrays named as OfflineDataset's fields (timeouts optional),
                                               optional scalars env_id, ref_min_score, ref_max_score
@@ -14,20 +15,28 @@ import numpy as np
 
 from impls.data.offline import FIELDS, OfflineDataset
 
-MAZE_IDS = ("maze/goal_directed", "maze/all_directions")
+def _maze_ids() -> tuple[str, ...]:
+    from impls.data.gp_datasets import MAZE_DATASETS
+
+    return tuple(f"maze/{name}" for name in MAZE_DATASETS)
 
 
-def maze_offline(kind: str) -> OfflineDataset:
-    from impls.data.gp_datasets import maze_dataset
+MAZE_IDS = _maze_ids()
+
+
+def maze_offline(name: str) -> OfflineDataset:
+    """The App. F maze dataset ``name`` (impls.data.gp_datasets.MAZE_DATASETS) as an OfflineDataset:
+    the very arrays :func:`impls.data.gp_datasets.maze_dataset` gives the GP rows."""
+    from impls.data.gp_datasets import MAZE_DATASETS, maze_dataset
     from impls.envs import maze
 
-    data = maze_dataset(kind)
+    data = maze_dataset(name)
     n = len(data)
     return OfflineDataset(observations=data.states, actions=data.actions, rewards=data.rewards,
                           next_observations=data.next_states, terminals=data.terminals,
-                          timeouts=np.zeros(n), env_id=maze.ENV_ID, name=f"maze/{kind}",
-                          provenance={"source": "impls.data.gp_datasets.maze_dataset", "kind": kind,
-                                      "paper": "App. F"})
+                          timeouts=np.zeros(n), env_id=maze.ENV_ID, name=f"maze/{name}",
+                          provenance={"source": "impls.data.gp_datasets.maze_dataset", "name": name,
+                                      **MAZE_DATASETS[name], "paper": "App. F"})
 
 
 def npz_offline(path: str | Path) -> OfflineDataset:

@@ -203,6 +203,22 @@ MAZE_CARDINAL_ACTIONS = np.array([[MAZE_STEP, 0.0], [0.0, MAZE_STEP], [-MAZE_STE
 MAZE_KINDS = ("goal_directed", "all_directions")
 MAZE_GOAL_ACTIONS = ("down", "stay", "drop")
 
+#: The App. F maze datasets by name (ids ``maze/<name>`` in :mod:`impls.data.builtin`): every choice
+#: that makes one, in this one place. The GP rows, the deep rows, ``cvp-train --dataset maze/<name>``
+#: and the figures all read them through :func:`maze_dataset`; nothing else has a default.
+MAZE_DATASETS: dict[str, dict] = {
+    # paper (Fig. 7): 100 transitions, at each state the one action of size 0.6 that "makes progress
+    # towards the goal while remaining in the in-support region"; ours: at the 25 states inside the goal
+    # square (where "progress" is undefined) an action that stays in the goal (see maze_dataset)
+    "goal_directed": {"kind": "goal_directed", "goal_action": "stay"},
+    # paper (Fig. 9): 400 transitions, the four actions at every state
+    "all_directions": {"kind": "all_directions", "goal_action": None},
+    # ours, for comparison only (no experiment reads it by default): the goal square continues the
+    # column's "down", so 15 transitions leave the support below the maze (the deep rows' data before
+    # issue 18)
+    "goal_directed_goal_down": {"kind": "goal_directed", "goal_action": "down"},
+}
+
 
 def maze_grid_states() -> np.ndarray:
     """The 100 "uniformly spaced states" of App. F, shape (100, 2).
@@ -234,41 +250,53 @@ def _goal_directed_actions(states: np.ndarray, goal_action: str) -> np.ndarray:
     if goal_action == "stay":
         goal = _maze.in_goal(states)
         for i in np.flatnonzero(goal):
-            for a in (down, right, left, up):  # first cardinal action that stays inside G
-                if _maze.in_goal((states[i] + a)[None])[0]:
-                    acts[i] = a
-                    break
+            order = (down, right, left, up)
+            stays = [a for a in order if _maze.in_goal((states[i] + a)[None])[0]]
+            # first cardinal action that stays inside G; where none does (the centre), the first
+            # that stays in the support
+            acts[i] = stays[0] if stays else next(a for a in order if _maze.in_support((states[i] + a)[None])[0])
     return acts
 
 
-def maze_dataset(kind: str = "goal_directed", *, goal_action: str = "down") -> TransitionDataset:
-    """The App. F datasets on the 100 grid states of :func:`maze_grid_states`.
+def maze_dataset(name: str) -> TransitionDataset:
+    """The App. F dataset called ``name`` (a key of :data:`MAZE_DATASETS`) on the 100 grid states
+    of :func:`maze_grid_states`.
 
-    kind="goal_directed" (Fig. 7; 100 transitions): at each state the one action of size 0.6
+    kind "goal_directed" (Fig. 7; 100 transitions): at each state the one action of size 0.6
         along x or y that makes progress towards the goal while staying in the support: in the
         strip, right (+0.6, 0) while x < 2, down (0, -0.6) once x > 2 (which lands in the goal
         square or, from y >= 1.7, lower in the strip).
-    kind="all_directions" (Fig. 9; 400 transitions): the four actions (0.6, 0), (0, 0.6),
+    kind "all_directions" (Fig. 9; 400 transitions): the four actions (0.6, 0), (0, 0.6),
         (-0.6, 0), (0, -0.6) at every state (state-major order); some lead out of the support.
 
-    goal_action -- what the goal-directed dataset does at the 25 states inside the goal square,
+    goal_action -- what a goal-directed dataset does at the 25 states inside the goal square,
         where "progress towards the goal" is undefined (the paper does not say):
-        "down" (default): the same rule as the rest of the column x > 2, i.e. (0, -0.6). From
+        "stay" (dataset goal_directed): the first of down, right, left, up that keeps s' inside G
+            (reward 1, terminal); the centre (2.5, 0.5) has none (G is 1 wide, the step 0.6) and
+            takes the first that keeps s' in the support: up, to (2.5, 1.1) (reward 0). Every
+            transition then ends in the support or in the goal.
+        "down": the same rule as the rest of the column x > 2, i.e. (0, -0.6). From
             y ∈ {0.7, 0.9} it stays in G (reward 1, terminal); from y ∈ {0.1, 0.3, 0.5} it
             leaves the support below the maze (reward 0, not terminal).
-        "stay": the first of down, right, left, up that keeps s' inside G (reward 1, terminal);
-            the centre (2.5, 0.5) has none (G is 1 wide, the step 0.6) and keeps "down".
         "drop": leave these 25 transitions out (75 transitions).
     Rewards and terminals come from :func:`impls.envs.maze.step_dynamics` (1 exactly when s'
-    lies in G). metadata: kind, goal_action, n_grid_states, starts_in_goal (N,) bool,
+    lies in G). metadata: name, kind, goal_action, n_grid_states, starts_in_goal (N,) bool,
     next_in_support (N,) bool.
     """
+    if name not in MAZE_DATASETS:
+        raise ValueError(f"unknown maze dataset {name!r}; choose one of {sorted(MAZE_DATASETS)}")
+    definition = MAZE_DATASETS[name]
+    return build_maze_dataset(definition["kind"], definition["goal_action"], name=name)
+
+
+def build_maze_dataset(kind: str, goal_action: str | None, *, name: str | None = None) -> TransitionDataset:
+    """A maze dataset from its two choices (no defaults: the named datasets are :func:`maze_dataset`'s)."""
     if kind not in MAZE_KINDS:
         raise ValueError(f"unknown maze dataset kind {kind!r}; choose one of {MAZE_KINDS}")
-    if goal_action not in MAZE_GOAL_ACTIONS:
-        raise ValueError(f"unknown goal_action {goal_action!r}; choose one of {MAZE_GOAL_ACTIONS}")
-    if kind == "all_directions" and goal_action != "down":
+    if kind == "all_directions" and goal_action is not None:
         raise ValueError("goal_action applies to kind='goal_directed' only")
+    if kind == "goal_directed" and goal_action not in MAZE_GOAL_ACTIONS:
+        raise ValueError(f"unknown goal_action {goal_action!r}; choose one of {MAZE_GOAL_ACTIONS}")
     grid = maze_grid_states()
     if kind == "goal_directed":
         states = grid
@@ -281,8 +309,9 @@ def maze_dataset(kind: str = "goal_directed", *, goal_action: str = "down") -> T
     next_states, rewards, terminals = _maze.step_dynamics(states, actions)
     metadata = {
         "env": _maze.ENV_ID,
+        "name": name,
         "kind": kind,
-        "goal_action": goal_action if kind == "goal_directed" else None,
+        "goal_action": goal_action,
         "grid_spacing": MAZE_SPACING,
         "step_size": MAZE_STEP,
         "n_grid_states": len(grid),

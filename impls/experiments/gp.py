@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,6 +72,10 @@ class RunSpec:
     def fingerprint(self, cfg: dict) -> str:
         """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
         used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
+        if self.kind in ("maze_cvp", "maze_deep"):   # the named dataset's definition (one place for it)
+            from impls.data.gp_datasets import MAZE_DATASETS
+
+            used["maze_dataset"] = MAZE_DATASETS[self.params["dataset"]]
         if self.kind == "maze_deep":              # the deep agents' settings (App. F deep rows)
             deep = cfg["deep"]
             used["deep"] = {"common": deep["common"],
@@ -85,7 +90,7 @@ ID_KEYS = ("kappa", "dataset", "expert", "actor_input", "actor_init", "algorithm
 #: config keys a single run reads; changing any other key (seed lists, sweep grids) reuses runs
 RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hidden", "steps", "lr",
             "n_trajectories", "dataset_seed", "n_eval_starts", "state_centre", "state_half_range", "map_grid",
-            "max_episode_steps", "action_grid", "goal_square_action")
+            "max_episode_steps", "action_grid")
 
 
 def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
@@ -128,10 +133,12 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
     if deep:                                       # App. F deep rows (Figs. 7e-h, 8b-d), Alg. 2 agents
         for algorithm in deep["algorithms"]:
             for seed in deep["seeds"]:
-                add(RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": "goal_directed"}), maze)
-        for variant, spec in (deep.get("variants", {}) if profile == "full" else {}).items():  # sensitivity
+                add(RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": deep["dataset"]}), maze)
+        for variant, spec in deep.get("variants", {}).items():   # sensitivity: profile full, or in_default
+            if profile != "full" and not spec.get("in_default"):
+                continue
             for seed in spec.get("seeds", deep["seeds"]):
-                add(RunSpec("maze_deep", "torch", seed, {"algorithm": spec["algorithm"], "dataset": "goal_directed",
+                add(RunSpec("maze_deep", "torch", seed, {"algorithm": spec["algorithm"], "dataset": deep["dataset"],
                                                          "variant": variant}), maze)
     # the slow runs first (naive TD3 on mountain car, then the CVP deep agents), so that they overlap
     # with everything else
@@ -364,8 +371,7 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     from impls.data.gp_datasets import maze_dataset, maze_grid_states
     from impls.envs import maze
 
-    data = maze_dataset(spec.params["dataset"], **({"goal_action": cfg["goal_square_action"]}
-                                                   if spec.params["dataset"] == "goal_directed" else {}))
+    data = maze_dataset(spec.params["dataset"])
     alg1, config, result, posterior = _train_cvp(spec, cfg, data, cfg["lengthscales"])
     policy = lambda s: alg1.act(result.params, s)  # noqa: E731
     grid_states = maze_grid_states()
@@ -418,12 +424,30 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     return record, arrays
 
 
+#: the probe state of Figs. 8a-d (a dataset state; App. F's dataset action there is (0, -0.6))
+PROBE_STATE = (2.5, 1.1)
+
+
+def maze_deep_evaluation(agent, max_steps: int) -> dict:
+    """What the deep rows report of an agent at one point of its training: its deterministic policy
+    rolled out from the 75 data states above the goal (how many reach the goal, the mean share of
+    steps that depart from the support) and its action at the probe state (2.5, 1.1)."""
+    from impls.envs import maze
+
+    ro = maze.rollout(agent.act, maze_grid_states_above_goal(), max_steps=max_steps)
+    support = maze.support_fraction(ro)
+    probe = agent.act(np.array([PROBE_STATE]))[0]
+    return {"reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
+            "support_fraction_mean": float(support.mean()), "support_fraction_min": float(support.min()),
+            "probe_action_x": float(probe[0]), "probe_action_y": float(probe[1])}
+
+
 def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     """App. F deep rows: an Alg. 2 agent (CVP-SAC / CVP-TD3) or its naive counterpart (α = 0) trained
-    on the goal-directed maze data with the deep trainer (impls.common.training), then rolled out."""
-    from impls.common.training import TrainingDiverged, train
+    on the named maze dataset (the GP rows' arrays) with the deep trainer (impls.common.training);
+    evaluated (rollouts from the 75 data states, action at (2.5, 1.1)) every ``eval_every`` updates."""
+    from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
     from impls.data.builtin import maze_offline
-    from impls.data.gp_datasets import maze_grid_states
     from impls.envs import maze
     from impls.train import build_configs
 
@@ -435,10 +459,17 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
                                                       for k, v in settings.items()})
     data = maze_offline(spec.params["dataset"])
-    diverged, train_wall = None, None
+    evaluator = lambda ag: maze_deep_evaluation(ag, cfg["max_episode_steps"])  # noqa: E731
+    diverged, train_wall, evals = None, None, []
     try:
-        result = train(algorithm, algo_cfg, run_cfg, data, work_dir / spec.run_id, echo=lambda m: None)
-        agent, train_wall = result.agent, float(result.wall_s)
+        try:
+            result = train(algorithm, algo_cfg, run_cfg, data, work_dir / spec.run_id, echo=lambda m: None,
+                           evaluator=evaluator)
+        except RunDirectoryMismatch:   # the planner's scratch directory of an older version of this run
+            shutil.rmtree(work_dir / spec.run_id)
+            result = train(algorithm, algo_cfg, run_cfg, data, work_dir / spec.run_id, echo=lambda m: None,
+                           evaluator=evaluator)
+        agent, train_wall, evals = result.agent, float(result.wall_s), list(result.evals)
     except TrainingDiverged as err:                     # a finding, not a failure: record it
         diverged = str(err)
         from impls.common.preprocess import prepare
@@ -448,38 +479,59 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
         agent = make_agent(algorithm, algo_cfg, prepare(data, algo_cfg), spec.seed, run_cfg.steps)
         ck = torch.load(work_dir / spec.run_id / "checkpoint.pt", weights_only=False)
         agent.load_state_dict(ck["agent"])
-    grid_states = maze_grid_states()
-    starts = grid_states[~maze.in_goal(grid_states)]
-    ro = maze.rollout(agent.act, starts, max_steps=cfg["max_episode_steps"])
-    support = maze.support_fraction(ro)
+        evals = list(ck.get("evals", []))
+    final = evaluator(agent)
     metrics = [json.loads(x) for x in (work_dir / spec.run_id / "metrics.jsonl").read_text().splitlines()]
     train_recs = [m for m in metrics if m["kind"] == "train"]
     record = {"algorithm": algorithm, "dataset": spec.params["dataset"], "n_transitions": len(data),
-              "reached_goal": int(ro.reached_goal.sum()), "n_starts": int(ro.n),
-              "support_fraction_mean": float(support.mean()), "support_fraction_min": float(support.min()),
+              "reached_goal": final["reached_goal"], "n_starts": final["n_starts"],
+              "support_fraction_mean": final["support_fraction_mean"],
+              "support_fraction_min": final["support_fraction_min"],
               "steps": run_cfg.steps, "diverged": diverged, "settings": settings,
               "q1_mean_last": train_recs[-1]["train/q1_mean"] if train_recs else None,
               "q1_max_last": train_recs[-1]["train/q1_max"] if train_recs else None,
-              "train_wall_s": train_wall}
+              "train_wall_s": train_wall,
+              # the curve: every eval_every updates (and the last); the final row is the last entry
+              "evals": [{k: ev[k] for k in ("step", "reached_goal", "support_fraction_mean", "probe_action_x",
+                                            "probe_action_y")} for ev in evals]}
+    if "train/entropy_coef" in (train_recs[-1] if train_recs else {}):
+        record.update(entropy_coef_first=train_recs[0]["train/entropy_coef"],
+                      entropy_coef_last=train_recs[-1]["train/entropy_coef"],
+                      entropy_coef_min=min(m["train/entropy_coef"] for m in train_recs),
+                      entropy_coef_max=max(m["train/entropy_coef"] for m in train_recs),
+                      log_pi_last=train_recs[-1]["train/log_pi"])
     nx, ny = cfg["map_grid"]
     xs, ys = np.linspace(-0.5, 3.5, nx), np.linspace(-0.5, 2.5, ny)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
     pol = agent.act(grid)
+    starts = maze_grid_states_above_goal()
+    ro = maze.rollout(agent.act, starts, max_steps=cfg["max_episode_steps"])
     arrays = {"map_x": xs, "map_y": ys, "policy_map": pol.reshape(nx, ny, 2),
               "value_map": agent.q_values(grid, pol).reshape(nx, ny), "dataset_states": data.observations,
               "rollout_states": ro.states.astype(np.float32), "rollout_lengths": ro.lengths,
               "history_step": np.array([m["step"] for m in train_recs]),
               "history_q1_mean": np.array([m["train/q1_mean"] for m in train_recs]),
               "history_qf1_loss": np.array([m["train/qf1_loss"] for m in train_recs])}
+    if "entropy_coef_last" in record:
+        arrays.update(history_entropy_coef=np.array([m["train/entropy_coef"] for m in train_recs]),
+                      history_log_pi=np.array([m["train/log_pi"] for m in train_recs]))
     na = cfg["action_grid"]                                  # Figs. 8b-d: Q((2.5, 1.1), a)
     acts = np.linspace(-1, 1, na)
     aa = np.stack(np.meshgrid(acts, acts, indexing="ij"), -1).reshape(-1, 2)
-    q_probe = agent.q_values(np.tile([[2.5, 1.1]], (len(aa), 1)), aa)
-    learned = agent.act(np.array([[2.5, 1.1]]))[0]
-    record.update(probe_state=[2.5, 1.1], probe_learned_action=learned.tolist(),
+    q_probe = agent.q_values(np.tile([PROBE_STATE], (len(aa), 1)), aa)
+    record.update(probe_state=list(PROBE_STATE), probe_learned_action=[final["probe_action_x"], final["probe_action_y"]],
                   probe_greedy_action=aa[int(np.argmax(q_probe))].tolist(), probe_dataset_action=[0.0, -0.6])
     arrays.update(action_axis=acts, action_value_map=q_probe.reshape(na, na))
     return record, arrays
+
+
+def maze_grid_states_above_goal() -> np.ndarray:
+    """The 75 data states of the strip above the goal: every maze row's start states."""
+    from impls.data.gp_datasets import maze_grid_states
+    from impls.envs import maze
+
+    grid_states = maze_grid_states()
+    return grid_states[~maze.in_goal(grid_states)]
 
 
 def execute_run(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
