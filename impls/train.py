@@ -70,7 +70,8 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     parser.add_argument("algorithm", choices=sorted(dc.ALGORITHMS))
     parser.add_argument("--dataset", required=True, help="dataset id or .npz path (e.g. maze/goal_directed)")
-    parser.add_argument("--config", type=Path, help="YAML file of settings")
+    parser.add_argument("--config", type=Path, help="YAML file of settings, or a shipped one: "
+                        "impls/experiments/configs/deep/cvp_sac/hopper-medium.yaml, cvp_sac/hopper-medium")
     parser.add_argument("--set", dest="sets", nargs="+", default=[], metavar="KEY=VALUE", help="override settings")
     parser.add_argument("--out", type=Path, help="run directory")
     parser.add_argument("--framework", choices=["torch", "jax"], help="shorthand for --set framework=...")
@@ -81,8 +82,9 @@ def main(argv=None) -> int:
 
         settings = {}
         if args.config is not None:
-            if not args.config.exists():
-                raise ValueError(f"config file {args.config} does not exist")
+            from impls.resources import resolve_config
+
+            args.config = resolve_config(args.config)   # a file, else the shipped config it names
             settings = yaml.safe_load(args.config.read_text()) or {}
             if not isinstance(settings, dict):
                 raise ValueError(f"{args.config} must hold a mapping of settings")

@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from impls import resources
+
 #: where shipped behaviour policies are committed
-SHIPPED_DIR = Path(__file__).resolve().parent / "behaviour_policies"
+SHIPPED_DIR = resources.behaviour_policies_dir()   # shipped in the wheel (impls.resources)
 
 
 @dataclass(frozen=True, eq=False)

@@ -39,9 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
+from impls import resources
 from impls.experiments import runs
 
-CONFIG_DIR = Path(__file__).parent / "configs"
+CONFIG_DIR = resources.config_dir()   # shipped in the wheel (impls.resources)
 PROFILE_DIR = CONFIG_DIR / "d4rl"
 TASK_CONFIG_DIR = CONFIG_DIR / "deep"
 PROFILES = ("smoke", "quick", "sensitivity", "full")

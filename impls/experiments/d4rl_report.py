@@ -1,7 +1,7 @@
 """The D4RL reproduction's report (Section 6.2-6.3, Apps. G-I), generated from run files only.
 
 ``write(out_dir, profile, plan, full_plan)`` reads ``<out_dir>/runs/*.json`` (the run-file
-contract of the D4RL planner) and ``reports/paper/*.csv`` (the paper's numbers) and writes
+contract of the D4RL planner) and ``impls/paper/*.csv`` (the paper's numbers, linked from ``reports/paper/``) and writes
 ``<out_dir>/README.md`` and the figures next to it. Nothing in the report is typed by hand.
 
 README sections: header (profile, commits, runs done / planned and why the rest are not, compute),
@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from impls import resources
 from impls.common.provenance import versions_line
 from impls.experiments import plotting, stats
 
 REPO = Path(__file__).resolve().parents[2]
-PAPER_DIR = REPO / "reports" / "paper"
+PAPER_DIR = resources.paper_dir()   # impls/paper/ (shipped in the wheel; reports/paper/ links to it)
 GPU_BENCH = REPO / "reports" / "bench" / "gpu.json"
 
 # Table 1's rows in the paper's order, with the paper's abbreviations.

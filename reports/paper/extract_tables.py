@@ -2,6 +2,9 @@
 
     python reports/paper/extract_tables.py [PAPER.md]
 
+The CSVs are written into the package ``impls/paper/`` (shipped in the wheel, read through
+``impls.resources.paper_file``); ``reports/paper/`` holds links to them.
+
 The CSVs are the paper's own numbers, kept as data so that every generated table can show
 "paper vs. ours" without a number typed by hand. Bold markup (<b>…</b>) is stripped.
 """
@@ -14,6 +17,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
+OUT = HERE.parents[1] / "impls" / "paper"
 DEFAULT_PAPER = HERE.parents[2] / "shared" / "paper" / "conservative-value-priors.md"
 
 #: output file -> (the first header cell, a word that appears in the header row)
@@ -49,9 +53,9 @@ def main(argv=None) -> int:
     tables = [[[clean(c) for c in row] for row in t] for t in markdown_tables(paper.read_text())]
     for name, (first, word) in TABLES.items():
         match = next(t for t in tables if t[0][0] == first and any(word in c for c in t[0]))
-        with open(HERE / name, "w", newline="") as fh:
+        with open(OUT / name, "w", newline="") as fh:
             csv.writer(fh).writerows(match)
-        print(f"wrote {name}: {len(match) - 1} rows")
+        print(f"wrote {OUT / name}: {len(match) - 1} rows")
     return 0
 
 

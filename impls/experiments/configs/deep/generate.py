@@ -2,7 +2,7 @@
 
     python -m impls.experiments.configs.deep.generate
 
-CVP-SAC's α and μ_Q come from the paper's Table 4 as extracted into reports/paper/
+CVP-SAC's α and μ_Q come from the paper's Table 4 as extracted into impls/paper/
 table4_cvp_hyperparameters.csv; the baselines' per-task values are CORL's per-task yamls
 (configs/offline/{cql,iql,td3_bc,bc}/<env>/<dataset>_v2.yaml in tinkoff-ai/CORL), summarised here:
   * CQL: identical for all 15 locomotion tasks (cql_alpha 10) except hopper-medium, which turns
@@ -17,15 +17,16 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from impls.resources import paper_file
+
 HERE = Path(__file__).parent
-ROOT = HERE.parents[3]
 ENVS = ("halfcheetah", "hopper", "walker2d")
 KINDS = ("random", "medium", "medium-replay", "medium-expert", "expert")
 CORL = "CORL configs/offline/{algo}/{env}/{kind}_v2.yaml"
 
 
 def table4() -> dict[str, tuple[str, str]]:
-    with open(ROOT / "reports/paper/table4_cvp_hyperparameters.csv") as fh:
+    with open(paper_file("table4_cvp_hyperparameters.csv")) as fh:
         return {row["Task"]: (row["alpha"], row["mu_Q"]) for row in csv.DictReader(fh)}
 
 
