@@ -7,7 +7,7 @@
     nox -s audit -- pkg.mod:IMPL conformance report for a CVP variant -> reports/audit/<name>.md
                                  (cvp-audit options after the target, pytest arguments after a second --)
     nox -s bench                 pytest-benchmark timings -> reports/gp/bench.md, reports/bench/README.md (slow)
-    nox -s lint                  ruff
+    nox -s lint                  ruff check . (version pinned in constraints.txt, rules in pyproject.toml)
     nox -s datasets -- TASK KIND [KIND ...] [--size N] [--seed S]
                                  forge D4RL-style datasets (impls/data/forge.py); TASK: hopper,
                                  halfcheetah, walker2d or all; KIND: random, medium, medium-replay, ...
@@ -33,7 +33,7 @@ nox.options.sessions = ["tests"]
 nox.options.reuse_existing_virtualenvs = True
 
 PYTHON = None  # the interpreter nox runs on
-EXTRAS = ".[dev,torch,jax,envs,mujoco,reports,ray]"
+EXTRAS = ".[dev,torch,jax,envs,mujoco,reports,ray,logging]"
 SPEC_RESULTS = "reports/spec/results.json"
 CONSTRAINTS = "constraints.txt"
 #: not pinned by constraints.txt: torch is pinned exactly in pyproject.toml, the project is ours
@@ -160,8 +160,10 @@ def constraints(session: nox.Session) -> None:
 
 @nox.session(python=PYTHON)
 def lint(session: nox.Session) -> None:
-    session.install("ruff")
-    session.run("ruff", "check", "reference", "impls", "spec_tests", "noxfile.py", *session.posargs)
+    """ruff (pinned in constraints.txt, rules in pyproject.toml) over the whole tree; .ci/run runs it
+    before the tests and .pre-commit-config.yaml runs the same ruff on each commit."""
+    session.install("-c", CONSTRAINTS, "ruff")
+    session.run("ruff", "check", ".", *session.posargs)
 
 
 @nox.session(python=PYTHON)
