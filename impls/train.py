@@ -9,9 +9,16 @@ impls/experiments/configs/deep/. --set overrides apply after it; an unknown key 
 lists the valid ones. Run keys: steps, seed, log_every, eval_every, eval_episodes,
 checkpoint_every, num_threads, divergence_stop, divergence_q_factor, progress, framework.
 
-Writes config.json, metrics.jsonl, checkpoint.pt, result.json to --out (default
-runs/<algorithm>/<dataset>/seed<seed>); rerunning the same command resumes from the checkpoint.
-Exit status: 0 done, 2 bad arguments or data, 3 the run diverged (see divergence.json).
+Every setting is checked before anything is built (impls.common.deep_configs.validate: the range of
+every numeric setting, e.g. finite alpha >= 0, finite mu_Q, 0 < tau <= 1, log_std_min < log_std_max,
+divergence_q_factor > 0), and the dataset against its environment (dimensions, every action inside
+the action space); a bad one is named in a one-line error.
+
+Writes config.json, metrics.jsonl, checkpoint.pt (and checkpoint.prev.pt, the one before), result.json
+to --out (default runs/<algorithm>/<dataset>/seed<seed>); rerunning the same command resumes from the
+checkpoint, or from the previous one, with a warning, when checkpoint.pt is damaged.
+Exit status: 0 done, 2 bad arguments or data (or both checkpoints damaged: the message says how to
+start over), 3 the run diverged (see divergence.json).
 """
 
 from __future__ import annotations
@@ -100,7 +107,7 @@ def main(argv=None) -> int:
         print(f"cvp-train: error: {err}", file=sys.stderr)
         return 2
 
-    from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
+    from impls.common.training import CheckpointDamaged, RunDirectoryMismatch, TrainingDiverged, train
 
     out = args.out or Path("runs") / args.algorithm / args.dataset.replace("/", "_") / f"seed{run_cfg.seed}"
     try:
@@ -109,7 +116,7 @@ def main(argv=None) -> int:
     except TrainingDiverged as err:
         print(f"cvp-train: {err}", file=sys.stderr)
         return 3
-    except (RunDirectoryMismatch, ValueError) as err:
+    except (CheckpointDamaged, RunDirectoryMismatch, ValueError) as err:
         print(f"cvp-train: error: {err}", file=sys.stderr)
         return 2
     ev = result.final.get("last_eval") or {}

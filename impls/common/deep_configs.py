@@ -271,29 +271,108 @@ def apply_overrides(cfg, overrides: dict, *, what: str = "config"):
     return dataclasses.replace(cfg, **changes)
 
 
+# ----------------------------------------------------------------------------------------------
+# validation: the range of every setting (issue 22)
+
+#: numeric settings -> (rule, what the rule says). Every int/float field of every config above has
+#: a rule (tests/test_train_validation.py checks that a new field gets one). Rules:
+#: "pos" finite > 0, "nonneg" finite >= 0, "finite", "int>=1", "int>=0", "unit" 0 < x <= 1,
+#: "discount" 0 <= x < 1, "open01" 0 < x < 1, "finite|none", "finite|rp", "not_nan" (±inf allowed).
+_RULES: dict[str, str] = {
+    # learning rates, scales and bounds that must be positive
+    "actor_lr": "pos", "critic_lr": "pos", "value_lr": "pos", "alpha_lr": "pos", "max_action": "pos",
+    "state_norm_eps": "pos", "cql_temp": "pos", "exp_adv_max": "pos", "divergence_q_factor": "pos",
+    # rates in (0, 1]
+    "tau": "unit",
+    # weights and noise scales that may be 0 (0 switches the term off)
+    "alpha": "nonneg", "alpha_multiplier": "nonneg", "cql_alpha": "nonneg", "policy_noise": "nonneg",
+    "noise_clip": "nonneg", "sigma_a": "nonneg", "bc_alpha": "nonneg", "temperature": "nonneg",
+    # any finite number
+    "log_std_multiplier": "finite", "log_std_offset": "finite", "log_std_min": "finite", "log_std_max": "finite",
+    "cql_target_action_gap": "finite", "target_entropy": "finite|none", "mu_q": "finite|rp",
+    "cql_clip_diff_min": "not_nan", "cql_clip_diff_max": "not_nan",
+    # probabilities / discounts
+    "gamma": "discount", "expectile": "open01",
+    # counts
+    "batch_size": "int>=1", "n_samples": "int>=1", "cql_n_actions": "int>=1", "policy_freq": "int>=1",
+    "target_update_period": "int>=1", "steps": "int>=1", "log_every": "int>=1", "eval_every": "int>=1",
+    "checkpoint_every": "int>=1", "num_threads": "int>=1", "eval_episodes": "int>=0", "seed": "int>=0",
+}
+
+_RULE_TEXT = {
+    "pos": "finite and > 0", "nonneg": "finite and >= 0", "finite": "finite", "unit": "in (0, 1]",
+    "discount": "in [0, 1) (the |Q| bound divides by 1 - gamma)", "open01": "in (0, 1)",
+    "finite|none": "finite (or null for the default)", "finite|rp": "a finite number or 'rp'",
+    "not_nan": "a number (not NaN; +-inf allowed)", "int>=1": "an integer >= 1", "int>=0": "an integer >= 0",
+}
+
+#: pairs (low, high) of settings where low must be below high
+_ORDERED = (("log_std_min", "log_std_max"), ("cql_clip_diff_min", "cql_clip_diff_max"))
+
+_HIDDEN = ("actor_hidden", "critic_hidden", "hidden")
+
+
+def _is_real(v) -> bool:
+    import numbers
+
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def _rule_holds(rule: str, v) -> bool:
+    import math
+    import numbers
+
+    if rule == "finite|none" and v is None:
+        return True
+    if rule == "finite|rp" and isinstance(v, str):
+        return v.lower() == "rp"
+    if rule.startswith("int"):
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool):
+            return False
+        return v >= int(rule[-1])
+    if not _is_real(v) or math.isnan(v):
+        return False
+    if rule == "not_nan":
+        return True
+    if not math.isfinite(v):
+        return False
+    return {"pos": v > 0, "nonneg": v >= 0, "unit": 0 < v <= 1, "discount": 0 <= v < 1, "open01": 0 < v < 1}.get(
+        rule, True)
+
+
 def validate(cfg, family: str | None = None) -> None:
-    """Range and choice checks; ValueError naming the field."""
+    """Check every setting of ``cfg`` (an algorithm config or a RunConfig): choices, types and the
+    range of every numeric setting (``_RULES``), and the ordered pairs (``log_std_min <
+    log_std_max``, ...). Raises ValueError naming the first bad key and quoting its value.
+
+    Called by :func:`algorithm_config`, ``cvp-train`` (before anything is built) and the training
+    loop (``impls.common.training``), so library users who make configs by hand get it too."""
+    if not dataclasses.is_dataclass(cfg):
+        raise TypeError(f"validate expects a config dataclass, got {type(cfg).__name__}")
     for name, choices in _CHOICES.items():
         if not hasattr(cfg, name):
             continue
         allowed = choices.get(family, ()) if isinstance(choices, dict) else choices
         if allowed and getattr(cfg, name) not in allowed:
             raise ValueError(f"{name} must be one of {list(allowed)}, got {getattr(cfg, name)!r}")
-    for name in ("batch_size", "n_samples", "cql_n_actions", "policy_freq", "target_update_period",
-                 "steps", "log_every", "eval_every", "checkpoint_every", "num_threads"):
-        if hasattr(cfg, name) and getattr(cfg, name) < 1:
-            raise ValueError(f"{name} must be >= 1, got {getattr(cfg, name)!r}")
-    if hasattr(cfg, "eval_episodes") and cfg.eval_episodes < 0:
-        raise ValueError(f"eval_episodes must be >= 0, got {cfg.eval_episodes!r}")
-    if hasattr(cfg, "gamma") and not 0.0 <= cfg.gamma < 1.0:
-        raise ValueError(f"gamma must lie in [0, 1), got {cfg.gamma!r}")
-    if hasattr(cfg, "alpha") and not cfg.alpha >= 0.0:
-        raise ValueError(f"alpha (the CVP regularisation strength) must be >= 0, got {cfg.alpha!r}")
-    for name in ("actor_lr", "critic_lr", "value_lr", "alpha_lr", "tau"):
-        if hasattr(cfg, name) and not getattr(cfg, name) > 0.0:
-            raise ValueError(f"{name} must be > 0, got {getattr(cfg, name)!r}")
-    if hasattr(cfg, "expectile") and not 0.0 < cfg.expectile < 1.0:
-        raise ValueError(f"expectile must lie in (0, 1), got {cfg.expectile!r}")
+    for f in dataclasses.fields(cfg):
+        name, value = f.name, getattr(cfg, f.name)
+        if name in _RULES:
+            rule = _RULES[name]
+            if not _rule_holds(rule, value):
+                raise ValueError(f"{name} must be {_RULE_TEXT[rule]}, got {value!r}")
+        elif name in _HIDDEN:
+            import numbers
+
+            if not (isinstance(value, (tuple, list)) and len(value) > 0
+                    and all(isinstance(w, numbers.Integral) and not isinstance(w, bool) and w > 0 for w in value)):
+                raise ValueError(f"{name} must be a non-empty list of positive integers (layer widths), got {value!r}")
+        elif isinstance(f.default, bool) and not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+    for low, high in _ORDERED:
+        if hasattr(cfg, low) and hasattr(cfg, high) and not getattr(cfg, low) < getattr(cfg, high):
+            raise ValueError(f"{low} must be below {high}, got {low}={getattr(cfg, low)!r} "
+                             f"and {high}={getattr(cfg, high)!r}")
 
 
 def to_dict(cfg) -> dict:

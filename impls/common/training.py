@@ -11,8 +11,10 @@ A run directory holds
     metrics.jsonl    one JSON object per line: {"step", "kind": "train"|"eval", "train/<name>" ...}
                      (flat, namespaced keys; Appendix H diagnostics every ``log_every`` updates,
                      evaluation every ``eval_every`` updates)
-    checkpoint.pt    the full training state (networks, targets, optimisers, RNG, step), written
-                     atomically every ``checkpoint_every`` updates and at the end
+    checkpoint.pt    the full training state (networks, targets, optimisers, RNG, step) with a
+                     SHA-256 digest of it, written every ``checkpoint_every`` updates and at the end:
+                     to a temporary file in the same directory, fsynced, then renamed over the old one
+    checkpoint.prev.pt  the checkpoint before it (the fallback when checkpoint.pt is damaged)
     result.json      final scores, wall time, updates/s (written when the run finishes)
     divergence.json  the last diagnostics, when the divergence stop fired
 
@@ -20,6 +22,14 @@ Resume: rerunning with the same settings and directory continues from the checkp
 lines past the checkpoint's step (written before a crash) are dropped, so the resumed run ends
 with exactly the parameters and metrics of an uninterrupted one (same thread count). A directory
 written with other settings is refused, never silently reused.
+
+Damaged checkpoints: a checkpoint.pt that cannot be read (cut short, emptied, overwritten) or whose
+contents do not match its digest is reported by name, moved aside to checkpoint.pt.damaged, and
+the run resumes from checkpoint.prev.pt with a warning (the resumed run still ends exactly where an
+uninterrupted one does: the metrics past the previous checkpoint's step are dropped and redone).
+When the previous checkpoint is damaged or missing too the run is not restarted silently, since that
+would throw away its metrics without a word: :class:`CheckpointDamaged` says what is wrong with each
+file and how to start over (delete the run directory), and nothing in the directory is changed.
 
 The framework plugs in through ``make_agent`` (torch: ``impls.torch_impl.deep.agents``), whose
 agent provides ``train_steps``, ``act``, ``state_dict``/``load_state_dict`` and ``save``/``load``
@@ -42,6 +52,7 @@ import numpy as np
 from impls.common import deep_configs
 from impls.common.preprocess import prepare
 from impls.common.provenance import git_commit
+from impls.data.offline import check_env_compatible
 
 CHECKPOINT_FORMAT = 1
 
@@ -52,6 +63,10 @@ class TrainingDiverged(RuntimeError):
 
 class RunDirectoryMismatch(ValueError):
     """The run directory holds a run with other settings."""
+
+
+class CheckpointDamaged(ValueError):
+    """A checkpoint file cannot be read, or its contents do not match its digest."""
 
 
 @dataclass
@@ -197,6 +212,7 @@ def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
     deep_configs.validate(run_cfg)
     if algo_cfg.max_action != 1.0 and dataset.env_id is None:
         raise ValueError("max_action other than 1 needs an evaluation environment to check against")
+    check_env_compatible(dataset, max_action=algo_cfg.max_action)   # actions inside the env's action space
     out.mkdir(parents=True, exist_ok=True)
     fingerprint = run_fingerprint(algorithm, algo_cfg, run_cfg, dataset)
     if data is None:
@@ -219,32 +235,150 @@ def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
     return fingerprint, data
 
 
-def _read_checkpoint(out: Path, fingerprint: str, steps: int) -> dict | None:
-    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run."""
+CHECKPOINT, PREVIOUS_CHECKPOINT, DAMAGED_SUFFIX = "checkpoint.pt", "checkpoint.prev.pt", ".damaged"
+_CHECKPOINT_KEYS = ("format", "fingerprint", "step", "agent", "evals")
+
+
+def _state_digest(obj) -> str:
+    """SHA-256 of a checkpoint's contents (nested dicts/lists of tensors, arrays and scalars): what
+    ``torch.load`` cannot tell, a flipped byte inside a tensor's data, changes it."""
+    import pickle
+
     import torch
 
-    ckpt_path, metrics_path = out / "checkpoint.pt", out / "metrics.jsonl"
-    if not ckpt_path.exists():
+    h = hashlib.sha256()
+
+    def feed(o) -> None:
+        if isinstance(o, dict):
+            h.update(b"{%d" % len(o))
+            for k, v in o.items():
+                feed(k)
+                feed(v)
+        elif isinstance(o, (list, tuple)):
+            h.update(b"%s%d" % (b"[" if isinstance(o, list) else b"(", len(o)))
+            for v in o:
+                feed(v)
+        elif isinstance(o, torch.Tensor):
+            t = o.detach().cpu().contiguous().reshape(-1)
+            h.update(f"T{t.dtype}{tuple(o.shape)}".encode())
+            h.update(t.view(torch.uint8).numpy().tobytes())
+        elif isinstance(o, (np.ndarray, np.generic)):
+            a = np.ascontiguousarray(o)
+            h.update(f"A{a.dtype.str}{a.dtype.name}{a.shape}".encode())
+            h.update(a.tobytes())
+        elif o is None or isinstance(o, (bool, int, float, str, bytes)):
+            h.update(f"{type(o).__name__}:{o!r};".encode())
+        else:
+            h.update(f"{type(o).__module__}.{type(o).__qualname__}:".encode())
+            h.update(pickle.dumps(o, protocol=4))
+
+    feed(obj)
+    return h.hexdigest()
+
+
+def _load_checkpoint_file(path: Path) -> dict:
+    """A checkpoint file's contents, checked; CheckpointDamaged naming the file otherwise."""
+    import torch
+
+    try:
+        # our own files; weights_only=False because the state holds NumPy RNG states and arrays
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch.load raises OSError, EOFError, UnpicklingError, RuntimeError, ...
+        raise CheckpointDamaged(f"{path} is damaged: it cannot be read ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0][:200] if str(exc) else 'no message'})") from exc
+    if not isinstance(ck, dict) or any(k not in ck for k in _CHECKPOINT_KEYS):
+        raise CheckpointDamaged(f"{path} is damaged: it is not a training checkpoint (expected a dict with "
+                                f"{list(_CHECKPOINT_KEYS)}, got {type(ck).__name__})")
+    digest = ck.get("digest")
+    if digest is not None and digest != _state_digest({k: ck[k] for k in _CHECKPOINT_KEYS}):
+        raise CheckpointDamaged(f"{path} is damaged: its contents do not match the digest written with it")
+    return ck                                  # checkpoints written before the digest existed load unchecked
+
+
+def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dict | None:
+    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run.
+
+    A damaged checkpoint.pt falls back to checkpoint.prev.pt with a warning (the damaged file is
+    moved aside to checkpoint.pt.damaged once the previous one is accepted); both damaged, or one
+    damaged and the other missing, raises CheckpointDamaged and changes nothing."""
+    ckpt_path, prev_path, metrics_path = out / CHECKPOINT, out / PREVIOUS_CHECKPOINT, out / "metrics.jsonl"
+    if not ckpt_path.exists() and not prev_path.exists():
         if metrics_path.exists():
             metrics_path.unlink()                    # no checkpoint: start over
         return None
-    ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    problems, ck, used = [], None, None
+    for path in (ckpt_path, prev_path):
+        if not path.exists():
+            problems.append(f"{path} does not exist")
+            continue
+        try:
+            ck, used = _load_checkpoint_file(path), path
+            break
+        except CheckpointDamaged as err:
+            problems.append(str(err))
+    if ck is None:
+        raise CheckpointDamaged(
+            f"cannot resume the run in {out}: {'; '.join(problems)}. Nothing was changed. To start the run over, "
+            f"delete the directory {out} (or use another --out) and rerun: the training state "
+            "cannot be recovered from these files")
     if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
-        raise RunDirectoryMismatch(f"{ckpt_path} was written by another run or format; delete it")
+        raise RunDirectoryMismatch(f"{used} was written by another run or format; delete it")
     if int(ck["step"]) > steps:
-        raise RunDirectoryMismatch(f"{ckpt_path} is at step {ck['step']}, beyond steps={steps}; "
+        raise RunDirectoryMismatch(f"{used} is at step {ck['step']}, beyond steps={steps}; "
                                    "use another --out or more steps")
+    if used == prev_path:
+        kept = ""
+        if ckpt_path.exists():
+            aside = ckpt_path.with_name(ckpt_path.name + DAMAGED_SUFFIX)
+            os.replace(ckpt_path, aside)
+            kept = f"; the damaged file is kept as {aside.name}"
+        echo(f"[train] warning: {problems[0]}; resuming from the previous checkpoint {prev_path.name} at step "
+             f"{int(ck['step'])} instead{kept}")
     _truncate_metrics(metrics_path, int(ck["step"]))
     return ck
 
 
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return                                       # not possible on this platform (Windows)
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list) -> None:
+    """Write checkpoint.pt so that a crash at any moment leaves a readable checkpoint: the new state
+    goes to a temporary file in the same directory (fsynced), the current checkpoint.pt becomes
+    checkpoint.prev.pt (by a hard link, so checkpoint.pt never goes missing), then the temporary
+    file is renamed over checkpoint.pt."""
     import torch
 
-    tmp = out / ".checkpoint.pt.tmp"
-    torch.save({"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
-                "agent": agent_state, "evals": evals}, tmp)
-    os.replace(tmp, out / "checkpoint.pt")
+    record = {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step, "agent": agent_state,
+              "evals": evals}
+    record["digest"] = _state_digest({k: record[k] for k in _CHECKPOINT_KEYS})
+    path, prev = out / CHECKPOINT, out / PREVIOUS_CHECKPOINT
+    tmp, prev_tmp = out / f".{CHECKPOINT}.tmp", out / f".{PREVIOUS_CHECKPOINT}.tmp"
+    with open(tmp, "wb") as fh:
+        torch.save(record, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    if path.exists():
+        if prev_tmp.exists():
+            prev_tmp.unlink()
+        try:
+            os.link(path, prev_tmp)
+        except OSError:                              # no hard links on this file system
+            import shutil
+
+            shutil.copyfile(path, prev_tmp)
+        os.replace(prev_tmp, prev)
+    os.replace(tmp, path)
+    _fsync_dir(out)
 
 
 def _next_stop(step: int, run_cfg) -> int:
@@ -294,7 +428,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
         agent = fw.make_agent(algorithm, algo_cfg, data, run_cfg.seed, run_cfg.steps)
         start = 0
         evals: list[dict] = []
-        ck = _read_checkpoint(out, fingerprint, run_cfg.steps)
+        ck = _read_checkpoint(out, fingerprint, run_cfg.steps, echo)
         if ck is not None:
             agent.load_state_dict(ck["agent"])
             start = int(ck["step"])
@@ -367,7 +501,7 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
     rc0 = run_cfgs[0]
     seeds = [int(rc.seed) for rc in run_cfgs]
     batch = SeedBatch(algo_cfg, data, seeds)
-    checkpoints = [_read_checkpoint(out, fp, rc0.steps) for out, fp in zip(outs, opened)]
+    checkpoints = [_read_checkpoint(out, fp, rc0.steps, echo) for out, fp in zip(outs, opened)]
     evals: list[list[dict]] = [[] for _ in seeds]
     start = 0
     if any(ck is not None for ck in checkpoints):

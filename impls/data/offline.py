@@ -83,12 +83,6 @@ def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int
     if "next_observations" in out and out["next_observations"].shape[1] != out["observations"].shape[1]:
         raise ValueError(f"{pre}field 'next_observations' has dimension {out['next_observations'].shape[1]}, "
                          f"'observations' has {out['observations'].shape[1]}")
-    if obs_dim is not None and out["observations"].shape[1] != obs_dim:
-        raise ValueError(f"{pre}field 'observations' has dimension {out['observations'].shape[1]}, but the "
-                         f"environment's observations have dimension {obs_dim}")
-    if action_dim is not None and out["actions"].shape[1] != action_dim:
-        raise ValueError(f"{pre}field 'actions' has dimension {out['actions'].shape[1]}, but the "
-                         f"environment's actions have dimension {action_dim}")
     for name in fields:
         bad = ~np.isfinite(out[name])
         if bad.any():
@@ -98,15 +92,55 @@ def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int
         if bad.any():
             i = _first_bad(bad)
             raise ValueError(f"{pre}field {name!r} must be 0/1, got {out[name][i].item()!r} at {unit} {i}")
-    if action_low is not None or action_high is not None:
-        lo = -np.inf if action_low is None else np.asarray(action_low, dtype=np.float32)
-        hi = np.inf if action_high is None else np.asarray(action_high, dtype=np.float32)
-        bad = (out["actions"] < lo) | (out["actions"] > hi)
-        if bad.any():
-            i = _first_bad(bad)
-            raise ValueError(f"{pre}field 'actions' lies outside the action space [{np.min(lo)}, {np.max(hi)}] "
-                             f"at {unit} {i}: {out['actions'][i].tolist()}")
+    check_spaces(out, obs_dim=obs_dim, action_dim=action_dim, action_low=action_low, action_high=action_high,
+                 pre=pre, unit=unit)
     return out
+
+
+def check_spaces(arrays: dict, *, obs_dim: int | None = None, action_dim: int | None = None,
+                 action_low: float | np.ndarray | None = None, action_high: float | np.ndarray | None = None,
+                 pre: str = "", unit: str = "index") -> None:
+    """The checks of the arrays against an environment's spaces (see :func:`validate_arrays`):
+    the observation / action dimensions, and every action inside [action_low, action_high]; the
+    message names the field, the first bad position, the action component and its value."""
+    if obs_dim is not None and arrays["observations"].shape[1] != obs_dim:
+        raise ValueError(f"{pre}field 'observations' has dimension {arrays['observations'].shape[1]}, but the "
+                         f"environment's observations have dimension {obs_dim}")
+    if action_dim is not None and arrays["actions"].shape[1] != action_dim:
+        raise ValueError(f"{pre}field 'actions' has dimension {arrays['actions'].shape[1]}, but the "
+                         f"environment's actions have dimension {action_dim}")
+    if action_low is None and action_high is None:
+        return
+    acts = arrays["actions"]
+    lo = np.broadcast_to(-np.inf if action_low is None else np.asarray(action_low, dtype=np.float32), acts.shape[1:])
+    hi = np.broadcast_to(np.inf if action_high is None else np.asarray(action_high, dtype=np.float32), acts.shape[1:])
+    bad = (acts < lo) | (acts > hi) | np.isnan(acts)
+    if bad.any():
+        i = _first_bad(bad)
+        j = int(np.flatnonzero(bad[i])[0])
+        raise ValueError(f"{pre}field 'actions' lies outside the action space [{np.min(lo)}, {np.max(hi)}] at {unit} "
+                         f"{i}: actions[{i}][{j}] = {acts[i, j].item()!r}, outside [{lo[j].item()}, {hi[j].item()}] "
+                         f"(the row is {acts[i].tolist()})")
+
+
+def check_env_compatible(dataset: "OfflineDataset", *, max_action: float | None = None) -> None:
+    """Check ``dataset`` against its evaluation environment (``dataset.env_id``; nothing to check
+    without one): the observation and action dimensions, every action inside the environment's
+    action space, and, given the actor's ``max_action``, that the actor's range [-max_action,
+    max_action] lies inside it too. ValueError naming the dataset, the field, the first bad
+    index and value. Called by the training loop before a run starts (``impls.common.training``)."""
+    if dataset.env_id is None:
+        return
+    import impls.envs  # noqa: F401  (registers the cvp/ environments)
+    from impls.data.tasks import env_spaces
+
+    sp = env_spaces(dataset.env_id)
+    pre = f"dataset {dataset.name!r} (evaluated in {dataset.env_id}): "
+    check_spaces(dataset.arrays(), obs_dim=sp.obs_dim, action_dim=sp.action_dim, action_low=sp.action_low,
+                 action_high=sp.action_high, pre=pre)
+    if max_action is not None and (max_action > float(np.min(sp.action_high)) or -max_action < float(np.max(sp.action_low))):
+        raise ValueError(f"max_action must keep the actor inside {dataset.env_id}'s action space "
+                         f"[{float(np.min(sp.action_low))}, {float(np.max(sp.action_high))}], got {max_action!r}")
 
 
 @dataclass(frozen=True, eq=False)
