@@ -235,7 +235,7 @@ def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
     return fingerprint, data
 
 
-CHECKPOINT, PREVIOUS_CHECKPOINT, DAMAGED_SUFFIX = "checkpoint.pt", "checkpoint.prev.pt", ".damaged"
+CHECKPOINT, DAMAGED_SUFFIX = "checkpoint.pt", ".damaged"
 _CHECKPOINT_KEYS = ("format", "fingerprint", "step", "agent", "evals")
 
 
@@ -276,65 +276,69 @@ def _state_digest(obj) -> str:
     return h.hexdigest()
 
 
-def _load_checkpoint_file(path: Path) -> dict:
+def previous_checkpoint_path(path: Path) -> Path:
+    """``checkpoint.pt`` -> ``checkpoint.prev.pt``: where :func:`write_checkpoint` keeps the one before."""
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def _load_checkpoint_file(path: Path, required: tuple[str, ...]) -> dict:
     """A checkpoint file's contents, checked; CheckpointDamaged naming the file otherwise."""
     import torch
 
     try:
-        # our own files; weights_only=False because the state holds NumPy RNG states and arrays
+        # our own files; weights_only=False because the states hold NumPy RNG states and arrays
         ck = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch.load raises OSError, EOFError, UnpicklingError, RuntimeError, ...
-        raise CheckpointDamaged(f"{path} is damaged: it cannot be read ({type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0][:200] if str(exc) else 'no message'})") from exc
-    if not isinstance(ck, dict) or any(k not in ck for k in _CHECKPOINT_KEYS):
-        raise CheckpointDamaged(f"{path} is damaged: it is not a training checkpoint (expected a dict with "
-                                f"{list(_CHECKPOINT_KEYS)}, got {type(ck).__name__})")
+        first = str(exc).splitlines()[0][:200] if str(exc) else "no message"
+        raise CheckpointDamaged(f"{path} is damaged: it cannot be read ({type(exc).__name__}: {first})") from exc
+    if not isinstance(ck, dict) or any(k not in ck for k in required):
+        raise CheckpointDamaged(f"{path} is damaged: it is not a checkpoint of this kind (expected a dict with "
+                                f"{list(required)}, got {type(ck).__name__}"
+                                + (f" with {sorted(map(str, ck))[:8]})" if isinstance(ck, dict) else ")"))
     digest = ck.get("digest")
-    if digest is not None and digest != _state_digest({k: ck[k] for k in _CHECKPOINT_KEYS}):
+    if digest is not None and digest != _state_digest({k: v for k, v in ck.items() if k != "digest"}):
         raise CheckpointDamaged(f"{path} is damaged: its contents do not match the digest written with it")
     return ck                                  # checkpoints written before the digest existed load unchecked
 
 
-def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dict | None:
-    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run.
+def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accept=None, echo=print) -> dict | None:
+    """The checkpoint at ``path`` (None when neither it nor its previous one exists), checked:
+    readable, a dict with the ``required`` keys, contents matching its digest.
 
-    A damaged checkpoint.pt falls back to checkpoint.prev.pt with a warning (the damaged file is
-    moved aside to checkpoint.pt.damaged once the previous one is accepted); both damaged, or one
-    damaged and the other missing, raises CheckpointDamaged and changes nothing."""
-    ckpt_path, prev_path, metrics_path = out / CHECKPOINT, out / PREVIOUS_CHECKPOINT, out / "metrics.jsonl"
-    if not ckpt_path.exists() and not prev_path.exists():
-        if metrics_path.exists():
-            metrics_path.unlink()                    # no checkpoint: start over
+    A damaged (or missing) ``path`` falls back to :func:`previous_checkpoint_path` with a warning
+    through ``echo``; once the previous one is accepted, the damaged file is moved aside to
+    ``<name>.damaged``. ``accept(ck, path)`` is the caller's own check of a readable checkpoint (it
+    raises to refuse one, e.g. of another run; a refusal is not damage and does not fall back).
+    Both unusable raises CheckpointDamaged saying what is wrong with each and changes nothing."""
+    path = Path(path)
+    prev = previous_checkpoint_path(path)
+    if not path.exists() and not prev.exists():
         return None
     problems, ck, used = [], None, None
-    for path in (ckpt_path, prev_path):
-        if not path.exists():
-            problems.append(f"{path} does not exist")
+    for p in (path, prev):
+        if not p.exists():
+            problems.append(f"{p} does not exist")
             continue
         try:
-            ck, used = _load_checkpoint_file(path), path
+            ck, used = _load_checkpoint_file(p, required), p
             break
         except CheckpointDamaged as err:
             problems.append(str(err))
     if ck is None:
         raise CheckpointDamaged(
-            f"cannot resume the run in {out}: {'; '.join(problems)}. Nothing was changed. To start the run over, "
-            f"delete the directory {out} (or use another --out) and rerun: the training state "
-            "cannot be recovered from these files")
-    if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
-        raise RunDirectoryMismatch(f"{used} was written by another run or format; delete it")
-    if int(ck["step"]) > steps:
-        raise RunDirectoryMismatch(f"{used} is at step {ck['step']}, beyond steps={steps}; "
-                                   "use another --out or more steps")
-    if used == prev_path:
+            f"cannot resume the run in {path.parent}: {'; '.join(problems)}. Nothing was changed. To start the run "
+            f"over, delete the directory {path.parent} (or train into another one) and rerun: the training state cannot "
+            "be recovered from these files")
+    if accept is not None:
+        accept(ck, used)
+    if used == prev:
         kept = ""
-        if ckpt_path.exists():
-            aside = ckpt_path.with_name(ckpt_path.name + DAMAGED_SUFFIX)
-            os.replace(ckpt_path, aside)
+        if path.exists():
+            aside = path.with_name(path.name + DAMAGED_SUFFIX)
+            os.replace(path, aside)
             kept = f"; the damaged file is kept as {aside.name}"
-        echo(f"[train] warning: {problems[0]}; resuming from the previous checkpoint {prev_path.name} at step "
-             f"{int(ck['step'])} instead{kept}")
-    _truncate_metrics(metrics_path, int(ck["step"]))
+        echo(f"[train] warning: {problems[0]}; resuming from the previous checkpoint {prev.name} at step "
+             f"{ck.get('step', '?')} instead{kept}")
     return ck
 
 
@@ -351,18 +355,18 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list) -> None:
-    """Write checkpoint.pt so that a crash at any moment leaves a readable checkpoint: the new state
-    goes to a temporary file in the same directory (fsynced), the current checkpoint.pt becomes
-    checkpoint.prev.pt (by a hard link, so checkpoint.pt never goes missing), then the temporary
-    file is renamed over checkpoint.pt."""
+def write_checkpoint(path: str | os.PathLike, record: dict) -> None:
+    """Write ``record`` (plus a ``digest`` of it) to ``path`` so that a crash at any moment leaves a
+    readable checkpoint: the new state goes to a temporary file in the same directory (fsynced), the
+    current ``path`` becomes :func:`previous_checkpoint_path` (by a hard link, so ``path`` never goes
+    missing), then the temporary file is renamed over ``path`` and the directory fsynced."""
     import torch
 
-    record = {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step, "agent": agent_state,
-              "evals": evals}
-    record["digest"] = _state_digest({k: record[k] for k in _CHECKPOINT_KEYS})
-    path, prev = out / CHECKPOINT, out / PREVIOUS_CHECKPOINT
-    tmp, prev_tmp = out / f".{CHECKPOINT}.tmp", out / f".{PREVIOUS_CHECKPOINT}.tmp"
+    path = Path(path)
+    record = {**{k: v for k, v in record.items() if k != "digest"}}
+    record["digest"] = _state_digest(record)
+    prev = previous_checkpoint_path(path)
+    tmp, prev_tmp = path.with_name(f".{path.name}.tmp"), path.with_name(f".{prev.name}.tmp")
     with open(tmp, "wb") as fh:
         torch.save(record, fh)
         fh.flush()
@@ -378,7 +382,33 @@ def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, 
             shutil.copyfile(path, prev_tmp)
         os.replace(prev_tmp, prev)
     os.replace(tmp, path)
-    _fsync_dir(out)
+    _fsync_dir(path.parent)
+
+
+def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dict | None:
+    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run;
+    a damaged checkpoint.pt falls back to checkpoint.prev.pt (:func:`read_checkpoint`)."""
+    metrics_path = out / "metrics.jsonl"
+
+    def accept(ck: dict, used: Path) -> None:
+        if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
+            raise RunDirectoryMismatch(f"{used} was written by another run or format; delete it")
+        if int(ck["step"]) > steps:
+            raise RunDirectoryMismatch(f"{used} is at step {ck['step']}, beyond steps={steps}; "
+                                       "use another --out or more steps")
+
+    ck = read_checkpoint(out / CHECKPOINT, required=_CHECKPOINT_KEYS, accept=accept, echo=echo)
+    if ck is None:
+        if metrics_path.exists():
+            metrics_path.unlink()                    # no checkpoint: start over
+        return None
+    _truncate_metrics(metrics_path, int(ck["step"]))
+    return ck
+
+
+def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list) -> None:
+    write_checkpoint(out / CHECKPOINT, {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
+                                        "agent": agent_state, "evals": evals})
 
 
 def _next_stop(step: int, run_cfg) -> int:
