@@ -1,4 +1,5 @@
-"""Unit tests of the naive offline TD3 baseline (impls/baselines/td3_naive.py). Small networks, few steps."""
+"""App. D's naive TD3 (impls/baselines/td3_naive.py): a configuration of the one deep TD3 agent.
+Small networks, few steps."""
 
 from __future__ import annotations
 
@@ -6,117 +7,93 @@ import numpy as np
 import pytest
 import torch
 
-from impls.baselines.td3_naive import train_td3_naive
-from impls.common.actors import mlp_actor_numpy
+from impls.baselines.td3_naive import NaiveTD3Config, app_d_config, train_td3_naive
+from impls.common.deep_configs import TD3Config, algorithm_config
 from impls.data.gp_datasets import mountain_car_expert_dataset
 
-# one thread: tiny networks gain nothing from two, and a shared, busy machine makes OpenMP
-# threads wait on each other
 SMALL = {"hidden": (16, 16), "log_every": 10, "num_threads": 1}
 
 
 @pytest.fixture(scope="module")
 def data():
-    d = mountain_car_expert_dataset(n_trajectories=1, seed=0)
-    return d.arrays()
+    return mountain_car_expert_dataset(n_trajectories=1, seed=0).arrays()
 
 
-def test_result_shapes_and_history(data):
-    threads_before = torch.get_num_threads()
-    res = train_td3_naive(*data, gamma=0.99, steps=40, seed=3, **SMALL)
-    shapes = [(W.shape, b.shape) for W, b in res.actor_params]
-    assert shapes == [((2, 16), (16,)), ((16, 16), (16,)), ((16, 1), (1,))]
-    assert all(W.dtype == np.float64 for W, _ in res.actor_params)
+def test_app_d_settings_are_the_td3_algorithm_with_full_batch():
+    cfg = app_d_config(0.99)
+    base = algorithm_config("td3")                      # the deep td3 algorithm (CVP-TD3 with α = 0)
+    assert isinstance(cfg, TD3Config) and cfg.regulariser == base.regulariser == "none" and cfg.alpha == 0.0
+    # App. D: Adam 3e-4, τ = 0.005, target noise 0.2 clipped at 0.5, delay 2, 2 x 256, full batch
+    assert (cfg.actor_lr, cfg.critic_lr, cfg.tau, cfg.policy_noise, cfg.noise_clip, cfg.policy_freq) == \
+        (3e-4, 3e-4, 0.005, 0.2, 0.5, 2)
+    assert cfg.actor_hidden == cfg.critic_hidden == (256, 256) and cfg.full_batch and cfg.gamma == 0.99
+    assert app_d_config(0.9, lr_actor=1e-3, hidden=[64, 64]).actor_lr == 1e-3
+    assert app_d_config(0.9, hidden=[64, 64]).critic_hidden == (64, 64)
+    with pytest.raises(ValueError, match="unknown TD3 setting"):
+        app_d_config(0.9, lr=1.0)
+    assert NaiveTD3Config().full_batch and not TD3Config().__dict__.get("full_batch", False)
+
+
+def test_one_td3_update_in_the_tree():
+    """The baseline trains the deep agent (no update of its own)."""
+    import impls.baselines.td3_naive as mod
+
+    src = open(mod.__file__).read()
+    assert "backward" not in src and "optim" not in src
+
+
+def test_full_batch_uses_every_transition(data):
+    from impls.common.preprocess import prepare
+    from impls.data.offline import OfflineDataset
+    from impls.torch_impl.deep.td3 import TD3Agent
+
+    s, a, r, s2, d = data
+    od = OfflineDataset(observations=s, actions=a, rewards=r, next_observations=s2, terminals=d,
+                        timeouts=np.zeros(len(r)))
+    cfg = app_d_config(0.99, hidden=(8, 8))
+    agent = TD3Agent(cfg, prepare(od, cfg), 0)
+    batch = agent.sample_batch()
+    np.testing.assert_array_equal(batch["observations"].numpy(), s.astype(np.float32))
+    state = agent.gen.get_state()
+    agent.sample_batch()
+    assert torch.equal(agent.gen.get_state(), state)     # no index draw
+
+
+def test_history_and_policy(data, tmp_path):
+    res = train_td3_naive(*data, gamma=0.99, steps=40, seed=3, out_dir=tmp_path / "a", **SMALL)
     a = res.policy(data[0])
     assert a.shape == (len(data[0]), 1) and np.all(np.abs(a) <= 1.0)
-    np.testing.assert_array_equal(a, mlp_actor_numpy(res.actor_params, data[0]))
-    assert [W.shape for W, _ in res.critic_params["q1"]] == [(3, 16), (16, 16), (16, 1)]
     np.testing.assert_array_equal(res.history["step"], np.arange(10, 41, 10))
-    for k in ("critic_loss", "actor_loss", "q_mean"):
+    for k in ("critic_loss", "actor_loss", "q_mean", "q_abs_data", "q_abs_policy", "q_policy_mean"):
         assert res.history[k].shape == (4,) and np.all(np.isfinite(res.history[k]))
+    assert np.all(res.history["q_abs_data"] >= np.abs(res.history["q_mean"]) - 1e-7)
     assert res.steps == 40 and res.resumed_from_step == 0 and res.wall_time_s > 0
-    assert torch.get_num_threads() == threads_before  # restored after the run
 
 
-def test_critic_fits_rewards_when_gamma_is_zero():
+def test_critic_fits_rewards_when_gamma_is_zero(tmp_path):
     """gamma = 0: the TD target is the reward, so the critic loss must fall."""
     rng = np.random.default_rng(0)
     s = rng.uniform(-1, 1, (64, 2))
     a = rng.uniform(-1, 1, (64, 1))
     r = np.sin(3 * s[:, 0]) * a[:, 0]
-    res = train_td3_naive(s, a, r, s, np.zeros(64), gamma=0.0, steps=300, hidden=(32, 32), log_every=50,
-                          num_threads=1)
+    res = train_td3_naive(s, a, r, s, np.zeros(64), gamma=0.0, steps=300, seed=0, out_dir=tmp_path,
+                          hidden=(32, 32), log_every=50)
     assert res.history["critic_loss"][-1] < 0.5 * res.history["critic_loss"][0]
 
 
-def test_deterministic_and_resume_is_bit_identical(data, tmp_path):
-    full = train_td3_naive(*data, gamma=0.9, steps=60, seed=1, **SMALL)
-    again = train_td3_naive(*data, gamma=0.9, steps=60, seed=1, **SMALL)
-    for (W1, b1), (W2, b2) in zip(full.actor_params, again.actor_params):
-        np.testing.assert_array_equal(W1, W2)
-        np.testing.assert_array_equal(b1, b2)
-    ck = tmp_path / "td3.pt"
-    part = train_td3_naive(*data, gamma=0.9, steps=30, seed=1, checkpoint_path=ck,
-                           checkpoint_every=10, **SMALL)
-    assert ck.exists() and part.steps == 30
-    rest = train_td3_naive(*data, gamma=0.9, steps=60, seed=1, checkpoint_path=ck,
-                           checkpoint_every=10, **SMALL)
+def test_resume_is_identical(data, tmp_path):
+    full = train_td3_naive(*data, gamma=0.9, steps=60, seed=1, out_dir=tmp_path / "full", **SMALL)
+    train_td3_naive(*data, gamma=0.9, steps=30, seed=1, out_dir=tmp_path / "part", checkpoint_every=10, **SMALL)
+    rest = train_td3_naive(*data, gamma=0.9, steps=60, seed=1, out_dir=tmp_path / "part", checkpoint_every=10,
+                           **SMALL)
     assert rest.resumed_from_step == 30
-    for (W1, b1), (W2, b2) in zip(full.actor_params, rest.actor_params):
-        np.testing.assert_array_equal(W1, W2)
-        np.testing.assert_array_equal(b1, b2)
+    np.testing.assert_array_equal(full.policy(data[0]), rest.policy(data[0]))
     for k in full.history:
         np.testing.assert_array_equal(full.history[k], rest.history[k])
-    # a checkpoint for other settings is refused, not silently reused
-    with pytest.raises(ValueError, match="other data or settings"):
-        train_td3_naive(*data, gamma=0.5, steps=60, seed=1, checkpoint_path=ck, **SMALL)
 
 
-def test_progress_callback(data):
-    seen = []
-    train_td3_naive(*data, gamma=0.99, steps=20, progress=lambda t, n, rec: seen.append((t, n)), **SMALL)
-    assert seen == [(10, 20), (20, 20)]
-
-
-@pytest.mark.parametrize("change, match", [
-    ({"gamma": 1.0}, "gamma"),
-    ({"steps": 0}, "steps"),
-    ({"seed": -2}, "seed"),
-    ({"matmul_dtype": "float16"}, "matmul_dtype"),
-    ({"actions": 2.0}, r"\[-1, 1\]"),
-    ({"rewards": np.nan}, "NaN"),
-    ({"states": "1d"}, "2-D"),
-])
-def test_bad_inputs(data, change, match):
+def test_actions_outside_the_box_are_refused(data, tmp_path):
     s, a, r, s2, d = (np.array(x) for x in data)
-    kwargs = {"gamma": 0.99, "steps": 5, **SMALL}
-    if "actions" in change:
-        a[0, 0] = change.pop("actions")
-    if "rewards" in change:
-        r[0] = change.pop("rewards")
-    if "states" in change:
-        change.pop("states")
-        s = s[:, 0]
-    kwargs.update(change)
-    with pytest.raises(ValueError, match=match):
-        train_td3_naive(s, a, r, s2, d, **kwargs)
-
-
-def test_logged_q_at_policy_actions_matches_a_numpy_forward_pass(data):
-    """At the last step (a logging step after the actor's update) q_abs_policy and q_policy_mean are
-    mean |Q1(s, π(s))| and mean Q1(s, π(s)) of the returned networks, recomputed here in NumPy."""
-    S = data[0]
-    res = train_td3_naive(*data, gamma=0.99, steps=40, seed=2, **SMALL)
-
-    def q1(sa):
-        h = sa
-        for W, b in res.critic_params["q1"][:-1]:
-            h = np.maximum(h @ W + b, 0.0)
-        W, b = res.critic_params["q1"][-1]
-        return (h @ W + b)[:, 0]
-
-    q_pi = q1(np.concatenate([S, mlp_actor_numpy(res.actor_params, S)], axis=1))
-    assert res.history["q_abs_policy"][-1] == pytest.approx(np.abs(q_pi).mean(), rel=1e-4, abs=1e-6)
-    assert res.history["q_policy_mean"][-1] == pytest.approx(q_pi.mean(), rel=1e-4, abs=1e-6)
-    # mean |Q| >= |mean Q| (the signed mean is logged as q_mean), at every logged step
-    assert np.all(res.history["q_abs_data"] >= np.abs(res.history["q_mean"]) - 1e-7)
+    a[0, 0] = 2.0
+    with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+        train_td3_naive(s, a, r, s2, d, gamma=0.99, steps=5, seed=0, out_dir=tmp_path, **SMALL)

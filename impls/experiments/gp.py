@@ -72,6 +72,8 @@ class RunSpec:
     def fingerprint(self, cfg: dict) -> str:
         """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
         used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
+        if self.kind == "mc_td3":                    # the TD3 update: the deep agent's (issue 18)
+            used["td3_implementation"] = "deep_td3_agent"
         if self.kind in ("maze_cvp", "maze_deep"):   # the named dataset's definition (one place for it)
             from impls.data.gp_datasets import MAZE_DATASETS
 
@@ -332,6 +334,7 @@ def _mc_actor_init(spec: RunSpec, cfg: dict, data, raw) -> tuple[list | None, di
 
 
 def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
+    """App. D's naive TD3: the deep TD3 agent in App. D's configuration (impls.baselines.td3_naive)."""
     from impls.baselines.td3_naive import train_td3_naive
     from impls.data.gp_datasets import mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
@@ -341,11 +344,18 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     to_input, _ = actor_input_transform(cfg, spec.params["actor_input"])   # the same inputs CVP's actor sees
     S, A, R, S2, T = data.arrays()
     overrides = dict(spec.params.get("td3", {}))           # a variant's App. D setting changed
-    if "hidden" in overrides:
-        overrides["hidden"] = tuple(overrides["hidden"])
-    result = train_td3_naive(to_input(S), A, R, to_input(S2), T, gamma=cfg["gamma"], steps=spec.params["steps"],
-                             seed=spec.seed, checkpoint_path=work_dir / f"{spec.run_id}.ckpt", num_threads=1,
-                             checkpoint_every=max(1, min(5_000, spec.params["steps"])), **overrides)
+    train_dir = work_dir / spec.run_id
+    try:
+        result = train_td3_naive(to_input(S), A, R, to_input(S2), T, gamma=cfg["gamma"], steps=spec.params["steps"],
+                                 seed=spec.seed, out_dir=train_dir, num_threads=1,
+                                 checkpoint_every=max(1, min(5_000, spec.params["steps"])), **overrides)
+    except ValueError as err:       # the planner's scratch directory of an older version of this run
+        if "other settings" not in str(err):
+            raise
+        shutil.rmtree(train_dir)
+        result = train_td3_naive(to_input(S), A, R, to_input(S2), T, gamma=cfg["gamma"], steps=spec.params["steps"],
+                                 seed=spec.seed, out_dir=train_dir, num_threads=1,
+                                 checkpoint_every=max(1, min(5_000, spec.params["steps"])), **overrides)
     policy = lambda s: result.policy(to_input(s))  # noqa: E731
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     hist = {k: np.asarray(v, dtype=float) for k, v in result.history.items()}
@@ -354,8 +364,8 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
               "critic_loss_first": float(hist["critic_loss"][0]), "critic_loss_last": float(hist["critic_loss"][-1]),
               "critic_loss_max": float(hist["critic_loss"].max()), "q_mean_last": float(hist["q_mean"][-1]),
               "q_mean_max": float(np.abs(hist["q_mean"]).max()), "n_transitions": len(data),
-              "n_trajectories": int(n_trajectories), "td3_settings": {k: v for k, v in result.config.items()
-                                                                     if k != "data_fingerprint"}}
+              "n_trajectories": int(n_trajectories), "td3_settings": result.config,
+              "td3_implementation": "impls.torch_impl.deep.td3.TD3Agent (NaiveTD3Config, full batch)"}
     for key in ("q_abs_data", "q_abs_policy"):
         record[f"{key}_first"], record[f"{key}_last"] = float(hist[key][0]), float(hist[key][-1])
         record[f"{key}_max"] = float(hist[key].max())

@@ -11,7 +11,9 @@ One update (CORL's ``TD3_BC.train``):
                or -mean Q_1(s, π(s)) (TD3, CVP-TD3)
         soft-update the target actor and both target critics (τ).
 
-Pseudo actions use the current actor, with no gradient; Alg. 2 does not clip them to the action
+Full batch (``full_batch`` in the config, App. D's naive TD3 on the GP experiments' small datasets:
+``impls.baselines.td3_naive.NaiveTD3Config``): every update uses every transition once, no index
+draw. Pseudo actions use the current actor, with no gradient; Alg. 2 does not clip them to the action
 box and neither do we (σ_a: ours, TD3Config.sigma_a). Noise per step after the batch indices:
 ``target`` (B, d_a) standard normal; cvp: ``pseudo`` (2B, n, d_a).
 """
@@ -55,6 +57,13 @@ class TD3Agent(TorchAgent):
 
     def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(obs)
+
+    def sample_batch(self) -> dict:
+        """A minibatch of ``batch_size`` indices drawn with replacement (CORL), or, for a config with
+        ``full_batch`` set (App. D's naive TD3: impls.baselines.td3_naive), the whole dataset."""
+        if getattr(self.cfg, "full_batch", False):
+            return dict(self.tensors)
+        return super().sample_batch()
 
     def sample_noise(self, batch_size: int) -> dict:
         noise = {"target": self.randn(batch_size, self.action_dim)}
