@@ -38,6 +38,7 @@ helpers below.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -49,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.common import deep_configs
+from impls.common import deep_configs, live_log
 from impls.common.preprocess import prepare
 from impls.common.provenance import git_commit
 from impls.data.offline import check_env_compatible
@@ -439,12 +440,14 @@ def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: i
 
 
 def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None,
-          evaluator=None) -> TrainResult:
+          evaluator=None, logger=None) -> TrainResult:
     """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
     ``label`` names the run in progress lines (default: algorithm and seed). ``evaluator(agent) -> dict``
     (JSON numbers), when given, is the evaluation at every ``eval_every`` updates and at the end instead
     of the environment episodes (e.g. the maze's rollouts from every data state); it must not draw from
-    the agent's generator, so the training is the same with or without it."""
+    the agent's generator, so the training is the same with or without it. ``logger``: a live logger that
+    gets every metrics record too (``"tensorboard"``, ``"wandb"`` or an :class:`impls.common.live_log.LoggerSpec`;
+    None: none), with ``label`` (default: the run directory's name) as the run name."""
     fw = _framework(run_cfg.framework)
     out = Path(out_dir)
     fingerprint, data = _open_run(algorithm, algo_cfg, run_cfg, dataset, out)
@@ -469,10 +472,14 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
         last_diag: dict = {}
         t0 = time.perf_counter()
         step = start
-        with metrics_path.open("a") as mfile:
+        live = live_log.open_logger(logger, out, label or out.name, start_step=start,
+                                    config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
+                                            **deep_configs.to_dict(run_cfg)})
+        with metrics_path.open("a") as mfile, contextlib.closing(live):
             def log(rec: dict) -> None:
                 mfile.write(json.dumps(rec) + "\n")
                 mfile.flush()
+                live.log(rec)   # the live logger (live_log: TensorBoard, W&B) sees what metrics.jsonl gets
 
             while step < run_cfg.steps:
                 nxt = _next_stop(step, run_cfg)
@@ -504,7 +511,7 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
 
 
 def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs: list, *, echo=print,
-                     label: str | None = None) -> list[TrainResult]:
+                     label: str | None = None, logger=None) -> list[TrainResult]:
     """Several seeds of one run trained in one process, vmapped over the seed axis (the jax
     trainer's :class:`~impls.jax_impl.deep.sac.SeedBatch`: on a GPU, seeds for the price of about
     one). ``run_cfgs[i]`` (equal but for the seed) trains into ``out_dirs[i]``, which ends up holding
@@ -556,10 +563,17 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
     diverged: dict[int, str] = {}
     last_diag: list[dict] = [{} for _ in seeds]
     files = [(out / "metrics.jsonl").open("a") for out in outs]
+    # live loggers (impls.common.live_log), one per seed: ``logger`` is one spec for all or a list of them
+    specs = list(logger) if isinstance(logger, (list, tuple)) else [logger] * len(outs)
+    lives = [live_log.open_logger(sp, out, out.name, start_step=start,
+                                  config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
+                                          **deep_configs.to_dict(rc)})
+             for sp, out, rc in zip(specs, outs, run_cfgs)]
 
     def log(i: int, rec: dict) -> None:
         files[i].write(json.dumps(rec) + "\n")
         files[i].flush()
+        lives[i].log(rec)
 
     t0 = time.perf_counter()
     step = start
@@ -594,6 +608,8 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
     finally:
         for f in files:
             f.close()
+        for live in lives:
+            live.close()
     progress.close()
     wall = time.perf_counter() - t0
     results = []
