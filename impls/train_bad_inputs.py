@@ -167,7 +167,7 @@ def run_case(case: dict, *, root: str | os.PathLike | None = None, python: str =
         out = tmp / "run"
 
         def cvp_train(args):
-            return subprocess.run([python, "-m", "impls.train", *args, "--out", str(out)], cwd=root, env=env,
+            return subprocess.run([python, "-m", "impls.train", *args, "--out", str(out)], check=False, cwd=root, env=env,
                                   capture_output=True, text=True, timeout=timeout)
 
         if case.get("damage"):

@@ -189,7 +189,7 @@ def test_a_checkpoint_of_another_run_is_refused_not_replaced_by_the_previous(tmp
     run(tmp_path, 30)
     ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     ck["fingerprint"] = "0" * 16
-    ck["digest"] = training._state_digest({k: ck[k] for k in training._CHECKPOINT_KEYS})
+    ck["digest"] = training._state_digest({k: v for k, v in ck.items() if k != "digest"})
     torch.save(ck, tmp_path / "checkpoint.pt")
     with pytest.raises(RunDirectoryMismatch, match="written by another run"):
         run(tmp_path, 40)

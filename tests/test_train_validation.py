@@ -93,7 +93,7 @@ def test_cvp_train_rejects_dataset_actions_outside_the_action_space(tmp_path, ca
 def test_dataset_actions_on_the_bounds_are_inside():
     acts = np.random.default_rng(1).uniform(-1, 1, (100, 2))
     acts[0] = [-1.0, 1.0]
-    check_env_compatible(OfflineDataset(**{**maze_like(actions=acts, env=None)}, env_id="cvp/ContinuousMaze-v0"))
+    check_env_compatible(OfflineDataset(**maze_like(actions=acts, env=None), env_id="cvp/ContinuousMaze-v0"))
 
 
 def test_dataset_without_an_environment_is_not_checked_against_one():

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Union
+from typing import Any
 
 # ----------------------------------------------------------------------------------------------
 # run-level settings (the training loop), shared by every algorithm
@@ -83,7 +83,7 @@ class SACConfig:
     # --- critic regulariser
     regulariser: str = "cvp"          # "cvp" (Alg. 2), "none" (naive SAC), "cql" (CORL's CQL)
     alpha: float = 1e-4               # paper: α of Alg. 2 (Table 4 per task); 0 = naive SAC
-    mu_q: Union[float, str] = 0.0     # paper: μ_Q (Table 4): a number, or "rp" = reward preprocessing
+    mu_q: float | str = 0.0           # paper: μ_Q (Table 4): a number, or "rp" = reward preprocessing
                                       # r -> r - min_D r with μ_Q = 0 (App. C, reference.priors)
     n_samples: int = 10               # paper (App. G): n = 10 pseudo actions per state
     bellman_reduction: str = "mean"   # ours = CORL: "mean" (F.mse_loss over the batch, the scale the
@@ -129,7 +129,7 @@ class TD3Config:
     reward_normalization: str = "none"  # CORL td3_bc normalize_reward False
     regulariser: str = "cvp"          # "cvp" (Alg. 2, deterministic π), "none" (naive TD3)
     alpha: float = 1e-3               # paper App. F: α = 0.001 on the maze
-    mu_q: Union[float, str] = 0.0     # paper App. F: μ_Q = 0
+    mu_q: float | str = 0.0           # paper App. F: μ_Q = 0
     n_samples: int = 10               # paper (App. G's n)
     sigma_a: float = 0.2              # ours: σ_a of Alg. 2 is unstated; TD3's target-noise scale
     bellman_reduction: str = "mean"   # ours = CORL (see SACConfig)
@@ -380,5 +380,18 @@ def to_dict(cfg) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-__all__ = ["ALGORITHMS", "BCConfig", "FAMILIES", "IQLConfig", "RunConfig", "SACConfig", "TD3Config",
-           "algorithm_config", "apply_overrides", "family_of", "field", "to_dict", "validate"]
+__all__ = [
+    "ALGORITHMS",
+    "FAMILIES",
+    "BCConfig",
+    "IQLConfig",
+    "RunConfig",
+    "SACConfig",
+    "TD3Config",
+    "algorithm_config",
+    "apply_overrides",
+    "family_of",
+    "field",
+    "to_dict",
+    "validate",
+]

@@ -123,7 +123,7 @@ def check_spaces(arrays: dict, *, obs_dim: int | None = None, action_dim: int | 
                          f"(the row is {acts[i].tolist()})")
 
 
-def check_env_compatible(dataset: "OfflineDataset", *, max_action: float | None = None) -> None:
+def check_env_compatible(dataset: OfflineDataset, *, max_action: float | None = None) -> None:
     """Check ``dataset`` against its evaluation environment (``dataset.env_id``; nothing to check
     without one): the observation and action dimensions, every action inside the environment's
     action space, and, given the actor's ``max_action``, that the actor's range [-max_action,
