@@ -90,7 +90,14 @@ class CVPImplementation(Protocol):
                       gamma: float, alpha: float, mu_q: float) -> np.ndarray:
         """Minimise Eq. 8 over a Q table of shape p_pseudo.shape with the implementation's own
         optimiser (gradient descent, L-BFGS, ...). Claim 5: the result is the posterior mean
-        under the prior variances of Eq. 9."""
+        under the prior variances of Eq. 9.
+
+        Where the minimiser is not unique (α = 0, or p_pseudo = 0 on state-actions the data
+        do not pin down), return the minimiser nearest μ_Q: the one with the smallest
+        ‖Q - μ_Q‖, so a state-action that neither the data nor the prior term touch stays at
+        μ_Q. This is the limit of the proper-prior posterior means as the infinite variances
+        σ_Q² = σ_r²/(α p) of Eq. 9 are approached from finite ones (erratum
+        ``eq8-nearest-minimiser``). Gradient descent or L-BFGS started at Q ≡ μ_Q gives it."""
 
 
 class ImplementationNotFound(LookupError):

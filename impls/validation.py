@@ -47,8 +47,10 @@ class ContractInputError(ValueError):
 
 
 def _describe(value) -> str:
-    """A short description of what came: a scalar's value, an array's shape and dtype."""
-    if np.ndim(value) == 0 and not isinstance(value, (dict, str)):
+    """A short description of what came: a scalar's or a string's value, an array's shape and dtype."""
+    if isinstance(value, (str, bytes)):
+        return f"{type(value).__name__} {value!r}"
+    if np.ndim(value) == 0 and not isinstance(value, dict):
         return repr(value.item() if isinstance(value, np.generic) else value)
     if isinstance(value, dict):
         return f"a dict with keys {sorted(value)}"
@@ -343,6 +345,20 @@ def check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy
     check_gamma(m, gamma)
     check_non_negative(m, "alpha", alpha, "the prior weight α")
     check_finite_scalar(m, "mu_q", mu_q)
+
+
+def check_finite_result(method: str, result, **inputs) -> None:
+    """After the computation: a result that is not finite although every input was (overflow,
+    e.g. rewards of 1e200 squared in a loss) is a ContractInputError naming the input of
+    largest magnitude, never a returned inf or NaN."""
+    values = [np.asarray(v, dtype=float) for v in (result if isinstance(result, tuple) else (result,))]
+    if all(np.all(np.isfinite(v)) for v in values):
+        return
+    sizes = {name: float(np.max(np.abs(np.asarray(v, dtype=float)), initial=0.0)) for name, v in inputs.items()}
+    name = max(sizes, key=sizes.get)
+    raise ContractInputError(method, name, "small enough in magnitude for the result to be representable in "
+                             "float64 (the loss squares it)", f"max |{name}| = {sizes[name]:.3g}, and the result "
+                             "overflowed; rescale the rewards (App. C's reward preprocessing) or the table")
 
 
 #: contract method -> its check (same arguments as the method)

@@ -82,4 +82,13 @@ ERRATA: tuple[Erratum, ...] = (
             "S_B has 2|B| states, so the sum has 2|B|n terms: Alg. 2's term is 2α E_{p_pseudo}(...). "
             "Alg. 2 with α equals Eq. 4 with 2α. The reference keeps Alg. 2 literal.",
             "spec_tests/test_errata.py::test_alg2_normaliser_is_twice_eq4"),
+    Erratum("eq8-nearest-minimiser", "claim:5", "App. E, Claim 5 and Eq. 9",
+            "the minimiser of Eq. 8 is the posterior mean under independent priors with "
+            "σ_Q²(s, a) = σ_r²/(α p_pseudo(s, a))",
+            "where α p_pseudo(s, a) = 0 that variance is infinite, the prior improper, and Eq. 8 can have "
+            "many minimisers (α = 0, or p_pseudo = 0 on state-actions the data leave free). The suite reads "
+            "Claim 5 there as the limit of proper priors σ_Q² → ∞: the minimiser nearest μ_Q (smallest "
+            "‖Q - μ_Q 1‖), so a state-action neither the data nor the prior term touch stays at μ_Q. The "
+            "contract's fit_tabular_q must return that minimiser.",
+            "spec_tests/test_errata.py::test_claim5_at_zero_pseudo_mass_is_the_proper_prior_limit"),
 )

@@ -87,18 +87,52 @@ def posterior(kernel: Kernel, X: np.ndarray, X_next: np.ndarray, rewards: np.nda
     The paper prints m_r as the leading term of the mean; the prior mean of Q at the
     query points, μ_Q 1, is what Gaussian conditioning gives (erratum ``eq3-prior-mean``).
     K_Q holds k(x_p, x_q) for all query pairs (the paper lists only the diagonal).
-    Solved with a Cholesky factorisation, never an explicit inverse.
+
+    (K_R + σ_r² I)⁻¹ is applied through the eigendecomposition of the noise-free K_R
+    (:func:`noisy_inverse_factors`), so σ_r² may be as small as floating point allows: the
+    directions in which K_R is exactly singular (duplicate transitions, the delta kernel's
+    unsupported trees) are the ones K_QR annihilates, and they are dropped instead of being
+    divided by σ_r². Where K_R is singular to rounding in a direction the queries do depend
+    on, no finite answer can be computed at that σ_r², and a ValueError says so.
     """
     rewards = np.asarray(rewards, dtype=float)
     if not np.all(np.isfinite(rewards)):
         raise ValueError("rewards contain NaN or inf; clean the dataset before inference")
-    K_R = reward_covariance(kernel, X, X_next, gammas) + sigma_r2 * np.eye(len(rewards))
+    K_R = reward_covariance(kernel, X, X_next, gammas)
     K_QR = cross_covariance(kernel, X, X_next, gammas, X_query)
-    factor = scipy.linalg.cho_factor(K_R)
-    weights = scipy.linalg.cho_solve(factor, rewards - reward_prior_mean(gammas, mu_q))
-    mean = mu_q + K_QR.T @ weights
-    cov = kernel_matrix(kernel, X_query, X_query) - K_QR.T @ scipy.linalg.cho_solve(factor, K_QR)
+    U, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
+    proj = K_QR.T @ U                                           # K_QRᵀ U, (M, kept directions)
+    mean = mu_q + proj @ (inv * (U.T @ (rewards - reward_prior_mean(gammas, mu_q))))
+    cov = kernel_matrix(kernel, X_query, X_query) - (proj * inv) @ proj.T
     return mean, cov
+
+
+def noisy_inverse_factors(K_R: np.ndarray, K_QR: np.ndarray, sigma_r2: float):
+    """(U, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = K_QRᵀ U diag(d) Uᵀ, from K_R = V diag(w) Vᵀ.
+
+    Eigenvalues w ≤ n ε max(w) are K_R's null space to rounding. Along an exact null direction v
+    of K_R = C K Cᵀ, K^{1/2} Cᵀ v = 0, so K_QRᵀ v = 0 too: such a direction contributes nothing at
+    any σ_r² and is dropped (keeping it would divide rounding noise by σ_r²). A null-to-rounding
+    direction along which K_QRᵀ v is not at rounding level (a genuinely tiny eigenvalue) is kept
+    when σ_r² ≥ 1e3 n ε max(w), where the division is accurate, and is a ValueError otherwise.
+    """
+    n = K_R.shape[0]
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros(0)
+    w, V = np.linalg.eigh(0.5 * (K_R + K_R.T))
+    eps = np.finfo(float).eps
+    tol = n * eps * max(float(w.max()), 0.0)
+    near_null = w <= tol
+    influence = np.abs(K_QR.T @ V).max(axis=0) if K_QR.size else np.zeros(n)
+    silent = near_null & (influence <= 1e3 * n * eps * max(1.0, float(np.abs(K_QR).max(initial=0.0))))
+    if np.any(near_null & ~silent) and sigma_r2 < 1e3 * tol:
+        raise ValueError(
+            f"sigma_r2 = {sigma_r2!r} is too small for these inputs: K_R is singular to rounding "
+            f"(eigenvalue {float(w[near_null & ~silent].max()):.3g} ≤ {tol:.3g}) in a direction the query values "
+            f"depend on, so (K_R + σ_r² I)⁻¹ has no accurate value; increase sigma_r2 to at least {1e3 * tol:.3g} "
+            "or remove near-duplicate transitions")
+    keep = ~silent
+    return V[:, keep], 1.0 / (np.maximum(w[keep], 0.0) + sigma_r2)
 
 
 def objective_estimate(q_at_dataset_states_under_pi: np.ndarray) -> float:

@@ -9,7 +9,6 @@ equation; the suite checks every other implementation against these.
 from __future__ import annotations
 
 import numpy as np
-import scipy.optimize
 
 from impls import validation
 from reference import gp, losses, model, tabular
@@ -65,28 +64,22 @@ class ReferenceImplementation:
         validation.check_alg2_critic_loss(q, states, actions, rewards, next_states, terminals, next_actions,
                                           pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
                                           alpha=alpha, mu_q=mu_q)
-        return losses.alg2_loss(q, states, actions, rewards, next_states, terminals, next_actions,
-                                pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
-                                alpha=alpha, mu_q=mu_q)
+        with np.errstate(over="ignore", invalid="ignore"):
+            result = losses.alg2_loss(q, states, actions, rewards, next_states, terminals, next_actions,
+                                      pseudo_states, pseudo_actions, n_samples=n_samples, gamma=gamma,
+                                      alpha=alpha, mu_q=mu_q)
+        validation.check_finite_result("alg2_critic_loss", result, q=q, rewards=rewards, mu_q=mu_q, alpha=alpha)
+        return result
 
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
         validation.check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy, p_pseudo,
                                        gamma=gamma, alpha=alpha, mu_q=mu_q)
-        # The reference's "own optimiser": Eq. 8 is a sum of squares [ΦQ - r; √(α p)(Q - μ_Q)],
-        # minimised by SciPy's trust-region least-squares solver (robust when α p is small).
+        # Eq. 8 solved exactly (a QR least-squares solve), and where its minimiser is not
+        # unique the one nearest μ_Q: the contract's choice (erratum eq8-nearest-minimiser).
         p_pseudo = np.asarray(p_pseudo, dtype=float)
         data = _dataset(states, actions, rewards, next_states, terminals, *p_pseudo.shape)
-        Phi = model.design_matrix(data, np.asarray(policy), gamma)
-        weight = np.sqrt(alpha * p_pseudo.ravel())
-
-        def residuals(q):
-            return np.concatenate([Phi @ q - data.r, weight * (q - mu_q)])
-
-        start = np.full(p_pseudo.size, float(mu_q))
-        result = scipy.optimize.least_squares(residuals, start, jac=lambda q: np.vstack([Phi, np.diag(weight)]),
-                                              xtol=1e-15, ftol=1e-15, gtol=1e-15)
-        return result.x.reshape(p_pseudo.shape)
+        return losses.eq8_minimiser(data, np.asarray(policy), gamma, p_pseudo, alpha, mu_q)
 
 
 IMPLEMENTATION = ReferenceImplementation()

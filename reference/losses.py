@@ -9,6 +9,7 @@ is the same thing only under Appendix B's absorbing-terminal convention (erratum
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
 from reference import model
 from reference.mdp import TabularDataset
@@ -107,16 +108,44 @@ def alg2_pseudo_actions_deterministic(rng: np.random.Generator, policy_actions: 
 
 def eq8_minimiser(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.ndarray,
                   alpha: float, mu_q: float) -> np.ndarray:
-    """The minimiser of Eq. 8 in closed form: (ΦᵀΦ + α diag(p))⁻¹ (Φᵀ r + α p μ_Q).
+    """The minimiser of Eq. 8 nearest μ_Q: argmin_Q Σ(ΦQ - r)² + α Σ p (Q - μ_Q)², and among
+    several minimisers the one with the smallest ‖Q - μ_Q 1‖ (erratum ``eq8-nearest-minimiser``).
 
-    Eq. 8 is a quadratic Σ(Φ Q - r)² + α Σ p (Q - μ_Q)², so its stationary point solves the
-    normal equations. Used as an optimiser-free answer to check ``fit_tabular_q`` with.
+    Eq. 8 is a least-squares problem in δ = Q - μ_Q 1: ‖M δ - b‖² with M = [Φ; diag(√(α p))],
+    b = [r - Φ μ_Q 1; 0]. Where α p > 0 everywhere M has full column rank and this is the
+    closed form (ΦᵀΦ + α diag(p))⁻¹(Φᵀr + α p μ_Q). Where α = 0 or p has zeros, the
+    directions ker M = {δ : δ = 0 where α p > 0, Φ δ = 0} are free: :func:`eq8_free_directions`
+    finds them from the SVD of Φ's columns with α p = 0, and they are pinned at δ = 0 by
+    appending the rows Nᵀ δ = 0 (which leaves the minimum unchanged: the free part of any
+    minimiser can be removed without changing the loss). The stacked system has full column
+    rank and is solved by QR (least squares, not the normal equations).
     """
     Phi = model.design_matrix(dataset, policy, gamma)
-    p = np.ravel(p_pseudo).astype(float)
-    A = Phi.T @ Phi + alpha * np.diag(p)
-    b = Phi.T @ dataset.r + alpha * p * mu_q
-    return np.linalg.solve(A, b).reshape(dataset.n_states, dataset.n_actions)
+    weight = np.sqrt(float(alpha) * np.ravel(p_pseudo).astype(float))
+    mu = float(mu_q) * np.ones(Phi.shape[1])
+    free = eq8_free_directions(dataset, policy, gamma, p_pseudo, alpha)
+    M = np.vstack([Phi, np.diag(weight), free.T])
+    b = np.concatenate([dataset.r - Phi @ mu, np.zeros(Phi.shape[1] + free.shape[1])])
+    delta = scipy.linalg.lstsq(M, b, lapack_driver="gelsy")[0]
+    return (mu + delta).reshape(dataset.n_states, dataset.n_actions)
+
+
+def eq8_free_directions(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.ndarray,
+                        alpha: float) -> np.ndarray:
+    """An orthonormal basis (columns) of the directions Eq. 8 does not see: ker Φ restricted to
+    the state-actions with α p = 0 (none when α p > 0 everywhere)."""
+    Phi = model.design_matrix(dataset, policy, gamma)
+    zero = np.ravel(float(alpha) * np.asarray(p_pseudo, dtype=float)) == 0.0
+    basis = np.zeros((Phi.shape[1], 0))
+    if zero.any():
+        sub = Phi[:, zero]
+        if sub.shape[0] == 0:
+            sub_null = np.eye(int(zero.sum()))
+        else:
+            sub_null = scipy.linalg.null_space(sub, rcond=max(sub.shape) * np.finfo(float).eps)
+        basis = np.zeros((Phi.shape[1], sub_null.shape[1]))
+        basis[zero] = sub_null
+    return basis
 
 
 def gaussian_posterior_mean(dataset: TabularDataset, policy, gamma: float, prior_variance: np.ndarray,

@@ -34,12 +34,34 @@ def posterior_mean(dataset: TabularDataset, policy, gamma: float, mu_q: float, l
     Appendix B states Eq. 6 per component; Eq. 5 decomposes over components, so one joint
     solve over the block-diagonal Φ is the same minimiser (isolated state-actions get μ_Q).
     Returned as an |S| x |A| table.
+
+    Computed in the spectral form :func:`ridge_solution` (Q = μ1 + δ, δ from the SVD of Φ),
+    which is the same expression and stays accurate for every λ ≥ 0: the normal equations
+    lose all accuracy once λ falls below ~1e-12 (their condition number is ‖Φ‖²/λ), while
+    here λ only ever meets the non-zero singular values σ² it is added to. At λ = 0 this is
+    the λ → 0+ limit of Lemmas 3 and 4, μ1 + Φ⁺(r - Φμ1).
     """
     Phi = model.design_matrix(dataset, policy, gamma)
-    A = Phi.T @ Phi + lam * np.eye(Phi.shape[1])
-    b = Phi.T @ dataset.r + lam * mu_q * np.ones(Phi.shape[1])
-    q = scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), b)
+    mu = float(mu_q) * np.ones(Phi.shape[1])
+    q = mu + ridge_solution(Phi, dataset.r - Phi @ mu, lam)
     return q.reshape(dataset.n_states, dataset.n_actions)
+
+
+def ridge_solution(Phi: np.ndarray, b: np.ndarray, lam: float) -> np.ndarray:
+    """argmin_δ ‖Φδ - b‖² + λ‖δ‖² = V diag(σ/(σ² + λ)) Uᵀ b, from the thin SVD Φ = U diag(σ) Vᵀ.
+
+    Singular values below rounding (≤ max(shape) · ε · σ_max, NumPy's rank rule) are Φ's
+    exact kernel -- unobserved state-actions, App. B's unsupported trees -- and contribute
+    nothing: for them σ/(σ² + λ) is 0 at any λ > 0 and the λ → 0 limit is 0 too. Keeping
+    rounding-level σ would turn ε-sized errors into ε/λ-sized ones.
+    """
+    Phi = np.asarray(Phi, dtype=float)
+    if Phi.shape[0] == 0 or not np.isfinite(lam):
+        return np.zeros(Phi.shape[1])                  # no data, or λ = ∞: the prior alone
+    U, sigma, Vt = np.linalg.svd(Phi, full_matrices=False)
+    keep = sigma > max(Phi.shape) * np.finfo(float).eps * (sigma[0] if sigma.size else 0.0)
+    U, sigma, Vt = U[:, keep], sigma[keep], Vt[keep]
+    return Vt.T @ (sigma / (sigma**2 + lam) * (U.T @ np.asarray(b, dtype=float)))
 
 
 def posterior_covariance(dataset: TabularDataset, policy, gamma: float,

@@ -73,7 +73,8 @@ class TabularProblem:
 
 @st.composite
 def mdps(draw, max_states: int = 5, max_actions: int = 3, gammas=GAMMAS) -> TabularMDP:
-    n_s = draw(st.integers(2, max_states))
+    """|S| from 1 (a single state, every transition a self-loop) and |A| from 1."""
+    n_s = draw(st.integers(1, max_states))
     n_a = draw(st.integers(1, max_actions))
     next_state = draw(st.tuples(*[st.tuples(*[st.integers(0, n_s - 1)] * n_a)] * n_s))
     reward = draw(st.tuples(*[st.tuples(*[REWARDS] * n_a)] * n_s))
@@ -83,10 +84,14 @@ def mdps(draw, max_states: int = 5, max_actions: int = 3, gammas=GAMMAS) -> Tabu
 
 
 @st.composite
-def datasets(draw, mdp: TabularMDP, max_transitions: int = 10) -> TabularDataset:
+def datasets(draw, mdp: TabularMDP, max_transitions: int = 10, min_transitions: int = 1) -> TabularDataset:
+    """``min_transitions=0`` lets the dataset be empty (about one draw in eight) for the clauses
+    that are stated for it (the posterior is then the prior)."""
     live = [s for s in range(mdp.n_states) if not mdp.terminal[s]]
     pair = st.tuples(st.sampled_from(live), st.integers(0, mdp.n_actions - 1))
-    if draw(st.booleans()):
+    if min_transitions == 0 and draw(st.integers(0, 7)) == 0:
+        pairs = []
+    elif draw(st.booleans()):
         # non-episodic: free transitions, duplicates likely
         pairs = draw(st.lists(pair, min_size=1, max_size=max_transitions))
     else:
@@ -104,11 +109,53 @@ def policies(n_states: int, n_actions: int):
 
 @st.composite
 def tabular_problems(draw, gammas=GAMMAS, max_states: int = 5, max_actions: int = 3,
-                     max_transitions: int = 10) -> TabularProblem:
+                     max_transitions: int = 10, min_transitions: int = 1) -> TabularProblem:
     mdp = draw(mdps(max_states, max_actions, gammas))
-    data = draw(datasets(mdp, max_transitions))
+    data = draw(datasets(mdp, max_transitions, min_transitions))
     pi = draw(policies(mdp.n_states, mdp.n_actions))
     return TabularProblem(mdp=mdp, dataset=data, policy=pi)
+
+
+def next_action_matters(problem: TabularProblem) -> bool:
+    """Some transition bootstraps (γ_i > 0) from a next state whose action π(s'_i) differs from
+    π(s_i): there, an implementation that evaluates Q(s'_i, π(s_i)) gets another residual."""
+    d = problem.dataset
+    return problem.gamma > 0 and any(not done and problem.policy[s2] != problem.policy[s]
+                                     for s, s2, done in zip(d.states, d.next_states, d.terminals))
+
+
+@st.composite
+def problems_where_next_action_matters(draw, max_states: int = 5, max_actions: int = 3,
+                                       max_transitions: int = 10) -> TabularProblem:
+    """A tabular problem with |A| ≥ 2, γ > 0 and a policy that differs between the source
+    and the next state of a bootstrapped transition (see :func:`next_action_matters`)."""
+    problem = draw(tabular_problems(POSITIVE_GAMMAS, max(2, max_states), max(2, max_actions), max_transitions)
+                   .filter(lambda p: p.dataset.n_actions >= 2
+                           and any(s != s2 and not done for s, s2, done in
+                                   zip(p.dataset.states, p.dataset.next_states, p.dataset.terminals))))
+    d = problem.dataset
+    i = next(i for i in range(len(d)) if d.states[i] != d.next_states[i] and not d.terminals[i])
+    s, s2 = d.states[i], d.next_states[i]
+    shift = draw(st.integers(1, d.n_actions - 1))
+    policy = list(problem.policy)
+    policy[s2] = (policy[s] + shift) % d.n_actions
+    return TabularProblem(mdp=problem.mdp, dataset=d, policy=tuple(policy))
+
+
+@st.composite
+def pseudo_tables(draw, n_states: int, n_actions: int, zeros: bool = True) -> np.ndarray:
+    """A p_pseudo table over S × A. With ``zeros``, some entries are exactly 0 (about half the
+    draws), so that Eq. 8 can leave directions free; every positive entry is at least
+    0.2/|X| of the mass before normalising, which keeps the rest well conditioned."""
+    n_x = n_states * n_actions
+    seed = draw(st.integers(0, 2**16))
+    mask = np.ones(n_x, dtype=bool)
+    if zeros and draw(st.booleans()):
+        mask = np.asarray(draw(st.lists(st.booleans(), min_size=n_x, max_size=n_x)), dtype=bool)
+        if not mask.any():
+            mask[draw(st.integers(0, n_x - 1))] = True
+    p = (0.2 / n_x + 0.8 * np.random.default_rng(seed).dirichlet(np.ones(n_x))) * mask
+    return (p / p.sum()).reshape(n_states, n_actions)
 
 
 # ---------------------------------------------------------------- continuous data

@@ -217,3 +217,34 @@ def test_alg2_normaliser_is_twice_eq4():
     expectation = 0.5 * 1.0 + 0.5 * 9.0
     assert_allclose(loss, l_b + 2 * expectation)
 
+
+
+@clause("claim:5")
+def test_claim5_at_zero_pseudo_mass_is_the_proper_prior_limit():
+    """Where α p = 0, Eq. 8 alone does not decide Q: two tables with the same loss. The Gaussian
+    posterior with a large but finite prior variance there (Claim 5 with a proper prior) tends to
+    the minimiser nearest μ_Q as the variance grows, which is what the reference returns."""
+    # issue 25's example: state 1 is neither in the data nor in the prior term
+    mdp = _mdp(((2,), (0,), (0,)), ((-0.15519839068920654,), (0.0,), (0.0,)), (False, False, False), 0.99)
+    data = dataset_from_pairs(mdp, [(0, 0)])
+    p = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])
+    nearest = losses.eq8_minimiser(data, (0, 0, 0), 0.99, p, 10.0, 5.55)
+    assert_allclose(nearest.ravel(), [5.529281084951, 5.55, 5.596590011282], atol=1e-9)
+    moved = nearest.copy()
+    moved[1, 0] = 15.163
+    assert_allclose(losses.eq8_loss(moved, data, (0, 0, 0), 0.99, p, 10.0, 5.55),
+                    losses.eq8_loss(nearest, data, (0, 0, 0), 0.99, p, 10.0, 5.55), rtol=1e-14)
+
+    # α = 0 on a hanging tree 0 -> 1: every Q with Q0 - γ Q1 = r minimises Eq. 8; the free
+    # direction (γ, 1) mixes both entries
+    mdp = _mdp(((1,), (1,)), ((1.0,), (0.0,)), (False, False), 0.9)
+    data = dataset_from_pairs(mdp, [(0, 0)])
+    nearest = losses.eq8_minimiser(data, (0, 0), 0.9, np.full((2, 1), 0.5), 0.0, 2.0).ravel()
+    # closed form: μ + φ (r - φᵀμ)/‖φ‖², φ = (1, -γ)
+    phi = np.array([1.0, -0.9])
+    assert_allclose(nearest, 2.0 + phi * (1.0 - phi @ [2.0, 2.0]) / (phi @ phi), rtol=1e-12)
+    gaps = []
+    for variance in (1e2, 1e4, 1e6):
+        posterior = losses.gaussian_posterior_mean(data, (0, 0), 0.9, np.full((2, 1), variance), 2.0, 1.0)
+        gaps.append(np.abs(posterior.ravel() - nearest).max())
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 1e-5        # O(σ_r²/σ_Q²) convergence

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import scipy.linalg
 from hypothesis import given
 from hypothesis import strategies as st
 
 from reference import gp, tabular
 from reference.mdp import policy_evaluation
+from spec_tests import exact
 from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
 from spec_tests.strategies import gp_problems, tanh_actor_params, tabular_problems
@@ -54,6 +57,28 @@ def call_gp(impl, problem_arrays, X_query, *, kernel, lengthscales, variance, ga
 
 
 # ------------------------------------------------------------------------ Eq. 3
+
+@clause("eq:3", needs=("gp_posterior",))
+@given(problem=tabular_problems(), mu_q=MU, lam=st.integers(-600, 6).map(lambda u: 10.0 ** (u / 2)))
+def test_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam):
+    check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam)
+
+
+@check
+def check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam):
+    """Eq. 3 with the delta kernel (σ_Q² = 1) and σ_r² = λ from 1e-300 to 1e3: its mean equals
+    Eq. 6 at that λ solved in exact rational arithmetic. K_R + σ_r²I is singular to rounding
+    wherever the data leave a tree unsupported or repeat a transition; a Cholesky solve then
+    fails or returns garbage, although the answer is well defined."""
+    x, x_next, x_query = problem.gp_inputs()
+    d = problem.dataset
+    mean, _ = call_gp(impl, (x, x_next, d.r, d.done), x_query, kernel="delta", lengthscales=(), variance=1.0,
+                      gamma=problem.gamma, mu_q=mu_q, sigma_r2=lam)
+    expected = exact.eq6_posterior_mean(d.s, d.a, d.r, d.s_next, d.done, problem.pi, n_states=d.n_states,
+                                        n_actions=d.n_actions, gamma=problem.gamma, mu_q=mu_q, lam=lam)
+    assert_close(f"Eq. 3 posterior mean (delta kernel, σ_r² = {lam:g})", mean, expected,
+                 atol=EXACT_ATOL * (1 + abs(mu_q)), expected_from="Eq. 6 in exact rational arithmetic")
+
 
 @clause("eq:3", needs=("gp_posterior",))
 @given(problem=tabular_problems(), mu_q=MU, sigma_q2=st.sampled_from([0.5, 1.0, 2.0]), sigma_r2=SIGMA_R2)
@@ -220,3 +245,44 @@ def check_alg1_objective_and_stop_gradient(impl, problem, params, mu_q, sigma_r2
         scale = 1e-6 * (1 + np.abs(fd).max())
         assert_close(f"Alg. 1 gradient ∂J/∂{name}", np.asarray(grads[name]).reshape(fd.shape), fd, rtol=FD_RTOL,
                      atol=scale, expected_from="central finite differences with π_θ(s') frozen (App. D)")
+
+
+@clause("eq:3", needs=("gp_posterior",))
+def test_repeated_transitions_with_vanishing_noise(impl):
+    """RBF kernel, σ_r² = 1e-300, every transition observed twice with two rewards: K_R + σ_r²I
+    is singular to rounding, yet Eq. 3 is well defined -- as σ_r² → 0 it is the posterior of the
+    distinct transitions with their mean rewards and noise σ_r²/2, which has a positive definite
+    K_R and is computed here by a plain Cholesky solve. The answer must be that, not NaN and not
+    a LinAlgError."""
+    X = np.array([[0.1, -0.4], [0.6, 0.3], [-0.5, 0.8]])
+    X_next = np.array([[0.2, 0.5], [-0.3, -0.1], [0.4, -0.7]])
+    gammas = np.array([0.9, 0.9, 0.0])
+    rewards = np.array([1.0, -0.5, 0.25])
+    shift = np.array([0.5, -0.25, 0.75])                       # the second copy's reward differs
+    k = gp.Kernel("rbf", (0.5, 0.5), 1.0)
+    twice = (np.vstack([X, X]), np.vstack([X_next, X_next]), np.concatenate([rewards - shift, rewards + shift]),
+             np.array([False, False, True] * 2))
+    mean, cov = call_gp(impl, twice, X, kernel="rbf", lengthscales=(0.5, 0.5), variance=1.0, gamma=0.9,
+                        mu_q=0.3, sigma_r2=1e-300)
+    K_R = gp.reward_covariance(k, X, X_next, gammas)
+    K_QR = gp.cross_covariance(k, X, X_next, gammas, X)
+    factor = scipy.linalg.cho_factor(K_R)
+    expected_mean = 0.3 + K_QR.T @ scipy.linalg.cho_solve(factor, rewards - (1 - gammas) * 0.3)
+    expected_cov = gp.kernel_matrix(k, X, X) - K_QR.T @ scipy.linalg.cho_solve(factor, K_QR)
+    assert_close("Eq. 3 mean with repeated transitions, σ_r² = 1e-300", mean, expected_mean, rtol=1e-7, atol=1e-7,
+                 expected_from="the distinct transitions with mean rewards (Cholesky, σ_r² → 0)")
+    assert_close("Eq. 3 covariance with repeated transitions, σ_r² = 1e-300", cov, expected_cov, atol=1e-7,
+                 expected_from="the distinct transitions (Cholesky, σ_r² → 0)")
+
+
+@clause("eq:3", needs=("gp_posterior",))
+def test_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl):
+    """Two transitions 1e-9 apart with different rewards and σ_r² = 1e-300: K_R's smallest
+    eigenvalue (~1e-18) is below rounding in a direction the query values depend on, so no
+    accurate answer exists; the implementation must say so with a ValueError naming sigma_r2
+    (not NaN, not a bare LinAlgError)."""
+    X = np.array([[0.1, 0.2], [0.1 + 1e-9, 0.2], [0.3, 0.4]])
+    X_next = np.array([[0.2, 0.1], [0.2, 0.1], [0.5, 0.5]])
+    with pytest.raises(ValueError, match="sigma_r2"):
+        call_gp(impl, (X, X_next, np.array([1.0, 0.5, 0.2]), np.zeros(3, bool)), X, kernel="rbf",
+                lengthscales=(0.5, 0.5), variance=1.0, gamma=0.9, mu_q=0.0, sigma_r2=1e-300)

@@ -7,14 +7,18 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from reference import losses
+from spec_tests import exact
 from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
-from spec_tests.strategies import tabular_problems
+from reference.mdp import TabularDataset, TabularMDP
+from spec_tests.strategies import TabularProblem, pseudo_tables, tabular_problems
 from spec_tests.test_tabular import posterior
-from spec_tests.tolerances import EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, OPTIMISER_ATOL
+from spec_tests.tolerances import EQ8_FIT_ATOL, EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, OPTIMISER_ATOL
 
 MU = st.floats(-5, 5).map(lambda v: round(v, 2))
 ALPHAS = st.sampled_from([0.1, 1.0, 10.0])
+#: α = 0 leaves Eq. 8 with the data term alone: free directions wherever the data do not pin Q
+ALPHAS_WITH_ZERO = st.sampled_from([0.0, 0.1, 1.0, 10.0])
 
 
 @st.composite
@@ -103,39 +107,44 @@ def check_alg2_loss_and_gradient(impl, problem, alpha, mu_q, n, seed):
                  atol=FD_ATOL * (1 + np.abs(fd).max()), expected_from="central finite differences of the loss")
 
 
-def _pseudo_distribution(seed, shape):
-    """A strictly positive p_pseudo over S × A (min mass ≥ 0.2 / |X| keeps Eq. 8 well conditioned)."""
-    rng = np.random.default_rng(seed)
-    p = 0.2 / np.prod(shape) + rng.dirichlet(np.ones(np.prod(shape))) * 0.8
-    return (p / p.sum()).reshape(shape)
-
-
 def _fit(impl, problem, p_pseudo, alpha, mu_q):
     return impl.fit_tabular_q(*problem.data_args(), problem.pi, p_pseudo, gamma=problem.gamma, alpha=alpha, mu_q=mu_q)
 
 
 @clause("eq:8", needs=("fit_tabular_q",))
-@given(problem=tabular_problems(), alpha=ALPHAS, mu_q=MU, seed=st.integers(0, 2**16))
-def test_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed):
-    check_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed)
+@given(problem=tabular_problems(min_transitions=0), data=st.data(), alpha=ALPHAS_WITH_ZERO, mu_q=MU)
+def test_fit_reaches_eq8_minimiser(impl, problem, data, alpha, mu_q):
+    d = problem.dataset
+    p = data.draw(pseudo_tables(d.n_states, d.n_actions), label="p_pseudo")
+    check_fit_reaches_eq8_minimiser(impl, problem, p, alpha, mu_q)
 
 
 @check
-def check_fit_reaches_eq8_minimiser(impl, problem, alpha, mu_q, seed):
-    """The implementation's own optimiser reaches the minimiser of Eq. 8: the closed-form
-    solution of its normal equations, where the finite-difference gradient of Eq. 8 vanishes."""
+def check_fit_reaches_eq8_minimiser(impl, problem, p_pseudo, alpha, mu_q):
+    """The implementation's own optimiser reaches the minimiser of Eq. 8, and where that is not
+    unique (α = 0, zeros in p_pseudo) the one nearest μ_Q (the contract's choice, erratum
+    eq8-nearest-minimiser): the directions Eq. 8 leaves free stay at μ_Q and the rest equals
+    the exact solution of the normal equations in rational arithmetic."""
     d = problem.dataset
-    p = _pseudo_distribution(seed, (d.n_states, d.n_actions))
-    q_fit = np.asarray(_fit(impl, problem, p, alpha, mu_q))
-    q_star = losses.eq8_minimiser(d, problem.policy, problem.gamma, p, alpha, mu_q)
+    p = np.asarray(p_pseudo, dtype=float)
+    q_fit = np.asarray(_fit(impl, problem, p, alpha, mu_q), dtype=float)
+    args = dict(n_states=d.n_states, n_actions=d.n_actions, gamma=problem.gamma)
+    q_star = np.reshape(exact.eq8_nearest_minimiser(d.s, d.a, d.r, d.s_next, d.done, problem.pi, p.ravel(),
+                                                    alpha=alpha, mu_q=mu_q, **args), p.shape)
     flat = q_star.ravel()
     grad = [(losses.eq8_loss(flat + FD_STEP * e, d, problem.policy, problem.gamma, p, alpha, mu_q)
              - losses.eq8_loss(flat - FD_STEP * e, d, problem.policy, problem.gamma, p, alpha, mu_q)) / (2 * FD_STEP)
             for e in np.eye(flat.size)]
-    assert_close("gradient of Eq. 8 at the reference minimiser", grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)),
-                 expected_from="the normal equations (a check of the reference)")
-    assert_close("the optimiser's Q table", q_fit, q_star, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
-                 expected_from="the minimiser of Eq. 8 in closed form")
+    assert_close("gradient of Eq. 8 at the exact minimiser", grad, 0.0, atol=FD_ATOL * (1 + abs(mu_q)),
+                 expected_from="central finite differences of the reference's Eq. 8 (a check of both)")
+    free = exact.eq8_free_directions(d.s, d.a, d.s_next, d.done, problem.pi, p.ravel(), alpha=alpha, **args)
+    if free:
+        basis = np.linalg.qr(np.asarray(free, dtype=float).T)[0]
+        assert_close("the fitted table's component along the directions Eq. 8 leaves free (Q - μ_Q projected)",
+                     basis.T @ (q_fit.ravel() - mu_q), 0.0, atol=EXACT_ATOL * (1 + abs(mu_q)),
+                     expected_from="0: the minimiser nearest μ_Q does not move them")
+    assert_close("the optimiser's Q table", q_fit, q_star, atol=EQ8_FIT_ATOL * (1 + abs(mu_q)),
+                 expected_from="the minimiser of Eq. 8 nearest μ_Q, solved in exact rational arithmetic")
 
 
 @clause("claim:5", needs=("fit_tabular_q",))
@@ -155,6 +164,38 @@ def check_claim5_minimiser_is_posterior_mean(impl, problem, mu_q, sigma_r2, seed
     expected = losses.gaussian_posterior_mean(d, problem.policy, problem.gamma, prior_variance, mu_q, sigma_r2)
     assert_close("the minimiser of Eq. 8 found by the optimiser", q_fit, expected, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
                  expected_from="the posterior mean under N(μ_Q, σ_Q²(s,a)) by Gaussian conditioning")
+
+
+@clause("claim:5", needs=("fit_tabular_q",))
+@given(problem=tabular_problems(min_transitions=0), data=st.data(), mu_q=MU, sigma_r2=st.sampled_from([0.01, 0.1, 1.0]),
+       seed=st.integers(0, 2**16))
+def test_claim5_with_infinite_prior_variances(impl, problem, data, mu_q, sigma_r2, seed):
+    d = problem.dataset
+    n_x = d.n_states * d.n_actions
+    infinite = data.draw(st.lists(st.booleans(), min_size=n_x, max_size=n_x), label="infinite")
+    check_claim5_with_infinite_prior_variances(impl, problem, infinite, mu_q, sigma_r2, seed)
+
+
+@check
+def check_claim5_with_infinite_prior_variances(impl, problem, infinite, mu_q, sigma_r2, seed):
+    """Claim 5 where some σ_Q²(s, a) = ∞ (p_pseudo = 0 there, Eq. 9): the minimiser of Eq. 8 is the
+    limit of the proper-prior posterior means as those variances grow, i.e. the minimiser nearest
+    μ_Q (erratum eq8-nearest-minimiser), here in exact rational arithmetic."""
+    d = problem.dataset
+    variance = np.random.default_rng(seed).uniform(0.1, 10.0, (d.n_states, d.n_actions))
+    infinite = np.reshape(np.asarray(infinite, dtype=bool), variance.shape).copy()
+    if infinite.all():
+        infinite.flat[0] = False                     # Claim 5 needs one proper prior to normalise p
+    variance[infinite] = np.inf
+    p, alpha = losses.claim5_pseudo_distribution(variance, sigma_r2)
+    q_fit = np.asarray(_fit(impl, problem, p, alpha, mu_q))
+    expected = np.reshape(exact.eq8_nearest_minimiser(d.s, d.a, d.r, d.s_next, d.done, problem.pi, p.ravel(),
+                                                      n_states=d.n_states, n_actions=d.n_actions,
+                                                      gamma=problem.gamma, alpha=alpha, mu_q=mu_q), p.shape)
+    assert_close("the minimiser of Eq. 8 found by the optimiser", q_fit, expected,
+                 atol=EQ8_FIT_ATOL * (1 + abs(mu_q)),
+                 expected_from="the σ_Q² → ∞ limit of the posterior mean under N(μ_Q, σ_Q²(s,a)): the minimiser "
+                               "nearest μ_Q, in exact rational arithmetic")
 
 
 @clause("eq:9", needs=("fit_tabular_q", "tabular_posterior_mean"))
@@ -180,3 +221,26 @@ def check_eq9_prior_variance(impl, problem, alpha, mu_q, seed):
     q_eq6 = posterior(impl, problem, mu_q, alpha / d.n_state_actions)
     assert_close("the minimiser of Eq. 8 (uniform p_pseudo)", q_fit, q_eq6, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
                  expected_from="the implementation's own Eq. 6 with λ = α/|X|")
+
+
+@clause("eq:8", needs=("fit_tabular_q",))
+def test_fit_leaves_untouched_state_at_mu_q(impl):
+    """Issue 25's example: state 1 is neither in the data nor in the prior term (p = 0), so
+    the minimiser nearest μ_Q keeps it at μ_Q = 5.55; the other two entries are pinned by the
+    transition 0 -> 2 and the prior (closed form of the 2 x 2 normal equations)."""
+    check_fit_reaches_eq8_minimiser(impl, ISSUE25_PROBLEM, ISSUE25_P, 10.0, 5.55)
+    q = np.asarray(_fit(impl, ISSUE25_PROBLEM, ISSUE25_P, 10.0, 5.55)).ravel()
+    r, g, (p0, _, p2), mu = -0.15519839068920654, 0.99, ISSUE25_P.ravel(), 5.55
+    # δ = Q - μ on (0, 2): [[1 + 10 p0, -g], [-g, g² + 10 p2]] δ = (r - (1 - g) μ) [1, -g]
+    rhs = (r - (1 - g) * mu) * np.array([1.0, -g])
+    delta = np.linalg.solve([[1 + 10 * p0, -g], [-g, g * g + 10 * p2]], rhs)
+    assert_close("Q", q, [mu + delta[0], mu, mu + delta[1]], atol=1e-12, expected_from="the 2 x 2 normal equations")
+
+
+ISSUE25_PROBLEM = TabularProblem(
+    mdp=TabularMDP(next_state=((2,), (0,), (0,)), reward=((-0.15519839068920654,), (0.0,), (0.0,)),
+                   terminal=(False, False, False), gamma=0.99),
+    dataset=TabularDataset(n_states=3, n_actions=1, states=(0,), actions=(0,), rewards=(-0.15519839068920654,),
+                           next_states=(2,), terminals=(False,)),
+    policy=(0, 0, 0))
+ISSUE25_P = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])

@@ -12,6 +12,7 @@ from numpy.testing import assert_allclose
 
 from reference import model, tabular
 from reference.mdp import TabularDataset, TabularMDP, policy_evaluation
+from spec_tests import exact
 from spec_tests.checks import assert_close, assert_holds, check
 from spec_tests.marks import clause
 from spec_tests.strategies import GAMMAS, POSITIVE_GAMMAS, TabularProblem, tabular_problems
@@ -90,6 +91,31 @@ def check_eq6_minimises_eq5(impl, problem, mu_q, lam):
     result = scipy.optimize.least_squares(residuals, np.zeros(flat.size), xtol=1e-15, ftol=1e-15, gtol=1e-15)
     assert_close("Eq. 6 posterior mean Q̂", flat, result.x, atol=OPTIMISER_ATOL * (1 + abs(mu_q)),
                  expected_from="SciPy's least-squares minimiser of Eq. 5")
+
+
+#: λ = σ_r²/σ_Q² over its whole float64 range: 10^u, u ∈ [-300, 3] (whole numbers and halves)
+LAMBDAS_ANY_SCALE = st.integers(-600, 6).map(lambda u: 10.0 ** (u / 2))
+
+
+@clause("eq:6", needs=("tabular_posterior_mean",))
+@given(problem=tabular_problems(min_transitions=0), mu_q=MU, lam=LAMBDAS_ANY_SCALE)
+def test_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam):
+    check_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam)
+
+
+@check
+def check_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam):
+    """Eq. 6 at λ from 1e-300 to 1e3 (σ_Q² = 1, σ_r² = λ) equals (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ) solved
+    in exact rational arithmetic: an implementation that solves the normal equations in
+    floating point is wrong by up to O(1) once λ ≲ 1e-12, although the answer is well defined
+    and tends to the limit of Lemmas 3 and 4."""
+    d = problem.dataset
+    q_hat = np.asarray(posterior(impl, problem, mu_q, lam), dtype=float)
+    expected = np.reshape(exact.eq6_posterior_mean(d.s, d.a, d.r, d.s_next, d.done, problem.pi,
+                                                   n_states=d.n_states, n_actions=d.n_actions,
+                                                   gamma=problem.gamma, mu_q=mu_q, lam=lam), q_hat.shape)
+    assert_close(f"Eq. 6 posterior mean Q̂ at λ = {lam:g}", q_hat, expected, atol=EXACT_ATOL * (1 + abs(mu_q)),
+                 expected_from="(ΦᵀΦ + λI)⁻¹(Φᵀr + λμ) in exact rational arithmetic")
 
 
 # ------------------------------------------------------------- partition (App. B)

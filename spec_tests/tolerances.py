@@ -23,6 +23,12 @@ FD_ATOL = 1e-6
 #: only as exact as its stopping rule; 1e-6 is well inside any formula difference.
 OPTIMISER_ATOL = 1e-6
 
+#: Eq. 8 is a quadratic, so "its own optimiser" is a linear solve or a converged iterative
+#: one; the suite's p_pseudo keeps every positive entry ≥ 0.2/|X| before normalising, so the
+#: identified part is well conditioned and an exact solve lands within ~1e-12. 1e-8 (relative
+#: to 1 + |μ_Q|) catches a solver that stops short (a 6e-7 gap) and any other minimiser.
+EQ8_FIT_ATOL = 1e-8
+
 #: Monte Carlo checks of prior moments and posterior expectations: the estimate of a mean
 #: has standard error σ/√n; we allow 5 standard errors (a false alarm once in ~3.5 million).
 MC_SAMPLES = 40_000

@@ -163,10 +163,16 @@ class JaxImplementation:
         # padded input dimensions are 0 in every vector (and have lengthscale 1): they add
         # nothing to a squared distance and never break an equality
         ell = _pad(np.asarray(lengthscales if kernel == "rbf" else (1.0,) * dim), (dim_p,), 1.0)
-        mean, cov = _gp_posterior(_pad(x, (n_p, dim_p)), _pad(x_next, (n_p, dim_p)), _pad(rewards, (n_p,)),
+        mean, cov, ill_posed, tol = _gp_posterior(_pad(x, (n_p, dim_p)), _pad(x_next, (n_p, dim_p)), _pad(rewards, (n_p,)),
                                   _pad(_gammas(terminals, gamma), (n_p,)), _pad(x_query, (m_p, dim_p)),
                                   _mask(n, n_p), ell, float(kernel_variance), float(mu_q), float(sigma_r2),
                                   kernel=kernel)
+        if bool(ill_posed):
+            raise ValueError(
+                f"sigma_r2 = {float(sigma_r2)!r} is too small for these inputs: K_R is singular to rounding "
+                f"(eigenvalues ≤ {float(tol):.3g}) in a direction the query values depend on, so (K_R + σ_r² I)⁻¹ "
+                f"has no accurate value; increase sigma_r2 to at least {1e3 * float(tol):.3g} or remove "
+                "near-duplicate transitions")
         return np.asarray(mean)[:m], np.asarray(cov)[:m, :m]
 
     def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,
@@ -210,14 +216,16 @@ class JaxImplementation:
             _pad(_floats(rewards).reshape(-1), (n_p,)), _pad(_gammas(terminals, gamma), (n_p,)),
             _pad(sp * n_a + ap, (pseudo_p,)), _mask(n, n_p), _mask(n_pseudo, pseudo_p),
             float(scale), float(mu_q))
-        return float(loss), np.asarray(grad)[:q.size].reshape(q.shape)
+        result = float(loss), np.asarray(grad)[:q.size].reshape(q.shape)
+        validation.check_finite_result("alg2_critic_loss", result, q=q, rewards=rewards, mu_q=mu_q, alpha=alpha)
+        return result
 
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
                       gamma, alpha, mu_q):
         validation.check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy, p_pseudo,
                                        gamma=gamma, alpha=alpha, mu_q=mu_q)
-        # Our own optimiser: damped Newton in a lax.while_loop, Hessian by jax.hessian of Eq. 8,
-        # started at μ_Q like the reference's L-BFGS (core.minimise_quadratic_newton).
+        # Our own optimiser: pseudo-inverse Newton in a lax.while_loop, Hessian by jax.hessian of Eq. 8,
+        # started at μ_Q, so it returns the minimiser nearest μ_Q (core.minimise_quadratic_newton).
         p_pseudo = _floats(p_pseudo)
         n_sa = p_pseudo.size
         d = _TabularData(states, actions, rewards, next_states, terminals, policy, p_pseudo.shape[1], gamma)

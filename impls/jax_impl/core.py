@@ -66,15 +66,19 @@ def design_matrix(x, x_next, gammas, n_state_actions: int, valid=None):
 # --------------------------------------------------------------------------- Eq. 6
 
 def tabular_posterior_mean(phi, rewards, mu_q, lam):
-    """Eq. 6: Q̂_λ(μ) = (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ), by a Cholesky solve (never an inverse).
+    """Eq. 6: Q̂_λ(μ) = (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ), λ = σ_r²/σ_Q², in its spectral form.
 
-    λ = σ_r²/σ_Q². The prior sum of Eq. 5 runs over all state-actions, so unobserved ones
-    get μ_Q. Returns the flat vector over X = S × A.
+    With Q = μ1 + δ and the SVD Φ = U diag(σ) Vᵀ, δ = V diag(σ/(σ² + λ)) Uᵀ(r − Φμ1): the same
+    expression, accurate for every λ ≥ 0 (the normal equations lose all accuracy below
+    λ ≈ 1e-12). Singular values at rounding level (≤ max(shape) ε σ_max: Φ's kernel, padding
+    included) are dropped, so unobserved state-actions get μ_Q. Returns the flat vector over X.
     """
-    n_sa = phi.shape[1]
-    a = phi.T @ phi + lam * jnp.eye(n_sa)
-    b = phi.T @ rewards + lam * mu_q * jnp.ones(n_sa)
-    return cho_solve(cho_factor(a), b)
+    mu = mu_q * jnp.ones(phi.shape[1])
+    u, sigma, vt = jnp.linalg.svd(phi, full_matrices=False)
+    keep = sigma > max(phi.shape) * jnp.finfo(phi.dtype).eps * jnp.max(sigma, initial=0.0)
+    gain = jnp.where(keep, sigma / jnp.where(keep, sigma * sigma + lam, 1.0), 0.0)
+    gain = jnp.where(jnp.isfinite(lam), gain, 0.0)          # λ = ∞: the prior alone
+    return mu + vt.T @ (gain * (u.T @ (rewards - phi @ mu)))
 
 
 # ------------------------------------------------------------- Sec. 5.1: kernels
@@ -171,12 +175,35 @@ def gp_posterior(kernel, x, x_next, rewards, gammas, x_query, mu_q, sigma_r2, va
         Σ_{Q|D} = K_Q − K_QRᵀ (K_R + σ_r² I)⁻¹ K_QR
 
     K_Q holds k(x_p, x_q) for every pair of queries (the paper lists only the diagonal).
+
+    (K_R + σ_r² I)⁻¹ is applied through the eigendecomposition of the noise-free K_R, so σ_r²
+    may be as small as floating point allows: eigen-directions with w ≤ n ε max(w) along which
+    K_QRᵀ v is at rounding level are K_R's exact null space (duplicate transitions, the delta
+    kernel's unsupported trees, padding), which K_QR annihilates, and are dropped. Returns
+    (mean, cov, ill_posed, tol): ``ill_posed`` is True when a null-to-rounding direction the
+    queries depend on meets σ_r² < 1e3 · tol, where no accurate answer exists (the adapter
+    raises a ValueError naming sigma_r2; jitted code cannot raise).
     """
-    factor, weights = reward_system(kernel, x, x_next, rewards, gammas, mu_q, sigma_r2, valid)
+    n = x.shape[0]
+    k_r = reward_covariance(kernel, x, x_next, gammas)
+    residual = rewards - reward_prior_mean(gammas, mu_q)
+    if valid is not None:
+        real = (valid[:, None] > 0) & (valid[None, :] > 0)
+        k_r = jnp.where(real, k_r, 0.0)                 # padding: zero rows, silent directions
+        residual = jnp.where(valid > 0, residual, 0.0)
     k_qr = cross_covariance(kernel, x, x_next, gammas, x_query, valid)
-    mean = mu_q + k_qr.T @ weights
-    cov = kernel(x_query, x_query) - k_qr.T @ cho_solve(factor, k_qr)
-    return mean, cov
+    w, v = jnp.linalg.eigh(0.5 * (k_r + k_r.T))
+    eps = jnp.finfo(w.dtype).eps
+    tol = n * eps * jnp.maximum(jnp.max(w), 0.0)
+    near_null = w <= tol
+    influence = jnp.max(jnp.abs(k_qr.T @ v), axis=0)
+    silent = near_null & (influence <= 1e3 * n * eps * jnp.maximum(1.0, jnp.max(jnp.abs(k_qr))))
+    ill_posed = jnp.any(near_null & ~silent) & (sigma_r2 < 1e3 * tol)
+    inv = jnp.where(silent, 0.0, 1.0 / (jnp.maximum(w, 0.0) + sigma_r2))
+    proj = k_qr.T @ v
+    mean = mu_q + proj @ (inv * (v.T @ residual))
+    cov = kernel(x_query, x_query) - (proj * inv) @ proj.T
+    return mean, cov, ill_posed, tol
 
 
 def gp_posterior_mean_var(kernel, x, x_next, gammas, factor, weights, x_query, mu_q, valid=None):
@@ -268,22 +295,24 @@ def eq8_loss(q_flat, x, x_next, rewards, gammas, p_pseudo, *, alpha, mu_q, valid
     return td @ td + alpha * (p_pseudo @ (q_flat - mu_q) ** 2)
 
 
-def minimise_quadratic_newton(loss, q0, *, damping=1e-12, rtol=1e-14, max_iter=100):
-    """Minimise a convex quadratic ``loss`` by damped Newton steps in a ``lax.while_loop``.
+def minimise_quadratic_newton(loss, q0, *, rtol=1e-14, max_iter=20):
+    """Minimise a convex quadratic ``loss`` by pseudo-inverse Newton steps in a ``lax.while_loop``.
 
-    The Hessian H comes from ``jax.hessian`` (constant for a quadratic, so it is factorised
-    once); each step is q ← q − (H + δI)⁻¹ ∇L(q), δ = damping · max(1, max diag H). On a
-    quadratic the first step lands within δ/λ_min of the minimiser and later steps refine it
-    (iterative refinement; the error contracts by δ/(λ + δ) per step). Directions with zero
-    curvature (state-actions with no data and no pseudo mass, padding) have zero gradient,
-    so they are never moved from ``q0``: the answer is the minimiser nearest to q0, as
-    gradient descent or L-BFGS started at q0 would give. Stops when the step is below
-    rtol · (1 + ‖q‖∞) or after ``max_iter`` steps.
+    The Hessian H comes from ``jax.hessian`` (constant for a quadratic) and is diagonalised
+    once, H = V diag(w) Vᵀ (``eigh``). Each step is q ← q − V₊ diag(1/w₊) V₊ᵀ ∇L(q) over the
+    eigenvalues w₊ above rounding (> n · ε · max w); the directions below it are the ones the
+    loss does not see (state-actions with no data and no pseudo mass, combinations of them
+    the data leave free, padding), and the step never has a component along them. So the
+    answer is the minimiser nearest q0, exactly as far as rounding goes: what gradient descent
+    started at q0 converges to, and what the contract asks of ``fit_tabular_q``. The first
+    step lands on the minimiser up to rounding; later ones refine it. Stops when the step is
+    below rtol · (1 + ‖q‖∞) or after ``max_iter`` steps.
     """
     grad = jax.grad(loss)
     hess = jax.hessian(loss)(q0)
-    delta = damping * jnp.maximum(1.0, jnp.max(jnp.diag(hess)))
-    factor = cho_factor(hess + delta * jnp.eye(q0.shape[0]))
+    w, v = jnp.linalg.eigh(hess)
+    keep = w > q0.shape[0] * jnp.finfo(w.dtype).eps * jnp.maximum(jnp.max(w), 0.0)
+    inv_w = jnp.where(keep, 1.0 / jnp.where(keep, w, 1.0), 0.0)
 
     def keep_going(state):
         q, step_size, k = state
@@ -291,7 +320,7 @@ def minimise_quadratic_newton(loss, q0, *, damping=1e-12, rtol=1e-14, max_iter=1
 
     def newton_step(state):
         q, _, k = state
-        step = cho_solve(factor, grad(q))
+        step = v @ (inv_w * (v.T @ grad(q)))
         return q - step, jnp.max(jnp.abs(step)), k + 1
 
     q, _, _ = jax.lax.while_loop(keep_going, newton_step, (q0, jnp.inf, 0))

@@ -96,7 +96,9 @@ class TorchImplementation:
                               pseudo_states, pseudo_actions, n_samples=int(n_samples),
                               alpha=float(alpha), mu_q=float(mu_q))
         (grad,) = torch.autograd.grad(loss, q_t)                     # full ∂L/∂Q, next-state terms included
-        return float(loss.detach()), core.to_numpy(grad)
+        result = float(loss.detach()), core.to_numpy(grad)
+        validation.check_finite_result("alg2_critic_loss", result, q=q, rewards=rewards, mu_q=mu_q, alpha=alpha)
+        return result
 
     # Eq. 8 (App. E, Claim 5)
     def fit_tabular_q(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,

@@ -92,15 +92,21 @@ def bellman_residuals(q: torch.Tensor, states, actions, rewards, next_states, te
 # ------------------------------------------------------------------ Eq. 6
 
 def tabular_posterior_mean(phi: torch.Tensor, rewards: torch.Tensor, mu_q: float, lam: float) -> torch.Tensor:
-    """Eq. 6: Q̂_λ(μ) solves (ΦᵀΦ + λI) Q = Φᵀr + λμ, λ = σ_r²/σ_Q² (Cholesky solve).
+    """Eq. 6: Q̂_λ(μ) = (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ), λ = σ_r²/σ_Q², in its spectral form.
 
-    One joint solve over all |S||A| state-actions; unobserved ones get μ_Q.
+    With Q = μ1 + δ and the thin SVD Φ = U diag(σ) Vᵀ, δ = V diag(σ/(σ² + λ)) Uᵀ(r - Φμ1): the
+    same expression, accurate for every λ ≥ 0 (the normal equations' condition number ‖Φ‖²/λ
+    ruins them below λ ≈ 1e-12). Singular values at rounding level (≤ max(shape) ε σ_max) are
+    Φ's kernel and are dropped; unobserved state-actions get μ_Q.
     """
     n_x = phi.shape[1]
-    A = phi.T @ phi + lam * torch.eye(n_x, dtype=F64)
-    b = phi.T @ rewards + lam * mu_q * torch.ones(n_x, dtype=F64)
-    L = torch.linalg.cholesky(A)
-    return torch.cholesky_solve(b.unsqueeze(-1), L).squeeze(-1)
+    mu = torch.full((n_x,), float(mu_q), dtype=F64)
+    if phi.shape[0] == 0 or not np.isfinite(lam):
+        return mu
+    U, sigma, Vh = torch.linalg.svd(phi, full_matrices=False)
+    keep = sigma > max(phi.shape) * torch.finfo(F64).eps * sigma[0]
+    U, sigma, Vh = U[:, keep], sigma[keep], Vh[keep]
+    return mu + Vh.T @ (sigma / (sigma * sigma + lam) * (U.T @ (rewards - phi @ mu)))
 
 
 # ------------------------------------------------------------------ kernels (Sec. 5.1)
@@ -206,15 +212,41 @@ def gp_posterior(X: torch.Tensor, X_next: torch.Tensor, rewards: torch.Tensor, g
         return kernel_matrix(kernel, A, B, lengthscales, variance)
 
     X, X_next, X_query = atleast_2d(X), atleast_2d(X_next), atleast_2d(X_query)
-    n = rewards.shape[0]
     K_R = reward_covariance(k(X, X), k(X, X_next), k(X_next, X_next), gammas)
-    K_R = K_R + sigma_r2 * torch.eye(n, dtype=F64)
     K_QR = cross_covariance(k(X, X_query), k(X_next, X_query), gammas)
-    L = cholesky(K_R)
-    w = reward_weights(L, rewards, gammas, mu_q)
-    mean = mu_q + K_QR.T @ w
-    cov = k(X_query, X_query) - K_QR.T @ torch.cholesky_solve(K_QR, L)
+    U, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
+    proj = K_QR.T @ U                                         # K_QRᵀ U over the kept directions
+    mean = mu_q + proj @ (inv * (U.T @ (rewards - reward_prior_mean(gammas, mu_q))))
+    cov = k(X_query, X_query) - (proj * inv) @ proj.T
     return mean, cov
+
+
+def noisy_inverse_factors(K_R: torch.Tensor, K_QR: torch.Tensor, sigma_r2: float):
+    """(U, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = K_QRᵀ U diag(d) Uᵀ, from the eigendecomposition of the
+    noise-free K_R, so that σ_r² may be as small as floating point allows.
+
+    Eigen-directions with w ≤ n ε max(w) along which K_QRᵀ v is at rounding level are K_R's exact
+    null space (duplicate transitions, the delta kernel's unsupported trees), which K_QR
+    annihilates: dropped. A null-to-rounding direction the queries do depend on is kept when
+    σ_r² ≥ 1e3 n ε max(w) and is a ValueError naming sigma_r2 otherwise (no accurate answer).
+    """
+    n = K_R.shape[0]
+    w, V = torch.linalg.eigh(0.5 * (K_R + K_R.T))
+    eps = torch.finfo(F64).eps
+    tol = n * eps * max(float(w.max()), 0.0)
+    near_null = w <= tol
+    influence = (K_QR.T @ V).abs().amax(dim=0) if K_QR.numel() else torch.zeros(n, dtype=F64)
+    k_scale = max(1.0, float(K_QR.abs().max())) if K_QR.numel() else 1.0
+    silent = near_null & (influence <= 1e3 * n * eps * k_scale)
+    loud = near_null & ~silent
+    if bool(loud.any()) and sigma_r2 < 1e3 * tol:
+        raise ValueError(
+            f"sigma_r2 = {sigma_r2!r} is too small for these inputs: K_R is singular to rounding "
+            f"(eigenvalue {float(w[loud].max()):.3g} ≤ {tol:.3g}) in a direction the query values depend on, "
+            f"so (K_R + σ_r² I)⁻¹ has no accurate value; increase sigma_r2 to at least {1e3 * tol:.3g} "
+            "or remove near-duplicate transitions")
+    keep = ~silent
+    return V[:, keep], 1.0 / (w[keep].clamp(min=0.0) + sigma_r2)
 
 
 # ------------------------------------------------------------------ Alg. 1 (probe actor)
