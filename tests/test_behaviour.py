@@ -63,6 +63,24 @@ def test_a_finished_run_resumes_from_its_checkpoint_and_refuses_other_settings(t
         behaviour.train(tiny(target_return=1e9, lr=1e-3), out=tmp_path / "p.npz", progress=False)
 
 
+def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
+    """The behaviour run writes its checkpoints with the training loop's helper (issue 22): a
+    damaged checkpoint.pt is named and the previous one used; both damaged is a clear error."""
+    s = tiny(target_return=1e9)
+    first = behaviour.train(s, out=tmp_path / "p.npz", progress=False)
+    work = behaviour.run_dir("hopper")
+    assert (work / "checkpoint.prev.pt").exists()
+    ck = work / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[:1000])
+    again = behaviour.train(s, out=tmp_path / "p.npz", progress=False)
+    assert f"{ck} is damaged" in capsys.readouterr().err
+    assert again["steps"] == 300 and again["evals"] == first["evals"]
+    ck.write_bytes(b"")
+    (work / "checkpoint.prev.pt").write_bytes(b"")
+    with pytest.raises(ValueError, match="delete the directory"):
+        behaviour.train(s, out=tmp_path / "p.npz", progress=False)
+
+
 def test_medium_replay_without_a_run_says_how_to_make_it():
     with pytest.raises(FileNotFoundError, match="cvp-train-behaviour walker2d"):
         forge.forge_settings("walker2d", "medium-replay")

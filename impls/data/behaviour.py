@@ -17,7 +17,8 @@ sampled-action mean return reaches ``target_return`` (default: D4RL's expert ref
 e.g. 1078 for hopper), so the medium dataset's return is about the target.
 
 Resume: a checkpoint (agent, optimisers, replay buffer, generators, evaluation log) is written
-every ``checkpoint_every`` steps to ``$CVP_DATASETS_DIR/behaviour/<task>-medium/``; rerunning
+every ``checkpoint_every`` steps to ``$CVP_DATASETS_DIR/behaviour/<task>-medium/`` (safely: the
+training loop's ``write_checkpoint``, the previous one kept; a damaged one falls back to it); rerunning
 the same command continues from it (a resumed run restarts the episode it was in, so it is not
 bit-identical to an uninterrupted one). Changing a setting refuses to resume.
 """
@@ -207,6 +208,8 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
     import gymnasium as gym
     import torch
 
+    from impls.common.training import read_checkpoint, write_checkpoint  # digest, temp file, previous kept
+
     check_task(s.task)
     env_id = TASK_ENVS[s.task]
     sp = env_spaces(env_id)
@@ -218,11 +221,15 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
     buf = ReplayBuffer(s.max_steps, sp.obs_dim, sp.action_dim)
     rng = np.random.default_rng(np.random.SeedSequence([s.seed, 0x0411]))
     state = {"t": 0, "episodes": 0, "evals": [], "wall_s": 0.0, "reached": False}
-    if ckpt_path.is_file():
-        ck = torch.load(ckpt_path, weights_only=False)
+
+    def accept(ck, path):
         if ck["settings"] != s.as_dict():
-            raise ValueError(f"{ckpt_path} was made with other settings {ck['settings']}; delete it (or the directory "
+            raise ValueError(f"{path} was made with other settings {ck['settings']}; delete it (or the directory "
                              f"{work}) to start over with {s.as_dict()}")
+
+    ck = read_checkpoint(ckpt_path, required=("settings", "agent", "buffer", "rng", "state"), accept=accept,
+                         echo=lambda m: print(m, file=sys.stderr))
+    if ck is not None:
         agent.load_state_dict(ck["agent"])
         buf.load(ck["buffer"])
         rng.bit_generator.state = ck["rng"]
@@ -231,10 +238,8 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
             print(f"resuming {s.task} medium run at step {state['t']} from {ckpt_path}", file=sys.stderr)
 
     def save_checkpoint():
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save({"settings": s.as_dict(), "agent": agent.state_dict(), "buffer": buf.arrays(),
-                    "rng": rng.bit_generator.state, "state": state}, tmp)
-        tmp.replace(ckpt_path)
+        write_checkpoint(ckpt_path, {"settings": s.as_dict(), "agent": agent.state_dict(), "buffer": buf.arrays(),
+                                     "rng": rng.bit_generator.state, "state": state})
 
     env = gym.make(env_id)
     obs, _ = env.reset(seed=int(np.random.SeedSequence([s.seed, state["episodes"]]).generate_state(1)[0]))
