@@ -82,11 +82,20 @@ def main(argv=None) -> int:
     parser.add_argument("--set", dest="sets", nargs="+", default=[], metavar="KEY=VALUE", help="override settings")
     parser.add_argument("--out", type=Path, help="run directory")
     parser.add_argument("--framework", choices=["torch", "jax"], help="shorthand for --set framework=...")
+    parser.add_argument("--logger", choices=["none", "tensorboard", "wandb"], default="none",
+                        help="live learning curves (impls/common/live_log.py): the metrics.jsonl records also go to "
+                             "TensorBoard (<out>/tensorboard/<run name>/) or Weights & Biases (offline by default)")
+    parser.add_argument("--run-name", help="the live logger's run name (default: the --out directory's name, else "
+                                           "ALGORITHM-DATASET-seedN)")
+    parser.add_argument("--logdir", type=Path, help="the TensorBoard root or W&B directory (default: inside --out)")
     args = parser.parse_args(argv)
 
     try:
         import yaml
 
+        from impls.common import live_log
+
+        live_log.check_available(args.logger)   # a missing backend fails before anything is loaded
         settings = {}
         if args.config is not None:
             from impls.resources import resolve_config
@@ -103,7 +112,7 @@ def main(argv=None) -> int:
         from impls.data.builtin import resolve_dataset
 
         dataset = resolve_dataset(args.dataset)
-    except (ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError, ImportError) as err:
         print(f"cvp-train: error: {err}", file=sys.stderr)
         return 2
 
@@ -111,8 +120,10 @@ def main(argv=None) -> int:
 
     out = args.out or Path("runs") / args.algorithm / args.dataset.replace("/", "_") / f"seed{run_cfg.seed}"
     try:
+        run_name = args.run_name or (out.name if args.out else out.relative_to("runs").as_posix().replace("/", "-"))
         result = train(args.algorithm, algo_cfg, run_cfg, dataset, out,
-                       echo=lambda m: print(m, file=sys.stderr))
+                       echo=lambda m: print(m, file=sys.stderr),
+                       logger=live_log.LoggerSpec(args.logger, str(args.logdir) if args.logdir else None, run_name))
     except TrainingDiverged as err:
         print(f"cvp-train: {err}", file=sys.stderr)
         return 3

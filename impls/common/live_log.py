@@ -14,8 +14,8 @@ after they are written, and choosing one does not change a run's fingerprint.
 
 TensorBoard events are written with tensorboard's own event writer (``pip install tensorboard``
 or the ``logging`` extra; no TensorFlow, no torch). A resumed run starts its events with a
-``SessionLog.START`` at the step it resumes from, so TensorBoard drops the events the interrupted
-process wrote past its last checkpoint (those steps are trained again), as ``metrics.jsonl`` is
+``SessionLog.START`` just past its checkpoint's step, so TensorBoard drops the events the interrupted
+process wrote past that checkpoint (those steps are trained again), as ``metrics.jsonl`` is
 truncated there. Weights & Biases (``pip install wandb``): one run per training run, its id derived
 from the run directory so that a resumed run continues the same W&B run; ``WANDB_MODE`` defaults
 to ``offline`` (no network; ``wandb sync`` uploads later) and ``WANDB_PROJECT`` to ``cvp-suite``.
@@ -84,8 +84,8 @@ class TensorBoardLogger:
         self.dir = Path(logdir) / _safe(run_name)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._writer = EventFileWriter(str(self.dir), flush_secs=10)
-        if start_step > 0:   # resumed: TensorBoard purges the earlier process's events from this step on
-            self._writer.add_event(Event(wall_time=time.time(), step=int(start_step),
+        if start_step > 0:   # resumed: TensorBoard purges the earlier process's events past the checkpoint
+            self._writer.add_event(Event(wall_time=time.time(), step=int(start_step) + 1,
                                          session_log=SessionLog(status=SessionLog.START)))
 
     def log(self, rec: dict) -> None:

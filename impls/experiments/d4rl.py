@@ -389,22 +389,32 @@ def seed_batches(planned: list[D4RLRun]) -> list[list[D4RLRun]]:
     return [sorted(g, key=lambda r: r.seed) for g in groups.values()]
 
 
-def as_runs(planned: list[D4RLRun], vmap_seeds: bool = False) -> list[runs.Run]:
+def as_runs(planned: list[D4RLRun], vmap_seeds: bool = False, logger: str | None = None,
+            logdir: str | Path | None = None) -> list[runs.Run]:
     """One runs.Run per planned run; with ``vmap_seeds``, the jax runs that differ only in their
-    seed become one Run (its members the per-seed runs) trained by :func:`execute_seed_batch`."""
+    seed become one Run (its members the per-seed runs) trained by :func:`execute_seed_batch`.
+    ``logger`` (tensorboard, wandb): each run's metrics also go to that live logger under
+    ``logdir``, named by the run id (impls.common.live_log)."""
+    from impls.common.live_log import LoggerSpec
+
+    def spec(r: D4RLRun):
+        return LoggerSpec(logger, None if logdir is None else str(logdir), r.run_id)
+
+    live = logger not in (None, "none")
     out = []
     planned = [r for r in planned if not r.blocked]
     for group in (seed_batches(planned) if vmap_seeds else [[r] for r in planned]):
         cost = sum(float(r.settings["steps"]) * _relative_cost(r.algorithm) for r in group)
         if len(group) == 1:
             r = group[0]
-            out.append(runs.Run(r.run_id, r.fingerprint, "impls.experiments.d4rl:execute_run", (r,), cost=cost,
-                                arrays=False))
+            out.append(runs.Run(r.run_id, r.fingerprint, "impls.experiments.d4rl:execute_run",
+                                (r, spec(r)) if live else (r,), cost=cost, arrays=False))
         else:
             first = group[0]
             batch_id = f"{first.algorithm}__{first.task}__{first.label}__seeds{'-'.join(str(r.seed) for r in group)}"
             out.append(runs.Run(batch_id, "+".join(r.fingerprint for r in group),
-                                "impls.experiments.d4rl:execute_seed_batch", (tuple(group),), cost=cost,
+                                "impls.experiments.d4rl:execute_seed_batch",
+                                (tuple(group), [spec(r) for r in group]) if live else (tuple(group),), cost=cost,
                                 arrays=False, members=tuple((r.run_id, r.fingerprint) for r in group)))
     return out
 
@@ -476,8 +486,9 @@ def _run_configs(run: D4RLRun):
     return build_configs(run.algorithm, {**run.settings, "progress": True, "num_threads": 1}, {})
 
 
-def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
-    """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json)."""
+def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, None]:
+    """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json).
+    ``logger``: a live logger spec (impls.common.live_log.LoggerSpec), or None."""
     from impls.common.training import TrainingDiverged, train
 
     algo_cfg, run_cfg = _run_configs(run)
@@ -488,14 +499,14 @@ def execute_run(run: D4RLRun, work_dir: Path) -> tuple[dict, None]:
     diverged, rate = None, None
     try:
         result = train(run.algorithm, algo_cfg, run_cfg, data, out, echo=lambda m: print(m, file=sys.stderr),
-                       label=run.run_id)
+                       label=run.run_id, logger=logger)
         rate = result.updates_per_s
     except TrainingDiverged as err:          # a finding, not a failure: recorded with its diagnostics
         diverged = {"reason": str(err), "step": None}
     return _record(run, algo_cfg, run_cfg, data, out, diverged, rate, time.perf_counter() - t0), None
 
 
-def execute_seed_batch(batch: tuple, work_dir: Path) -> list[tuple[dict, None]]:
+def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tuple[dict, None]]:
     """Train the seeds of one jax run together (vmap: :func:`impls.common.training.train_seed_batch`)
     into the directories :func:`execute_run` would use, so either resumes the other; one record per
     seed, in the batch's order."""
@@ -508,7 +519,8 @@ def execute_seed_batch(batch: tuple, work_dir: Path) -> list[tuple[dict, None]]:
     t0 = time.perf_counter()
     results = train_seed_batch(batch[0].algorithm, configs[0][0], [rc for _, rc in configs], data, outs,
                                echo=lambda m: print(m, file=sys.stderr),
-                               label=f"{batch[0].run_id.rsplit('__seed', 1)[0]} seeds {[r.seed for r in batch]}")
+                               label=f"{batch[0].run_id.rsplit('__seed', 1)[0]} seeds {[r.seed for r in batch]}",
+                               logger=logger)
     wall = time.perf_counter() - t0
     return [(_record(run, algo_cfg, rc, data, out, {"reason": None, "step": None} if res.diverged else None,
                      res.updates_per_s, wall) | {"seed_batch": [r.run_id for r in batch]}, None)
@@ -565,10 +577,13 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
 
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
-        plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None) -> None:
+        plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None,
+        logger: str | None = None) -> None:
     """Plan, run (or resume) and report one profile of the D4RL reproduction. ``framework="jax"``
     trains the algorithms the jax trainer implements (CVP-SAC, naive SAC) with it; ``vmap_seeds``
-    then trains each such run's seeds together in one process (vmap: the GPU path)."""
+    then trains each such run's seeds together in one process (vmap: the GPU path). ``logger``
+    (tensorboard, wandb): live learning curves of every run, named by run id, in
+    ``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>/tensorboard``) or ``<out_dir>/wandb/``."""
     from impls.experiments import d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
@@ -594,7 +609,12 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     # that the workers stay busy to the end
     ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
                                              -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
-    work = as_runs(ordered, vmap_seeds=vmap_seeds)
+    if logger not in (None, "none"):
+        from impls.common.live_log import check_available
+
+        check_available(logger)
+    work = as_runs(ordered, vmap_seeds=vmap_seeds, logger=logger,
+                   logdir=(out_dir / ("tensorboard" if logger == "tensorboard" else "wandb")).resolve())
     if vmap_seeds:
         batches = [r for r in work if r.members]
         echo(f"[d4rl] vmap over seeds: {sum(len(b.members) for b in batches)} jax runs train in {len(batches)} "

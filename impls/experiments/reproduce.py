@@ -49,6 +49,9 @@ def main(argv=None) -> int:
     parser.add_argument("--vmap-seeds", action="store_true",
                         help="d4rl, with --framework jax: train each run's seeds together in one process (vmap; "
                              "pays off on a GPU)")
+    parser.add_argument("--logger", choices=("none", "tensorboard", "wandb"), default="none",
+                        help="d4rl: live learning curves of every run, named by run id (impls/common/live_log.py): "
+                             "<out dir>/tensorboard/ (tensorboard --logdir it) or <out dir>/wandb/ (offline)")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="report root (default: reports)")
     args = parser.parse_args(argv)
     names = [n for n in args.what if n != "spec"]
@@ -77,7 +80,7 @@ def main(argv=None) -> int:
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
-                  "vmap_seeds": args.vmap_seeds} if name == "d4rl" else {})
+                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {})
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,
