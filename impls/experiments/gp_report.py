@@ -346,7 +346,7 @@ def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
                  _seeds_steps(rs),
                  "yes" if rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6) < 0.3
                                      for r in rs) else "no"))
-    rows += deep_maze_rows(runs)
+    rows += deep_maze_rows(runs, maze)
     return rows
 
 
@@ -354,47 +354,172 @@ DEEP_LABELS = {"cvp_sac": ("7e", "CVP-SAC"), "sac": ("7f", "naive SAC"), "cvp_td
                "td3": ("7h", "naive TD3")}
 
 
-def _deep_outcome(r) -> str:
+def _deep_outcome(r, probe: bool = True) -> str:
     div = "; diverged" if r.get("diverged") else ""
+    act = ", action at (2.5, 1.1) ({:.2f}, {:.2f})".format(*r["probe_learned_action"]) if probe else ""
     return (f"{r['reached_goal']}/{r['n_starts']} reach the goal, {r['support_fraction_mean']:.3f} of steps in support "
-            f"(min {r['support_fraction_min']:.2f}){div}")
+            f"(min {r['support_fraction_min']:.2f}){act}{div}")
 
 
-def deep_maze_rows(runs) -> list[tuple[str, str, str, str, str]]:
-    """App. F deep rows: CVP agents reach the goal inside the support; naive ones do not stay in it."""
+def _deep_main(runs, algorithm) -> list[dict]:
+    """The deep rows with the paper's stated settings (no variant)."""
+    return [r for r in _select(runs, kind="maze_deep", algorithm=algorithm) if not r["params"].get("variant")]
+
+
+def _deep_our_configuration(runs, maze, algorithm) -> tuple[str | None, list[dict]]:
+    """The SAC rows' "our configuration" (deep.entropy_study.our_configuration): its variant and runs."""
+    study = maze.get("deep", {}).get("entropy_study", {})
+    if algorithm not in study.get("algorithms", []) or not study.get("our_configuration"):
+        return None, []
+    name = f"{algorithm}_{study['our_configuration']}"
+    return name, _select(runs, kind="maze_deep", algorithm=algorithm, variant=name)
+
+
+def _variant_text(maze, name: str) -> str:
+    v = maze["deep"]["variants"][name]["overrides"]
+    if v.get("use_automatic_entropy_tuning") is False:
+        return f"the entropy coefficient fixed at {v['alpha_multiplier']:g}"
+    return ", ".join(f"{k} = {val}" for k, val in v.items())
+
+
+def _cvp_ok(rs) -> bool:
+    return bool(rs) and all(r["reached_goal"] == r["n_starts"] and r["support_fraction_min"] == 1.0 for r in rs)
+
+
+def _naive_ok(rs) -> bool:
+    return bool(rs) and all(r["reached_goal"] < r["n_starts"] or r["support_fraction_min"] < 1.0 for r in rs)
+
+
+#: the learned action at (2.5, 1.1) counts as the dataset's (0, -0.6) within this distance (as for Fig. 8a)
+PROBE_TOL = 0.3
+
+
+def _near_dataset_action(r) -> bool:
+    a = r["probe_learned_action"]
+    return bool(np.hypot(a[0] - r["probe_dataset_action"][0], a[1] - r["probe_dataset_action"][1]) < PROBE_TOL)
+
+
+def deep_maze_rows(runs, maze=None) -> list[tuple[str, str, str, str, str]]:
+    """App. F deep rows: CVP agents reach the goal inside the support; naive ones do not stay in it. One row
+    with the paper's stated settings per agent, and for the SAC rows one with our configuration (the entropy
+    setting of deep.entropy_study.our_configuration) where it was run."""
+    maze = maze or {}
     rows = []
     paper_cvp, paper_naive = (x.strip() for x in _paper_claim("maze_deep_agents")["paper"].split("/"))
     for algorithm, (fig, label) in DEEP_LABELS.items():
-        rs = [r for r in _select(runs, kind="maze_deep", algorithm=algorithm) if not r["params"].get("variant")]
-        steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
-        if algorithm.startswith("cvp"):
-            claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
-            ok = rs and all(r["reached_goal"] == r["n_starts"] and r["support_fraction_min"] == 1.0 for r in rs)
-            paper = paper_cvp
-        else:
-            claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
-            ok = rs and all(r["reached_goal"] < r["n_starts"] or r["support_fraction_min"] < 1.0 for r in rs)
-            paper = paper_naive
-        rows.append((claim, paper, "; ".join(_deep_outcome(r) for r in rs) or "not run", steps,
-                     ("yes" if ok else "no") if rs else "—"))
-    rs = [r for alg in ("cvp_sac", "cvp_td3", "td3") for r in _select(runs, kind="maze_deep", algorithm=alg, seed=0)
-          if not r["params"].get("variant")]
-    if rs:
-        rows.append(("Maze (Figs. 8b-d): learned action at (2.5, 1.1) of CVP-SAC, CVP-TD3 (near (0, -0.6)) and naive TD3",
+        cvp = algorithm.startswith("cvp")
+        claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
+        groups = [("the paper's stated settings", _deep_main(runs, algorithm))]
+        name, ours = _deep_our_configuration(runs, maze, algorithm)
+        if ours:
+            groups.append((f"our configuration ({_variant_text(maze, name)})", ours))
+        for setting, rs in groups:
+            steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
+            ok = _cvp_ok(rs) if cvp else _naive_ok(rs)
+            rows.append((f"{claim}, {setting}", paper_cvp if cvp else paper_naive,
+                         "; ".join(_deep_outcome(r) for r in rs) or "not run", steps, ("yes" if ok else "no") if rs else "—"))
+    probe = {alg: _deep_main(runs, alg) for alg in ("cvp_sac", "cvp_td3", "td3")}
+    if any(probe.values()):
+        ok = (all(probe.values()) and all(_near_dataset_action(r) for alg in ("cvp_sac", "cvp_td3") for r in probe[alg])
+              and not any(_near_dataset_action(r) for r in probe["td3"]))
+        rows.append(("Maze (Figs. 8b-d): learned action at (2.5, 1.1) of CVP-SAC, CVP-TD3 (near the dataset's (0, -0.6)) "
+                     "and naive TD3 (an unsupported action), the paper's stated settings",
                      _paper_claim("maze_action_value")["paper"] + " for the CVP agents; an unsupported action for naive TD3",
-                     "; ".join("{}: ({:.2f}, {:.2f})".format(DEEP_LABELS[r["algorithm"]][1], *r["probe_learned_action"])
-                               for r in rs), "seed 0 of each", "see figure"))
+                     "; ".join(f"{DEEP_LABELS[alg][1]}: " + ", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"])
+                                                                      for r in rs) for alg, rs in probe.items()),
+                     f"every seed; near = within {PROBE_TOL:g} of (0, -0.6)", "yes" if ok else "no"))
     return rows
 
 
+def _entropy_variants(maze) -> dict[str, dict]:
+    return {name: v for name, v in maze.get("deep", {}).get("variants", {}).items() if "_ent_" in name}
+
+
+def _entropy_cells(maze) -> list[tuple[str, str]]:
+    """(cell key, description): the backbone's automatic tuning first, then each entropy variant's setting."""
+    study = maze["deep"]["entropy_study"]
+    cells, seen = [("", study["baseline"])], set()
+    for name, v in _entropy_variants(maze).items():
+        key = name.split("_ent_", 1)[1]
+        if key not in seen:
+            seen.add(key)
+            cells.append((key, _variant_text(maze, name)))
+    return cells
+
+
+def _entropy_runs(runs, maze, algorithm, key) -> list[dict]:
+    if not key:
+        return _deep_main(runs, algorithm)
+    return _select(runs, kind="maze_deep", algorithm=algorithm, variant=f"{algorithm}_ent_{key}")
+
+
+def _coef(r) -> str:
+    return f", coefficient at the end {r['entropy_coef_last']:.3g}" if "entropy_coef_last" in r else ""
+
+
+def entropy_table(runs, maze) -> list[str]:
+    """The SAC rows' entropy study: reach / share in support / action at (2.5, 1.1) / coefficient per seed."""
+    study = maze.get("deep", {}).get("entropy_study")
+    if not study:
+        return []
+    algs = study["algorithms"]
+    lines = ["| entropy setting | " + " | ".join(f"{DEEP_LABELS[a][1]}: per seed" for a in algs) + " |",
+             "|---|" + "---|" * len(algs)]
+    for key, text in _entropy_cells(maze):
+        cells = []
+        for alg in algs:
+            rs = _entropy_runs(runs, maze, alg, key)
+            cells.append("; ".join(_deep_outcome(r) + _coef(r) for r in rs) + f" ({_n_seeds(len(rs))})" if rs else "not run")
+        lines.append(f"| {text} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def deep_sensitivity_statements(runs, maze) -> list[str]:
+    """"With the paper's stated settings we get X; it becomes Y when Z" for each deep row that does not
+    reproduce with them, over the entropy study's cells (SAC rows) and the other variants."""
+    deep = maze.get("deep", {})
+    if not deep:
+        return []
+    out = []
+    study = deep.get("entropy_study", {})
+    for algorithm, (fig, label) in DEEP_LABELS.items():
+        base = _deep_main(runs, algorithm)
+        if not base:
+            continue
+        cvp = algorithm.startswith("cvp")
+        ok = _cvp_ok(base) if cvp else _naive_ok(base)
+        want = "reaches the goal from all 75 starts inside the support" if cvp else "leaves the support or misses the goal"
+        head = (f"- **Fig. {fig}, {label} {want} (paper: {'yes' if cvp else 'yes, it fails'}).** With the paper's stated "
+                f"settings we get " + "; ".join(_deep_outcome(r, probe=False) for r in base) + f" ({_n_seeds(len(base))})"
+                + (" -- reproduced." if ok else "."))
+        changes = []
+        if algorithm in study.get("algorithms", []):
+            for key, text in _entropy_cells(maze)[1:]:
+                rs = _entropy_runs(runs, maze, algorithm, key)
+                if rs:
+                    changes.append(f"  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
+                                   + f" ({_n_seeds(len(rs))}) when {text}")
+        for name, v in deep.get("variants", {}).items():
+            if v["algorithm"] != algorithm or "_ent_" in name:
+                continue
+            rs = _select(runs, kind="maze_deep", algorithm=algorithm, variant=name)
+            if rs:
+                changes.append(f"  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
+                               + f" ({_n_seeds(len(rs))}, {rs[0]['steps']} updates) when {_variant_text(maze, name)}")
+        out.append(head + (" It becomes:" if changes else ""))
+        out += changes
+    return out
+
+
 def deep_sensitivity_table(runs, maze) -> list[str]:
-    """The deep maze rows under the variants of gp_maze.yaml's deep.variants (one entry per seed)."""
-    variants = maze.get("deep", {}).get("variants", {})
+    """The deep maze rows under the variants of gp_maze.yaml's deep.variants other than the entropy study's
+    (one entry per seed)."""
+    variants = {n: v for n, v in maze.get("deep", {}).get("variants", {}).items() if "_ent_" not in n}
     if not variants:
         return []
     lines = ["| agent | setting changed | outcome per seed | updates |", "|---|---|---|---|"]
     for alg in DEEP_LABELS:
-        base = [r for r in _select(runs, kind="maze_deep", algorithm=alg) if not r["params"].get("variant")]
+        base = _deep_main(runs, alg)
         if base:
             lines.append(f"| {DEEP_LABELS[alg][1]} | none (the row above) | "
                          + "; ".join(_deep_outcome(r) for r in base) + f" | {base[0]['steps']} |")
@@ -406,6 +531,37 @@ def deep_sensitivity_table(runs, maze) -> list[str]:
             lines.append(f"| {DEEP_LABELS[alg][1]} | {changed} | " + ("; ".join(_deep_outcome(r) for r in rs) or "not run")
                          + f" | {rs[0]['steps'] if rs else '—'} |")
     return lines
+
+
+def figure_maze_deep_curves(runs, out: Path, maze: dict) -> Path | None:
+    """Reach and share of steps in support over training (every eval_every updates), each deep agent, each
+    seed: the paper's stated settings solid, our configuration (SAC rows) dashed."""
+    panels = [(alg, _deep_main(runs, alg), _deep_our_configuration(runs, maze, alg)[1]) for alg in DEEP_LABELS]
+    panels = [p for p in panels if any("evals" in r for r in p[1] + p[2])]
+    if not panels:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), squeeze=False, sharey="row")
+    for j, (alg, main, ours) in enumerate(panels):
+        for rs, style, what in ((main, "-", "paper's stated settings"), (ours, "--", "our configuration")):
+            for i, r in enumerate(rs):
+                ev = r.get("evals") or []
+                if not ev:
+                    continue
+                steps = [e["step"] for e in ev]
+                colour = f"C{r['seed']}"
+                label = f"{what}, seed {r['seed']}"
+                axes[0, j].plot(steps, [e["reached_goal"] for e in ev], style, color=colour, marker=".", label=label)
+                axes[1, j].plot(steps, [e["support_fraction_mean"] for e in ev], style, color=colour, marker=".")
+        fig_no, label = DEEP_LABELS[alg]
+        axes[0, j].set_title(f"({fig_no}) {label}", fontsize=9)
+        axes[1, j].set_xlabel("updates")
+        axes[0, j].legend(fontsize=6)
+    axes[0, 0].set_ylabel("starts reaching the goal (of 75)")
+    axes[1, 0].set_ylabel("mean share of steps in support")
+    fig.suptitle("Deep maze rows over training: rollouts from the 75 data states every "
+                 f"{maze['deep']['common']['eval_every']} updates", fontsize=9)
+    return _save(fig, out / "fig7eh_maze_deep_curves.png")
 
 
 def figure_maze_deep(runs, out: Path) -> Path | None:
@@ -786,14 +942,25 @@ def our_choices(config_name: str) -> list[str]:
     return out
 
 
+def current_runs(runs: dict, mc: dict, maze: dict) -> tuple[dict, list[str]]:
+    """The run files made with today's inputs: a file whose run the plan (profile full) makes with another
+    fingerprint -- e.g. a deep row trained on an older dataset definition -- is stale and left out."""
+    from impls.experiments.gp import plan
+
+    fingerprints = {s.run_id: s.fingerprint(c) for s, c in plan(mc, maze, "full")}
+    stale = sorted(i for i, r in runs.items() if i in fingerprints and r.get("fingerprint") != fingerprints[i])
+    return {i: r for i, r in runs.items() if i not in stale}, stale
+
+
 def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     out_dir = Path(out_dir)
-    runs = load_runs(out_dir / "runs")
+    runs, stale = current_runs(load_runs(out_dir / "runs"), mc, maze)
     figures = [figure_mountain_car(runs, out_dir, mc), figure_sweep(runs, out_dir, mc),
                figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
                figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
                figure_action_values(runs, out_dir), figure_maze_deep(runs, out_dir),
-               figure_action_values_deep(runs, out_dir), figure_td3(runs, out_dir, mc)]
+               figure_action_values_deep(runs, out_dir), figure_maze_deep_curves(runs, out_dir, maze),
+               figure_td3(runs, out_dir, mc)]
     lines = ["# Exact-inference CVP (Alg. 1): mountain car and continuous maze", "",
              "Generated by `impls/experiments/gp_report.py` from the run files in `runs/` (ours) and "
              "`reports/paper/gp_claims.json` (the paper's). " + ("**Smoke run: few steps, not a reproduction.**" if smoke else ""),
@@ -821,10 +988,24 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
         lines += ["", "### Naive TD3: what could make its losses diverge", "",
                   "App. D's settings, then one setting changed at a time (`full.td3_variants`); critic loss and mean "
                   "abs Q over training in fig_td3_diagnostics.png.", ""] + td3
+    deep_state = deep_sensitivity_statements(runs, maze)
+    if deep_state:
+        lines += ["", "## Sensitivity of the deep maze rows (Alg. 2 agents)", "",
+                  f"The deep rows train on the GP rows' dataset `maze/{maze['deep']['dataset']}` (one definition: "
+                  "`impls.data.gp_datasets.MAZE_DATASETS`). What each row rests on among the settings the paper leaves "
+                  "open (gp_maze.yaml, deep.variants; generated from the run files below):", ""] + deep_state
+    ent = entropy_table(runs, maze)
+    if ent:
+        study = maze["deep"]["entropy_study"]
+        lines += ["", "### The SAC rows' entropy coefficient", "",
+                  "The paper states no entropy setting for the maze; the paper's stated settings are the D4RL backbone's "
+                  f"({study['baseline']}). Each cell: every seed's reach (of 75 starts), mean share of steps in support "
+                  "(its minimum over the starts), the deterministic action at (2.5, 1.1) and the coefficient at the end. "
+                  f"Our configuration (the claims table's rows): `{study['our_configuration']}`.", ""] + ent
     deep_sens = deep_sensitivity_table(runs, maze)
     if deep_sens:
-        lines += ["", "## Sensitivity of the deep maze rows (Alg. 2 agents)", "",
-                  "What the deep rows depend on among the settings the paper leaves open (gp_maze.yaml, deep.variants).",
+        lines += ["", "### Other deep-row settings", "",
+                  "The deep rows under the other variants of gp_maze.yaml's deep.variants (profile full).",
                   ""] + deep_sens
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
     lines += ["", "Maze:"] + our_choices("maze")
@@ -832,6 +1013,9 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
               "The claims table at the top is generated from the run files that exist now; the sensitivity section "
               "says what each claim that does not reproduce rests on. Compute of both profiles:", ""]
     lines += profile_wall_times(runs, mc, maze)
+    if stale:
+        lines += ["", f"Left out as stale ({len(stale)} run files made with other inputs than today's plan; rerun "
+                  "`reproduce gp` to redo them): " + ", ".join(f"`{i}`" for i in stale) + "."]
     lines += ["", "## Runtimes", "", "| run | framework | wall s (train + evaluation) |", "|---|---|---|"]
     lines += [f"| {r['run_id']} | {r['framework']} | {r['wall_s']:.1f} |" for r in runs.values()]
     lines += ["", "## Figures", ""] + [f"![{p.name}]({p.name})" for p in figures if p is not None]

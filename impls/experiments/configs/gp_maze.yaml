@@ -31,10 +31,10 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
     cvp_sac: {alpha: 1.0e-3, mu_q: 0.0}   # paper: "μ_Q = 0, and ... α = 0.001 for both methods"
     cvp_td3: {alpha: 1.0e-3, mu_q: 0.0}   # paper
     # the SAC rows' entropy coefficient: the paper states none for the maze; unlisted, the D4RL backbone's
-    # automatic tuning (log α from 0, Adam at alpha_lr 3e-5, target entropy -|A|) -- "the paper's stated settings"
+    # automatic tuning (log α from 0, Adam at alpha_lr 3e-5, target entropy -dim(A)) -- "the paper's stated settings"
   entropy_study:                   # ours: the SAC rows under other entropy settings (variants named ent_*)
     algorithms: [cvp_sac, sac]
-    baseline: "automatic tuning: alpha_lr 3e-5, target entropy -|A| (the D4RL backbone's)"
+    baseline: "automatic tuning as in the D4RL backbone: Adam on log α from 0 at alpha_lr 3e-5, target entropy -dim(A) = -2"
     our_configuration: ent_fixed_0.01   # ours: the setting the claims table's "our configuration" rows use
   variants:                        # ours: sensitivity of the deep rows (reproduce gp --profile full)
     # the entropy study: 3 seeds a cell (the deep seeds)
