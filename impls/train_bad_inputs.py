@@ -29,6 +29,7 @@ version of it.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -50,54 +51,119 @@ def _argv(settings: list[str], algorithm: str = "cvp_sac", data: str = "{data}")
     return [algorithm, "--dataset", data, "--set", *TINY, *_NETS[algorithm], *settings]
 
 
-# (name, argv, before at b6d73ab, damage)
-_CASES: list[tuple[str, list[str], str, str | None]] = [
+# (name, argv, damage); the outcomes before are in BEFORE
+_CASES: list[tuple[str, list[str], str | None]] = [
     # --- the settings issue 22 lists
-    ("alpha=inf", _argv(["alpha=inf"]), "", None),
-    ("mu_q=nan", _argv(["mu_q=nan"]), "", None),
-    ("mu_q=-inf", _argv(["mu_q=-inf"]), "", None),
-    ("tau=2", _argv(["tau=2"]), "", None),
-    ("divergence_q_factor=-1", _argv(["divergence_q_factor=-1"]), "", None),
-    ("log_std_min=5 log_std_max=-5", _argv(["log_std_min=5", "log_std_max=-5"]), "", None),
-    ("dataset actions 5.0, action space [-1, 1]", _argv([], data="{bad_actions}"), "", None),
+    ("alpha=inf", _argv(["alpha=inf"]), None),
+    ("mu_q=nan", _argv(["mu_q=nan"]), None),
+    ("mu_q=-inf", _argv(["mu_q=-inf"]), None),
+    ("tau=2", _argv(["tau=2"]), None),
+    ("divergence_q_factor=-1", _argv(["divergence_q_factor=-1"]), None),
+    ("log_std_min=5 log_std_max=-5", _argv(["log_std_min=5", "log_std_max=-5"]), None),
+    ("dataset actions 5.0, action space [-1, 1]", _argv([], data="{bad_actions}"), None),
     # --- the other numeric settings validate() now checks (one per rule)
-    ("actor_lr=inf", _argv(["actor_lr=inf"]), "", None),
-    ("critic_lr=0", _argv(["critic_lr=0"]), "", None),
-    ("batch_size=0", _argv(["batch_size=0"]), "", None),
-    ("gamma=1.5", _argv(["gamma=1.5"]), "", None),
-    ("n_samples=0", _argv(["n_samples=0"]), "", None),
-    ("max_action=-1", _argv(["max_action=-1"]), "", None),
-    ("max_action=2 (beyond the action space [-1, 1])", _argv(["max_action=2"]), "", None),
-    ("state_norm_eps=0", _argv(["state_norm_eps=0"]), "", None),
-    ("target_entropy=nan", _argv(["target_entropy=nan"]), "", None),
-    ("alpha_multiplier=-1", _argv(["alpha_multiplier=-1"]), "", None),
-    ("cql_alpha=-1 (cql)", _argv(["cql_alpha=-1"], "cql"), "", None),
-    ("cql_temp=0 (cql)", _argv(["cql_temp=0"], "cql"), "", None),
+    ("actor_lr=inf", _argv(["actor_lr=inf"]), None),
+    ("critic_lr=0", _argv(["critic_lr=0"]), None),
+    ("batch_size=0", _argv(["batch_size=0"]), None),
+    ("gamma=1.5", _argv(["gamma=1.5"]), None),
+    ("n_samples=0", _argv(["n_samples=0"]), None),
+    ("max_action=-1", _argv(["max_action=-1"]), None),
+    ("max_action=2 (beyond the action space [-1, 1])", _argv(["max_action=2"]), None),
+    ("state_norm_eps=0", _argv(["state_norm_eps=0"]), None),
+    ("target_entropy=nan", _argv(["target_entropy=nan"]), None),
+    ("alpha_multiplier=-1", _argv(["alpha_multiplier=-1"]), None),
+    ("cql_alpha=-1 (cql)", _argv(["cql_alpha=-1"], "cql"), None),
+    ("cql_temp=0 (cql)", _argv(["cql_temp=0"], "cql"), None),
     ("cql_clip_diff_min=1 cql_clip_diff_max=-1 (cql)", _argv(["cql_clip_diff_min=1", "cql_clip_diff_max=-1"], "cql"),
-     "", None),
-    ("policy_noise=-0.2 (cvp_td3)", _argv(["policy_noise=-0.2"], "cvp_td3"), "", None),
-    ("sigma_a=nan (cvp_td3)", _argv(["sigma_a=nan"], "cvp_td3"), "", None),
-    ("bc_alpha=-1 (cvp_td3)", _argv(["bc_alpha=-1"], "cvp_td3"), "", None),
-    ("temperature=-3 (iql)", _argv(["temperature=-3"], "iql"), "", None),
-    ("exp_adv_max=0 (iql)", _argv(["exp_adv_max=0"], "iql"), "", None),
-    ("seed=-1", _argv(["seed=-1"]), "", None),
-    ("divergence_q_factor=nan", _argv(["divergence_q_factor=nan"]), "", None),
+     None),
+    ("policy_noise=-0.2 (cvp_td3)", _argv(["policy_noise=-0.2"], "cvp_td3"), None),
+    ("sigma_a=nan (cvp_td3)", _argv(["sigma_a=nan"], "cvp_td3"), None),
+    ("bc_alpha=-1 (cvp_td3)", _argv(["bc_alpha=-1"], "cvp_td3"), None),
+    ("temperature=-3 (iql)", _argv(["temperature=-3"], "iql"), None),
+    ("exp_adv_max=0 (iql)", _argv(["exp_adv_max=0"], "iql"), None),
+    ("seed=-1", _argv(["seed=-1"]), None),
+    ("divergence_q_factor=nan", _argv(["divergence_q_factor=nan"]), None),
     # --- damaged checkpoints (a finished 20-update run, damaged, resumed to 40 updates)
-    ("checkpoint.pt emptied", _argv([]), "", "empty"),
-    ("checkpoint.pt cut in half", _argv([]), "", "cut"),
-    ("checkpoint.pt overwritten with random bytes", _argv([]), "", "random"),
-    ("checkpoint.pt with one byte flipped", _argv([]), "", "bitflip"),
-    ("checkpoint.pt and checkpoint.prev.pt emptied", _argv([]), "", "both"),
+    ("checkpoint.pt emptied", _argv([]), "empty"),
+    ("checkpoint.pt cut in half", _argv([]), "cut"),
+    ("checkpoint.pt overwritten with random bytes", _argv([]), "random"),
+    ("checkpoint.pt with one byte flipped", _argv([]), "bitflip"),
+    ("checkpoint.pt and checkpoint.prev.pt emptied", _argv([]), "both"),
 ]
 
 #: outcomes at b6d73ab (see the module docstring), by case name
-BEFORE: dict[str, str] = {}
+BEFORE: dict[str, str] = {
+    'alpha=inf':
+        "exit 3: cvp-train: cvp_sac diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnostics in <t...",
+    'mu_q=nan':
+        "exit 3: cvp-train: cvp_sac diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnostics in <t...",
+    'mu_q=-inf':
+        "exit 3: cvp-train: cvp_sac diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnostics in <t...",
+    'tau=2':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'divergence_q_factor=-1':
+        'exit 3: cvp-train: cvp_sac diverged at step 10: |Q| = 0.01621 exceeds the bound -100 (divergence_q_factor x max|r| / (1 - gamma)). Last diagnostics in <tmp>/run/divergence.json; the run stopped (raise alpha, or --set divergence_stop=false to train on regardless)',
+    'log_std_min=5 log_std_max=-5':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'dataset actions 5.0, action space [-1, 1]':
+        'exit 0: cvp-train: cvp_sac on <tmp>/actions5.npz: 20 updates; results in <tmp>/run',
+    'actor_lr=inf':
+        "exit 3: cvp-train: cvp_sac diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnostics in <t...",
+    'critic_lr=0':
+        'exit 2: cvp-train: error: critic_lr must be > 0, got 0.0',
+    'batch_size=0':
+        'exit 2: cvp-train: error: batch_size must be >= 1, got 0',
+    'gamma=1.5':
+        'exit 2: cvp-train: error: gamma must lie in [0, 1), got 1.5',
+    'n_samples=0':
+        'exit 2: cvp-train: error: n_samples must be >= 1, got 0',
+    'max_action=-1':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'max_action=2 (beyond the action space [-1, 1])':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'state_norm_eps=0':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'target_entropy=nan':
+        "exit 3: cvp-train: cvp_sac diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnostics in <t...",
+    'alpha_multiplier=-1':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'cql_alpha=-1 (cql)':
+        'exit 0: cvp-train: cql on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'cql_temp=0 (cql)':
+        "exit 3: cvp-train: cql diverged at step 10: non-finite diagnostics ['cql_std_q1', 'q_rand_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'entropy_coef', 'alpha_loss', 'log_pi', 'policy_loss']. Last diagnosti...",
+    'cql_clip_diff_min=1 cql_clip_diff_max=-1 (cql)':
+        'exit 0: cvp-train: cql on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'policy_noise=-0.2 (cvp_td3)':
+        'exit 0: cvp-train: cvp_td3 on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'sigma_a=nan (cvp_td3)':
+        "exit 3: cvp-train: cvp_td3 diverged at step 10: non-finite diagnostics ['q_pseudo_mean', 'qf1_loss', 'qf2_loss', 'reg1_loss', 'reg2_loss', 'q1_mean', 'q1_max', 'q2_mean', 'q2_max', 'q_abs_max', 'target_q_mean', 'target_q_max', 'actor_loss']. Last diagnostics in <tmp>/run/divergence.json; the run stopped ...",
+    'bc_alpha=-1 (cvp_td3)':
+        'exit 0: cvp-train: cvp_td3 on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'temperature=-3 (iql)':
+        'exit 0: cvp-train: iql on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'exp_adv_max=0 (iql)':
+        'exit 0: cvp-train: iql on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'seed=-1':
+        'exit 0: cvp-train: cvp_sac on <tmp>/tiny.npz: 20 updates; results in <tmp>/run',
+    'divergence_q_factor=nan':
+        'exit 3: cvp-train: cvp_sac diverged at step 10: |Q| = 0.01621 exceeds the bound nan (divergence_q_factor x max|r| / (1 - gamma)). Last diagnostics in <tmp>/run/divergence.json; the run stopped (raise alpha, or --set divergence_stop=false to train on regardless)',
+    'checkpoint.pt emptied':
+        'exit 1: EOFError: Ran out of input',
+    'checkpoint.pt cut in half':
+        'exit 1: OSError: [Errno 22] Invalid argument',
+    'checkpoint.pt overwritten with random bytes':
+        "exit 1: _pickle.UnpicklingError: invalid load key, '_'.",
+    'checkpoint.pt with one byte flipped':
+        "exit 3: cvp-train: cvp_sac diverged at step 30: non-finite diagnostics ['qf1_loss', 'qf2_loss']. Last diagnostics in <tmp>/run/divergence.json; the run stopped (raise alpha, or --set divergence_stop=false to train on regardless)",
+    'checkpoint.pt and checkpoint.prev.pt emptied':
+        'exit 1: EOFError: Ran out of input',
+}
 
 
 def cases() -> list[dict]:
     """Every case (see the module docstring); fresh dicts, safe to modify."""
-    return [{"name": name, "argv": list(argv), "before": BEFORE.get(name, before), "damage": damage}
-            for name, argv, before, damage in _CASES]
+    return [{"name": name, "argv": list(argv), "before": BEFORE[name], "damage": damage}
+            for name, argv, damage in _CASES]
 
 
 def _write_datasets(d: Path) -> dict[str, str]:
@@ -151,8 +217,8 @@ def _summary(proc: subprocess.CompletedProcess, tmp: Path) -> str:
             said = f"{warned[0]} -> {said}"
     else:
         said = (errors or err or ["(no output)"])[-1]
-    said = " ".join(said.split())
-    return f"exit {proc.returncode}: {said if len(said) <= 300 else said[:297] + '...'}"
+    said = re.sub(r" \(\d+(\.\d+)? upd/s this call\)", "", " ".join(said.split()))   # timings vary
+    return f"exit {proc.returncode}: {said if len(said) <= 500 else said[:497] + '...'}"
 
 
 def run_case(case: dict, *, root: str | os.PathLike | None = None, python: str = sys.executable,

@@ -219,3 +219,21 @@ def test_the_library_entry_point_validates_too(tmp_path):
     with pytest.raises(ValueError, match=r"dataset 'minus5' .*'actions' lies outside .* at index 0: actions\[0\]\[0\] = -5.0"):
         train("cvp_sac", dataclasses.replace(cfg, alpha=0.0), run, bad_actions, tmp_path / "run", echo=lambda m: None)
     assert not (tmp_path / "run").exists()
+
+
+# ---------------------------------------------------------------- the bad-input table's cases
+
+def test_the_bad_input_cases_run_and_now_fail_cleanly():
+    """impls/train_bad_inputs (the cvp-train rows of spec_tests.bad_inputs): every case has its
+    measured before; two run end to end in a subprocess."""
+    from impls import train_bad_inputs as tbi
+
+    cases = {c["name"]: c for c in tbi.cases()}
+    assert len(cases) == len(tbi.cases()) and all(c["before"].startswith("exit ") for c in cases.values())
+    for listed in ("alpha=inf", "mu_q=nan", "mu_q=-inf", "tau=2", "divergence_q_factor=-1",
+                   "log_std_min=5 log_std_max=-5", "dataset actions 5.0, action space [-1, 1]"):
+        assert listed in cases
+    assert tbi.run_case(cases["alpha=inf"]) == "exit 2: cvp-train: error: alpha must be finite and >= 0, got inf"
+    resumed = tbi.run_case(cases["checkpoint.pt cut in half"])
+    assert resumed.startswith("exit 0: [train] warning: <tmp>/run/checkpoint.pt is damaged"), resumed
+    assert "checkpoint.prev.pt at step 10" in resumed and "40 updates" in resumed
