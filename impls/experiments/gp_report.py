@@ -952,6 +952,15 @@ def current_runs(runs: dict, mc: dict, maze: dict) -> tuple[dict, list[str]]:
     return {i: r for i, r in runs.items() if i not in stale}, stale
 
 
+def maze_dataset_choices() -> list[str]:
+    """The named maze datasets' definitions (impls.data.gp_datasets.MAZE_DATASETS, the one place for them)."""
+    from impls.data.gp_datasets import MAZE_DATASETS
+
+    return [f"- dataset `maze/{name}` (impls.data.gp_datasets.MAZE_DATASETS): kind {d['kind']}"
+            + (f", goal-square action `{d['goal_action']}` -- ours (the paper leaves the 25 goal-square states' action "
+               "open; see maze_dataset's docstring)" if d["goal_action"] else "") for name, d in MAZE_DATASETS.items()]
+
+
 def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     out_dir = Path(out_dir)
     runs, stale = current_runs(load_runs(out_dir / "runs"), mc, maze)
@@ -1014,7 +1023,7 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
                   "The deep rows under the other variants of gp_maze.yaml's deep.variants (profile full).",
                   ""] + deep_sens
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
-    lines += ["", "Maze:"] + our_choices("maze")
+    lines += ["", "Maze:"] + our_choices("maze") + maze_dataset_choices()
     lines += ["", "## Closing note", "",
               "The claims table at the top is generated from the run files that exist now; the sensitivity section "
               "says what each claim that does not reproduce rests on. Compute of both profiles:", ""]

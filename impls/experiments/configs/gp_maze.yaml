@@ -9,9 +9,7 @@ steps: 1000                        # paper: 1000 steps
 lr: 1.0e-3                         # ours: the mountain-car value (not stated for the maze)
 seeds: [0, 1, 2]                   # ours
 agreement_seed: 0                  # ours
-datasets: [goal_directed, all_directions]   # paper: the 100- and 400-transition datasets, by name: each is
-                                   # defined once, in impls.data.gp_datasets.MAZE_DATASETS (goal_directed: ours, at
-                                   # the 25 states inside the goal square an action that stays in the goal)
+datasets: [goal_directed, all_directions]   # paper: the 100- and 400-transition datasets (by name: impls.data.gp_datasets.MAZE_DATASETS)
 max_episode_steps: 50              # ours
 map_grid: [81, 61]                 # ours: x in [-0.5, 3.5], y in [-0.5, 2.5]
 action_grid: 41                    # ours: resolution of the action-value map at (2.5, 1.1)
@@ -30,14 +28,11 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
   per_algorithm:
     cvp_sac: {alpha: 1.0e-3, mu_q: 0.0}   # paper: "μ_Q = 0, and ... α = 0.001 for both methods"
     cvp_td3: {alpha: 1.0e-3, mu_q: 0.0}   # paper
-    # the SAC rows' entropy coefficient: the paper states none for the maze; unlisted, the D4RL backbone's
-    # automatic tuning (log α from 0, Adam at alpha_lr 3e-5, target entropy -dim(A)) -- "the paper's stated settings"
-  entropy_study:                   # ours: the SAC rows under other entropy settings (variants named ent_*)
+  entropy_study:                   # ours: the SAC rows' entropy coefficient, which the paper does not state for the maze (variants named *_ent_*)
     algorithms: [cvp_sac, sac]
     baseline: "automatic tuning as in the D4RL backbone: Adam on log α from 0 at alpha_lr 3e-5, target entropy -dim(A) = -2"
     our_configuration: ent_fixed_0.01   # ours: the setting the claims table's "our configuration" rows use
   variants:                        # ours: sensitivity of the deep rows (reproduce gp --profile full)
-    # the entropy study: 3 seeds a cell (the deep seeds)
     cvp_sac_ent_auto_lr_3e-3: {algorithm: cvp_sac, overrides: {alpha_lr: 3.0e-3}}
     sac_ent_auto_lr_3e-3: {algorithm: sac, overrides: {alpha_lr: 3.0e-3}}
     cvp_sac_ent_auto_lr_3e-3_target_0: {algorithm: cvp_sac, overrides: {alpha_lr: 3.0e-3, target_entropy: 0.0}}
@@ -52,7 +47,6 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
     sac_ent_fixed_0.01: {algorithm: sac, overrides: {use_automatic_entropy_tuning: false, alpha_multiplier: 0.01}}
     cvp_sac_ent_fixed_0.001: {algorithm: cvp_sac, overrides: {use_automatic_entropy_tuning: false, alpha_multiplier: 0.001}}
     sac_ent_fixed_0.001: {algorithm: sac, overrides: {use_automatic_entropy_tuning: false, alpha_multiplier: 0.001}}
-    # earlier sensitivity variants (one or two seeds)
     cvp_sac_actor_lr_3e-4: {algorithm: cvp_sac, overrides: {actor_lr: 3.0e-4}, seeds: [0, 1]}     # CORL's TD3 actor lr
     sac_actor_lr_3e-4: {algorithm: sac, overrides: {actor_lr: 3.0e-4}, seeds: [0, 1]}
     cvp_td3_10k_updates: {algorithm: cvp_td3, overrides: {steps: 10000}, seeds: [0]}
