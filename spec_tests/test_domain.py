@@ -1,5 +1,6 @@
 """The strategies cover the paper's domain: every clause stated for γ ∈ [0, 1) is drawn at
-γ = 0 and at γ > 0 (and one stated for γ = 0 alone at γ = 0).
+γ = 0 and at γ > 0 (and one stated for γ = 0 alone at γ = 0); every tabular clause at |S| = 1
+and |A| = 1; the clauses stated for any dataset at N = 0; Eq. 1 where π(s'_i) ≠ π(s_i) matters.
 
 The conformance report's "domain tested" column shows what the examples that ran drew;
 this test makes a gap fail the suite instead of only showing in the report. It replays
@@ -56,3 +57,9 @@ def test_every_clause_is_drawn_on_the_gamma_range_the_paper_states():
             for cid, cells in drawn.items() if cells}
     gaps = {cid: g for cid, g in gaps.items() if g}
     assert not gaps, f"clauses whose strategies never draw part of the paper's γ range: {gaps}"
+    edges = {cid: domain.required_gaps(merged, cid, tabular=bool(merged["n_states"]))
+             for cid, merged in ((cid, domain.merge(cells)) for cid, cells in drawn.items() if cells)}
+    edges = {cid: g for cid, g in edges.items() if g}
+    assert not edges, ("clauses whose strategies never draw an edge case they are stated for "
+                       f"(|S| = 1 and |A| = 1 for every tabular clause; domain.REQUIRED): {edges}")
+    assert set(domain.REQUIRED) <= set(drawn), "domain.REQUIRED names a clause no test draws for"

@@ -12,7 +12,7 @@ from reference import model
 from reference.mdp import policy_evaluation
 from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
-from spec_tests.strategies import tabular_problems
+from spec_tests.strategies import problems_where_next_action_matters, tabular_problems
 from spec_tests.tolerances import EXACT_ATOL, EXACT_RTOL
 
 
@@ -46,7 +46,8 @@ def check_true_q_satisfies_eq1_without_noise(impl, problem, junk):
 
 
 @clause("eq:1", needs=("bellman_residuals",))
-@given(problem=tabular_problems(), seed=st.integers(0, 2**16))
+@given(problem=st.one_of(tabular_problems(min_transitions=0), problems_where_next_action_matters()),
+       seed=st.integers(0, 2**16))
 def test_residuals_are_r_minus_phi_q(impl, problem, seed):
     check_residuals_are_r_minus_phi_q(impl, problem, seed)
 
@@ -79,7 +80,7 @@ def test_phi_row_cases(problem):
 
 
 @clause("eq:5")
-@given(problem=tabular_problems(), sigma_q=st.sampled_from([0.5, 1.0, 3.0]),
+@given(problem=tabular_problems(min_transitions=0), sigma_q=st.sampled_from([0.5, 1.0, 3.0]),
        sigma_r=st.sampled_from([0.1, 0.5, 1.0]), seed=st.integers(0, 2**16))
 def test_eq5_is_scaled_negative_log_posterior(problem, sigma_q, sigma_r, seed):
     """Eq. 5 = -2σ_r² log p(Q | D) + const: differences of Eq. 5 between two tables equal

@@ -57,6 +57,25 @@ def discounts_ignoring_terminals(terminals, gamma):
     return np.full(np.shape(terminals), float(gamma))
 
 
+_original_bellman_residuals = reference.model.bellman_residuals
+
+
+def residuals_with_source_action(q, dataset, policy, gamma):
+    """ε_i = r_i - (Q(s_i, a_i) - γ_i Q(s'_i, π(s_i))): the next state's action taken from the
+    source state, right only where π(s'_i) = π(s_i)."""
+    q = np.reshape(q, (dataset.n_states, dataset.n_actions))
+    pi = np.asarray(policy, dtype=int)
+    gammas = reference.model.discounts(dataset.done, gamma)
+    return dataset.r - (q[dataset.s, dataset.a] - gammas * q[dataset.s_next, pi[dataset.s]])
+
+
+def posterior_mean_prior_on_single_state(dataset, policy, gamma, mu_q, lam):
+    """Eq. 6, except on a single-state MDP, where it returns the prior mean μ_Q."""
+    if dataset.n_states == 1:
+        return np.full((1, dataset.n_actions), float(mu_q))
+    return _original_posterior_mean(dataset, policy, gamma, mu_q, lam)
+
+
 #: mutant id -> (module, function it replaces, the broken replacement, spec tests that must fail)
 MUTANTS = {
     "eq6-mu-sign": (reference.tabular, "posterior_mean", flipped_mu_sign,
@@ -77,6 +96,10 @@ MUTANTS = {
                             [test_tabular.test_theorem1_unsupported_below_supported,
                              test_tabular.test_eq7_gaps_exceed_delta_below_mu0,
                              test_tabular.test_theorem1_at_gamma0_two_states]),
+    "next-action-from-source": (reference.model, "bellman_residuals", residuals_with_source_action,
+                                [test_model.test_residuals_are_r_minus_phi_q]),
+    "eq6-single-state-prior": (reference.tabular, "posterior_mean", posterior_mean_prior_on_single_state,
+                               [test_tabular.test_eq6_minimises_eq5, test_tabular.test_eq6_is_accurate_at_every_lambda]),
     "terminal-as-nonterminal": (reference.model, "discounts", discounts_ignoring_terminals,
                                 [test_model.test_true_q_satisfies_eq1_without_noise,
                                  test_tabular.test_lemma3_supported_limit_is_ground_truth,
@@ -147,4 +170,5 @@ def test_mutants_leave_the_reference_intact():
     assert reference.model.phi_row is _original_phi_row
     assert reference.model.discounts is _original_discounts
     assert reference.tabular._limits_on_partition is _original_limits_on_partition
+    assert reference.model.bellman_residuals is _original_bellman_residuals
 

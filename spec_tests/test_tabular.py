@@ -64,7 +64,7 @@ def identified_by_rollout(problem) -> np.ndarray:
 # ------------------------------------------------------------------------ Eq. 6
 
 @clause("eq:6", needs=("tabular_posterior_mean",))
-@given(problem=tabular_problems(), mu_q=MU, lam=LAMBDAS)
+@given(problem=tabular_problems(min_transitions=0), mu_q=MU, lam=LAMBDAS)
 def test_eq6_minimises_eq5(impl, problem, mu_q, lam):
     check_eq6_minimises_eq5(impl, problem, mu_q, lam)
 

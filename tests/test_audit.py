@@ -35,6 +35,9 @@ KNOWN_BAD = {
     "examples.variants.prior_at_dataset_actions:IMPL": ("prior-at-dataset-actions", ["eq:4", "claim:5"]),
     "examples.variants.alpha_ignores_pseudo:IMPL": ("alpha-ignores-pseudo", ["claim:5"]),
     "examples.variants.gp_drops_gamma:IMPL": ("gp-drops-gamma", ["eq:3"]),
+    "examples.variants.eq8_nearest_zero:IMPL": ("eq8-nearest-zero", ["eq:8", "claim:5"]),
+    "examples.variants.single_state_prior:IMPL": ("single-state-prior", ["eq:6"]),
+    "examples.variants.empty_data_zeros:IMPL": ("empty-data-zeros", ["eq:8"]),
 }
 CORRECT = "examples.variants.reparametrised:IMPL"
 

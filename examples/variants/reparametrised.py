@@ -1,11 +1,16 @@
 """Correct: the same equations in different but equivalent forms. It must pass.
 
 * Eq. 6 in its function-space (push-through) form  μ + Φᵀ(ΦΦᵀ + λI)⁻¹(r - Φμ1),
-  which equals (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ1);
-* Eq. 3 with a symmetric solve instead of a Cholesky factorisation;
+  which equals (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ1), with (ΦΦᵀ + λI)⁻¹ applied on the range of ΦΦᵀ (its
+  null space is Φᵀ's, so it contributes nothing): accurate down to λ = 1e-300;
+* Eq. 3 with K_R + σ_r²I applied through a symmetric eigendecomposition instead of a Cholesky
+  factorisation, K_R's exact null space (which K_QR annihilates) left out, and a ValueError
+  where σ_r² is too small for a direction the queries depend on;
 * Alg. 2's prior term summed over distinct pseudo pairs with their counts;
 * Eq. 8 minimised by one Newton step on the reparametrised table u = Q - μ_Q (exact for
-  a quadratic), scaled by 1/2 -- a different objective with the same minimiser.
+  a quadratic), scaled by 1/2 -- a different objective with the same minimiser; the step is
+  the least-norm solution of the Newton system (``lstsq``), so where Eq. 8 leaves directions
+  free u stays 0 there: the minimiser nearest μ_Q, as the contract asks.
 """
 
 from __future__ import annotations
@@ -31,7 +36,12 @@ class ReparametrisedVariant:
         lam = sigma_r2 / sigma_q2
         mu = np.full(Phi.shape[1], float(mu_q))
         resid = np.asarray(rewards, float) - Phi @ mu
-        q = mu + Phi.T @ np.linalg.solve(Phi @ Phi.T + lam * np.eye(Phi.shape[0]), resid)
+        if Phi.shape[0] == 0:
+            return mu.reshape(n_states, n_actions)
+        w, U = np.linalg.eigh(Phi @ Phi.T)
+        keep = w > Phi.shape[0] * np.finfo(float).eps * max(w.max(), 0.0)
+        U, w = U[:, keep], w[keep]
+        q = mu + Phi.T @ (U @ ((U.T @ resid) / (w + lam)))
         return q.reshape(n_states, n_actions)
 
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales, kernel_variance,
@@ -39,12 +49,20 @@ class ReparametrisedVariant:
         X, Xn, Xq = (np.asarray(v, float) for v in (x, x_next, x_query))
         g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
         k = lambda A, B: kernel_matrix(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
-        K_R = (k(X, X) - g[None, :] * k(X, Xn) - g[:, None] * k(Xn, X) + np.outer(g, g) * k(Xn, Xn)
-               + sigma_r2 * np.eye(len(X)))
+        K_R = k(X, X) - g[None, :] * k(X, Xn) - g[:, None] * k(Xn, X) + np.outer(g, g) * k(Xn, Xn)
         K_QR = k(X, Xq) - g[:, None] * k(Xn, Xq)
-        w = scipy.linalg.solve(K_R, np.column_stack([np.asarray(rewards, float) - (1 - g) * mu_q, K_QR]),
-                               assume_a="sym")
-        return mu_q + K_QR.T @ w[:, 0], k(Xq, Xq) - K_QR.T @ w[:, 1:]
+        w, U = scipy.linalg.eigh(K_R)
+        eps, n = np.finfo(float).eps, len(X)
+        rounding = w <= n * eps * max(w.max(), 0.0)
+        seen = np.abs(K_QR.T @ U).max(axis=0) > 1e3 * n * eps * max(1.0, np.abs(K_QR).max())
+        if np.any(rounding & seen) and sigma_r2 < 1e3 * n * eps * max(w.max(), 0.0):
+            raise ValueError(f"sigma_r2 = {sigma_r2!r} is too small: K_R is singular to rounding along a "
+                             "direction the queries depend on; increase sigma_r2")
+        keep = ~rounding | seen
+        U, inv = U[:, keep], 1.0 / (np.maximum(w[keep], 0.0) + sigma_r2)
+        proj = K_QR.T @ U
+        resid = np.asarray(rewards, float) - (1 - g) * mu_q
+        return mu_q + proj @ (inv * (U.T @ resid)), k(Xq, Xq) - (proj * inv) @ proj.T
 
     def alg2_critic_loss(self, q, states, actions, rewards, next_states, terminals, next_actions,
                          pseudo_states, pseudo_actions, *, n_samples, gamma, alpha, mu_q):
@@ -65,7 +83,7 @@ class ReparametrisedVariant:
         target = np.asarray(rewards, float) - Phi @ np.full(Phi.shape[1], float(mu_q))
         hessian = Phi.T @ Phi + np.diag(w)
         gradient_at_zero = -Phi.T @ target
-        u = -np.linalg.solve(hessian, gradient_at_zero)
+        u = -np.linalg.lstsq(hessian, gradient_at_zero, rcond=None)[0]   # least norm: free directions stay 0
         return (u + mu_q).reshape(shape)
 
 
