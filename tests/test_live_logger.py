@@ -94,6 +94,21 @@ def test_resumed_run_drops_the_interrupted_process_events(tmp_path):
     assert got == [(5, 5.0), (10, 10.0), (15, 115.0), (20, 120.0)]
 
 
+def test_cvp_train_wandb_offline_needs_no_network(tmp_path, monkeypatch):
+    """Only where wandb is installed (CI does not need it): an offline run directory, no login."""
+    pytest.importorskip("wandb")
+    pytest.importorskip("torch")
+    from impls.train import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("WANDB_MODE", raising=False)
+    monkeypatch.setenv("WANDB_API_KEY", "")
+    data, out = _tiny_npz(tmp_path / "tiny.npz"), tmp_path / "run"
+    assert main(["cvp_sac", "--dataset", str(data), "--out", str(out), "--logger", "wandb", *TINY]) == 0
+    runs = list((out / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and list(runs[0].glob("*.wandb"))
+
+
 def test_missing_backend_fails_with_the_pip_command(tmp_path, monkeypatch, capsys):
     import importlib.util
 

@@ -112,9 +112,12 @@ class WandbLogger:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         run_id = hashlib.sha256(str(Path(run_dir).resolve()).encode()).hexdigest()[:16]
+        # several runs at once in one process (a seed batch): "create_new" since wandb 0.19, True before
+        version = tuple(int(p) for p in re.findall(r"\d+", wandb.__version__)[:2])
         self._run = wandb.init(project=os.environ.get("WANDB_PROJECT", "cvp-suite"), name=run_name, id=run_id,
                                resume="allow", dir=str(directory), config=config or {},
-                               mode=os.environ.get("WANDB_MODE", "offline"), reinit=True)
+                               mode=os.environ.get("WANDB_MODE", "offline"),
+                               reinit="create_new" if version >= (0, 19) else True)
 
     def log(self, rec: dict) -> None:
         values = scalars(rec)
