@@ -128,3 +128,15 @@ def test_installed_wheel_forges_trains_and_audits(installed):
                      "--clause", "eq:3", "--out-dir", "audits"], work, env), 1)
     reports = list((work / "audits").glob("*.md"))
     assert reports and "FAIL" in reports[0].read_text(), proc.stdout[-2000:]
+
+
+def test_reports_paper_links_to_the_packaged_data():
+    """One copy of the paper's numbers: impls/paper/ (shipped); reports/paper/ only links to it."""
+    from impls import resources
+
+    packaged = sorted(p.name for p in resources.paper_dir().iterdir() if p.suffix in (".csv", ".json"))
+    linked = sorted(p.name for p in (ROOT / "reports" / "paper").iterdir() if p.suffix in (".csv", ".json"))
+    assert packaged == linked and packaged
+    for name in linked:
+        link = ROOT / "reports" / "paper" / name
+        assert link.is_symlink() and link.resolve() == (resources.paper_dir() / name).resolve(), name
