@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from reference.mdp import (TabularDataset, TabularMDP, all_deterministic_policies, policy_evaluation,
-                           reachable_states)
+from reference.mdp import TabularDataset, TabularMDP, all_deterministic_policies, policy_evaluation, reachable_states
 
 
 def is_conservative(mdp: TabularMDP, policy, mu_q, starts) -> bool:

@@ -25,7 +25,6 @@ import scipy.linalg
 from reference import model
 from reference.mdp import TabularDataset, sa_index
 
-
 # --------------------------------------------------------------------------- Eq. 6
 
 def posterior_mean(dataset: TabularDataset, policy, gamma: float, mu_q: float, lam: float) -> np.ndarray:

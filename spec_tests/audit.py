@@ -92,7 +92,7 @@ def contract_problems(impl) -> list[str]:
             continue  # a builtin or C function: nothing to compare
         n_pos, keywords = _protocol_call(method)
         try:
-            sig.bind(*range(n_pos), **{k: None for k in keywords})
+            sig.bind(*range(n_pos), **dict.fromkeys(keywords))
         except TypeError as why:
             params = sig.parameters
             takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
@@ -186,8 +186,8 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     else:
         verdict = "**Verdict: nothing was checked** -- no test of a provided contract method ran."
     out = [f"# Audit: `{name}`", "",
-           f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
-           f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`).", "",
+           (f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
+           f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`)."), "",
            f"Finished {meta['finished']}.", "", f"Versions: {versions_line(meta)}.", "", verdict, ""]
     if partial:
         out += [f"**Partial run** (selection: `{' '.join(selection) or 'pytest arguments'}`). "
@@ -214,17 +214,17 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     failures = [t for t in tests if t["outcome"] == "failed" and t["clauses"] and t["clauses"][0] in CLAUSES]
     if failures:
         out += ["", "## Counter-examples", "",
-                "Each failure below says what went wrong and gives the minimal inputs Hypothesis found as a "
+                ("Each failure below says what went wrong and gives the minimal inputs Hypothesis found as a "
                 "snippet that runs as pasted from the repository root (`python -` or a REPL) and raises the "
                 "failure on the variant. To run the reference on the same inputs, replace the line "
-                f"`{variant_import(target)}` with `{REFERENCE_IMPORT}`.", ""]
+                f"`{variant_import(target)}` with `{REFERENCE_IMPORT}`."), ""]
         for t in failures:
             clauses = ", ".join(f"`{c}`" for c in t["clauses"])
             records = t.get("counterexamples", [])
             out += [f"### {clauses}: `{_test_name(t)}`", "", f"Clause: {CLAUSES[t['clauses'][0]].statement}", ""]
             if not records:
-                out += ["The failure happened outside a check function, so there is no runnable snippet; "
-                        "pytest's report:", "", "```text", t.get("failure", "")[-3000:].strip(), "```", ""]
+                out += [("The failure happened outside a check function, so there is no runnable snippet; "
+                        "pytest's report:"), "", "```text", t.get("failure", "")[-3000:].strip(), "```", ""]
             for i, record in enumerate(records, 1):
                 label = f"Counter-example {i} of {len(records)}" if len(records) > 1 else "Counter-example"
                 out += [f"**{label}: {record['kind']}.** {record['message']}", ""]
@@ -281,7 +281,7 @@ def load_variant(target: str):
         sys.path.insert(0, cwd)
     try:
         return load_implementation(target)
-    except Exception as err:  # ImplementationNotFound, or whatever the variant's module raised on import
+    except Exception as err:  # noqa: BLE001 -- ImplementationNotFound, or whatever the variant's module raised on import
         if type(err).__name__ == "ImplementationNotFound":
             raise UsageError(str(err)) from None
         where = traceback.extract_tb(err.__traceback__)[-1]
@@ -312,7 +312,7 @@ def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
         # Hypothesis's shrinker iterates hash-ordered sets: a fixed hash seed makes a `ci` rerun repeat exactly
         env["PYTHONHASHSEED"] = "0"
         print("cvp-audit: running", " ".join(cmd[2:]), flush=True)
-        proc = subprocess.run(cmd, env=env)
+        proc = subprocess.run(cmd, env=env, check=False)        # the exit status is read below
         if proc.returncode not in (0, 1, 5) or not results_path.exists():
             raise UsageError(f"the spec suite did not run (pytest exit status {proc.returncode}); see its output above")
         results = load_results(results_path)

@@ -277,7 +277,7 @@ def _raw_outcomes_at(rev: str, names: list[str]) -> dict | None:
             tar.extractall(tree, filter="data")
         env = dict(os.environ, PYTHONPATH=str(tree), PYTHONWARNINGS="ignore")
         proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--raw-json", "--impl", ",".join(names)],
-                              cwd=str(tree), env=env, capture_output=True, text=True, timeout=600)
+                              cwd=str(tree), env=env, capture_output=True, text=True, timeout=600, check=False)
         if proc.returncode != 0:
             print(f"bad_inputs: revision {rev} failed:\n{proc.stderr[-2000:]}", file=sys.stderr)
             return None

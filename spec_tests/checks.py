@@ -91,7 +91,7 @@ def _in_final_replay() -> bool:
     try:
         from hypothesis.control import current_build_context
         return bool(current_build_context().is_final)
-    except Exception:  # not inside a Hypothesis test
+    except Exception:  # noqa: BLE001 -- not inside a Hypothesis test (no build context)
         return False
 
 

@@ -13,10 +13,18 @@ from reference.mdp import policy_evaluation
 from spec_tests import exact
 from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
-from spec_tests.strategies import gp_problems, tanh_actor_params, tabular_problems
+from spec_tests.strategies import gp_problems, tabular_problems, tanh_actor_params
 from spec_tests.test_tabular import identified_by_rollout
-from spec_tests.tolerances import (EXACT_ATOL, EXACT_RTOL, FD_RTOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL,
-                                   MC_SAMPLES, MC_SIGMAS)
+from spec_tests.tolerances import (
+    EXACT_ATOL,
+    EXACT_RTOL,
+    FD_RTOL,
+    FD_STEP,
+    LIMIT_LAMBDA,
+    LIMIT_RTOL,
+    MC_SAMPLES,
+    MC_SIGMAS,
+)
 
 MU = st.floats(-5, 5).map(lambda v: round(v, 2))
 SIGMA_R2 = st.sampled_from([1e-2, 0.1, 0.5])
@@ -136,7 +144,7 @@ def test_prior_moments_match_monte_carlo(problem, kernel, mu_q, seed):
     """m_r, K_R + σ_r²I and K_QR are the moments of Eq. 1's generative model: sample Q from
     the GP prior at every point, form r_i = Q(x_i) - γ_i Q(x'_i) + ε_i, and compare sample
     means and covariances within 5 standard errors."""
-    S, A, R, S2, T = problem.arrays()
+    S, A, _R, S2, T = problem.arrays()
     rng = np.random.default_rng(seed)
     X = np.hstack([S, A])
     # reuse data points as next points sometimes, so coinciding inputs (and delta-kernel mass) occur

@@ -7,10 +7,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from reference import losses
+from reference.mdp import TabularDataset, TabularMDP
 from spec_tests import exact
 from spec_tests.checks import assert_close, check
 from spec_tests.marks import clause
-from reference.mdp import TabularDataset, TabularMDP
 from spec_tests.strategies import TabularProblem, pseudo_tables, tabular_problems
 from spec_tests.test_tabular import posterior
 from spec_tests.tolerances import EQ8_FIT_ATOL, EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, OPTIMISER_ATOL

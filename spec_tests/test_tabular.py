@@ -17,8 +17,7 @@ from spec_tests.checks import assert_close, assert_holds, check
 from spec_tests.marks import clause
 from spec_tests.strategies import GAMMAS, POSITIVE_GAMMAS, TabularProblem, tabular_problems
 from spec_tests.test_model import independent_design_matrix
-from spec_tests.tolerances import (EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL,
-                                   OPTIMISER_ATOL)
+from spec_tests.tolerances import EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL, OPTIMISER_ATOL
 
 MU = st.floats(-10, 10).map(lambda v: round(v, 2))
 LAMBDAS = st.sampled_from([1e-2, 0.1, 1.0, 10.0])
@@ -294,7 +293,7 @@ def check_gamma0_closed_form(impl, problem, mu_q, lam):
     (counted here directly from the transitions)."""
     d, n_a = problem.dataset, problem.dataset.n_actions
     expected = np.full(d.n_state_actions, mu_q)
-    for x in set(s * n_a + a for s, a in zip(d.states, d.actions)):
+    for x in {s * n_a + a for s, a in zip(d.states, d.actions)}:
         rs = [r for s, a, r in zip(d.states, d.actions, d.rewards) if s * n_a + a == x]
         expected[x] = (sum(rs) + lam * mu_q) / (len(rs) + lam)
     assert_close("posterior mean at γ = 0", posterior(impl, problem, mu_q, lam).ravel(), expected, rtol=EXACT_RTOL,

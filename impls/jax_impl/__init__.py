@@ -17,7 +17,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # before any array is made; see the docstring
 
-from impls.jax_impl.adapter import JaxImplementation
+from impls.jax_impl.adapter import JaxImplementation  # noqa: E402 -- x64 must be enabled before any jax array exists
 
 IMPLEMENTATION = JaxImplementation()
 

@@ -269,7 +269,7 @@ def alg2_critic_loss(q_flat, x, x_next_sampled, rewards, gammas, x_pseudo, *, sc
     zeros of the loss: a padded transition gets Q = target = 0, a padded pseudo pair Q = μ_Q;
     the normaliser is passed as ``alpha = scale`` with |B| n = 1.
     """
-    from impls.jax_impl.deep import regularisers      # module attribute: one source of truth
+    from impls.jax_impl.deep import regularisers  # module attribute: one source of truth
 
     q_pred = q_flat[x]
     td_target = rewards + gammas * q_flat[x_next_sampled]

@@ -297,7 +297,7 @@ def alg2_loss(q: torch.Tensor, states, actions, rewards, next_states, gammas: to
     the deep CVP trainers (CVP-SAC, CVP-TD3) train with: here Q is the table, the Bellman term is
     Eq. 4's sum, and the target r + γ_i Q(s', a') keeps its gradient (Eq. 4 as a function of Q).
     """
-    from impls.torch_impl.deep import regularisers      # module attribute: one source of truth
+    from impls.torch_impl.deep import regularisers  # module attribute: one source of truth
 
     s, a, s2, a2 = (as_i64(v) for v in (states, actions, next_states, next_actions))
     sp, ap = as_i64(pseudo_states), as_i64(pseudo_actions)
@@ -364,7 +364,7 @@ def minimise_eq8(s: torch.Tensor, a: torch.Tensor, rewards: torch.Tensor, s2: to
                                 tolerance_grad=inner_tol, tolerance_change=1e-15,
                                 line_search_fn="strong_wolfe")
 
-        def closure():
+        def closure(opt=opt, g_hat=g_hat, delta=delta):     # this round's optimiser and offset
             opt.zero_grad()
             f = (g_hat * delta).sum() + eq8_loss(delta, s, a, zero_r, s2, a2, gammas, p_pseudo, alpha, 0.0)
             f.backward()
