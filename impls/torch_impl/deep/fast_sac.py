@@ -60,8 +60,24 @@ def squashed_sample(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor
     return max_action * torch.tanh(u), log_prob
 
 
-_HAS_LINEAR_POINTWISE = bool(getattr(torch.backends, "mkldnn", None) and torch.backends.mkldnn.is_available()
-                             and hasattr(torch.ops.mkldnn, "_linear_pointwise"))
+def _linear_pointwise_runs() -> bool:
+    """Whether oneDNN's fused bfloat16 linear (``mkldnn._linear_pointwise``) runs on this CPU, with
+    a bfloat16 and with a float32 bias. It exists in every x86 build of torch but needs AVX512-BF16
+    or AMX to create its kernel; elsewhere (e.g. AVX2-only CPUs) it raises at the first call, and
+    the bf16 paths use addmm in bfloat16 instead (the same accumulation; the bias rounded first)."""
+    if not (getattr(torch.backends, "mkldnn", None) and torch.backends.mkldnn.is_available()
+            and hasattr(torch.ops.mkldnn, "_linear_pointwise")):
+        return False
+    h, w = torch.ones(2, 8, dtype=torch.bfloat16), torch.ones(4, 8, dtype=torch.bfloat16)
+    try:
+        torch.ops.mkldnn._linear_pointwise(h, w, torch.ones(4, dtype=torch.bfloat16), "relu", [], "")
+        torch.ops.mkldnn._linear_pointwise(h, w[:1], torch.ones(1), "none", [], "")
+    except RuntimeError:
+        return False
+    return True
+
+
+_HAS_LINEAR_POINTWISE = _linear_pointwise_runs()
 
 
 @torch.no_grad()
