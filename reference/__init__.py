@@ -9,7 +9,10 @@ Modules, one concept each, one function per equation:
 * ``losses``   Eq. 4, Eq. 8, Eq. 9 and the Alg. 2 critic loss
 * ``priors``   Definition 1 and Appendix C (reward preprocessing)
 * ``clauses``  the clause registry;  ``errata`` the paper's errata
-* ``impl``     the reference as an implementation of the contract (impls/contract.py)
+* ``contract`` the implementation contract (the methods an implementation provides, and
+               ``load_implementation``); ``validation`` its input checks, run before any work
+* ``impl``     the reference as an implementation of the contract
 
-No framework imports here: NumPy and SciPy only.
+No framework imports here, and nothing of ``impls/``: NumPy and SciPy only. The contract and its
+validation are the lowest layer; ``impls.contract`` and ``impls.validation`` hand them on.
 """

@@ -156,7 +156,7 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
 
 @dataclass(frozen=True)
 class ValidationClause(Clause):
-    """Not a statement of the paper: a contract method's domain (``impls/validation.py``).
+    """Not a statement of the paper: a contract method's domain (``reference/validation.py``).
 
     Malformed input (one defect at a time) must raise a ValueError that names the argument,
     never return a result. Reported apart from the paper's clauses.
@@ -170,13 +170,13 @@ def _validation_clause(method: str) -> ValidationClause:
         f"input:{method}", "Implementation contract (input validation)",
         f"{method} rejects malformed input -- wrong lengths or shapes, out-of-range indices, non-finite values, "
         "σ² ≤ 0, γ outside [0, 1), empty data where a mean needs some -- with a ValueError naming the argument.",
-        ("impls.validation.check_" + method,),
+        ("reference.validation.check_" + method,),
         "A variant that returns numbers for malformed input gives silent garbage: a NaN loss, a padded or "
         "clamped answer, a posterior for a γ the model does not define.",
         method=method)
 
 
-#: one input-validation clause per contract method (same order as impls.contract.METHODS)
+#: one input-validation clause per contract method (same order as reference.contract.METHODS)
 VALIDATION_CLAUSES: dict[str, ValidationClause] = {c.id: c for c in map(_validation_clause, (
     "bellman_residuals", "tabular_posterior_mean", "gp_posterior", "alg1_objective", "alg2_critic_loss",
     "fit_tabular_q"))}

@@ -1,7 +1,7 @@
-"""The reference as an implementation of the contract (``impls/contract.py``).
+"""The reference as an implementation of the contract (``reference/contract.py``).
 
 Each method first checks its arguments with the contract's validation layer
-(``impls/validation.py``, NumPy only, shared by every built-in implementation), then
+(``reference/validation.py``, NumPy only, shared by every built-in implementation), then
 converts arrays to the reference's types and calls the function that states the
 equation; the suite checks every other implementation against these.
 """
@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from impls import validation
-from reference import gp, losses, model, tabular
+from reference import gp, losses, model, tabular, validation
 from reference.mdp import TabularDataset
 
 
