@@ -24,7 +24,6 @@ start over), 3 the run diverged (see divergence.json).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -32,6 +31,9 @@ from pathlib import Path
 # Sleeping OpenMP waiters: spinning ones make a run several times slower on a shared 2-core
 # machine (measured in impls/baselines/td3_naive.py). Only effective before torch loads.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+# build_configs lives with the configs; the experiments that import it from here still find it
+from impls.common.deep_configs import build_configs
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -42,32 +44,6 @@ def parse_sets(items: list[str]) -> dict:
         key, value = item.split("=", 1)
         out[key.strip()] = value.strip()
     return out
-
-
-def build_configs(algorithm: str, yaml_settings: dict, sets: dict):
-    """(algorithm config, run config) from defaults, then the YAML, then --set; unknown keys fail."""
-    from impls.common import deep_configs as dc
-
-    algo_cfg = dc.algorithm_config(algorithm)
-    run_cfg = dc.RunConfig()
-    merged = {**yaml_settings, **sets}
-    run_keys = {f.name for f in dataclasses.fields(run_cfg)}
-    algo_keys = {f.name for f in dataclasses.fields(algo_cfg)}
-    unknown = sorted(set(merged) - run_keys - algo_keys)
-    if unknown:
-        raise ValueError(f"unknown setting(s) {unknown} for {algorithm}; valid algorithm keys: {sorted(algo_keys)}; "
-                         f"valid run keys: {sorted(run_keys)}")
-    fixed = dc.ALGORITHMS[algorithm][1]
-    clash = sorted(k for k in merged if k in fixed and str(merged[k]) != str(fixed[k]))
-    if clash:
-        raise ValueError(f"{algorithm} fixes {', '.join(f'{k}={fixed[k]!r}' for k in clash)}; "
-                         f"choose another algorithm instead of overriding it")
-    algo_cfg = dc.apply_overrides(algo_cfg, {k: v for k, v in merged.items() if k in algo_keys},
-                                  what=f"{algorithm} setting")
-    run_cfg = dc.apply_overrides(run_cfg, {k: v for k, v in merged.items() if k in run_keys}, what="run setting")
-    dc.validate(algo_cfg, dc.family_of(algorithm))
-    dc.validate(run_cfg)
-    return algo_cfg, run_cfg
 
 
 def main(argv=None) -> int:

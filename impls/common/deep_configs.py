@@ -17,7 +17,8 @@ Algorithms (``ALGORITHMS``) map to a family and a fixed set of overrides:
     bc        behaviour cloning, CORL's defaults
 
 ``apply_overrides`` implements ``--set key=value``: unknown keys are rejected with the list of
-valid ones, values are parsed as YAML and checked against the field's type.
+valid ones, values are parsed as YAML and checked against the field's type. ``build_configs``
+layers defaults, a task file and overrides into the two configs of one run.
 """
 
 from __future__ import annotations
@@ -272,7 +273,7 @@ def apply_overrides(cfg, overrides: dict, *, what: str = "config"):
 
 
 # ----------------------------------------------------------------------------------------------
-# validation: the range of every setting (issue 22)
+# validation: the range of every setting
 
 #: numeric settings -> (rule, what the rule says). Every int/float field of every config above has
 #: a rule (tests/test_train_validation.py checks that a new field gets one). Rules:
@@ -375,6 +376,33 @@ def validate(cfg, family: str | None = None) -> None:
                              f"and {high}={getattr(cfg, high)!r}")
 
 
+def build_configs(algorithm: str, yaml_settings: dict, sets: dict):
+    """(algorithm config, run config) of one run: the defaults of ``algorithm``, then
+    ``yaml_settings`` (a task file), then ``sets`` (``--set key=value``); algorithm and run keys
+    together. An unknown key, or a change to a setting that defines the algorithm (``sac``'s α = 0),
+    is a ValueError; both configs are validated. What ``cvp-train`` and every experiment build."""
+    algo_cfg = algorithm_config(algorithm)
+    run_cfg = RunConfig()
+    merged = {**yaml_settings, **sets}
+    run_keys = {f.name for f in dataclasses.fields(run_cfg)}
+    algo_keys = {f.name for f in dataclasses.fields(algo_cfg)}
+    unknown = sorted(set(merged) - run_keys - algo_keys)
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown} for {algorithm}; valid algorithm keys: {sorted(algo_keys)}; "
+                         f"valid run keys: {sorted(run_keys)}")
+    fixed = ALGORITHMS[algorithm][1]
+    clash = sorted(k for k in merged if k in fixed and str(merged[k]) != str(fixed[k]))
+    if clash:
+        raise ValueError(f"{algorithm} fixes {', '.join(f'{k}={fixed[k]!r}' for k in clash)}; "
+                         f"choose another algorithm instead of overriding it")
+    algo_cfg = apply_overrides(algo_cfg, {k: v for k, v in merged.items() if k in algo_keys},
+                               what=f"{algorithm} setting")
+    run_cfg = apply_overrides(run_cfg, {k: v for k, v in merged.items() if k in run_keys}, what="run setting")
+    validate(algo_cfg, family_of(algorithm))
+    validate(run_cfg)
+    return algo_cfg, run_cfg
+
+
 def to_dict(cfg) -> dict:
     d = dataclasses.asdict(cfg)
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
@@ -390,6 +418,7 @@ __all__ = [
     "TD3Config",
     "algorithm_config",
     "apply_overrides",
+    "build_configs",
     "family_of",
     "field",
     "to_dict",

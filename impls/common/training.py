@@ -31,15 +31,22 @@ When the previous checkpoint is damaged or missing too the run is not restarted 
 would throw away its metrics without a word: :class:`CheckpointDamaged` says what is wrong with each
 file and how to start over (delete the run directory), and nothing in the directory is changed.
 
-The framework plugs in through ``make_agent`` (torch: ``impls.torch_impl.deep.agents``), whose
-agent provides ``train_steps``, ``act``, ``state_dict``/``load_state_dict`` and ``save``/``load``
-helpers below.
+One loop: a run is a batch of one or more seeds (``train`` one, ``train_seed_batch`` several
+vmapped by a framework that can), and the divergence policy is a flag of it (one seed raises
+:class:`TrainingDiverged`; a batch records the seed and goes on with the others).
+
+No framework is imported here. A framework plugs in through its entry point, a module named in
+``FRAMEWORKS`` (``register_framework`` adds one): ``make_agent`` (an agent with ``train_steps``,
+``act``, ``state_dict``/``load_state_dict``), ``num_threads`` and the checkpoint container
+(``save_checkpoint``/``load_checkpoint``/``digest_leaf``); ``read_checkpoint`` and
+``write_checkpoint`` serve a trainer with a loop of its own too (the behaviour policy's, online).
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -85,17 +92,37 @@ class TrainResult:
 
 # ------------------------------------------------------------------------------- helpers
 
-def _framework(name: str):
-    if name == "torch":
-        from impls.torch_impl.deep import agents
-        return agents
-    if name == "jax":
-        try:
-            from impls.jax_impl.deep import agents  # type: ignore[import-not-found]
-        except ModuleNotFoundError as err:
-            raise ValueError("framework 'jax' has no deep agents in this version; use --framework torch") from err
-        return agents
-    raise ValueError(f"unknown framework {name!r}; use 'torch' or 'jax'")
+#: framework -> the module of its entry point, imported when a run names the framework. An entry
+#: provides ``make_agent(algorithm, cfg, data, seed, total_steps)``, ``num_threads(n)`` (a context
+#: manager) and the checkpoint container ``save_checkpoint(record, fh)``, ``load_checkpoint(path)``,
+#: ``digest_leaf(obj)``; one that vmaps seeds also ``make_seed_batch(algorithm, cfg, data, seeds)``
+#: and ``check_supported(algorithm, cfg)``. The loop names no framework: it asks this table.
+FRAMEWORKS: dict[str, str] = {
+    "torch": "impls.torch_impl.deep.agents",
+    "jax": "impls.jax_impl.deep.agents",
+}
+
+#: the framework whose container reads and writes checkpoints when none is named (every
+#: checkpoint of this suite is a torch file: the jax entry uses the same container)
+DEFAULT_CONTAINER = "torch"
+
+
+def register_framework(name: str, module: str) -> None:
+    """Make ``framework=name`` train with the entry point in ``module`` (an import path)."""
+    FRAMEWORKS[name] = module
+
+
+def framework(name: str):
+    """The entry-point module of framework ``name`` (see ``FRAMEWORKS``)."""
+    if name not in FRAMEWORKS:
+        raise ValueError(f"unknown framework {name!r}; use one of {sorted(FRAMEWORKS)}")
+    try:
+        return importlib.import_module(FRAMEWORKS[name])
+    except ModuleNotFoundError as err:
+        raise ValueError(f"framework {name!r} cannot be loaded ({err}); use --framework torch") from err
+
+
+_framework = framework
 
 
 def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
@@ -240,13 +267,13 @@ CHECKPOINT, DAMAGED_SUFFIX = "checkpoint.pt", ".damaged"
 _CHECKPOINT_KEYS = ("format", "fingerprint", "step", "agent", "evals")
 
 
-def _state_digest(obj) -> str:
+def _state_digest(obj, container=None) -> str:
     """SHA-256 of a checkpoint's contents (nested dicts/lists of tensors, arrays and scalars): what
-    ``torch.load`` cannot tell, a flipped byte inside a tensor's data, changes it."""
+    the container's loader cannot tell, a flipped byte inside a tensor's data, changes it. A leaf
+    the container knows (a tensor: its ``digest_leaf``) enters by the bytes it gives."""
     import pickle
 
-    import torch
-
+    leaf = (container or framework(DEFAULT_CONTAINER)).digest_leaf
     h = hashlib.sha256()
 
     def feed(o) -> None:
@@ -259,10 +286,8 @@ def _state_digest(obj) -> str:
             h.update(b"%s%d" % (b"[" if isinstance(o, list) else b"(", len(o)))
             for v in o:
                 feed(v)
-        elif isinstance(o, torch.Tensor):
-            t = o.detach().cpu().contiguous().reshape(-1)
-            h.update(f"T{t.dtype}{tuple(o.shape)}".encode())
-            h.update(t.view(torch.uint8).numpy().tobytes())
+        elif (tensor := leaf(o)) is not None:
+            h.update(tensor)
         elif isinstance(o, (np.ndarray, np.generic)):
             a = np.ascontiguousarray(o)
             h.update(f"A{a.dtype.str}{a.dtype.name}{a.shape}".encode())
@@ -282,13 +307,10 @@ def previous_checkpoint_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 
 
-def _load_checkpoint_file(path: Path, required: tuple[str, ...]) -> dict:
+def _load_checkpoint_file(path: Path, required: tuple[str, ...], container) -> dict:
     """A checkpoint file's contents, checked; CheckpointDamaged naming the file otherwise."""
-    import torch
-
     try:
-        # our own files; weights_only=False because the states hold NumPy RNG states and arrays
-        ck = torch.load(path, map_location="cpu", weights_only=False)
+        ck = container.load_checkpoint(path)
     except Exception as exc:  # torch.load raises OSError, EOFError, UnpicklingError, RuntimeError, ...
         first = str(exc).splitlines()[0][:200] if str(exc) else "no message"
         raise CheckpointDamaged(f"{path} is damaged: it cannot be read ({type(exc).__name__}: {first})") from exc
@@ -297,12 +319,13 @@ def _load_checkpoint_file(path: Path, required: tuple[str, ...]) -> dict:
                                 f"{list(required)}, got {type(ck).__name__}"
                                 + (f" with {sorted(map(str, ck))[:8]})" if isinstance(ck, dict) else ")"))
     digest = ck.get("digest")
-    if digest is not None and digest != _state_digest({k: v for k, v in ck.items() if k != "digest"}):
+    if digest is not None and digest != _state_digest({k: v for k, v in ck.items() if k != "digest"}, container):
         raise CheckpointDamaged(f"{path} is damaged: its contents do not match the digest written with it")
     return ck                                  # checkpoints written before the digest existed load unchecked
 
 
-def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accept=None, echo=print) -> dict | None:
+def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accept=None, echo=print,
+                    container=None) -> dict | None:
     """The checkpoint at ``path`` (None when neither it nor its previous one exists), checked:
     readable, a dict with the ``required`` keys, contents matching its digest.
 
@@ -310,7 +333,10 @@ def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accep
     through ``echo``; once the previous one is accepted, the damaged file is moved aside to
     ``<name>.damaged``. ``accept(ck, path)`` is the caller's own check of a readable checkpoint (it
     raises to refuse one, e.g. of another run; a refusal is not damage and does not fall back).
-    Both unusable raises CheckpointDamaged saying what is wrong with each and changes nothing."""
+    Both unusable raises CheckpointDamaged saying what is wrong with each and changes nothing.
+    ``container``: a framework entry (:func:`framework`) whose file format the checkpoint has
+    (default: ``DEFAULT_CONTAINER``'s)."""
+    container = container or framework(DEFAULT_CONTAINER)
     path = Path(path)
     prev = previous_checkpoint_path(path)
     if not path.exists() and not prev.exists():
@@ -321,7 +347,7 @@ def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accep
             problems.append(f"{p} does not exist")
             continue
         try:
-            ck, used = _load_checkpoint_file(p, required), p
+            ck, used = _load_checkpoint_file(p, required, container), p
             break
         except CheckpointDamaged as err:
             problems.append(str(err))
@@ -356,20 +382,20 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def write_checkpoint(path: str | os.PathLike, record: dict) -> None:
+def write_checkpoint(path: str | os.PathLike, record: dict, container=None) -> None:
     """Write ``record`` (plus a ``digest`` of it) to ``path`` so that a crash at any moment leaves a
     readable checkpoint: the new state goes to a temporary file in the same directory (fsynced), the
     current ``path`` becomes :func:`previous_checkpoint_path` (by a hard link, so ``path`` never goes
-    missing), then the temporary file is renamed over ``path`` and the directory fsynced."""
-    import torch
-
+    missing), then the temporary file is renamed over ``path`` and the directory fsynced.
+    ``container``: as for :func:`read_checkpoint`."""
+    container = container or framework(DEFAULT_CONTAINER)
     path = Path(path)
     record = {**{k: v for k, v in record.items() if k != "digest"}}
-    record["digest"] = _state_digest(record)
+    record["digest"] = _state_digest(record, container)
     prev = previous_checkpoint_path(path)
     tmp, prev_tmp = path.with_name(f".{path.name}.tmp"), path.with_name(f".{prev.name}.tmp")
     with open(tmp, "wb") as fh:
-        torch.save(record, fh)
+        container.save_checkpoint(record, fh)
         fh.flush()
         os.fsync(fh.fileno())
     if path.exists():
@@ -386,7 +412,7 @@ def write_checkpoint(path: str | os.PathLike, record: dict) -> None:
     _fsync_dir(path.parent)
 
 
-def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dict | None:
+def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print, container=None) -> dict | None:
     """The run's checkpoint (None: none, and stale metrics are removed), checked against the run;
     a damaged checkpoint.pt falls back to checkpoint.prev.pt (:func:`read_checkpoint`)."""
     metrics_path = out / "metrics.jsonl"
@@ -398,7 +424,7 @@ def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dic
             raise RunDirectoryMismatch(f"{used} is at step {ck['step']}, beyond steps={steps}; "
                                        "use another --out or more steps")
 
-    ck = read_checkpoint(out / CHECKPOINT, required=_CHECKPOINT_KEYS, accept=accept, echo=echo)
+    ck = read_checkpoint(out / CHECKPOINT, required=_CHECKPOINT_KEYS, accept=accept, echo=echo, container=container)
     if ck is None:
         if metrics_path.exists():
             metrics_path.unlink()                    # no checkpoint: start over
@@ -407,9 +433,9 @@ def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print) -> dic
     return ck
 
 
-def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list) -> None:
+def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list, container=None) -> None:
     write_checkpoint(out / CHECKPOINT, {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
-                                        "agent": agent_state, "evals": evals})
+                                        "agent": agent_state, "evals": evals}, container)
 
 
 def _next_stop(step: int, run_cfg) -> int:
@@ -439,6 +465,121 @@ def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: i
     return rate, final
 
 
+class _OneAgent:
+    """One agent driven as a batch of one seed (what a seed-batch trainer provides)."""
+
+    def __init__(self, agent):
+        self._agent = agent
+
+    def agent(self, i: int):
+        return self._agent
+
+    def load(self, states: list) -> None:
+        self._agent.load_state_dict(states[0])
+
+    def train_logged(self, n_steps: int, log_every: int):
+        for s, diag in self._agent.train_steps(n_steps, log_every):
+            yield s, [diag]
+
+
+def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw, make_trainer, *,
+         stop_on_divergence: bool, evaluator, echo, progress_label: str, live_names: list[str], loggers: list,
+         resumed) -> list[TrainResult]:
+    """The loop: train (or resume) the seeds ``run_cfgs[i]`` into ``outs[i]`` together, with the
+    trainer ``make_trainer(prepared_data)`` (``agent(i)``, ``load(states)``, ``train_logged``).
+
+    Every ``log_every`` updates each seed's diagnostics go to its metrics.jsonl (and live logger);
+    at each stop (:func:`_next_stop`) the divergence check, the evaluation and the checkpoint, seed
+    by seed. A seed that diverges is recorded (divergence.json); then ``stop_on_divergence`` raises
+    :class:`TrainingDiverged`, else the seed is checkpointed and leaves the batch while the others
+    go on. ``resumed(start)`` is the line echoed when the runs continue from a checkpoint."""
+    fingerprints, data = [], None
+    for rc, out in zip(run_cfgs, outs):
+        fingerprint, data = _open_run(algorithm, algo_cfg, rc, dataset, out, data)
+        fingerprints.append(fingerprint)
+    rc0 = run_cfgs[0]
+    seeds = [int(rc.seed) for rc in run_cfgs]
+    with fw.num_threads(rc0.num_threads):
+        trainer = make_trainer(data)
+        checkpoints = [_read_checkpoint(out, fp, rc0.steps, echo, fw) for out, fp in zip(outs, fingerprints)]
+        evals: list[list[dict]] = [[] for _ in seeds]
+        start = 0
+        if any(ck is not None for ck in checkpoints):
+            steps_at = {None if ck is None else int(ck["step"]) for ck in checkpoints}
+            if len(steps_at) != 1:
+                raise RunDirectoryMismatch(
+                    f"the seed batch's checkpoints are at different steps ({sorted(map(str, steps_at))}); "
+                    "finish these runs one seed at a time (train(), or a profile without vmap_seeds)")
+            trainer.load([ck["agent"] for ck in checkpoints])
+            evals = [list(ck["evals"]) for ck in checkpoints]
+            start = int(checkpoints[0]["step"])
+            echo(resumed(start))
+
+        progress = _Progress(rc0.steps, start, rc0.progress, progress_label)
+        active = list(range(len(seeds)))
+        diverged: dict[int, str] = {}
+        last_diag: list[dict] = [{} for _ in seeds]
+        lives = [live_log.open_logger(spec, out, name, start_step=start,
+                                      config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
+                                              **deep_configs.to_dict(rc)})
+                 for spec, out, name, rc in zip(loggers, outs, live_names, run_cfgs)]
+        t0 = time.perf_counter()
+        step = start
+        with contextlib.ExitStack() as stack:
+            files = [stack.enter_context((out / "metrics.jsonl").open("a")) for out in outs]
+            for live in lives:
+                stack.enter_context(contextlib.closing(live))
+
+            def log(i: int, rec: dict) -> None:
+                files[i].write(json.dumps(rec) + "\n")
+                files[i].flush()
+                lives[i].log(rec)   # the live logger (live_log: TensorBoard, W&B) sees what metrics.jsonl gets
+
+            while step < rc0.steps and active:
+                nxt = _next_stop(step, rc0)
+                for mark, diags in trainer.train_logged(nxt - step, rc0.log_every):
+                    for i in active:
+                        last_diag[i] = {"step": mark, **diags[i]}
+                        log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diags[i].items()}})
+                step = nxt
+                for i in list(active):
+                    def log_i(rec: dict, i: int = i) -> None:
+                        log(i, rec)
+
+                    if rc0.divergence_stop and last_diag[i]:
+                        if stop_on_divergence:
+                            _check_divergence(last_diag[i], data.q_bound, outs[i], algorithm, log_i)
+                        elif why := _divergence_reason(last_diag[i], data.q_bound):
+                            _record_divergence(last_diag[i], why, data.q_bound, outs[i], algorithm, log_i)
+                            diverged[i] = why
+                            active.remove(i)
+                            _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
+                                             fw)
+                            continue
+                    ev = None
+                    if evaluator is not None and (step % rc0.eval_every == 0 or step == rc0.steps):
+                        ev = {**evaluator(trainer.agent(i)), "step": step}
+                    elif evaluator is None and _eval_due(step, rc0, dataset):
+                        ev = {**evaluate(trainer.agent(i), dataset, rc0.eval_episodes, seeds[i]), "step": step}
+                        progress.score = ev.get("normalized_score", ev.get("return_mean"))
+                    if ev is not None:
+                        evals[i].append(ev)
+                        log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
+                    if _checkpoint_due(step, rc0):
+                        _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i], fw)
+                progress.update(step, force=step == rc0.steps)
+        progress.close()
+        wall = time.perf_counter() - t0
+        results = []
+        for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
+            end = int(last_diag[i]["step"]) if i in diverged else step
+            rate, final = _write_result(out, algorithm, fingerprints[i], rc, start, end, wall, last_diag[i], evals[i],
+                                        diverged.get(i))
+            results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
+                                       agent=trainer.agent(i)))
+        return results
+
+
 def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None,
           evaluator=None, logger=None) -> TrainResult:
     """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
@@ -448,178 +589,44 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
     the agent's generator, so the training is the same with or without it. ``logger``: a live logger that
     gets every metrics record too (``"tensorboard"``, ``"wandb"`` or an :class:`impls.common.live_log.LoggerSpec`;
     None: none), with ``label`` (default: the run directory's name) as the run name."""
-    fw = _framework(run_cfg.framework)
+    fw = framework(run_cfg.framework)
     out = Path(out_dir)
-    fingerprint, data = _open_run(algorithm, algo_cfg, run_cfg, dataset, out)
-    metrics_path = out / "metrics.jsonl"
 
-    import torch  # the checkpoint container (torch.save handles both frameworks' NumPy/tensor states)
+    def make_trainer(data):
+        return _OneAgent(fw.make_agent(algorithm, algo_cfg, data, run_cfg.seed, run_cfg.steps))
 
-    old_threads = torch.get_num_threads()
-    torch.set_num_threads(run_cfg.num_threads)
-    try:
-        agent = fw.make_agent(algorithm, algo_cfg, data, run_cfg.seed, run_cfg.steps)
-        start = 0
-        evals: list[dict] = []
-        ck = _read_checkpoint(out, fingerprint, run_cfg.steps, echo)
-        if ck is not None:
-            agent.load_state_dict(ck["agent"])
-            start = int(ck["step"])
-            evals = list(ck["evals"])
-            echo(f"[train] resuming {algorithm} from step {start} in {out}")
-
-        progress = _Progress(run_cfg.steps, start, run_cfg.progress, label or f"{algorithm} seed {run_cfg.seed}")
-        last_diag: dict = {}
-        t0 = time.perf_counter()
-        step = start
-        live = live_log.open_logger(logger, out, label or out.name, start_step=start,
-                                    config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
-                                            **deep_configs.to_dict(run_cfg)})
-        with metrics_path.open("a") as mfile, contextlib.closing(live):
-            def log(rec: dict) -> None:
-                mfile.write(json.dumps(rec) + "\n")
-                mfile.flush()
-                live.log(rec)   # the live logger (live_log: TensorBoard, W&B) sees what metrics.jsonl gets
-
-            while step < run_cfg.steps:
-                nxt = _next_stop(step, run_cfg)
-                for s, diag in agent.train_steps(nxt - step, run_cfg.log_every):
-                    last_diag = {"step": s, **diag}
-                    log({"step": s, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
-                step = nxt
-                if run_cfg.divergence_stop and last_diag:
-                    _check_divergence(last_diag, data.q_bound, out, algorithm, log)
-                if evaluator is not None and (step % run_cfg.eval_every == 0 or step == run_cfg.steps):
-                    ev = {**evaluator(agent), "step": step}
-                    evals.append(ev)
-                    log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
-                elif evaluator is None and _eval_due(step, run_cfg, dataset):
-                    ev = evaluate(agent, dataset, run_cfg.eval_episodes, run_cfg.seed)
-                    ev["step"] = step
-                    evals.append(ev)
-                    log({"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
-                    progress.score = ev.get("normalized_score", ev.get("return_mean"))
-                if _checkpoint_due(step, run_cfg):
-                    _save_checkpoint(out, fingerprint, step, agent.state_dict(), evals)
-                progress.update(step, force=step == run_cfg.steps)
-        progress.close()
-        wall = time.perf_counter() - t0
-        rate, final = _write_result(out, algorithm, fingerprint, run_cfg, start, run_cfg.steps, wall, last_diag, evals)
-        return TrainResult(out, run_cfg.steps, start, wall, rate, final, evals, agent=agent)
-    finally:
-        torch.set_num_threads(old_threads)
+    return _run(algorithm, algo_cfg, [run_cfg], dataset, [out], fw, make_trainer, stop_on_divergence=True,
+                evaluator=evaluator, echo=echo, progress_label=label or f"{algorithm} seed {run_cfg.seed}",
+                live_names=[label or out.name], loggers=[logger],
+                resumed=lambda start: f"[train] resuming {algorithm} from step {start} in {out}")[0]
 
 
 def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs: list, *, echo=print,
                      label: str | None = None, logger=None) -> list[TrainResult]:
-    """Several seeds of one run trained in one process, vmapped over the seed axis (the jax
-    trainer's :class:`~impls.jax_impl.deep.sac.SeedBatch`: on a GPU, seeds for the price of about
-    one). ``run_cfgs[i]`` (equal but for the seed) trains into ``out_dirs[i]``, which ends up holding
-    exactly what :func:`train` writes for that seed -- config, metrics, evaluations, checkpoints --
-    so either trainer resumes the other's runs. A seed that diverges is recorded (divergence.json,
-    ``TrainResult.diverged``) and leaves the batch's logs; the others go on."""
+    """Several seeds of one run trained in one process by a framework that vmaps over the seed axis
+    (the jax trainer's :class:`~impls.jax_impl.deep.sac.SeedBatch`: on a GPU, seeds for the price of
+    about one). ``run_cfgs[i]`` (equal but for the seed) trains into ``out_dirs[i]``, which ends up
+    holding exactly what :func:`train` writes for that seed -- config, metrics, evaluations,
+    checkpoints -- so either trainer resumes the other's runs. A seed that diverges is recorded
+    (divergence.json, ``TrainResult.diverged``) and leaves the batch's logs; the others go on.
+    ``logger``: one live-logger spec for every seed, or a list of them (one per seed)."""
     if not run_cfgs or len(run_cfgs) != len(out_dirs):
         raise ValueError("train_seed_batch needs one run config per output directory")
     base = {**deep_configs.to_dict(run_cfgs[0]), "seed": None}
     if any({**deep_configs.to_dict(rc), "seed": None} != base for rc in run_cfgs):
         raise ValueError("train_seed_batch: the run configs must differ only in their seed")
-    if run_cfgs[0].framework != "jax":
+    fw = framework(run_cfgs[0].framework)
+    if not hasattr(fw, "make_seed_batch"):
         raise ValueError("seed batches are the jax trainer's (vmap); use framework 'jax' or train() per seed")
-    from impls.jax_impl.deep.agents import check_supported
-    from impls.jax_impl.deep.sac import SeedBatch, stack_states
-
-    check_supported(algorithm, algo_cfg)
+    fw.check_supported(algorithm, algo_cfg)
     outs = [Path(o) for o in out_dirs]
-    opened = []
-    data = None
-    for rc, out in zip(run_cfgs, outs):
-        fingerprint, data = _open_run(algorithm, algo_cfg, rc, dataset, out, data)
-        opened.append(fingerprint)
-    rc0 = run_cfgs[0]
     seeds = [int(rc.seed) for rc in run_cfgs]
-    batch = SeedBatch(algo_cfg, data, seeds)
-    checkpoints = [_read_checkpoint(out, fp, rc0.steps, echo) for out, fp in zip(outs, opened)]
-    evals: list[list[dict]] = [[] for _ in seeds]
-    start = 0
-    if any(ck is not None for ck in checkpoints):
-        steps_at = {None if ck is None else int(ck["step"]) for ck in checkpoints}
-        if len(steps_at) != 1:
-            raise RunDirectoryMismatch(
-                f"the seed batch's checkpoints are at different steps ({sorted(map(str, steps_at))}); "
-                "finish these runs one seed at a time (train(), or a profile without vmap_seeds)")
-        agents = []
-        for i, ck in enumerate(checkpoints):
-            agent = batch.agent(i)
-            agent.load_state_dict(ck["agent"])
-            agents.append(agent)
-            evals[i] = list(ck["evals"])
-        batch.states = stack_states([a.state for a in agents])
-        start = int(checkpoints[0]["step"])
-        echo(f"[train] resuming {algorithm} seeds {seeds} from step {start}")
-
-    name = label or f"{algorithm} seeds {seeds}"
-    progress = _Progress(rc0.steps, start, rc0.progress, name)
-    active = list(range(len(seeds)))
-    diverged: dict[int, str] = {}
-    last_diag: list[dict] = [{} for _ in seeds]
-    files = [(out / "metrics.jsonl").open("a") for out in outs]
-    # live loggers (impls.common.live_log), one per seed: ``logger`` is one spec for all or a list of them
-    specs = list(logger) if isinstance(logger, (list, tuple)) else [logger] * len(outs)
-    lives = [live_log.open_logger(sp, out, out.name, start_step=start,
-                                  config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
-                                          **deep_configs.to_dict(rc)})
-             for sp, out, rc in zip(specs, outs, run_cfgs)]
-
-    def log(i: int, rec: dict) -> None:
-        files[i].write(json.dumps(rec) + "\n")
-        files[i].flush()
-        lives[i].log(rec)
-
-    t0 = time.perf_counter()
-    step = start
-    try:
-        while step < rc0.steps and active:
-            nxt = _next_stop(step, rc0)
-            for mark, diags in batch.train_logged(nxt - step, rc0.log_every):
-                for i in active:
-                    diag = {k: float(v[i]) for k, v in diags.items()}
-                    last_diag[i] = {"step": mark, **diag}
-                    log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diag.items()}})
-            step = nxt
-            eval_due, checkpoint_due = _eval_due(step, rc0, dataset), _checkpoint_due(step, rc0)
-            for i in list(active):
-                if rc0.divergence_stop and last_diag[i]:
-                    why = _divergence_reason(last_diag[i], data.q_bound)
-                    if why:
-                        _record_divergence(last_diag[i], why, data.q_bound, outs[i], algorithm, lambda r, i=i: log(i, r))
-                        diverged[i] = why
-                        active.remove(i)
-                        _save_checkpoint(outs[i], opened[i], step, batch.agent(i).state_dict(), evals[i])
-                        continue
-                if eval_due:
-                    ev = evaluate(batch.agent(i), dataset, rc0.eval_episodes, seeds[i])
-                    ev["step"] = step
-                    evals[i].append(ev)
-                    log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
-                    progress.score = ev.get("normalized_score", ev.get("return_mean"))
-                if checkpoint_due:
-                    _save_checkpoint(outs[i], opened[i], step, batch.agent(i).state_dict(), evals[i])
-            progress.update(step, force=step == rc0.steps)
-    finally:
-        for f in files:
-            f.close()
-        for live in lives:
-            live.close()
-    progress.close()
-    wall = time.perf_counter() - t0
-    results = []
-    for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
-        end = int(last_diag[i]["step"]) if i in diverged else step
-        rate, final = _write_result(out, algorithm, opened[i], rc, start, end, wall, last_diag[i], evals[i],
-                                    diverged.get(i))
-        results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
-                                   agent=batch.agent(i)))
-    return results
+    loggers = list(logger) if isinstance(logger, (list, tuple)) else [logger] * len(outs)
+    return _run(algorithm, algo_cfg, run_cfgs, dataset, outs, fw,
+                lambda data: fw.make_seed_batch(algorithm, algo_cfg, data, seeds), stop_on_divergence=False,
+                evaluator=None, echo=echo, progress_label=label or f"{algorithm} seeds {seeds}",
+                live_names=[out.name for out in outs], loggers=loggers,
+                resumed=lambda start: f"[train] resuming {algorithm} seeds {seeds} from step {start}")
 
 
 def _divergence_reason(diag: dict, q_bound: float) -> str | None:

@@ -1,6 +1,19 @@
-"""The torch trainer's entry point: ``make_agent(algorithm, cfg, prepared_data, seed, total_steps)``."""
+"""The torch trainer's entry point, which ``impls.common.training`` loads by name for
+``framework="torch"`` (``training.FRAMEWORKS``):
+
+    make_agent(algorithm, cfg, prepared_data, seed, total_steps)   an agent of the loop's interface
+    num_threads(n)                                                 torch's intra-op threads during a run
+    save_checkpoint(record, fh), load_checkpoint(path), digest_leaf(obj)   the checkpoint container
+
+The checkpoint container is torch's file format (``torch.save``), which holds both frameworks'
+states (tensors, NumPy arrays, RNG states), so the jax trainer uses it too and either resumes the
+other's runs; ``digest_leaf`` is how a tensor enters a checkpoint's SHA-256 digest.
+"""
 
 from __future__ import annotations
+
+import contextlib
+import sys
 
 from impls.common.deep_configs import family_of
 
@@ -8,7 +21,7 @@ from impls.common.deep_configs import family_of
 def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
     family = family_of(algorithm)
     if family == "sac" and getattr(cfg, "update_path", "faithful") != "faithful":
-        from impls.torch_impl.deep.fast_sac import FastSACAgent  # issue 8: the fused CVP-SAC update
+        from impls.torch_impl.deep.fast_sac import FastSACAgent  # the fused CVP-SAC update (fast_sac.py)
         agent = FastSACAgent(cfg, data, seed)
     elif family == "sac":
         from impls.torch_impl.deep.sac import SACAgent
@@ -26,3 +39,41 @@ def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
         raise ValueError(f"unknown family {family!r}")
     agent.algorithm = algorithm
     return agent
+
+
+@contextlib.contextmanager
+def num_threads(n: int):
+    """torch's intra-op thread count set to ``n`` for the block, then restored."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def save_checkpoint(record: dict, fh) -> None:
+    """Write a checkpoint record to the open binary file ``fh``."""
+    import torch
+
+    torch.save(record, fh)
+
+
+def load_checkpoint(path):
+    """The object in a checkpoint file (any exception: the file cannot be read)."""
+    import torch
+
+    # our own files; weights_only=False because the states hold NumPy RNG states and arrays
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def digest_leaf(obj) -> bytes | None:
+    """The bytes by which a tensor enters a checkpoint's digest (dtype, shape, data); None for
+    anything else (NumPy arrays and Python values are the loop's to digest)."""
+    torch = sys.modules.get("torch")          # no tensor can exist before torch is imported
+    if torch is None or not isinstance(obj, torch.Tensor):
+        return None
+    t = obj.detach().cpu().contiguous().reshape(-1)
+    return f"T{t.dtype}{tuple(obj.shape)}".encode() + t.view(torch.uint8).numpy().tobytes()
