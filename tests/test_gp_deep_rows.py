@@ -135,8 +135,9 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
     assert "our configuration" in cvp_sac[1][0] and "0.01" in cvp_sac[1][0]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
-    probe = next(r for c, r in rows.items() if c.startswith("Maze (Figs. 8b-d)"))
-    assert probe[4] == "no"                                 # CVP-SAC's (0, -0.05) is not near (0, -0.6)
+    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near
+    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8c)")] == ["yes"]
+    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8d)")] == ["yes"]        # (1, -1): unsupported
 
 
 def test_entropy_table_and_statements(maze_cfg):

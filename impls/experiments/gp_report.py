@@ -418,16 +418,23 @@ def deep_maze_rows(runs, maze=None) -> list[tuple[str, str, str, str, str]]:
             ok = _cvp_ok(rs) if cvp else _naive_ok(rs)
             rows.append((f"{claim}, {setting}", paper_cvp if cvp else paper_naive,
                          "; ".join(_deep_outcome(r) for r in rs) or "not run", steps, ("yes" if ok else "no") if rs else "—"))
-    probe = {alg: _deep_main(runs, alg) for alg in ("cvp_sac", "cvp_td3", "td3")}
-    if any(probe.values()):
-        ok = (all(probe.values()) and all(_near_dataset_action(r) for alg in ("cvp_sac", "cvp_td3") for r in probe[alg])
-              and not any(_near_dataset_action(r) for r in probe["td3"]))
-        rows.append(("Maze (Figs. 8b-d): learned action at (2.5, 1.1) of CVP-SAC, CVP-TD3 (near the dataset's (0, -0.6)) "
-                     "and naive TD3 (an unsupported action), the paper's stated settings",
-                     _paper_claim("maze_action_value")["paper"] + " for the CVP agents; an unsupported action for naive TD3",
-                     "; ".join(f"{DEEP_LABELS[alg][1]}: " + ", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"])
-                                                                      for r in rs) for alg, rs in probe.items()),
-                     f"every seed; near = within {PROBE_TOL:g} of (0, -0.6)", "yes" if ok else "no"))
+    paper_probe = _paper_claim("maze_action_value")["paper"]
+    for alg, fig in (("cvp_sac", "8b"), ("cvp_td3", "8c"), ("td3", "8d")):
+        cvp = alg.startswith("cvp")
+        groups = [("the paper's stated settings", _deep_main(runs, alg))]
+        name, ours = _deep_our_configuration(runs, maze, alg)
+        if ours:
+            groups.append((f"our configuration ({_variant_text(maze, name)})", ours))
+        for setting, rs in groups:
+            if not rs:
+                continue
+            want = "near the dataset's (0, -0.6)" if cvp else "an unsupported action (not near the dataset's (0, -0.6))"
+            ok = all(_near_dataset_action(r) for r in rs) if cvp else not any(_near_dataset_action(r) for r in rs)
+            rows.append((f"Maze (Fig. {fig}): {DEEP_LABELS[alg][1]}'s learned action at (2.5, 1.1) is {want}, {setting}",
+                         paper_probe if cvp else "an unsupported action",
+                         ", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"]) for r in rs),
+                         f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates; near = within {PROBE_TOL:g}",
+                         "yes" if ok else "no"))
     return rows
 
 
