@@ -27,8 +27,8 @@ the same algorithm on different draws, and are compared on the same draws by pas
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
 from functools import partial
 
 import jax
@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from impls.common.deep_configs import SACConfig
 from impls.common.preprocess import Prepared
 from impls.common.sac_init import sac_initial_parameters
 from impls.jax_impl.deep import regularisers
@@ -45,53 +46,37 @@ LOG_2 = math.log(2.0)
 DATA_KEYS = ("observations", "actions", "rewards", "next_observations", "terminals")
 
 
-@dataclass(frozen=True)
-class Hyper:
-    """The static (hashable) settings one compiled update depends on."""
-
-    obs_dim: int
-    action_dim: int
-    batch_size: int
-    n_samples: int
-    gamma: float
-    tau: float
-    target_update_period: int
-    max_action: float
-    log_std_min: float
-    log_std_max: float
-    auto_entropy: bool
-    alpha_multiplier: float
-    target_entropy: float
-    backup_entropy: bool
-    regulariser: str           # "cvp" or "none"
-    alpha: float
-    mu_q: float
-    bellman_reduction: str
-    pseudo_next_eval: str
-    actor_lr: float
-    critic_lr: float
-    alpha_lr: float
-    alpha_optimizer: str
-
+class _HyperMethods:
     @classmethod
-    def from_config(cls, cfg, obs_dim: int, action_dim: int, mu_q: float) -> Hyper:
+    def from_config(cls, cfg: SACConfig, obs_dim: int, action_dim: int, mu_q: float) -> Hyper:
+        """``cfg``'s settings, each as its annotated type, with what the data fix: the dimensions,
+        μ_Q (a number, after reward preprocessing) and the entropy target (-|A| when unset)."""
         if cfg.regulariser not in ("cvp", "none"):
             raise ValueError(f"the jax SAC implements regulariser 'cvp' and 'none', not {cfg.regulariser!r}; "
                              "use --framework torch for cql")
-        return cls(obs_dim=obs_dim, action_dim=action_dim, batch_size=cfg.batch_size, n_samples=cfg.n_samples,
-                   gamma=float(cfg.gamma), tau=float(cfg.tau), target_update_period=cfg.target_update_period,
-                   max_action=float(cfg.max_action), log_std_min=float(cfg.log_std_min),
-                   log_std_max=float(cfg.log_std_max), auto_entropy=bool(cfg.use_automatic_entropy_tuning),
-                   alpha_multiplier=float(cfg.alpha_multiplier),
-                   target_entropy=(-float(action_dim) if cfg.target_entropy is None else float(cfg.target_entropy)),
-                   backup_entropy=bool(cfg.backup_entropy), regulariser=cfg.regulariser, alpha=float(cfg.alpha),
-                   mu_q=float(mu_q), bellman_reduction=cfg.bellman_reduction, pseudo_next_eval=cfg.pseudo_next_eval,
-                   actor_lr=float(cfg.actor_lr), critic_lr=float(cfg.critic_lr), alpha_lr=float(cfg.alpha_lr),
-                   alpha_optimizer=cfg.alpha_optimizer)
+        settings = {f.name: _AS_TYPE.get(f.type, _same)(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+        settings.update(obs_dim=obs_dim, action_dim=action_dim, mu_q=float(mu_q),
+                        target_entropy=-float(action_dim) if cfg.target_entropy is None else float(cfg.target_entropy))
+        return cls(**settings)
 
     def optimisers(self):
         alpha_opt = optax.adam(self.alpha_lr) if self.alpha_optimizer == "adam" else optax.sgd(self.alpha_lr)
         return optax.adam(self.actor_lr), optax.adam(self.critic_lr), alpha_opt
+
+
+def _same(value):
+    return value
+
+
+_AS_TYPE = {"float": float, "int": int, "bool": bool}
+
+#: The static (hashable) settings one compiled update depends on: every field of
+#: :class:`~impls.common.deep_configs.SACConfig` by its own name (frozen), plus the data's
+#: dimensions; built by ``Hyper.from_config``.
+Hyper = dataclasses.make_dataclass(
+    "Hyper", [(f.name, f.type) for f in dataclasses.fields(SACConfig)] + [("obs_dim", "int"), ("action_dim", "int")],
+    bases=(_HyperMethods,), frozen=True)
+Hyper.__module__ = __name__
 
 
 # ------------------------------------------------------------------------------- networks
@@ -172,7 +157,7 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
     actor_opt, critic_opt, alpha_opt = hp.optimisers()
 
     # ---- entropy coefficient and actor (at the step's starting parameters)
-    if hp.auto_entropy:
+    if hp.use_automatic_entropy_tuning:
         ent_coef = jnp.exp(log_alpha) * hp.alpha_multiplier
     else:
         ent_coef = jnp.asarray(hp.alpha_multiplier, log_alpha.dtype)
@@ -189,7 +174,7 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
     def alpha_loss_fn(la):
         return -(la * (log_pi + hp.target_entropy)).mean()
 
-    if hp.auto_entropy:
+    if hp.use_automatic_entropy_tuning:
         alpha_loss, alpha_grad = jax.value_and_grad(alpha_loss_fn)(log_alpha)
     else:
         alpha_loss, alpha_grad = jnp.zeros((), log_alpha.dtype), None
@@ -231,7 +216,7 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
 
     # ---- optimiser steps (CORL's order; each from its own loss at the starting parameters)
     new = dict(state)
-    if hp.auto_entropy:
+    if hp.use_automatic_entropy_tuning:
         upd, new["alpha_opt"] = alpha_opt.update(alpha_grad, state["alpha_opt"], log_alpha)
         new["log_alpha"] = optax.apply_updates(log_alpha, upd)
     upd, new["actor_opt"] = actor_opt.update(actor_grad, state["actor_opt"], actor)
