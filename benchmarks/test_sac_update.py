@@ -4,7 +4,7 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
     corl_cql      eager CORL-style CQL update (benchmarks/corl_style.py): the yardstick
     corl_cvp      the same with the CVP term in place of CQL's
     faithful      impls.torch_impl.deep.sac (the agents issue's CVP-SAC)
-    fused         impls.torch_impl.deep.fast_sac, float32
+    fused         impls.torch_impl.deep.sac.FastSACAgent, float32
     fused_bf16    the same with the pseudo-data pass's hidden layers in bfloat16 (AMX)
     bf16          every hidden layer in bfloat16 (pseudo pass, Bellman term, actor, target), Q in float32
     jax_scan      impls.jax_impl.deep.sac: jit + the compiled multi-step loop, one seed
@@ -114,15 +114,15 @@ def _suite_agent(update_path):
 @pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16", "bf16"])
 def test_suite_torch(benchmark, torch1, path):
     torch = torch1
-    from impls.torch_impl.deep import fast_sac
+    from impls.torch_impl.deep import networks
 
     agent = _suite_agent(path)
     # the flop formulas do not see oneDNN's fused Linear+ReLU: count with the same products as addmm
-    fused_op, fast_sac._HAS_LINEAR_POINTWISE = fast_sac._HAS_LINEAR_POINTWISE, False
+    fused_op, networks._HAS_LINEAR_POINTWISE = networks._HAS_LINEAR_POINTWISE, False
     try:
         by_dtype = _flops_by_dtype(torch, lambda: agent.train_steps(1, 1))
     finally:
-        fast_sac._HAS_LINEAR_POINTWISE = fused_op
+        networks._HAS_LINEAR_POINTWISE = fused_op
     extra = {"gemm_time_share": _gemm_time_share(torch, lambda: agent.train_steps(1, 1))}
     flops = sum(by_dtype.values())
     if by_dtype.get("torch.bfloat16"):

@@ -21,7 +21,7 @@ from impls.common.deep_configs import family_of
 def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
     family = family_of(algorithm)
     if family == "sac" and getattr(cfg, "update_path", "faithful") != "faithful":
-        from impls.torch_impl.deep.fast_sac import FastSACAgent  # the fused CVP-SAC update (fast_sac.py)
+        from impls.torch_impl.deep.sac import FastSACAgent  # the fused CVP-SAC update (the reported path)
         agent = FastSACAgent(cfg, data, seed)
     elif family == "sac":
         from impls.torch_impl.deep.sac import SACAgent

@@ -52,6 +52,21 @@ def corl_init(module: nn.Sequential, orthogonal_init: bool) -> None:
     nn.init.constant_(linears[-1].bias, 0.0)
 
 
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+LOG_2 = math.log(2.0)
+
+
+def squashed_sample(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor, max_action: float):
+    """a = max_action tanh(u), u = μ + σ ε, and log π(a|s) from precomputed μ, log σ: the
+    reparametrised tanh-Gaussian sample of :class:`TanhGaussianActor` (see its docstring).
+    eps (N, d_a) -> (N, d_a), (N,); eps (N, n, d_a) -> n samples per state, (N, n, d_a), (N, n)."""
+    if eps.dim() == 3:
+        mean, log_std = mean.unsqueeze(1), log_std.unsqueeze(1)
+    u = mean + torch.exp(log_std) * eps
+    log_prob = (-0.5 * eps * eps - log_std - HALF_LOG_2PI - 2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+    return max_action * torch.tanh(u), log_prob
+
+
 class TanhGaussianActor(nn.Module):
     """CORL's TanhGaussianPolicy: a = max_action tanh(u), u ~ N(μ(s), σ(s)²).
 
@@ -79,7 +94,7 @@ class TanhGaussianActor(nn.Module):
                      ) -> tuple[torch.Tensor, torch.Tensor]:
         """μ(s), log σ(s). ``hidden_dtype`` (e.g. bfloat16): the hidden layers' products and
         activations in that dtype (float32 accumulation), the output layer and all that follows in
-        the parameters' dtype (fast_sac's ``bf16`` path); None: the network as it is."""
+        the parameters' dtype (the ``bf16`` update path); None: the network as it is."""
         if hidden_dtype is None:
             out = self.base(obs)
         else:
@@ -99,13 +114,7 @@ class TanhGaussianActor(nn.Module):
         state, (N, n, d_a), (N, n) (the network runs once per state).
         """
         mean, log_std = self.mean_log_std(obs)
-        if eps.dim() == 3:
-            mean, log_std = mean.unsqueeze(1), log_std.unsqueeze(1)
-        std = torch.exp(log_std)
-        u = mean + std * eps
-        log_prob = (-0.5 * eps * eps - log_std - 0.5 * math.log(2 * math.pi)
-                    - 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))).sum(-1)
-        return self.max_action * torch.tanh(u), log_prob
+        return squashed_sample(mean, log_std, eps, self.max_action)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """CORL's evaluation action: max_action tanh(μ(s))."""
@@ -183,6 +192,123 @@ class StackedCritics(nn.Module):
                                    hidden_dtype)
             return q.reshape(self.n_critics, obs.shape[0], n)
         return self.forward_input(torch.cat([obs, actions], -1), detached, hidden_dtype)
+
+
+# ----------------------------------------------------------------------------------------------
+# The stacked critics on the pseudo rows, forward and backward by hand (the fused update paths of
+# sac.py's FastSACAgent): no autograd graph over the 2|B|n pseudo pairs, optionally in bfloat16.
+
+
+def _linear_pointwise_runs() -> bool:
+    """Whether oneDNN's fused bfloat16 linear (``mkldnn._linear_pointwise``) runs on this CPU, with
+    a bfloat16 and with a float32 bias. It exists in every x86 build of torch but needs AVX512-BF16
+    or AMX to create its kernel; elsewhere (e.g. AVX2-only CPUs) it raises at the first call, and
+    the bf16 paths use addmm in bfloat16 instead (the same accumulation; the bias rounded first)."""
+    if not (getattr(torch.backends, "mkldnn", None) and torch.backends.mkldnn.is_available()
+            and hasattr(torch.ops.mkldnn, "_linear_pointwise")):
+        return False
+    h, w = torch.ones(2, 8, dtype=torch.bfloat16), torch.ones(4, 8, dtype=torch.bfloat16)
+    try:
+        torch.ops.mkldnn._linear_pointwise(h, w, torch.ones(4, dtype=torch.bfloat16), "relu", [], "")
+        torch.ops.mkldnn._linear_pointwise(h, w[:1], torch.ones(1), "none", [], "")
+    except RuntimeError:
+        return False
+    return True
+
+
+_HAS_LINEAR_POINTWISE = _linear_pointwise_runs()
+
+
+@torch.no_grad()
+def pseudo_forward(weights, biases, x: torch.Tensor, hidden_dtype: torch.dtype, *, round_output: bool = False,
+                   mu_q: float = 0.0):
+    """Stacked critics on the pseudo rows x (P, d) -> (Q (C, P), acts, h_out).
+
+    weights[l] (C, in, out), biases[l] (C, 1, out); critic by critic (2-d products, which oneDNN
+    runs with fused epilogues). Hidden layers compute in ``hidden_dtype``. The output layer:
+
+    * ``round_output=False`` (``fused_bf16``): in the weights' dtype, from the last activation
+      converted back (Q is never rounded to bfloat16);
+    * ``round_output=True`` (``bf16``): in ``hidden_dtype`` too, with μ_Q folded into its float32
+      bias, so that the one rounding to bfloat16 is of Q - μ_Q (the only thing the prior's value and
+      gradient use), relative to Q - μ_Q itself -- never of Q before μ_Q is subtracted (with a large
+      μ_Q that would lose Q - μ_Q's leading digits). oneDNN adds a float32 bias in float32 before
+      it rounds. Saves converting the (P, hidden) activation to float32 per critic.
+
+    ``acts[c][l]`` is critic c's hidden layer l input in ``hidden_dtype`` (acts[c][0] = x, then the
+    ReLU outputs); ``h_out[c]`` the output layer's input as the output layer used it."""
+    C = weights[0].shape[0]
+    rounded = hidden_dtype != weights[0].dtype
+    x_h = x.to(hidden_dtype)
+    # every critic's hidden weights converted once, (C, out, in) as oneDNN's linear takes them
+    w_h = [W.transpose(1, 2).to(hidden_dtype).contiguous() if rounded else W for W in weights[:-1]]
+    b_h = [b.to(hidden_dtype) for b in biases[:-1]]
+    fold = round_output and rounded and _HAS_LINEAR_POINTWISE
+    if fold:
+        w_out = weights[-1].transpose(1, 2).to(hidden_dtype).contiguous()        # (C, 1, hidden)
+        b_out = (biases[-1] - mu_q).reshape(C, -1)                               # float32: Q - μ_Q
+    acts, h_out, q = [], [], []
+    for c in range(C):
+        h = x_h
+        acts_c = [h]
+        for W, b in zip(w_h, b_h):
+            h = _linear_relu_t(h, W[c], b[c]) if rounded else torch.addmm(b[c], h, W[c]).relu_()
+            acts_c.append(h)
+        if fold:
+            dev = torch.ops.mkldnn._linear_pointwise(h, w_out[c], b_out[c], "none", [], "")
+            q.append(dev.squeeze(-1).to(weights[-1].dtype) + mu_q)
+            h_out.append(h)
+        else:
+            h32 = h.to(weights[-1].dtype)
+            q.append(torch.addmm(biases[-1][c], h32, weights[-1][c]).squeeze(-1))
+            h_out.append(h32)
+        acts.append(acts_c)
+    return torch.stack(q), acts, h_out
+
+
+def _linear_relu_t(h: torch.Tensor, W_t: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """relu(h W + b) for one critic's layer, h (P, in) and W given transposed, W_t (out, in).
+
+    In bfloat16 this is oneDNN's matrix product with the bias and the ReLU fused into its epilogue
+    (``mkldnn._linear_pointwise``, the kernel torch.compile emits for Linear+ReLU on CPU): the
+    same float32 accumulation and single rounding as addmm followed by relu, without two extra
+    passes over the (P, out) activation."""
+    if _HAS_LINEAR_POINTWISE:
+        return torch.ops.mkldnn._linear_pointwise(h, W_t, b.reshape(-1), "relu", [], "")
+    return torch.addmm(b, h, W_t.t()).relu_()
+
+
+@torch.no_grad()
+def pseudo_backward(weights, acts, h_out, grad_q: torch.Tensor, hidden_dtype: torch.dtype):
+    """Gradients of Σ_c Σ_p grad_q[c, p] Q_c(x_p) w.r.t. every weight and bias (backprop by hand).
+
+    ``acts``, ``h_out``: from :func:`pseudo_forward`. ReLU'(z) = [relu(z) > 0] is applied by aten's
+    own ReLU backward (``threshold_backward``). Bias gradients Σ_p (dL/dz_p) are products with a
+    ones row (a matrix-vector product, no reduction with a dtype conversion). Returns
+    ([dW_l (C, in, out)], [db_l (C, 1, out)]) in the weights' dtype."""
+    out_dtype = weights[-1].dtype
+    L = len(weights)
+    C, P = grad_q.shape
+    ones = torch.ones(1, P, dtype=hidden_dtype)
+    w_h = [W.to(hidden_dtype) for W in weights]           # converted once for both critics
+    dW = [torch.empty_like(W) for W in weights]
+    db = [torch.empty(W.shape[0], 1, W.shape[2], dtype=out_dtype) for W in weights]
+    for c in range(C):
+        g = grad_q[c].unsqueeze(-1)                                      # (P, 1)
+        if h_out[c].dtype == out_dtype:
+            torch.mm(h_out[c].t(), g, out=dW[-1][c])
+        else:                                                            # the output layer ran rounded
+            dW[-1][c] = h_out[c].t() @ g.to(h_out[c].dtype)
+        db[-1][c] = g.sum(0, keepdim=True)
+        # dL/d(last hidden activation): an outer product, formed in the hidden dtype
+        gh = g.to(hidden_dtype) * w_h[-1][c].t()
+        for l in range(L - 2, -1, -1):
+            gh = torch.ops.aten.threshold_backward(gh, acts[c][l + 1], 0)     # ReLU'
+            dW[l][c] = acts[c][l].t() @ gh
+            db[l][c] = ones @ gh
+            if l > 0:
+                gh = gh @ w_h[l][c].t()
+    return dW, db
 
 
 class ValueNetwork(nn.Module):

@@ -1,18 +1,37 @@
 """SAC backbone of CORL's CQL implementation (App. G) with a critic regulariser: CVP-SAC (Alg. 2),
 naive SAC (α = 0) and CQL. Every setting: ``impls.common.deep_configs.SACConfig``.
 
-One update, as CORL's ``ContinuousCQL.train`` does it. Every loss is computed from the
-parameters at the start of the step, then the optimisers step in CORL's order:
+Two computations of one update, chosen by ``update_path``:
 
-    ã, log π(ã|s) = π(s)                                   (reparametrised, ε ~ N(0, I))
-    entropy coefficient:  L_α = -mean(log α · (log π(ã|s) + H̄)),  c = exp(log α)·multiplier
-    actor:                L_π = mean(c · log π(ã|s) - min_i Q_i(s, ã))
-    target:               y = r + (1 - d) γ min_i Q'_i(s', a'),  a' ~ π(·|s')   (no entropy backup)
-    critic i:             L_i = L_B,i + regulariser_i
-        cvp:  L_B,i + α/(|B| n) Σ_{s_p ∈ {s, s'}} Σ_{a_p ~ π(·|s_p)} (Q_i(s_p, a_p) - μ_Q)²    (Alg. 2)
-        cql:  L_B,i + cql_alpha · (logsumexp-over-sampled-actions - Q_i(s, a))                (CORL)
-        none: L_B,i                                                                         (naive SAC)
-    step α, then π, then both critics; then Q'_i <- (1 - τ) Q'_i + τ Q_i.
+    SACAgent.update       "faithful": CORL's structure, autograd throughout, float32
+    FastSACAgent.update   "fused" (float32), "fused_bf16", "bf16": the same update with fewer passes
+                          and the prior term's backward by hand; the D4RL reports ran "fused_bf16"
+                          (impls/experiments/configs/d4rl/quick.yaml and full.yaml)
+
+The reported path reads in three files: this one (the update, the noise, the optimiser steps), the
+networks it calls (``networks.py``: the tanh-Gaussian actor, the stacked critics, the pseudo pass
+by hand) and Alg. 2's loss (``regularisers.py``: ``cvp_critic_loss``, the function the contract's
+``alg2_critic_loss`` calls too). The settings are ``SACConfig``'s defaults (Table 3 / CORL) with a
+task's α and μ_Q (Table 4: ``impls/experiments/configs/deep/cvp_sac/<task>.yaml``).
+
+One update, step by step (the numbers are those of ``FastSACAgent.update``'s comments; Alg. 2's
+lines: 1 a batch B from D; 2-3 for every (s, a, r, s') in B and s_p ∈ {s, s'}, n actions
+a_p ~ π(·|s_p); 4 S_B = {s, s'}; 5 L = L_B + α/(|B|n) Σ_{s_p ∈ S_B} Σ_{a_p} (Q(s_p, a_p) - μ_Q)²).
+Every loss is computed from the parameters at the start of the step:
+
+    0. B: |B| = batch_size transitions drawn uniformly (base.py ``sample_batch``; Alg. 2 line 1),
+       then the noise from the same generator (``sample_noise``)
+    1. ã, log π(ã|s) = π(s) (reparametrised), a' ~ π(·|s'), and n pseudo actions a_p ~ π(·|s_p)
+       for every s_p ∈ S_B = {s, s'}, the last two without gradient         (Alg. 2 lines 2-4)
+    2. entropy coefficient:  L_α = -mean(log α · (log π(ã|s) + H̄)),  c = exp(log α)·multiplier
+    3. actor:                L_π = mean(c · log π(ã|s) - min_i Q_i(s, ã))   (critics stopped)
+    4. target:               y = r + (1 - d) γ min_i Q'_i(s', a')           (no entropy backup)
+    5. critic i, data:       L_B,i = mean_B (Q_i(s, a) - y)²   (Alg. 2's L_B at CORL's scale)
+    6. critic i, prior:      α/(|B| n) Σ_{s_p ∈ S_B} Σ_{a_p} (Q_i(s_p, a_p) - μ_Q)²   (Alg. 2 line 5)
+         cvp:  as above; cql: cql_alpha · (logsumexp over sampled actions - Q_i(s, a)) (CORL);
+         none: 0 (naive SAC)
+    7. step α, then π, then both critics (Adam); then Q'_i <- (1 - τ) Q'_i + τ Q_i  (``apply_steps``)
+    8. the Appendix H diagnostics (``diagnostics``)
 
 In CORL the actor loss sees c with its graph and Q through the critics' parameters, but those
 gradients are discarded (the α and critic optimisers zero them before their own backward), so we
@@ -33,9 +52,12 @@ from typing import ClassVar
 import torch
 
 from impls.common.deep_configs import SACConfig  # noqa: F401  (re-exported: the config of this agent)
-from impls.torch_impl.deep import regularisers
+from impls.torch_impl.deep import networks, regularisers
 from impls.torch_impl.deep.base import TorchAgent, soft_update
 from impls.torch_impl.deep.networks import StackedCritics, TanhGaussianActor, build_with_seed
+
+#: SACConfig.update_path: the faithful update (SACAgent.update) or a fused one (FastSACAgent.update)
+UPDATE_PATHS = ("faithful", "fused", "fused_bf16", "bf16")
 
 
 class SACAgent(TorchAgent):
@@ -206,3 +228,124 @@ class _ParamHolder:
     def load_state_dict(self, sd):
         with torch.no_grad():
             self.p.copy_(sd["value"])
+
+
+class FastSACAgent(SACAgent):
+    """SACAgent with the fused update of the CVP regulariser (``update_path`` "fused", "fused_bf16",
+    "bf16"): the same function as :meth:`SACAgent.update`, computed with less work. What changes,
+    and why it is the same function:
+
+    * One actor pass on cat(s, s') serves ã ~ π(·|s) (with gradient), a' ~ π(·|s') and the pseudo
+      actions of S_B = {s, s'} (both without gradient, Alg. 2); the faithful update runs the actor
+      on s, s' and cat(s, s') separately (4|B| rows instead of 2|B|).
+    * The pseudo-data pass (2|B|n state-action pairs through both stacked critics, most of an
+      update's FLOPs) is differentiated by hand instead of by autograd
+      (:func:`~impls.torch_impl.deep.networks.pseudo_forward`, ``pseudo_backward``): its loss
+      α/(|B|n) Σ (Q - μ_Q)² has dL/dQ = 2α/(|B|n) (Q - μ_Q), so the backward pass is three batched
+      matrix products per layer with the ReLU masks applied in place. These gradients are added to
+      the Bellman term's autograd gradients before the critic optimiser steps.
+    * Adam runs as torch's fused kernel (``fused=True``), the same rule as the faithful update's
+      multi-tensor Adam up to the order of floating-point operations.
+    * ``fused_bf16``: the pseudo pass's hidden layers (forward and backward matrix products) run in
+      bfloat16 with float32 accumulation; its output layer, the Bellman term, the actor, the targets
+      and every optimiser stay float32. Rounding touches only the prior term's value and gradient
+      (relative 2^-8 per hidden activation); ``benchmarks/precision_check.py`` compares learning
+      curves and Appendix H diagnostics against the float32 path.
+    * ``bf16``: also the actor's and the critics' hidden layers in the Bellman term, the actor loss
+      and the target (``hidden_dtype`` of the networks, autograd through the casts), and the pseudo
+      pass's output layer with μ_Q folded into its float32 bias (Q - μ_Q rounded once, relative to
+      itself). Every output layer stays float32, so Q(s, a), the TD target y and Q - y are never
+      rounded to bfloat16 -- only the activations that feed them. Master weights, optimiser
+      states, losses, log-probabilities and the targets' Polyak averages stay float32.
+
+    In float64 the hand-written backward equals autograd's to rounding (tests/test_fast_sac.py).
+    Only the CVP regulariser is fused; ``sac`` (α = 0) and ``cql`` run :meth:`SACAgent.update`.
+    """
+
+    # Adam as one fused kernel per optimiser (torch's fused=True, also on CPU): the same update rule
+    # as the default multi-tensor Adam up to rounding, and much faster for the critics' parameters
+    adam_options: ClassVar[dict] = {"fused": True}
+
+    def build(self) -> None:
+        super().build()
+        path = getattr(self.cfg, "update_path", "fused")
+        if path not in UPDATE_PATHS:
+            raise ValueError(f"update_path must be one of {list(UPDATE_PATHS)}, got {path!r}")
+        # the pseudo pass's hidden layers in bfloat16 (fused_bf16, bf16); None: the weights' dtype
+        self.hidden_dtype = torch.bfloat16 if path in ("fused_bf16", "bf16") else None
+        # "bf16": the actor's and the critics' hidden layers everywhere else too (Bellman term,
+        # actor loss, target); None keeps those float32
+        self.net_dtype = torch.bfloat16 if path == "bf16" else None
+
+    def update(self, batch: dict, noise: dict | None = None) -> dict:
+        """One update; the steps are numbered as in the module docstring's walk-through."""
+        cfg = self.cfg
+        if cfg.regulariser != "cvp":
+            return super().update(batch, noise)
+        # 0. the batch B (drawn by TorchAgent.sample_batch) and the step's noise
+        obs, act, rew = batch["observations"], batch["actions"], batch["rewards"]
+        nxt, done = batch["next_observations"], batch["terminals"]
+        B = obs.shape[0]
+        if noise is None:
+            noise = self.sample_noise(B)
+
+        # 1. one actor pass on cat(s, s'): ã ~ π(·|s) with gradient; a' ~ π(·|s') and the pseudo
+        #    actions a_p ~ π(·|s_p), s_p ∈ S_B = {s, s'}, without (Alg. 2 lines 2-4)
+        hd = self.net_dtype
+        mean, log_std = self.actor.mean_log_std(torch.cat([obs, nxt], 0), hidden_dtype=hd)
+        new_actions, log_pi = networks.squashed_sample(mean[:B], log_std[:B], noise["pi"], self.actor.max_action)
+        mean_d, log_std_d = mean.detach(), log_std.detach()
+        with torch.no_grad():
+            next_actions, next_log_pi = networks.squashed_sample(mean_d[B:], log_std_d[B:], noise["next"],
+                                                                 self.actor.max_action)
+            a_p, _ = networks.squashed_sample(mean_d, log_std_d, noise["pseudo"], self.actor.max_action)  # (2B, n, d_a)
+
+        # 2. the entropy coefficient's loss and c
+        if cfg.use_automatic_entropy_tuning:
+            alpha_loss = -(self.log_alpha * (log_pi + self.target_entropy).detach()).mean()
+            ent_coef = self.log_alpha.exp().detach() * cfg.alpha_multiplier
+        else:
+            alpha_loss = torch.zeros((), dtype=obs.dtype)
+            ent_coef = torch.tensor(cfg.alpha_multiplier, dtype=obs.dtype)
+        # 3. the actor's loss, the critics' parameters stopped
+        q_new = self.critics(obs, new_actions, detached=True, hidden_dtype=hd)
+        policy_loss = (ent_coef * log_pi - torch.min(q_new[0], q_new[1])).mean()
+
+        # 4. the TD target from the target critics; 5. Q_i(s, a) for the Bellman term (autograd)
+        q_pred = self.critics(obs, act, hidden_dtype=hd)
+        with torch.no_grad():
+            q_next = self.target_critics(nxt, next_actions, hidden_dtype=hd)
+            target_q = torch.min(q_next[0], q_next[1])
+            if cfg.backup_entropy:
+                target_q = target_q - ent_coef * next_log_pi
+            y = rew + (1.0 - done) * cfg.gamma * target_q
+            # 6a. the 2|B|n pseudo rows (s_p, a_p) through both critics, forward by hand
+            states_p = torch.cat([obs, obs], 0) if cfg.pseudo_next_eval == "state" else torch.cat([obs, nxt], 0)
+            n = cfg.n_samples
+            rows = torch.cat([states_p.unsqueeze(1).expand(-1, n, -1), a_p], -1).reshape(-1, states_p.shape[1] + a_p.shape[-1])
+            weights = [W.detach() for W in self.critics.weights]
+            biases = [b.detach() for b in self.critics.biases]
+            hidden_dtype = self.hidden_dtype or weights[0].dtype
+            q_pseudo, acts, h_out = networks.pseudo_forward(weights, biases, rows, hidden_dtype,
+                                                            round_output=self.net_dtype is not None, mu_q=self.mu_q)
+        # 6b. Alg. 2 line 5 from the one source of truth (L_B and the prior term); the prior's
+        #     gradient w.r.t. the pseudo Q values, dL/dQ = 2α/(|B|n)(Q - μ_Q), by autograd at the
+        #     Q level, then 6c. backpropagated through the critics by hand
+        q_pseudo.requires_grad_(True)
+        bellman, reg = regularisers.cvp_critic_loss(q_pred, y, q_pseudo, alpha=cfg.alpha, mu_q=self.mu_q,
+                                                    n_samples=n, bellman_reduction=cfg.bellman_reduction)
+        (grad_q_pseudo,) = torch.autograd.grad(reg.sum(), q_pseudo)
+        dW, db = networks.pseudo_backward(weights, acts, h_out, grad_q_pseudo, hidden_dtype)
+
+        def critic_backward():                   # Bellman grads by autograd, prior grads by hand
+            bellman.sum().backward()
+            with torch.no_grad():
+                for p, g in zip(self.critics.weights, dW):
+                    p.grad.add_(g)
+                for p, g in zip(self.critics.biases, db):
+                    p.grad.add_(g)
+
+        # 7. the optimiser steps (α, actor, critics) and the targets' Polyak average; 8. diagnostics
+        self.apply_steps(alpha_loss, policy_loss, critic_backward)
+        return {"q_pseudo_mean": q_pseudo.detach().mean(),
+                **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss)}
