@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import scipy.linalg
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import gp, tabular
 from reference.mdp import policy_evaluation
 from spec_tests import exact
-from spec_tests.checks import assert_close, check
+from spec_tests.checks import assert_close, assert_holds, check
 from spec_tests.marks import clause
 from spec_tests.strategies import gp_problems, tabular_problems, tanh_actor_params
 from spec_tests.test_tabular import identified_by_rollout
@@ -256,41 +255,58 @@ def check_alg1_objective_and_stop_gradient(impl, problem, params, mu_q, sigma_r2
 
 
 @clause("eq:3", needs=("gp_posterior",))
-def test_repeated_transitions_with_vanishing_noise(impl):
-    """RBF kernel, σ_r² = 1e-300, every transition observed twice with two rewards: K_R + σ_r²I
-    is singular to rounding, yet Eq. 3 is well defined -- as σ_r² → 0 it is the posterior of the
-    distinct transitions with their mean rewards and noise σ_r²/2, which has a positive definite
-    K_R and is computed here by a plain Cholesky solve. The answer must be that, not NaN and not
-    a LinAlgError."""
+@settings(max_examples=3)
+@given(shift=st.sampled_from([0.0, 0.25, 0.75]), sigma_r2=st.sampled_from([1e-300, 1e-200]))
+def test_repeated_transitions_with_vanishing_noise(impl, shift, sigma_r2):
+    check_repeated_transitions_with_vanishing_noise(impl, shift, sigma_r2)
+
+
+@check
+def check_repeated_transitions_with_vanishing_noise(impl, shift, sigma_r2):
+    """RBF kernel, σ_r² ≈ 0, every transition observed twice, the copies' rewards ±shift apart:
+    K_R + σ_r²I is singular to rounding, yet Eq. 3 is well defined -- as σ_r² → 0 it is the
+    posterior of the distinct transitions with their mean rewards, whose K_R is positive definite
+    and is solved here by a plain Cholesky factorisation. Not NaN, not a LinAlgError."""
     X = np.array([[0.1, -0.4], [0.6, 0.3], [-0.5, 0.8]])
     X_next = np.array([[0.2, 0.5], [-0.3, -0.1], [0.4, -0.7]])
     gammas = np.array([0.9, 0.9, 0.0])
     rewards = np.array([1.0, -0.5, 0.25])
-    shift = np.array([0.5, -0.25, 0.75])                       # the second copy's reward differs
     k = gp.Kernel("rbf", (0.5, 0.5), 1.0)
     twice = (np.vstack([X, X]), np.vstack([X_next, X_next]), np.concatenate([rewards - shift, rewards + shift]),
              np.array([False, False, True] * 2))
     mean, cov = call_gp(impl, twice, X, kernel="rbf", lengthscales=(0.5, 0.5), variance=1.0, gamma=0.9,
-                        mu_q=0.3, sigma_r2=1e-300)
+                        mu_q=0.3, sigma_r2=sigma_r2)
     K_R = gp.reward_covariance(k, X, X_next, gammas)
     K_QR = gp.cross_covariance(k, X, X_next, gammas, X)
     factor = scipy.linalg.cho_factor(K_R)
     expected_mean = 0.3 + K_QR.T @ scipy.linalg.cho_solve(factor, rewards - (1 - gammas) * 0.3)
     expected_cov = gp.kernel_matrix(k, X, X) - K_QR.T @ scipy.linalg.cho_solve(factor, K_QR)
-    assert_close("Eq. 3 mean with repeated transitions, σ_r² = 1e-300", mean, expected_mean, rtol=1e-7, atol=1e-7,
-                 expected_from="the distinct transitions with mean rewards (Cholesky, σ_r² → 0)")
-    assert_close("Eq. 3 covariance with repeated transitions, σ_r² = 1e-300", cov, expected_cov, atol=1e-7,
+    assert_close(f"Eq. 3 mean with repeated transitions, σ_r² = {sigma_r2:g}", mean, expected_mean, rtol=1e-7,
+                 atol=1e-7, expected_from="the distinct transitions with mean rewards (Cholesky, σ_r² → 0)")
+    assert_close(f"Eq. 3 covariance with repeated transitions, σ_r² = {sigma_r2:g}", cov, expected_cov, atol=1e-7,
                  expected_from="the distinct transitions (Cholesky, σ_r² → 0)")
 
 
 @clause("eq:3", needs=("gp_posterior",))
-def test_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl):
-    """Two transitions 1e-9 apart with different rewards and σ_r² = 1e-300: K_R's smallest
-    eigenvalue (~1e-18) is below rounding in a direction the query values depend on, so no
+@settings(max_examples=2)
+@given(gap=st.sampled_from([1e-9, 1e-10]))
+def test_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl, gap):
+    check_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl, gap)
+
+
+@check
+def check_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl, gap):
+    """Two transitions ``gap`` apart with different rewards and σ_r² = 1e-300: K_R's smallest
+    eigenvalue (~gap²) is below rounding in a direction the query values depend on, so no
     accurate answer exists; the implementation must say so with a ValueError naming sigma_r2
     (not NaN, not a bare LinAlgError)."""
-    X = np.array([[0.1, 0.2], [0.1 + 1e-9, 0.2], [0.3, 0.4]])
+    X = np.array([[0.1, 0.2], [0.1 + gap, 0.2], [0.3, 0.4]])
     X_next = np.array([[0.2, 0.1], [0.2, 0.1], [0.5, 0.5]])
-    with pytest.raises(ValueError, match="sigma_r2"):
-        call_gp(impl, (X, X_next, np.array([1.0, 0.5, 0.2]), np.zeros(3, bool)), X, kernel="rbf",
-                lengthscales=(0.5, 0.5), variance=1.0, gamma=0.9, mu_q=0.0, sigma_r2=1e-300)
+    try:
+        result = call_gp(impl, (X, X_next, np.array([1.0, 0.5, 0.2]), np.zeros(3, bool)), X, kernel="rbf",
+                         lengthscales=(0.5, 0.5), variance=1.0, gamma=0.9, mu_q=0.0, sigma_r2=1e-300)
+    except ValueError as err:
+        assert_holds("the error names sigma_r2", "sigma_r2" in str(err), f"the ValueError says: {err}")
+        return
+    assert_holds("a ValueError naming sigma_r2", False,
+                 f"returned a result (mean {np.asarray(result[0])}) where no accurate answer exists")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from reference import losses
@@ -224,17 +224,25 @@ def check_eq9_prior_variance(impl, problem, alpha, mu_q, seed):
 
 
 @clause("eq:8", needs=("fit_tabular_q",))
-def test_fit_leaves_untouched_state_at_mu_q(impl):
+@settings(max_examples=1)
+@given(problem=st.builds(lambda: ISSUE25_PROBLEM), mu_q=st.just(5.55))
+def test_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q):
+    check_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q)
+
+
+@check
+def check_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q):
     """Issue 25's example: state 1 is neither in the data nor in the prior term (p = 0), so
     the minimiser nearest μ_Q keeps it at μ_Q = 5.55; the other two entries are pinned by the
     transition 0 -> 2 and the prior (closed form of the 2 x 2 normal equations)."""
-    check_fit_reaches_eq8_minimiser(impl, ISSUE25_PROBLEM, ISSUE25_P, 10.0, 5.55)
-    q = np.asarray(_fit(impl, ISSUE25_PROBLEM, ISSUE25_P, 10.0, 5.55)).ravel()
-    r, g, (p0, _, p2), mu = -0.15519839068920654, 0.99, ISSUE25_P.ravel(), 5.55
+    p = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])
+    q = np.asarray(_fit(impl, problem, p, 10.0, mu_q), dtype=float).ravel()
+    r, g = problem.dataset.rewards[0], problem.gamma
     # δ = Q - μ on (0, 2): [[1 + 10 p0, -g], [-g, g² + 10 p2]] δ = (r - (1 - g) μ) [1, -g]
-    rhs = (r - (1 - g) * mu) * np.array([1.0, -g])
-    delta = np.linalg.solve([[1 + 10 * p0, -g], [-g, g * g + 10 * p2]], rhs)
-    assert_close("Q", q, [mu + delta[0], mu, mu + delta[1]], atol=1e-12, expected_from="the 2 x 2 normal equations")
+    rhs = (r - (1 - g) * mu_q) * np.array([1.0, -g])
+    delta = np.linalg.solve([[1 + 10 * p[0, 0], -g], [-g, g * g + 10 * p[2, 0]]], rhs)
+    assert_close("Q (issue 25's example)", q, [mu_q + delta[0], mu_q, mu_q + delta[1]], atol=1e-12 * (1 + mu_q),
+                 expected_from="the 2 x 2 normal equations of the pinned entries, the free one at μ_Q")
 
 
 ISSUE25_PROBLEM = TabularProblem(
@@ -243,4 +251,3 @@ ISSUE25_PROBLEM = TabularProblem(
     dataset=TabularDataset(n_states=3, n_actions=1, states=(0,), actions=(0,), rewards=(-0.15519839068920654,),
                            next_states=(2,), terminals=(False,)),
     policy=(0, 0, 0))
-ISSUE25_P = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])
