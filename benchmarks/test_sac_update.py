@@ -1,4 +1,4 @@
-"""One CVP-SAC update, every path side by side (issue 8), halfcheetah shapes (observation 17,
+"""One CVP-SAC update, every path side by side, halfcheetah shapes (observation 17,
 action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per path:
 
     corl_cql      eager CORL-style CQL update (benchmarks/corl_style.py): the yardstick

@@ -1,4 +1,4 @@
-"""The fused torch CVP-SAC update (issue 8, impls/torch_impl/deep/fast_sac.py): in float64 it is
+"""The fused torch CVP-SAC update (FastSACAgent, impls/torch_impl/deep/sac.py): in float64 it is
 the faithful update (same weights, batch, noise -> same parameters and diagnostics); its pseudo
 pass's hand-written backward equals autograd's; the bfloat16 variant stays close to float32 over
 one update; and it still uses Alg. 2's one source of truth."""

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
-import inspect
 import json
 import sys
 import time
@@ -113,33 +112,18 @@ def replay_episodes(task: str, policy_path: str | Path | None = None) -> list[di
 
 
 def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
-    """The project's SACAgent with online-SAC settings (no regulariser, α = 0, no state normalisation)."""
+    """The project's torch SAC agent (the training loop's framework entry, ``impls.common.training``)
+    with online-SAC settings: no regulariser, α = 0, no state normalisation, entropy in the target."""
     import torch
 
-    from impls.torch_impl.deep.sac import SACAgent, SACConfig
+    from impls.common.deep_configs import SACConfig
+    from impls.common.training import framework
 
-    fields = {f.name for f in dataclasses.fields(SACConfig)}
-    want = dict(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
-                actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
-                critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
-                use_automatic_entropy_tuning=True, alpha_optimizer="adam", mu_q=0.0)
-    cfg = SACConfig(**{k: v for k, v in want.items() if k in fields})
-    if hasattr(SACAgent, "for_online"):  # an agent with no dataset (identity state normalisation)
-        agent = SACAgent.for_online(obs_dim, action_dim, cfg, seed=s.seed)
-        torch.set_num_threads(1)
-        return agent
-    params = list(inspect.signature(SACAgent.__init__).parameters)
-    if "data" in params:  # SACAgent(cfg, data: Prepared, seed): give it an empty stand-in dataset
-        from impls.common.preprocess import Prepared
-
-        z = np.zeros((1, obs_dim), np.float32)
-        data = Prepared(observations=z, actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
-                        next_observations=z, terminals=np.zeros(1, np.float32),
-                        state_mean=np.zeros(obs_dim, np.float32), state_std=np.ones(obs_dim, np.float32),
-                        reward_scale=1.0, reward_shift=0.0, mu_q=0.0, q_bound=float("inf"))
-        agent = SACAgent(cfg, data, seed=s.seed)
-    else:
-        agent = SACAgent(obs_dim, action_dim, cfg, seed=s.seed)
+    cfg = SACConfig(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
+                    actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
+                    critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
+                    use_automatic_entropy_tuning=True, alpha_optimizer="adam", mu_q=0.0)
+    agent = framework("torch").make_online_agent("sac", cfg, obs_dim, action_dim, s.seed, s.max_steps)
     torch.set_num_threads(1)
     return agent
 

@@ -2,6 +2,9 @@
 ``framework="torch"`` (``training.FRAMEWORKS``):
 
     make_agent(algorithm, cfg, prepared_data, seed, total_steps)   an agent of the loop's interface
+    make_online_agent(algorithm, cfg, obs_dim, action_dim, seed, total_steps)
+                                                                   the same with no dataset, for an
+                                                                   online loop (the behaviour policy's)
     num_threads(n)                                                 torch's intra-op threads during a run
     save_checkpoint(record, fh), load_checkpoint(path), digest_leaf(obj)   the checkpoint container
 
@@ -39,6 +42,14 @@ def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
         raise ValueError(f"unknown family {family!r}")
     agent.algorithm = algorithm
     return agent
+
+
+def make_online_agent(algorithm: str, cfg, obs_dim: int, action_dim: int, seed: int, total_steps: int):
+    """An agent of ``algorithm`` with no dataset (identity state normalisation), trained with
+    ``update(batch)`` on batches from an online replay buffer."""
+    from impls.torch_impl.deep.base import online_data
+
+    return make_agent(algorithm, cfg, online_data(obs_dim, action_dim, cfg), seed, total_steps)
 
 
 @contextlib.contextmanager

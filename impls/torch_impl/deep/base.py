@@ -104,14 +104,7 @@ class TorchAgent:
     def for_online(cls, obs_dim: int, action_dim: int, cfg, seed: int, **kw):
         """An agent with no dataset (identity state normalisation), to be trained with
         ``update(batch)`` on batches from an online replay buffer."""
-        placeholder = Prepared(observations=np.zeros((1, obs_dim), np.float32),
-                               actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
-                               next_observations=np.zeros((1, obs_dim), np.float32),
-                               terminals=np.zeros(1, np.float32), state_mean=np.zeros(obs_dim, np.float32),
-                               state_std=np.ones(obs_dim, np.float32), reward_scale=1.0, reward_shift=0.0,
-                               mu_q=float(getattr(cfg, "mu_q", 0.0)) if not isinstance(getattr(cfg, "mu_q", 0.0), str)
-                               else 0.0, q_bound=float("inf"))
-        return cls(cfg, placeholder, seed, **kw)
+        return cls(cfg, online_data(obs_dim, action_dim, cfg), seed, **kw)
 
     def state_dict(self) -> dict:
         return {"step": self.step, "gen": self.gen.get_state(),
@@ -131,6 +124,18 @@ class TorchAgent:
                 for k, v in m.state_dict().items():
                     out[f"{name}.{k}"] = v.detach().cpu().numpy().copy()
         return out
+
+
+def online_data(obs_dim: int, action_dim: int, cfg) -> Prepared:
+    """The stand-in dataset of an agent trained online: one zero transition, identity state
+    normalisation, no reward scaling, μ_Q the config's (0 for "rp"), no |Q| bound."""
+    mu_q = getattr(cfg, "mu_q", 0.0)
+    return Prepared(observations=np.zeros((1, obs_dim), np.float32),
+                    actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
+                    next_observations=np.zeros((1, obs_dim), np.float32),
+                    terminals=np.zeros(1, np.float32), state_mean=np.zeros(obs_dim, np.float32),
+                    state_std=np.ones(obs_dim, np.float32), reward_scale=1.0, reward_shift=0.0,
+                    mu_q=0.0 if isinstance(mu_q, str) else float(mu_q), q_bound=float("inf"))
 
 
 def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:
