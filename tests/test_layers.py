@@ -58,3 +58,16 @@ def test_frameworks_plug_in_through_the_registry():
             assert callable(getattr(entry, attr)), (name, attr)
     with pytest.raises(ValueError, match="unknown framework"):
         training.framework("nope")
+
+
+def test_a_registered_framework_is_a_valid_run_setting(monkeypatch):
+    from impls.common import deep_configs as dc
+    from impls.common import training
+
+    monkeypatch.setitem(training.FRAMEWORKS, "torch_again", training.FRAMEWORKS["torch"])
+    monkeypatch.setitem(dc._CHOICES, "framework", dc._CHOICES["framework"])
+    with pytest.raises(ValueError, match="framework must be one of"):
+        dc.validate(dc.apply_overrides(dc.RunConfig(), {"framework": "torch_again"}))
+    training.register_framework("torch_again", training.FRAMEWORKS["torch"])
+    dc.validate(dc.apply_overrides(dc.RunConfig(), {"framework": "torch_again"}))
+    assert training.framework("torch_again") is training.framework("torch")

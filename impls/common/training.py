@@ -108,8 +108,12 @@ DEFAULT_CONTAINER = "torch"
 
 
 def register_framework(name: str, module: str) -> None:
-    """Make ``framework=name`` train with the entry point in ``module`` (an import path)."""
+    """Make ``framework=name`` train with the entry point in ``module`` (an import path); the run
+    setting ``framework`` then accepts ``name``."""
     FRAMEWORKS[name] = module
+    choices = deep_configs._CHOICES["framework"]
+    if name not in choices:
+        deep_configs._CHOICES["framework"] = (*choices, name)
 
 
 def framework(name: str):
@@ -120,9 +124,6 @@ def framework(name: str):
         return importlib.import_module(FRAMEWORKS[name])
     except ModuleNotFoundError as err:
         raise ValueError(f"framework {name!r} cannot be loaded ({err}); use --framework torch") from err
-
-
-_framework = framework
 
 
 def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
