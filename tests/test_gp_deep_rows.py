@@ -132,7 +132,7 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
     rows = {r[0]: r for r in gp_report.deep_maze_rows(runs, maze_cfg)}
     cvp_sac = [r for c, r in rows.items() if c.startswith("Maze (Fig. 7e)")]
     assert [r[4] for r in cvp_sac] == ["no", "yes"]          # stated settings fail, our configuration reproduces
-    assert "our configuration" in cvp_sac[1][0] and "0.01" in cvp_sac[1][0]
+    assert "our configuration (the entropy coefficient is fixed at 0.01)" in cvp_sac[1][0]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near
@@ -144,13 +144,13 @@ def test_entropy_table_and_statements(maze_cfg):
     runs = _runs(*[_record("cvp_sac", s, 40, 0.1, (0.0, -0.05), coef=0.95) for s in range(3)],
                  *[_record("cvp_sac", s, 75, 1.0, (0.0, -0.6), variant="cvp_sac_ent_fixed_0.1") for s in range(2)])
     table = gp_report.entropy_table(runs, maze_cfg)
-    fixed = next(line for line in table if line.startswith("| the entropy coefficient fixed at 0.1 |"))
+    fixed = next(line for line in table if line.startswith("| the entropy coefficient is fixed at 0.1 |"))
     assert "2 seeds, FEWER THAN 3" in fixed and "75/75" in fixed
     assert any("coefficient at the end 0.95" in line for line in table)
     assert all(line.count("|") == table[0].count("|") for line in table)     # no stray column separators
     text = "\n".join(gp_report.deep_sensitivity_statements(runs, maze_cfg))
     assert "With the paper's stated settings we get 40/75" in text
-    assert "when the entropy coefficient fixed at 0.1" in text
+    assert "when the entropy coefficient is fixed at 0.1" in text
 
 
 def test_stale_runs_are_left_out():

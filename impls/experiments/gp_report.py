@@ -378,7 +378,7 @@ def _deep_our_configuration(runs, maze, algorithm) -> tuple[str | None, list[dic
 def _variant_text(maze, name: str) -> str:
     v = maze["deep"]["variants"][name]["overrides"]
     if v.get("use_automatic_entropy_tuning") is False:
-        return f"the entropy coefficient fixed at {v['alpha_multiplier']:g}"
+        return f"the entropy coefficient is fixed at {v['alpha_multiplier']:g}"
     return ", ".join(f"{k} = {val}" for k, val in v.items())
 
 

@@ -50,7 +50,8 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
     cvp_sac_actor_lr_3e-4: {algorithm: cvp_sac, overrides: {actor_lr: 3.0e-4}, seeds: [0, 1]}     # CORL's TD3 actor lr
     sac_actor_lr_3e-4: {algorithm: sac, overrides: {actor_lr: 3.0e-4}, seeds: [0, 1]}
     cvp_td3_10k_updates: {algorithm: cvp_td3, overrides: {steps: 10000}, seeds: [0]}
-    cvp_td3_alpha_1e-2: {algorithm: cvp_td3, overrides: {alpha: 1.0e-2}, seeds: [0]}
+    cvp_td3_alpha_1e-2: {algorithm: cvp_td3, overrides: {alpha: 1.0e-2}}
+    cvp_td3_sigma_a_0.5: {algorithm: cvp_td3, overrides: {sigma_a: 0.5}}    # Alg. 2's σ_a (ours: 0.2)
     cvp_sac_bellman_sum: {algorithm: cvp_sac, overrides: {bellman_reduction: sum}, seeds: [0]}   # Eq. 4's scale
     cvp_td3_bellman_sum: {algorithm: cvp_td3, overrides: {bellman_reduction: sum}, seeds: [0, 1]}
     cvp_td3_bellman_sum_10k: {algorithm: cvp_td3, overrides: {bellman_reduction: sum, steps: 10000}, seeds: [0]}
