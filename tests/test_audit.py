@@ -91,7 +91,7 @@ def test_shipped_snippet_fails_on_variant_and_passes_on_reference(target, code):
     on_variant = _run_fresh(code)
     assert on_variant.returncode == 1, on_variant.stderr
     last = on_variant.stderr.strip().splitlines()[-1]
-    assert re.match(r"(spec_tests\.checks\.CheckFailure|\w+Error): ", last), on_variant.stderr
+    assert re.match(r"(spec_tests\.checks\.CheckFailure|(\w+\.)*\w+Error): ", last), on_variant.stderr  # or a crash
     on_reference = _run_fresh(code.replace(variant_import(target), REFERENCE_IMPORT))
     assert on_reference.returncode == 0, on_reference.stderr
 
