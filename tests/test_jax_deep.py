@@ -272,8 +272,10 @@ def test_training_loop_with_framework_jax_resumes_exactly(tmp_path):
     resumed_msgs = []
     res = train("cvp_sac", cfg, rc40, dataset, part, echo=resumed_msgs.append)
     assert res.resumed_from == 20 and "resuming cvp_sac from step 20" in resumed_msgs[0]
-    ck_full = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=False)
-    ck_part = torch.load(part / "checkpoint.pt", weights_only=False)
+    from impls.jax_impl.deep.agents import load_checkpoint  # the jax entry's container (pickle)
+
+    ck_full = load_checkpoint(tmp_path / "full" / "checkpoint.pt")
+    ck_part = load_checkpoint(part / "checkpoint.pt")
     for a, b in zip(ck_full["agent"]["leaves"], ck_part["agent"]["leaves"]):
         np.testing.assert_array_equal(a, b)
     full_lines = (tmp_path / "full" / "metrics.jsonl").read_text()

@@ -102,8 +102,8 @@ FRAMEWORKS: dict[str, str] = {
     "jax": "impls.jax_impl.deep.agents",
 }
 
-#: the framework whose container reads and writes checkpoints when none is named (every
-#: checkpoint of this suite is a torch file: the jax entry uses the same container)
+#: the framework whose container reads and writes checkpoints when none is named (a run's own
+#: checkpoints use its framework's container: torch files for torch runs, pickle for jax runs)
 DEFAULT_CONTAINER = "torch"
 
 

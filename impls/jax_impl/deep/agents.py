@@ -5,20 +5,53 @@
     make_seed_batch(algorithm, cfg, prepared_data, seeds)           several seeds vmapped in one process
     check_supported(algorithm, cfg)                                 a ValueError for what jax does not train
 
-The checkpoint container and the thread setting are the torch entry's (a jax run's checkpoints are
-the same torch files, so either trainer resumes the other's runs; ``num_threads`` sets torch's
-threads only -- XLA's come from ``XLA_FLAGS``, see ``impls/jax_impl/deep/__init__.py``).
+    save_checkpoint(record, fh) / load_checkpoint(path) / digest_leaf(obj)   the checkpoint container
+    num_threads(n)                                                  a no-op: XLA's threads come from XLA_FLAGS
+
+The checkpoint container is Python's pickle (a jax run's state is jax and NumPy arrays, which pickle
+as they are), so the jax trainer needs nothing of torch; ``digest_leaf`` gives a jax array's dtype,
+shape and bytes to the loop's checkpoint digest. Both jax trainers (one seed, a vmapped batch) write
+and read the same files, so either resumes the other's runs. XLA's thread count cannot change once
+jax has started; it comes from ``XLA_FLAGS`` (see ``impls/jax_impl/deep/__init__.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import pickle
+import sys
+
+import numpy as np
+
 from impls.common.deep_configs import family_of
-from impls.torch_impl.deep.agents import (  # noqa: F401  (this entry's checkpoint container and threads)
-    digest_leaf,
-    load_checkpoint,
-    num_threads,
-    save_checkpoint,
-)
+
+
+@contextlib.contextmanager
+def num_threads(n: int):
+    """Nothing to set: XLA's intra-op threads are fixed when jax starts (``XLA_FLAGS``)."""
+    yield
+
+
+def save_checkpoint(record: dict, fh) -> None:
+    """Write a checkpoint record to the open binary file ``fh`` (pickle)."""
+    pickle.dump(record, fh, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def load_checkpoint(path):
+    """The object in a checkpoint file (any exception: the file cannot be read)."""
+    with open(path, "rb") as fh:
+        return pickle.load(fh)                  # our own run directory's files
+
+
+def digest_leaf(obj) -> bytes | None:
+    """The bytes by which a jax array enters a checkpoint's digest (dtype, shape, data); None for
+    anything else (NumPy arrays and Python values are the loop's to digest)."""
+    jax = sys.modules.get("jax")              # no jax array can exist before jax is imported
+    if jax is None or not isinstance(obj, jax.Array):
+        return None
+    a = np.ascontiguousarray(np.asarray(obj))
+    return f"J{a.dtype.str}{a.shape}".encode() + a.tobytes()
+
 
 #: the algorithms the jax trainer implements (the rest train with --framework torch)
 JAX_ALGORITHMS = ("cvp_sac", "sac")
