@@ -132,7 +132,7 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
     rows = {r[0]: r for r in gp_report.deep_maze_rows(runs, maze_cfg)}
     cvp_sac = [r for c, r in rows.items() if c.startswith("Maze (Fig. 7e)")]
     assert [r[4] for r in cvp_sac] == ["no", "yes"]          # stated settings fail, our configuration reproduces
-    assert "our configuration (the entropy coefficient is fixed at 0.01)" in cvp_sac[1][0]
+    assert f"our configuration ({gp_report._variant_text(maze_cfg, 'cvp_sac_' + ours)})" in cvp_sac[1][0]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
     assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near

@@ -31,7 +31,7 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
   entropy_study:                   # ours: the SAC rows' entropy coefficient, which the paper does not state for the maze (variants named *_ent_*)
     algorithms: [cvp_sac, sac]
     baseline: "automatic tuning as in the D4RL backbone: Adam on log α from 0 at alpha_lr 3e-5, target entropy -dim(A) = -2"
-    our_configuration: ent_fixed_0.01   # ours: the setting the claims table's "our configuration" rows use
+    our_configuration: ent_auto_lr_3e-3   # ours: the setting the claims table's "our configuration" rows use (automatic tuning, only its learning rate changed)
   variants:                        # ours: sensitivity of the deep rows (reproduce gp --profile full)
     cvp_sac_ent_auto_lr_3e-3: {algorithm: cvp_sac, overrides: {alpha_lr: 3.0e-3}}
     sac_ent_auto_lr_3e-3: {algorithm: sac, overrides: {alpha_lr: 3.0e-3}}
