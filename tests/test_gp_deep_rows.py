@@ -58,7 +58,7 @@ def test_deep_rows_evaluated_every_eval_every_updates(tmp_path):
     mz["deep"] = {**mz["deep"], "common": {**mz["deep"]["common"], "steps": 20, "eval_every": 10, "log_every": 5,
                                            "checkpoint_every": 10, "batch_size": 16}}
     spec = gp.RunSpec("maze_deep", "torch", 0, {"algorithm": "td3", "dataset": mz["deep"]["dataset"]})
-    record, arrays = gp.execute_run(spec, mz, tmp_path)
+    record, _ = gp.execute_run(spec, mz, tmp_path)
     assert [e["step"] for e in record["evals"]] == [10, 20]
     last = record["evals"][-1]
     assert (last["reached_goal"], last["support_fraction_mean"]) == (record["reached_goal"], record["support_fraction_mean"])

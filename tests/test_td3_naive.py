@@ -36,9 +36,11 @@ def test_app_d_settings_are_the_td3_algorithm_with_full_batch():
 
 def test_one_td3_update_in_the_tree():
     """The baseline trains the deep agent (no update of its own)."""
+    from pathlib import Path
+
     import impls.baselines.td3_naive as mod
 
-    src = open(mod.__file__).read()
+    src = Path(mod.__file__).read_text()
     assert "backward" not in src and "optim" not in src
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from impls.data.offline import FIELDS, OfflineDataset
 
+
 def _maze_ids() -> tuple[str, ...]:
     from impls.data.gp_datasets import MAZE_DATASETS
 

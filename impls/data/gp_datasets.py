@@ -32,8 +32,8 @@ Maze (App. F), see :func:`maze_dataset`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

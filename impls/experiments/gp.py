@@ -250,7 +250,7 @@ def _compare(result_a, posterior_a, result_b, posterior_b, S) -> dict:
             "objective_first_step_diff_gt_1e-8": int(over[0]) if len(over) else None,
             "objective_diff_first_50_steps": float(dJ[:50].max()),
             "learned_values_max_abs": float(learned.max()), "learned_values_median_abs": float(np.median(learned)),
-            "learned_values_p95_abs": float(np.quantile(learned, 0.95)), "n_values": int(len(learned))}
+            "learned_values_p95_abs": float(np.quantile(learned, 0.95)), "n_values": len(learned)}
 
 
 def _framework_agreement(spec: RunSpec, cfg: dict, data, lengthscales, result, posterior) -> dict:
@@ -409,7 +409,7 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     if len(hanging):
         _, h_std = posterior(hanging)
         ratio = h_std / np.sqrt(cfg["kernel_variance"])
-        record.update(hanging_n=int(len(hanging)), hanging_std_ratio_mean=float(ratio.mean()),
+        record.update(hanging_n=len(hanging), hanging_std_ratio_mean=float(ratio.mean()),
                       hanging_std_ratio_min=float(ratio.min()), hanging_std_ratio_max=float(ratio.max()))
         far = np.array([[-3.0, 5.0], [6.0, -3.0], [8.0, 8.0]])   # states nowhere near any data
         record["far_std_ratio_mean"] = float((posterior(far)[1] / np.sqrt(cfg["kernel_variance"])).mean())
@@ -482,9 +482,10 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
         agent, train_wall, evals = result.agent, float(result.wall_s), list(result.evals)
     except TrainingDiverged as err:                     # a finding, not a failure: record it
         diverged = str(err)
+        import torch
+
         from impls.common.preprocess import prepare
         from impls.torch_impl.deep.agents import make_agent
-        import torch
 
         agent = make_agent(algorithm, algo_cfg, prepare(data, algo_cfg), spec.seed, run_cfg.steps)
         ck = torch.load(work_dir / spec.run_id / "checkpoint.pt", weights_only=False)

@@ -446,7 +446,7 @@ def _entropy_cells(maze) -> list[tuple[str, str]]:
     """(cell key, description): the backbone's automatic tuning first, then each entropy variant's setting."""
     study = maze["deep"]["entropy_study"]
     cells, seen = [("", study["baseline"])], set()
-    for name, v in _entropy_variants(maze).items():
+    for name in _entropy_variants(maze):
         key = name.split("_ent_", 1)[1]
         if key not in seen:
             seen.add(key)
@@ -504,14 +504,14 @@ def deep_sensitivity_statements(runs, maze) -> list[str]:
             for key, text in _entropy_cells(maze)[1:]:
                 rs = _entropy_runs(runs, maze, algorithm, key)
                 if rs:
-                    changes.append(f"  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
+                    changes.append("  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
                                    + f" ({_n_seeds(len(rs))}) when {text}")
         for name, v in deep.get("variants", {}).items():
             if v["algorithm"] != algorithm or "_ent_" in name:
                 continue
             rs = _select(runs, kind="maze_deep", algorithm=algorithm, variant=name)
             if rs:
-                changes.append(f"  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
+                changes.append("  - " + "; ".join(_deep_outcome(r, probe=False) for r in rs)
                                + f" ({_n_seeds(len(rs))}, {rs[0]['steps']} updates) when {_variant_text(maze, name)}")
         out.append(head + (" It becomes:" if changes else ""))
         out += changes
@@ -551,7 +551,7 @@ def figure_maze_deep_curves(runs, out: Path, maze: dict) -> Path | None:
     fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), squeeze=False, sharey="row")
     for j, (alg, main, ours) in enumerate(panels):
         for rs, style, what in ((main, "-", "paper's stated settings"), (ours, "--", "our configuration")):
-            for i, r in enumerate(rs):
+            for r in rs:
                 ev = r.get("evals") or []
                 if not ev:
                     continue
