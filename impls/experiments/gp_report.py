@@ -379,7 +379,8 @@ def _variant_text(maze, name: str) -> str:
     v = maze["deep"]["variants"][name]["overrides"]
     if v.get("use_automatic_entropy_tuning") is False:
         return f"the entropy coefficient is fixed at {v['alpha_multiplier']:g}"
-    return ", ".join(f"{k} = {val}" for k, val in v.items())
+    changed = ", ".join(f"{k} = {val}" for k, val in v.items())
+    return f"the entropy coefficient is tuned automatically with {changed}" if "_ent_" in name else changed
 
 
 def _cvp_ok(rs) -> bool:
