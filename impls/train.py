@@ -29,7 +29,7 @@ import sys
 from pathlib import Path
 
 # Sleeping OpenMP waiters: spinning ones make a run several times slower on a shared 2-core
-# machine (measured in impls/baselines/td3_naive.py). Only effective before torch loads.
+# machine. Only effective before torch loads.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # build_configs lives with the configs; the experiments that import it from here still find it

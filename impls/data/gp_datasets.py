@@ -232,7 +232,7 @@ def maze_grid_states() -> np.ndarray:
     Order: goal square first (row-major in y then x), then the strip.
     """
     def centres(lo, hi):
-        n = int(round((hi - lo) / MAZE_SPACING))
+        n = round((hi - lo) / MAZE_SPACING)
         return np.round(lo + MAZE_SPACING * (np.arange(n) + 0.5), 12)
 
     blocks = []

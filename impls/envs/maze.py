@@ -21,6 +21,8 @@ Choices the paper leaves open (documented here and in the report):
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from impls.envs._common import PolicyFn, Rollout, as_batch, check_same_length
@@ -109,7 +111,7 @@ if _gym is not None:
                        (the episode would already be over).
         """
 
-        metadata = {"render_modes": []}
+        metadata: ClassVar[dict] = {"render_modes": []}
 
         def __init__(self, start_state=DEFAULT_START, render_mode=None):
             self.start_state = self._check_start(start_state)

@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from impls import resources
 from impls.experiments import runs
 
-CONFIG_DIR = Path(__file__).parent / "configs"
+CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (importlib.resources)
 
 
 def load_config(name: str, smoke: bool) -> dict:
@@ -283,7 +284,7 @@ def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     kappa = spec.params["kappa"]
     ell = [cfg["lengthscales"][0] * kappa / scale[0], cfg["lengthscales"][1] * kappa / scale[1], cfg["lengthscales"][2]]
     init, warm = _mc_actor_init(spec, cfg, data, raw)
-    alg1, config, result, posterior = _train_cvp(spec, cfg, data, ell, init_params=init)
+    alg1, _config, result, posterior = _train_cvp(spec, cfg, data, ell, init_params=init)
     policy = lambda s: alg1.act(result.params, to_input(s))  # noqa: E731  (environment states in)
     ro = mc.rollout(policy, mc.uniform_start_states(cfg["n_eval_starts"]))
     data_mean, data_std = posterior(data.states)
@@ -382,7 +383,7 @@ def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
     from impls.envs import maze
 
     data = maze_dataset(spec.params["dataset"])
-    alg1, config, result, posterior = _train_cvp(spec, cfg, data, cfg["lengthscales"])
+    alg1, _config, result, posterior = _train_cvp(spec, cfg, data, cfg["lengthscales"])
     policy = lambda s: alg1.act(result.params, s)  # noqa: E731
     grid_states = maze_grid_states()
     starts = grid_states[~maze.in_goal(grid_states)]            # the 75 data states above the goal

@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from impls import resources
 from impls.common.provenance import versions_line
 from impls.experiments import plotting
 
-PAPER_CLAIMS = Path(__file__).resolve().parents[2] / "reports" / "paper" / "gp_claims.json"
+PAPER_CLAIMS = resources.paper_file("gp_claims.json")   # shipped in the package (impls/paper/)
 
 
 def load_runs(runs_dir: Path) -> dict[str, dict]:
@@ -298,12 +299,12 @@ def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
     rows = []
     paper_cvp = str(_paper_claim("mc_cvp_success")["paper"]) + "/15"
     literal = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, expert=mc["expert"], actor_input="raw"))
-    rows.append((f"Mountain car, paper's stated settings (raw actor inputs; {mc['expert']} expert): CVP reaches the "
-                 "goal from the 15 uniform starts", paper_cvp, _fmt_counts(literal), _seeds_steps(literal),
+    rows.append(((f"Mountain car, paper's stated settings (raw actor inputs; {mc['expert']} expert): CVP reaches the "
+                 "goal from the 15 uniform starts"), paper_cvp, _fmt_counts(literal), _seeds_steps(literal),
                  "yes" if literal and all(r["reached_goal"] == r["n_starts"] for r in literal) else "no"))
     main = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, **_main(mc)))
-    rows.append((f"Mountain car, our configuration ({mc['actor_input']} actor inputs; {mc['expert']} expert): CVP "
-                 "reaches the goal from the 15 uniform starts", paper_cvp, _fmt_counts(main), _seeds_steps(main),
+    rows.append(((f"Mountain car, our configuration ({mc['actor_input']} actor inputs; {mc['expert']} expert): CVP "
+                 "reaches the goal from the 15 uniform starts"), paper_cvp, _fmt_counts(main), _seeds_steps(main),
                  "yes" if main and all(r["reached_goal"] == r["n_starts"] for r in main) else "no"))
     td3 = _paper_td3(_select(runs, kind="mc_td3", **_main(mc)))
     rows.append(("Mountain car: naive TD3 reaches the goal (same data and inputs as our configuration)",
@@ -682,9 +683,9 @@ def sweep_table(runs, mc) -> list[str]:
                          f"{len(counts)} seeds)" if rs else "not run")
         p = paper.get(f"{kappa:g}")
         lines.append(f"| {kappa:g} | {p if p is not None else '—'} | " + " | ".join(cells) + " |")
-    lines += ["", f"Counts of {mc['n_eval_starts']} starts, {mc['expert']} expert, random actor initialisation, "
+    lines += ["", (f"Counts of {mc['n_eval_starts']} starts, {mc['expert']} expert, random actor initialisation, "
               f"{mc['steps']} Alg. 1 steps; lengthscales (0.02κ, 0.008κ, 0.5) in environment units. "
-              "See fig6_lengthscale_sweep.png for every seed."]
+              "See fig6_lengthscale_sweep.png for every seed.")]
     return lines
 
 
@@ -756,10 +757,10 @@ def td3_table(runs, mc) -> list[str]:
     base = groups[0][2]
     if not base:
         return []
-    lines = ["| setting changed | seeds × steps | critic loss first → min → last | largest rise after the minimum | "
+    lines = [("| setting changed | seeds × steps | critic loss first → min → last | largest rise after the minimum | "
              "mean abs Q at data actions, last | "
              "mean abs Q at policy actions, max | diverges | goal reached | App. D runs at the same step: loss last; "
-             "abs Q at policy actions, max |",
+             "abs Q at policy actions, max |"),
              "|---|---|---|---|---|---|---|---|---|"]
     for name, changed, rs in groups:
         if not rs:
@@ -775,11 +776,11 @@ def td3_table(runs, mc) -> list[str]:
                      f"{_per_seed([x['q_data_last'] for x in ss])} | "
                      f"{_per_seed([x['q_policy_max'] for x in ss])} | {', '.join('yes' if x['diverged'] else 'no' for x in ss)} | "
                      f"{_fmt_counts(rs)} | {ref_txt} |")
-    lines += ["", f"One entry per seed (seeds in order). Largest rise: the critic loss's maximum after its minimum, "
+    lines += ["", (f"One entry per seed (seeds in order). Largest rise: the critic loss's maximum after its minimum, "
               f"over that minimum (it falls first as the critic fits the data). Diverges: the critic loss ends {LOSS_GROWTH:g}× above its "
               f"minimum or rises {LOSS_GROWTH:g}× above its first value, or the mean abs Q at the actor's actions exceeds "
               f"{Q_BOUND:g}, the largest true value (rewards 0/1, the episode ends at the reward). Logged every 100 steps, "
-              "full batch; the App. D runs' column reads their histories at the variant's last step."]
+              "full batch; the App. D runs' column reads their histories at the variant's last step.")]
     if any(not td3_summary(r)["q_policy_is_abs_mean"] for _, _, rs in groups for r in rs):
         lines.append("Runs made before mean abs Q was logged (" + ", ".join(
             f"seed {r['seed']}" for _, _, rs in groups for r in rs if not td3_summary(r)["q_policy_is_abs_mean"])
@@ -877,7 +878,7 @@ def sensitivity_statements(runs, mc) -> list[str]:
                 + f", a mean abs Q at the actor's actions of at most {_per_seed([x['q_policy_max'] for x in ss])}, "
                 f"diverging in {sum(x['diverged'] for x in ss)} of {len(ss)} seeds. It becomes:")
         out.append(text)
-        for name, changed, rs in groups[1:]:
+        for _name, changed, rs in groups[1:]:
             if not rs:
                 continue
             steps = rs[0]["params"]["steps"]
@@ -987,8 +988,8 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
              "| claim | paper | ours | runs | reproduced |", "|---|---|---|---|---|"]
     lines += [f"| {c} | {p} | {o} | {n} | {s} |" for c, p, o, n, s in claims_rows(runs, mc, maze)]
     lines += ["", "## Torch and JAX agree", "",
-              "The jax run of each task also trains torch from the same initial actor weights (NumPy `mlp_init`) "
-              "in the same process and compares the two at three levels, next to a rounding control.", "",
+              ("The jax run of each task also trains torch from the same initial actor weights (NumPy `mlp_init`) "
+              "in the same process and compares the two at three levels, next to a rounding control."), "",
               f"- mountain car (seed {mc['agreement_seed']}): {_agreement(runs, 'mc_cvp', kappa=1.0, **_main(mc))[0]}"]
     for dataset in maze["datasets"]:
         lines.append(f"- maze, {dataset} (seed {maze['agreement_seed']}): "
@@ -1014,17 +1015,17 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     deep_state = deep_sensitivity_statements(runs, maze)
     if deep_state:
         lines += ["", "## Sensitivity of the deep maze rows (Alg. 2 agents)", "",
-                  f"The deep rows train on the GP rows' dataset `maze/{maze['deep']['dataset']}` (one definition: "
+                  (f"The deep rows train on the GP rows' dataset `maze/{maze['deep']['dataset']}` (one definition: "
                   "`impls.data.gp_datasets.MAZE_DATASETS`). What each row rests on among the settings the paper leaves "
-                  "open (gp_maze.yaml, deep.variants; generated from the run files below):", ""] + deep_state
+                  "open (gp_maze.yaml, deep.variants; generated from the run files below):"), ""] + deep_state
     ent = entropy_table(runs, maze)
     if ent:
         study = maze["deep"]["entropy_study"]
         lines += ["", "### The SAC rows' entropy coefficient", "",
-                  "The paper states no entropy setting for the maze; the paper's stated settings are the D4RL backbone's "
+                  ("The paper states no entropy setting for the maze; the paper's stated settings are the D4RL backbone's "
                   f"({study['baseline']}). Each cell: every seed's reach (of 75 starts), mean share of steps in support "
                   "(its minimum over the starts), the deterministic action at (2.5, 1.1) and the coefficient at the end. "
-                  f"Our configuration (the claims table's rows): `{study['our_configuration']}`.", ""] + ent
+                  f"Our configuration (the claims table's rows): `{study['our_configuration']}`."), ""] + ent
     deep_sens = deep_sensitivity_table(runs, maze)
     if deep_sens:
         lines += ["", "### Other deep-row settings", "",
@@ -1033,8 +1034,8 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     lines += ["", "## Choices the paper leaves open", "", "Mountain car:"] + our_choices("mountain_car")
     lines += ["", "Maze:"] + our_choices("maze") + maze_dataset_choices()
     lines += ["", "## Closing note", "",
-              "The claims table at the top is generated from the run files that exist now; the sensitivity section "
-              "says what each claim that does not reproduce rests on. Compute of both profiles:", ""]
+              ("The claims table at the top is generated from the run files that exist now; the sensitivity section "
+              "says what each claim that does not reproduce rests on. Compute of both profiles:"), ""]
     lines += profile_wall_times(runs, mc, maze)
     if stale:
         lines += ["", f"Left out as stale ({len(stale)} run files made with other inputs than today's plan; rerun "
