@@ -166,16 +166,22 @@ def cases() -> list[dict]:
             for name, argv, damage in _CASES]
 
 
-def _write_datasets(d: Path) -> dict[str, str]:
-    """The tiny datasets of the cases (200 random maze-shaped transitions, as in tests/test_deep_agents)."""
-    rng = np.random.default_rng(0)
-    n = 200
+def tiny_maze_transitions(n: int = 200, seed: int = 0) -> dict[str, np.ndarray]:
+    """``n`` random maze-shaped transitions (states in [0, 3]², actions in [-1, 1]², reward 1 and
+    terminal inside the goal square [2, 3] x [0, 1]), as D4RL-style arrays."""
+    rng = np.random.default_rng(seed)
     s = rng.uniform(0, 3, (n, 2))
     a = rng.uniform(-1, 1, (n, 2))
     s2 = s + a
     r = ((s2[:, 0] > 2) & (s2[:, 0] < 3) & (s2[:, 1] > 0) & (s2[:, 1] < 1)).astype(float)
-    common = dict(observations=s, rewards=r, next_observations=s2, terminals=r.copy(), timeouts=np.zeros(n),
-                  env_id=np.array("cvp/ContinuousMaze-v0"))
+    return dict(observations=s, actions=a, rewards=r, next_observations=s2, terminals=r.copy(), timeouts=np.zeros(n))
+
+
+def _write_datasets(d: Path) -> dict[str, str]:
+    """The tiny datasets of the cases (:func:`tiny_maze_transitions`, evaluated in the maze)."""
+    common = tiny_maze_transitions()
+    a = common.pop("actions")
+    common["env_id"] = np.array("cvp/ContinuousMaze-v0")
     paths = {"data": d / "tiny.npz", "bad_actions": d / "actions5.npz"}
     np.savez(paths["data"], actions=a, **common)
     np.savez(paths["bad_actions"], actions=np.full_like(a, 5.0), **common)

@@ -15,18 +15,15 @@ from impls.common import deep_configs as dc
 from impls.common import training
 from impls.common.training import CheckpointDamaged, RunDirectoryMismatch, train
 from impls.data.offline import OfflineDataset
+from impls.train_bad_inputs import tiny_maze_transitions
 
 NET = {"actor_hidden": (16, 16), "critic_hidden": (16, 16), "batch_size": 16}
 
 
 def dataset() -> OfflineDataset:
-    rng = np.random.default_rng(0)
-    n = 200
-    s = rng.uniform(0, 3, (n, 2))
-    a = rng.uniform(-1, 1, (n, 2))
-    s2 = s + a
-    r = ((s2[:, 0] > 2) & (s2[:, 0] < 3) & (s2[:, 1] > 0) & (s2[:, 1] < 1)).astype(float)
-    return OfflineDataset(s, a, r, s2, r.copy(), np.zeros(n), env_id="cvp/ContinuousMaze-v0", name="tiny")
+    t = tiny_maze_transitions()
+    return OfflineDataset(t["observations"], t["actions"], t["rewards"], t["next_observations"], t["terminals"],
+                          t["timeouts"], env_id="cvp/ContinuousMaze-v0", name="tiny")
 
 
 def configs(steps: int):
