@@ -158,9 +158,10 @@ def test_stale_runs_are_left_out():
     spec, cfg = next((s, c) for s, c in gp.plan(mc, mz, "default") if s.kind == "maze_deep")
     good = {"run_id": spec.run_id, "fingerprint": spec.fingerprint(cfg)}
     old = {"run_id": "x", "fingerprint": "0"}
-    runs, stale = gp_report.current_runs({spec.run_id: good, "x": old}, mc, mz)
+    full_plan = gp.plan(mc, mz, "full")
+    runs, stale = gp_report.current_runs({spec.run_id: good, "x": old}, full_plan)
     assert stale == [] and set(runs) == {spec.run_id, "x"}      # a file the plan does not make is kept
-    runs, stale = gp_report.current_runs({spec.run_id: {**good, "fingerprint": "0"}}, mc, mz)
+    runs, stale = gp_report.current_runs({spec.run_id: {**good, "fingerprint": "0"}}, full_plan)
     assert stale == [spec.run_id] and not runs
 
 

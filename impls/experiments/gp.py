@@ -580,6 +580,6 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "de
     planned = [as_run(spec, cfg) for spec, cfg in plan(mc, maze, profile)]
     failures = runs.execute_plan(planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
                                  label="gp", echo=lambda m: print(m, flush=True))
-    gp_report.write(out_dir, mc, maze, smoke=smoke)
+    gp_report.write(out_dir, mc, maze, {p: plan(mc, maze, p) for p in ("default", "full")}, smoke=smoke)
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): {failures}")

@@ -912,14 +912,13 @@ def _all_or_nothing(runs, mc) -> str:
     return ""
 
 
-def profile_wall_times(runs, mc, maze) -> list[str]:
-    """Σ wall time of the run files each profile needs (one worker's compute; run() uses two)."""
-    from impls.experiments.gp import plan
-
+def profile_wall_times(runs, plans: dict) -> list[str]:
+    """Σ wall time of the run files each profile needs (one worker's compute; run() uses two).
+    ``plans``: profile -> the experiment's plan, [(spec, config), ...] (gp.plan's)."""
     lines = []
-    default_ids = {s.run_id for s, _ in plan(mc, maze, "default")}
+    default_ids = {s.run_id for s, _ in plans["default"]}
     for profile in ("default", "full"):
-        ids = [s.run_id for s, _ in plan(mc, maze, profile)]
+        ids = [s.run_id for s, _ in plans[profile]]
         have = [runs[i] for i in ids if i in runs]
         total = sum(r["wall_s"] for r in have)
         line = (f"- `--profile {profile}`: {len(ids)} runs ({len(ids) - len(have)} without a run file), "
@@ -938,10 +937,8 @@ def profile_wall_times(runs, mc, maze) -> list[str]:
 
 def our_choices(config_name: str) -> list[str]:
     """The settings a config marks as ours (the paper leaves them open), from its YAML comments."""
-    from impls.experiments.gp import CONFIG_DIR
-
     out = []
-    for line in (CONFIG_DIR / f"gp_{config_name}.yaml").read_text().splitlines():
+    for line in resources.config_dir(f"gp_{config_name}.yaml").read_text().splitlines():
         code, _, comment = line.partition("#")
         if "ours" in comment and ":" in code and code.strip():
             key, value = code.split(":", 1)
@@ -951,12 +948,11 @@ def our_choices(config_name: str) -> list[str]:
     return out
 
 
-def current_runs(runs: dict, mc: dict, maze: dict) -> tuple[dict, list[str]]:
-    """The run files made with today's inputs: a file whose run the plan (profile full) makes with another
-    fingerprint -- e.g. a deep row trained on an older dataset definition -- is stale and left out."""
-    from impls.experiments.gp import plan
-
-    fingerprints = {s.run_id: s.fingerprint(c) for s, c in plan(mc, maze, "full")}
+def current_runs(runs: dict, full_plan: list) -> tuple[dict, list[str]]:
+    """The run files made with today's inputs: a file whose run the plan (profile full, [(spec, config),
+    ...]) makes with another fingerprint -- e.g. a deep row trained on an older dataset definition -- is
+    stale and left out."""
+    fingerprints = {s.run_id: s.fingerprint(c) for s, c in full_plan}
     stale = sorted(i for i, r in runs.items() if i in fingerprints and r.get("fingerprint") != fingerprints[i])
     return {i: r for i, r in runs.items() if i not in stale}, stale
 
@@ -970,9 +966,11 @@ def maze_dataset_choices() -> list[str]:
                "open; see maze_dataset's docstring)" if d["goal_action"] else "") for name, d in MAZE_DATASETS.items()]
 
 
-def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
+def write(out_dir: Path, mc: dict, maze: dict, plans: dict, smoke: bool = False) -> Path:
+    """The report and figures from the run files in ``out_dir/runs``; ``plans``: profile ("default",
+    "full") -> the experiment's plan [(spec, config), ...], as ``gp.run`` made it."""
     out_dir = Path(out_dir)
-    runs, stale = current_runs(load_runs(out_dir / "runs"), mc, maze)
+    runs, stale = current_runs(load_runs(out_dir / "runs"), plans["full"])
     figures = [figure_mountain_car(runs, out_dir, mc), figure_sweep(runs, out_dir, mc),
                figure_maze(runs, out_dir, "goal_directed", "fig7_maze_goal_directed.png", "7"),
                figure_maze(runs, out_dir, "all_directions", "fig9_maze_all_directions.png", "9"),
@@ -1036,7 +1034,7 @@ def write(out_dir: Path, mc: dict, maze: dict, smoke: bool = False) -> Path:
     lines += ["", "## Closing note", "",
               ("The claims table at the top is generated from the run files that exist now; the sensitivity section "
               "says what each claim that does not reproduce rests on. Compute of both profiles:"), ""]
-    lines += profile_wall_times(runs, mc, maze)
+    lines += profile_wall_times(runs, plans)
     if stale:
         lines += ["", f"Left out as stale ({len(stale)} run files made with other inputs than today's plan; rerun "
                   "`reproduce gp` to redo them): " + ", ".join(f"`{i}`" for i in stale) + "."]
