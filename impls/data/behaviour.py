@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import sys
 import time
@@ -36,6 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
+from impls.data.forge import (  # noqa: F401 -- where the behaviour run writes; the replay buffer's helpers
+    replay_checksum,
+    replay_episodes,
+    replay_path,
+    run_dir,
+    shipped_replay_path,
+)
 from impls.data.offline import D4RL_REF_RETURNS
 from impls.data.policies import from_torch_actor, shipped_policy_path
 from impls.data.tasks import TASK_ENVS, check_task, env_spaces
@@ -65,47 +71,6 @@ class OnlineSACSettings:
         d["hidden"] = list(self.hidden)
         d["target_return"] = self.resolved_target()
         return d
-
-
-def run_dir(task: str, kind: str = "medium") -> Path:
-    from impls.data.forge import forge_root
-
-    return forge_root() / "behaviour" / f"{task}-{kind}"
-
-
-def shipped_replay_path(task: str) -> Path:
-    """Where a shipped medium policy's replay buffer lies, next to the policy (hopper has one)."""
-    return shipped_policy_path(task, "medium").with_suffix(".replay.npz")
-
-
-def replay_path(task: str, policy_path: str | Path | None = None) -> Path:
-    """The replay buffer of the run that made ``task``'s medium policy: the one shipped with the
-    policy, else where ``policy_path``'s sidecar says the run wrote it, else the run directory."""
-    if policy_path is None and shipped_replay_path(task).is_file():
-        return shipped_replay_path(task)
-    side = Path(policy_path if policy_path is not None else shipped_policy_path(task, "medium")).with_suffix(".json")
-    if side.is_file():
-        recorded = Path(json.loads(side.read_text())["replay_file"])
-        if recorded.is_file():
-            return recorded
-    return run_dir(task) / "replay.npz"
-
-
-def replay_checksum(task: str, policy_path: str | Path | None = None) -> str:
-    path = replay_path(task, policy_path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"no replay buffer for {task}'s medium run at {path}: medium-replay data is the replay buffer of the "
-            f"online SAC run that trained the medium policy (none is shipped for {task}). Make it with: "
-            f"cvp-train-behaviour {task}  (it retrains the medium policy and writes the buffer)")
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def replay_episodes(task: str, policy_path: str | Path | None = None) -> list[dict]:
-    from impls.data.forge import episodes_from_transitions
-
-    with np.load(replay_path(task, policy_path)) as z:
-        return episodes_from_transitions({k: z[k] for k in z.files})
 
 
 # --------------------------------------------------------------------------------------------

@@ -124,10 +124,8 @@ def forge_settings(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int 
     if kind in ("random", "medium", "expert"):
         s["policy_sha256"] = behaviour_policy(task, kind, seed, policy_path).checksum()
     elif kind == "medium-replay":  # the whole replay buffer of the medium run: its size is the run's
-        from impls.data import behaviour
-
         s["size"] = "replay buffer"
-        s["replay_sha256"] = behaviour.replay_checksum(task, policy_path)
+        s["replay_sha256"] = replay_checksum(task, policy_path)
     else:  # medium-expert: the two halves' settings
         s["parts"] = [forge_settings(task, k, size=size, seed=seed + i, ref_episodes=ref_episodes)
                       for i, k in enumerate(("medium", "expert"))]
@@ -340,6 +338,46 @@ def episode_statistics(episodes: list[dict], settings: dict, refs: dict) -> dict
 # the forge
 
 
+# ------------------------------------------------ the medium run's replay buffer (medium-replay)
+
+def run_dir(task: str, kind: str = "medium") -> Path:
+    """The run directory of ``cvp-train-behaviour TASK`` (checkpoints, the replay buffer)."""
+    return forge_root() / "behaviour" / f"{task}-{kind}"
+
+
+def shipped_replay_path(task: str) -> Path:
+    """Where a shipped medium policy's replay buffer lies, next to the policy (hopper has one)."""
+    return shipped_policy_path(task, "medium").with_suffix(".replay.npz")
+
+
+def replay_path(task: str, policy_path: str | Path | None = None) -> Path:
+    """The replay buffer of the run that made ``task``'s medium policy: the one shipped with the
+    policy, else where ``policy_path``'s sidecar says the run wrote it, else the run directory."""
+    if policy_path is None and shipped_replay_path(task).is_file():
+        return shipped_replay_path(task)
+    side = Path(policy_path if policy_path is not None else shipped_policy_path(task, "medium")).with_suffix(".json")
+    if side.is_file():
+        recorded = Path(json.loads(side.read_text())["replay_file"])
+        if recorded.is_file():
+            return recorded
+    return run_dir(task) / "replay.npz"
+
+
+def replay_checksum(task: str, policy_path: str | Path | None = None) -> str:
+    path = replay_path(task, policy_path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"no replay buffer for {task}'s medium run at {path}: medium-replay data is the replay buffer of the "
+            f"online SAC run that trained the medium policy (none is shipped for {task}). Make it with: "
+            f"cvp-train-behaviour {task}  (it retrains the medium policy and writes the buffer)")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def replay_episodes(task: str, policy_path: str | Path | None = None) -> list[dict]:
+    with np.load(replay_path(task, policy_path)) as z:
+        return episodes_from_transitions({k: z[k] for k in z.files})
+
+
 def forge(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int = 0, policy_path: str | Path | None = None,
           ref_episodes: int = DEFAULT_REF_EPISODES, progress: bool = True, write_minari_copy: bool = True,
           command: str | None = None) -> Path:
@@ -360,9 +398,7 @@ def forge(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int = 0, poli
         source = {"policy_sha256": settings["policy_sha256"], "policy_info": policy.info,
                   "policy_file": None if kind == "random" else str(policy_path or shipped_policy_path(task, kind))}
     elif kind == "medium-replay":
-        from impls.data import behaviour
-
-        episodes = behaviour.replay_episodes(task, policy_path)
+        episodes = replay_episodes(task, policy_path)
         source = {"replay_sha256": settings["replay_sha256"]}
     else:
         parts = [forge(task, k, size=size, seed=seed + i, ref_episodes=ref_episodes, progress=progress,
