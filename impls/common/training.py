@@ -485,7 +485,7 @@ class _OneAgent:
 
 def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw, make_trainer, *,
          stop_on_divergence: bool, evaluator, echo, progress_label: str, live_names: list[str], loggers: list,
-         resumed) -> list[TrainResult]:
+         resumed, prepared=None) -> list[TrainResult]:
     """The loop: train (or resume) the seeds ``run_cfgs[i]`` into ``outs[i]`` together, with the
     trainer ``make_trainer(prepared_data)`` (``agent(i)``, ``load(states)``, ``train_logged``).
 
@@ -493,8 +493,10 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
     at each stop (:func:`_next_stop`) the divergence check, the evaluation and the checkpoint, seed
     by seed. A seed that diverges is recorded (divergence.json); then ``stop_on_divergence`` raises
     :class:`TrainingDiverged`, else the seed is checkpointed and leaves the batch while the others
-    go on. ``resumed(start)`` is the line echoed when the runs continue from a checkpoint."""
-    fingerprints, data = [], None
+    go on. ``resumed(start)`` is the line echoed when the runs continue from a checkpoint. ``prepared``:
+    the dataset already through :func:`~impls.common.preprocess.prepare` for these configs (None: prepared
+    here, once for every seed)."""
+    fingerprints, data = [], prepared
     for rc, out in zip(run_cfgs, outs):
         fingerprint, data = _open_run(algorithm, algo_cfg, rc, dataset, out, data)
         fingerprints.append(fingerprint)
@@ -582,14 +584,16 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
 
 
 def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, label: str | None = None,
-          evaluator=None, logger=None) -> TrainResult:
+          evaluator=None, logger=None, prepared=None) -> TrainResult:
     """Train (or resume) one run; see the module docstring. Raises TrainingDiverged on divergence.
     ``label`` names the run in progress lines (default: algorithm and seed). ``evaluator(agent) -> dict``
     (JSON numbers), when given, is the evaluation at every ``eval_every`` updates and at the end instead
     of the environment episodes (e.g. the maze's rollouts from every data state); it must not draw from
     the agent's generator, so the training is the same with or without it. ``logger``: a live logger that
     gets every metrics record too (``"tensorboard"``, ``"wandb"`` or an :class:`impls.common.live_log.LoggerSpec`;
-    None: none), with ``label`` (default: the run directory's name) as the run name."""
+    None: none), with ``label`` (default: the run directory's name) as the run name. ``prepared``: the
+    dataset already prepared for ``algo_cfg`` (``prepare(dataset, algo_cfg, divergence_q_factor=...)``), for a
+    caller that needs it too; None prepares it here."""
     fw = framework(run_cfg.framework)
     out = Path(out_dir)
 
@@ -599,11 +603,12 @@ def train(algorithm: str, algo_cfg, run_cfg, dataset, out_dir, *, echo=print, la
     return _run(algorithm, algo_cfg, [run_cfg], dataset, [out], fw, make_trainer, stop_on_divergence=True,
                 evaluator=evaluator, echo=echo, progress_label=label or f"{algorithm} seed {run_cfg.seed}",
                 live_names=[label or out.name], loggers=[logger],
-                resumed=lambda start: f"[train] resuming {algorithm} from step {start} in {out}")[0]
+                resumed=lambda start: f"[train] resuming {algorithm} from step {start} in {out}",
+                prepared=prepared)[0]
 
 
 def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs: list, *, echo=print,
-                     label: str | None = None, logger=None) -> list[TrainResult]:
+                     label: str | None = None, logger=None, prepared=None) -> list[TrainResult]:
     """Several seeds of one run trained in one process by a framework that vmaps over the seed axis
     (the jax trainer's :class:`~impls.jax_impl.deep.sac.SeedBatch`: on a GPU, seeds for the price of
     about one). ``run_cfgs[i]`` (equal but for the seed) trains into ``out_dirs[i]``, which ends up
@@ -627,7 +632,8 @@ def train_seed_batch(algorithm: str, algo_cfg, run_cfgs: list, dataset, out_dirs
                 lambda data: fw.make_seed_batch(algorithm, algo_cfg, data, seeds), stop_on_divergence=False,
                 evaluator=None, echo=echo, progress_label=label or f"{algorithm} seeds {seeds}",
                 live_names=[out.name for out in outs], loggers=loggers,
-                resumed=lambda start: f"[train] resuming {algorithm} seeds {seeds} from step {start}")
+                resumed=lambda start: f"[train] resuming {algorithm} seeds {seeds} from step {start}",
+                prepared=prepared)
 
 
 def _divergence_reason(diag: dict, q_bound: float) -> str | None:

@@ -304,7 +304,7 @@ def _resolved(algorithm: str, settings: dict, where: str) -> dict:
     """Every setting's value (algorithm and run config) after defaults and ``settings``; a bad
     setting is a ValueError that says ``where`` it came from."""
     from impls.common import deep_configs as dc
-    from impls.train import build_configs
+    from impls.common.deep_configs import build_configs
 
     try:
         algo_cfg, run_cfg = build_configs(algorithm, settings, {})
@@ -479,7 +479,7 @@ def _read_metrics(path: Path) -> tuple[dict, dict, dict | None]:
 
 
 def _run_configs(run: D4RLRun):
-    from impls.train import build_configs
+    from impls.common.deep_configs import build_configs
 
     if run.blocked:
         raise RuntimeError(f"{run.run_id} is blocked: {run.data_note}")
@@ -489,54 +489,58 @@ def _run_configs(run: D4RLRun):
 def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, None]:
     """Train and evaluate one run; its record (runs.execute writes it as runs/<run_id>.json).
     ``logger``: a live logger spec (impls.common.live_log.LoggerSpec), or None."""
+    from impls.common.preprocess import prepare
     from impls.common.training import TrainingDiverged, train
 
     algo_cfg, run_cfg = _run_configs(run)
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")   # one progress line a minute per run (several workers)
     data = load_or_forge(run.dataset)
+    prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)   # once: training and record
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
     t0 = time.perf_counter()
     diverged, rate = None, None
     try:
         result = train(run.algorithm, algo_cfg, run_cfg, data, out, echo=lambda m: print(m, file=sys.stderr),
-                       label=run.run_id, logger=logger)
+                       label=run.run_id, logger=logger, prepared=prepared)
         rate = result.updates_per_s
     except TrainingDiverged as err:          # a finding, not a failure: recorded with its diagnostics
         diverged = {"reason": str(err), "step": None}
-    return _record(run, algo_cfg, run_cfg, data, out, diverged, rate, time.perf_counter() - t0), None
+    return _record(run, algo_cfg, run_cfg, data, prepared, out, diverged, rate, time.perf_counter() - t0), None
 
 
 def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tuple[dict, None]]:
     """Train the seeds of one jax run together (vmap: :func:`impls.common.training.train_seed_batch`)
     into the directories :func:`execute_run` would use, so either resumes the other; one record per
     seed, in the batch's order."""
+    from impls.common.preprocess import prepare
     from impls.common.training import train_seed_batch
 
     configs = [_run_configs(run) for run in batch]
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")
     data = load_or_forge(batch[0].dataset)
+    prepared = prepare(data, configs[0][0], divergence_q_factor=configs[0][1].divergence_q_factor)
     outs = [Path(work_dir) / f"{run.run_id}-{run.work_key}" for run in batch]
     t0 = time.perf_counter()
     results = train_seed_batch(batch[0].algorithm, configs[0][0], [rc for _, rc in configs], data, outs,
                                echo=lambda m: print(m, file=sys.stderr),
                                label=f"{batch[0].run_id.rsplit('__seed', 1)[0]} seeds {[r.seed for r in batch]}",
-                               logger=logger)
+                               logger=logger, prepared=prepared)
     wall = time.perf_counter() - t0
-    return [(_record(run, algo_cfg, rc, data, out, {"reason": None, "step": None} if res.diverged else None,
+    return [(_record(run, algo_cfg, rc, data, prepared, out, {"reason": None, "step": None} if res.diverged else None,
                      res.updates_per_s, wall) | {"seed_batch": [r.run_id for r in batch]}, None)
             for run, (algo_cfg, rc), out, res in zip(batch, configs, outs, results)]
 
 
-def _record(run: D4RLRun, algo_cfg, run_cfg, data, out: Path, diverged: dict | None, rate, train_wall: float) -> dict:
-    """A run's record from its training directory (metrics, evaluations, divergence)."""
+def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged: dict | None, rate,
+            train_wall: float) -> dict:
+    """A run's record from its training directory (metrics, evaluations, divergence); ``prepared``: the
+    data as the run trained on it (the Q bound, the preprocessed rewards)."""
     from impls.common import deep_configs as dc
-    from impls.common.preprocess import prepare
 
     evals, diags, div_rec = _read_metrics(out / "metrics.jsonl")
     if diverged is not None:
         diverged["reason"] = diverged.get("reason") or (div_rec or {}).get("reason")
         diverged["step"] = (div_rec or {}).get("step") or (diags["step"][-1] if diags["step"] else None)
-    prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)
     scores = evals.get("normalized_score", [])
     record = {"experiment": "d4rl", "profile": run.profile, "groups": list(run.groups),
               "algorithm": run.algorithm, "task": run.task, "seed": run.seed, "framework": run_cfg.framework,

@@ -69,9 +69,9 @@ def random_dataset(n_transitions: int, seed: int, path: Path) -> Path:
 
 def separation_run(label: str, seed: int, steps: int, data_path: str, out: str, *, work_dir: Path) -> tuple[dict, None]:
     """One run (a worker of impls.experiments.runs): trains into ``out`` (the report reads its metrics)."""
+    from impls.common.deep_configs import build_configs
     from impls.common.training import TrainingDiverged, train
     from impls.data.builtin import npz_offline
-    from impls.train import build_configs
 
     algorithm, overrides = _settings(label)
     sets = {**overrides, "steps": steps, "seed": seed, "log_every": 500, "eval_every": 5000,

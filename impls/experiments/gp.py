@@ -457,10 +457,10 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     """App. F deep rows: an Alg. 2 agent (CVP-SAC / CVP-TD3) or its naive counterpart (α = 0) trained
     on the named maze dataset (the GP rows' arrays) with the deep trainer (impls.common.training);
     evaluated (rollouts from the 75 data states, action at (2.5, 1.1)) every ``eval_every`` updates."""
+    from impls.common.deep_configs import build_configs
     from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
     from impls.data.builtin import maze_offline
     from impls.envs import maze
-    from impls.train import build_configs
 
     deep, algorithm = cfg["deep"], spec.params["algorithm"]
     variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
