@@ -85,9 +85,9 @@ def main(argv=None) -> int:
         if args.framework:
             sets["framework"] = args.framework
         algo_cfg, run_cfg = build_configs(args.algorithm, settings, sets)
-        from impls.data.builtin import resolve_dataset
+        from impls.data.loaders import load_dataset
 
-        dataset = resolve_dataset(args.dataset)
+        dataset = load_dataset(args.dataset)
     except (ValueError, FileNotFoundError, ImportError) as err:
         print(f"cvp-train: error: {err}", file=sys.stderr)
         return 2

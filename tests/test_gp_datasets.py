@@ -123,12 +123,13 @@ def test_maze_named_datasets():
 
 def test_gp_and_deep_rows_read_identical_arrays():
     """The GP rows read gp_datasets.maze_dataset(name); the deep rows and cvp-train read
-    builtin.resolve_dataset('maze/<name>'): the same arrays for every named dataset."""
-    from impls.data.builtin import MAZE_IDS, resolve_dataset
+    load_dataset('maze/<name>'): the same arrays for every named dataset."""
+    from impls.data.builtin import MAZE_IDS
+    from impls.data.loaders import load_dataset
 
     assert set(MAZE_IDS) == {f"maze/{n}" for n in gd.MAZE_DATASETS}
     for name in gd.MAZE_DATASETS:
-        gp_data, deep = gd.maze_dataset(name), resolve_dataset(f"maze/{name}")
+        gp_data, deep = gd.maze_dataset(name), load_dataset(f"maze/{name}")
         for a, b in zip(gp_data.arrays(), (deep.observations, deep.actions, deep.rewards, deep.next_observations,
                                             deep.terminals)):
             # OfflineDataset keeps float32 (what the deep agents compute in): the same arrays, rounded once

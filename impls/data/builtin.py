@@ -1,4 +1,5 @@
-"""Datasets the suite builds in, as OfflineDatasets: the App. F maze datasets, and ``.npz`` files.
+"""Datasets the suite builds in, as OfflineDatasets: the App. F maze datasets, and ``.npz`` files
+(read through the one front door, :func:`impls.data.loaders.load_dataset`).
 
     maze/<name>                               App. F: the datasets named in impls.data.gp_datasets.MAZE_DATASETS
                                               (maze/goal_directed, maze/all_directions, ...), evaluated in
@@ -59,18 +60,3 @@ def npz_offline(path: str | Path) -> OfflineDataset:
                     ref_source=str(arrays.get("ref_source", f"file:{path.name}")))
     return OfflineDataset(**{k: arrays[k] for k in FIELDS}, name=str(path),
                           provenance={"source": "npz", "path": str(path)}, **meta)
-
-
-def resolve_dataset(spec: str) -> OfflineDataset:
-    """A dataset by id or path: the built-ins above, else the D4RL/Minari/forge loaders (impls.data)."""
-    if spec in MAZE_IDS:
-        return maze_offline(spec.split("/", 1)[1])
-    if spec.endswith(".npz"):
-        return npz_offline(spec)
-    try:
-        from impls.data import loaders  # type: ignore[attr-defined]  # D4RL / Minari / forge (datasets issue)
-    except ImportError:
-        loaders = None
-    if loaders is not None and hasattr(loaders, "load_dataset"):
-        return loaders.load_dataset(spec)
-    raise ValueError(f"unknown dataset {spec!r}: use one of {list(MAZE_IDS)} or a path to an .npz file")

@@ -459,7 +459,7 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     evaluated (rollouts from the 75 data states, action at (2.5, 1.1)) every ``eval_every`` updates."""
     from impls.common.deep_configs import build_configs
     from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
-    from impls.data.builtin import maze_offline
+    from impls.data.loaders import load_dataset
     from impls.envs import maze
 
     deep, algorithm = cfg["deep"], spec.params["algorithm"]
@@ -469,7 +469,7 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
                 "eval_episodes": 0}
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
                                                       for k, v in settings.items()})
-    data = maze_offline(spec.params["dataset"])
+    data = load_dataset(f"maze/{spec.params['dataset']}")        # the GP rows' arrays (gp_datasets.MAZE_DATASETS)
     evaluator = lambda ag: maze_deep_evaluation(ag, cfg["max_episode_steps"])  # noqa: E731
     diverged, train_wall, evals = None, None, []
     try:
