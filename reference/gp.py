@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from reference import model
+from reference import model, validation
 
 
 @dataclass(frozen=True)
@@ -100,39 +100,37 @@ def posterior(kernel: Kernel, X: np.ndarray, X_next: np.ndarray, rewards: np.nda
         raise ValueError("rewards contain NaN or inf; clean the dataset before inference")
     K_R = reward_covariance(kernel, X, X_next, gammas)
     K_QR = cross_covariance(kernel, X, X_next, gammas, X_query)
-    U, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
-    proj = K_QR.T @ U                                           # K_QRᵀ U, (M, kept directions)
+    U, proj, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
     mean = mu_q + proj @ (inv * (U.T @ (rewards - reward_prior_mean(gammas, mu_q))))
     cov = kernel_matrix(kernel, X_query, X_query) - (proj * inv) @ proj.T
     return mean, cov
 
 
 def noisy_inverse_factors(K_R: np.ndarray, K_QR: np.ndarray, sigma_r2: float):
-    """(U, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = K_QRᵀ U diag(d) Uᵀ, from K_R = V diag(w) Vᵀ.
+    """(U, P, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = P diag(d) Uᵀ, P = K_QRᵀ U, from K_R = V diag(w) Vᵀ.
 
     Eigenvalues w ≤ n ε max(w) are K_R's null space to rounding. Along an exact null direction v
     of K_R = C K Cᵀ, K^{1/2} Cᵀ v = 0, so K_QRᵀ v = 0 too: such a direction contributes nothing at
     any σ_r² and is dropped (keeping it would divide rounding noise by σ_r²). A null-to-rounding
     direction along which K_QRᵀ v is not at rounding level (a genuinely tiny eigenvalue) is kept
-    when σ_r² ≥ 1e3 n ε max(w), where the division is accurate, and is a ValueError otherwise.
+    when σ_r² ≥ 1e3 n ε max(w), where the division is accurate, and is a ValueError otherwise
+    (``validation.sigma_r2_too_small``).
     """
-    n = K_R.shape[0]
+    n, m = K_R.shape[0], K_QR.shape[1]
     if n == 0:
-        return np.zeros((0, 0)), np.zeros(0)
+        return np.zeros((0, 0)), np.zeros((m, 0)), np.zeros(0)
     w, V = np.linalg.eigh(0.5 * (K_R + K_R.T))
     eps = np.finfo(float).eps
     tol = n * eps * max(float(w.max()), 0.0)
     near_null = w <= tol
-    influence = np.abs(K_QR.T @ V).max(axis=0) if K_QR.size else np.zeros(n)
+    proj = K_QR.T @ V                                                   # K_QRᵀ V, (M, n)
+    influence = np.abs(proj).max(axis=0) if proj.size else np.zeros(n)
     silent = near_null & (influence <= 1e3 * n * eps * max(1.0, float(np.abs(K_QR).max(initial=0.0))))
-    if np.any(near_null & ~silent) and sigma_r2 < 1e3 * tol:
-        raise ValueError(
-            f"sigma_r2 = {sigma_r2!r} is too small for these inputs: K_R is singular to rounding "
-            f"(eigenvalue {float(w[near_null & ~silent].max()):.3g} ≤ {tol:.3g}) in a direction the query values "
-            f"depend on, so (K_R + σ_r² I)⁻¹ has no accurate value; increase sigma_r2 to at least {1e3 * tol:.3g} "
-            "or remove near-duplicate transitions")
+    loud = near_null & ~silent
+    if np.any(loud) and sigma_r2 < 1e3 * tol:
+        raise validation.sigma_r2_too_small(sigma_r2, tol, float(w[loud].max()))
     keep = ~silent
-    return V[:, keep], 1.0 / (np.maximum(w[keep], 0.0) + sigma_r2)
+    return V[:, keep], proj[:, keep], 1.0 / (np.maximum(w[keep], 0.0) + sigma_r2)
 
 
 def objective_estimate(q_at_dataset_states_under_pi: np.ndarray) -> float:

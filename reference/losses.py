@@ -123,19 +123,17 @@ def eq8_minimiser(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.nd
     Phi = model.design_matrix(dataset, policy, gamma)
     weight = np.sqrt(float(alpha) * np.ravel(p_pseudo).astype(float))
     mu = float(mu_q) * np.ones(Phi.shape[1])
-    free = eq8_free_directions(dataset, policy, gamma, p_pseudo, alpha)
+    free = eq8_free_directions(Phi, weight == 0.0)
     M = np.vstack([Phi, np.diag(weight), free.T])
     b = np.concatenate([dataset.r - Phi @ mu, np.zeros(Phi.shape[1] + free.shape[1])])
     delta = scipy.linalg.lstsq(M, b, lapack_driver="gelsy")[0]
     return (mu + delta).reshape(dataset.n_states, dataset.n_actions)
 
 
-def eq8_free_directions(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.ndarray,
-                        alpha: float) -> np.ndarray:
-    """An orthonormal basis (columns) of the directions Eq. 8 does not see: ker Φ restricted to
-    the state-actions with α p = 0 (none when α p > 0 everywhere)."""
-    Phi = model.design_matrix(dataset, policy, gamma)
-    zero = np.ravel(float(alpha) * np.asarray(p_pseudo, dtype=float)) == 0.0
+def eq8_free_directions(Phi: np.ndarray, zero: np.ndarray) -> np.ndarray:
+    """The directions Eq. 8 does not see, as orthonormal columns: ker Φ among the vectors supported
+    on the state-actions ``zero`` (a mask: α p = 0 there), embedded in all of X (none when α p > 0
+    everywhere)."""
     basis = np.zeros((Phi.shape[1], 0))
     if zero.any():
         sub = Phi[:, zero]

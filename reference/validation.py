@@ -348,6 +348,18 @@ def check_fit_tabular_q(states, actions, rewards, next_states, terminals, policy
     check_finite_scalar(m, "mu_q", mu_q)
 
 
+def sigma_r2_too_small(sigma_r2: float, tol: float, eigenvalue: float | None = None) -> ContractInputError:
+    """The error of Eq. 3 (``gp_posterior``) where K_R is singular to rounding (eigenvalues ≤ ``tol``)
+    along a direction the query values depend on and σ_r² < 1e3 · tol: (K_R + σ_r² I)⁻¹ has no
+    accurate value there. Raised by every implementation after its eigendecomposition of K_R."""
+    seen = f"eigenvalue {eigenvalue:.3g}" if eigenvalue is not None else "eigenvalues"
+    return ContractInputError(
+        "gp_posterior", "sigma_r2",
+        f"at least {1e3 * tol:.3g} for these inputs: K_R is singular to rounding ({seen} ≤ {tol:.3g}) in a direction "
+        "the query values depend on, so (K_R + σ_r² I)⁻¹ has no accurate value (or remove near-duplicate "
+        "transitions)", repr(float(sigma_r2)))
+
+
 def check_finite_result(method: str, result, **inputs) -> None:
     """After the computation: a result that is not finite although every input was (overflow,
     e.g. rewards of 1e200 squared in a loss) is a ContractInputError naming the input of

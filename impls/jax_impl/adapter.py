@@ -168,11 +168,7 @@ class JaxImplementation:
                                   _mask(n, n_p), ell, float(kernel_variance), float(mu_q), float(sigma_r2),
                                   kernel=kernel)
         if bool(ill_posed):
-            raise ValueError(
-                f"sigma_r2 = {float(sigma_r2)!r} is too small for these inputs: K_R is singular to rounding "
-                f"(eigenvalues ≤ {float(tol):.3g}) in a direction the query values depend on, so (K_R + σ_r² I)⁻¹ "
-                f"has no accurate value; increase sigma_r2 to at least {1e3 * float(tol):.3g} or remove "
-                "near-duplicate transitions")
+            raise validation.sigma_r2_too_small(float(sigma_r2), float(tol))
         return np.asarray(mean)[:m], np.asarray(cov)[:m, :m]
 
     def alg1_objective(self, params, states, actions, rewards, next_states, terminals, *,

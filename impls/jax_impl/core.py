@@ -196,11 +196,11 @@ def gp_posterior(kernel, x, x_next, rewards, gammas, x_query, mu_q, sigma_r2, va
     eps = jnp.finfo(w.dtype).eps
     tol = n * eps * jnp.maximum(jnp.max(w), 0.0)
     near_null = w <= tol
-    influence = jnp.max(jnp.abs(k_qr.T @ v), axis=0)
+    proj = k_qr.T @ v                                   # K_QRᵀ V, (M, n)
+    influence = jnp.max(jnp.abs(proj), axis=0)
     silent = near_null & (influence <= 1e3 * n * eps * jnp.maximum(1.0, jnp.max(jnp.abs(k_qr))))
     ill_posed = jnp.any(near_null & ~silent) & (sigma_r2 < 1e3 * tol)
     inv = jnp.where(silent, 0.0, 1.0 / (jnp.maximum(w, 0.0) + sigma_r2))
-    proj = k_qr.T @ v
     mean = mu_q + proj @ (inv * (v.T @ residual))
     cov = kernel(x_query, x_query) - (proj * inv) @ proj.T
     return mean, cov, ill_posed, tol

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from impls import validation
+
 F64 = torch.float64
 I64 = torch.int64
 
@@ -214,16 +216,15 @@ def gp_posterior(X: torch.Tensor, X_next: torch.Tensor, rewards: torch.Tensor, g
     X, X_next, X_query = atleast_2d(X), atleast_2d(X_next), atleast_2d(X_query)
     K_R = reward_covariance(k(X, X), k(X, X_next), k(X_next, X_next), gammas)
     K_QR = cross_covariance(k(X, X_query), k(X_next, X_query), gammas)
-    U, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
-    proj = K_QR.T @ U                                         # K_QRᵀ U over the kept directions
+    U, proj, inv = noisy_inverse_factors(K_R, K_QR, sigma_r2)
     mean = mu_q + proj @ (inv * (U.T @ (rewards - reward_prior_mean(gammas, mu_q))))
     cov = k(X_query, X_query) - (proj * inv) @ proj.T
     return mean, cov
 
 
 def noisy_inverse_factors(K_R: torch.Tensor, K_QR: torch.Tensor, sigma_r2: float):
-    """(U, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = K_QRᵀ U diag(d) Uᵀ, from the eigendecomposition of the
-    noise-free K_R, so that σ_r² may be as small as floating point allows.
+    """(U, P, d) with K_QRᵀ (K_R + σ_r² I)⁻¹ = P diag(d) Uᵀ, P = K_QRᵀ U, from the eigendecomposition of
+    the noise-free K_R, so that σ_r² may be as small as floating point allows.
 
     Eigen-directions with w ≤ n ε max(w) along which K_QRᵀ v is at rounding level are K_R's exact
     null space (duplicate transitions, the delta kernel's unsupported trees), which K_QR
@@ -235,18 +236,15 @@ def noisy_inverse_factors(K_R: torch.Tensor, K_QR: torch.Tensor, sigma_r2: float
     eps = torch.finfo(F64).eps
     tol = n * eps * max(float(w.max()), 0.0)
     near_null = w <= tol
-    influence = (K_QR.T @ V).abs().amax(dim=0) if K_QR.numel() else torch.zeros(n, dtype=F64)
+    proj = K_QR.T @ V                                          # K_QRᵀ V, (M, n)
+    influence = proj.abs().amax(dim=0) if proj.numel() else torch.zeros(n, dtype=F64)
     k_scale = max(1.0, float(K_QR.abs().max())) if K_QR.numel() else 1.0
     silent = near_null & (influence <= 1e3 * n * eps * k_scale)
     loud = near_null & ~silent
     if bool(loud.any()) and sigma_r2 < 1e3 * tol:
-        raise ValueError(
-            f"sigma_r2 = {sigma_r2!r} is too small for these inputs: K_R is singular to rounding "
-            f"(eigenvalue {float(w[loud].max()):.3g} ≤ {tol:.3g}) in a direction the query values depend on, "
-            f"so (K_R + σ_r² I)⁻¹ has no accurate value; increase sigma_r2 to at least {1e3 * tol:.3g} "
-            "or remove near-duplicate transitions")
+        raise validation.sigma_r2_too_small(sigma_r2, tol, float(w[loud].max()))
     keep = ~silent
-    return V[:, keep], 1.0 / (w[keep].clamp(min=0.0) + sigma_r2)
+    return V[:, keep], proj[:, keep], 1.0 / (w[keep].clamp(min=0.0) + sigma_r2)
 
 
 # ------------------------------------------------------------------ Alg. 1 (probe actor)
