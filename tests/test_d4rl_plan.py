@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from impls.data import sources
 from impls.experiments import d4rl
 
 PAPER = Path(__file__).resolve().parents[1] / "reports" / "paper"
@@ -159,10 +160,10 @@ def test_data_presence_is_checked_without_reading_the_data(tmp_path, monkeypatch
     dataset's metadata decides presence (here both are placeholders no loader could read)."""
     monkeypatch.setenv("D4RL_DATASET_DIR", str(tmp_path / "d4rl"))
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    assert not d4rl._present({"id": "walker2d-medium-v2"}) and not d4rl._present({"id": "mujoco/walker2d/medium-v0"})
+    assert not sources.is_present({"id": "walker2d-medium-v2"}) and not sources.is_present({"id": "mujoco/walker2d/medium-v0"})
     (tmp_path / "d4rl").mkdir()
     (tmp_path / "d4rl" / "walker2d_medium-v2.hdf5").write_bytes(b"not an hdf5 file")
     meta = tmp_path / "minari" / "mujoco" / "walker2d" / "medium-v0" / "data"
     meta.mkdir(parents=True)
     (meta / "metadata.json").write_text("{}")
-    assert d4rl._present({"id": "walker2d-medium-v2"}) and d4rl._present({"id": "mujoco/walker2d/medium-v0"})
+    assert sources.is_present({"id": "walker2d-medium-v2"}) and sources.is_present({"id": "mujoco/walker2d/medium-v0"})

@@ -32,22 +32,20 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     ``policy_path``, ``ref_episodes`` (defaults: D4RL's 1M transitions, seed 0, the shipped policy).
     """
     from impls.data import builtin, d4rl, forge, minari_io
+    from impls.data.sources import dataset_kind
 
     s = os.fspath(dataset_id)
-    if s.startswith("maze/") or s.endswith(".npz"):
-        if options:
-            raise ValueError(f"{s}: maze and .npz datasets take no options, got {sorted(options)}")
-        if s.endswith(".npz"):
-            return builtin.npz_offline(s)
+    kind = dataset_kind(s)                 # the one dispatch on ids (ValueError for none of the kinds)
+    if kind in ("maze", "npz") and options:
+        raise ValueError(f"{s}: maze and .npz datasets take no options, got {sorted(options)}")
+    if kind == "npz":
+        return builtin.npz_offline(s)
+    if kind == "maze":
         if s not in builtin.MAZE_IDS:
             raise ValueError(f"unknown maze dataset {s!r}: use one of {list(builtin.MAZE_IDS)}")
         return builtin.maze_offline(s.split("/", 1)[1])
-    if s.startswith("forged/"):
+    if kind == "forged":
         return forge.load_forged(s, **options)
-    if d4rl.is_d4rl_id(s) or s.endswith((".hdf5", ".h5")):
+    if kind == "d4rl":
         return d4rl.load_d4rl(s, **options)
-    if "/" in s and not os.path.exists(s):
-        return minari_io.load_minari(s, **options)
-    raise ValueError(f"cannot tell what kind of dataset {s!r} is: expected a D4RL id ('hopper-medium-v2'), an "
-                     "hdf5 path, a Minari id ('mujoco/hopper/medium-v0'), a forged id ('forged/hopper-medium-v0'), "
-                     f"a maze id ({', '.join(builtin.MAZE_IDS)}) or an .npz path")
+    return minari_io.load_minari(s, **options)

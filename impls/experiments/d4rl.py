@@ -27,7 +27,6 @@ run's settings: data added later redoes the runs that used a stand-in.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import itertools
 import json
@@ -40,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
+from impls.data import sources
 from impls.experiments import runs
 
 CONFIG_DIR = resources.config_dir()   # shipped in the wheel (impls.resources)
@@ -99,119 +99,7 @@ def _extend(base: dict, child: dict, path: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- data
-
-def _candidates(entry) -> list[dict]:
-    entry = entry if isinstance(entry, list) else [entry]
-    out = []
-    for c in entry:
-        c = {"id": c} if isinstance(c, str) else dict(c)
-        if "id" not in c:
-            raise ValueError(f"dataset entry {c!r} has no 'id'")
-        out.append(c)
-    return out
-
-
-def _options(c: dict) -> dict:
-    return {k: v for k, v in c.items() if k != "id"}
-
-
-def _present(c: dict) -> bool:
-    """Is this candidate's data on this machine? (Never downloads, never reads the data: a D4RL
-    file's path or a Minari dataset's metadata is enough; the worker loads and checks the data.)"""
-    from impls.data import d4rl as d4rl_files
-    from impls.data import minari_io
-
-    if c["id"].startswith("forged/"):
-        from impls.data import forge
-
-        task, kind = forge.parse_forged_id(c["id"])
-        try:
-            settings = forge.forge_settings(task, kind, **_options(c))
-        except FileNotFoundError:
-            return False
-        return (forge.cache_dir(settings) / "metadata.json").is_file()
-    try:
-        if d4rl_files.is_d4rl_id(c["id"]) or c["id"].endswith((".hdf5", ".h5")):
-            d4rl_files.resolve_d4rl_path(c["id"])
-        else:
-            minari_io.read_metadata(c["id"])
-    except FileNotFoundError:
-        return False
-    return True
-
-
-def _forge_blocker(c: dict) -> str | None:
-    """Why the forge cannot make this candidate (None: it can)."""
-    from impls.data import forge
-
-    task, kind = forge.parse_forged_id(c["id"])
-    try:
-        forge.forge_settings(task, kind, **_options(c))
-    except FileNotFoundError as err:
-        return str(err)
-    return None
-
-
-def resolve_dataset(task: str, entry) -> tuple[dict | None, str]:
-    """(the candidate to use, or None; how it was chosen / why the task is blocked)."""
-    cands = _candidates(entry)
-    for c in cands:
-        if _present(c):
-            return c, "present on this machine"
-    reasons = []
-    for c in cands:
-        if c["id"].startswith("forged/"):
-            why = _forge_blocker(c)
-            if why is None:
-                return c, "forged on first use (no D4RL/Minari copy of it on this machine)"
-            reasons.append(why)
-        else:
-            reasons.append(f"{c['id']}: not on this machine (see `python -c \"from impls.data.loaders import "
-                           f"load_dataset; load_dataset('{c['id']}')\"` for how to get it)")
-    return None, f"no data for {task}: " + " | ".join(reasons)
-
-
-def data_source(dataset_id: str) -> str:
-    if dataset_id.startswith("forged/"):
-        return "forged"
-    from impls.data import d4rl
-
-    return "d4rl" if d4rl.is_d4rl_id(dataset_id) or dataset_id.endswith((".hdf5", ".h5")) else "minari"
-
-
-@contextlib.contextmanager
-def _dataset_lock(key: str):
-    """One process at a time makes a given dataset (the others wait, then load it)."""
-    import fcntl
-
-    from impls.data.forge import forge_root
-
-    lock_dir = forge_root() / ".locks"
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    with open(lock_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def load_or_forge(dataset: dict):
-    from impls.data.loaders import load_dataset
-
-    opts = _options(dataset)
-    if not dataset["id"].startswith("forged/"):
-        return load_dataset(dataset["id"], **opts)
-    from impls.data import forge
-
-    with _dataset_lock(json.dumps(dataset, sort_keys=True)):
-        try:
-            return load_dataset(dataset["id"], **opts)
-        except FileNotFoundError:
-            task, kind = forge.parse_forged_id(dataset["id"])
-            forge_opts = {k: v for k, v in opts.items() if k in ("size", "seed", "policy_path", "ref_episodes")}
-            forge.forge(task, kind, **forge_opts, progress=True)
-            return load_dataset(dataset["id"], **opts)
+# A task's data source is resolved, and loaded or forged, by impls.data.sources.
 
 
 # ----------------------------------------------------------------------------- the plan
@@ -341,8 +229,8 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
             if task not in profile["datasets"]:
                 raise ValueError(f"group {gname!r} uses task {task!r}, which has no entry under 'datasets'")
             if task not in data_cache:
-                data_cache[task] = (resolve_dataset(task, profile["datasets"][task]) if resolve_data
-                                    else (_candidates(profile["datasets"][task])[0], "not resolved (projection)"))
+                data_cache[task] = (sources.resolve(task, profile["datasets"][task]) if resolve_data
+                                    else (sources.candidates(profile["datasets"][task])[0], "not resolved (projection)"))
             dataset, note = data_cache[task]
             for algorithm in group["algorithms"]:
                 where = f"group {gname!r}, {algorithm} on {task}"
@@ -494,7 +382,7 @@ def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, Non
 
     algo_cfg, run_cfg = _run_configs(run)
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")   # one progress line a minute per run (several workers)
-    data = load_or_forge(run.dataset)
+    data = sources.load_or_forge(run.dataset)
     prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)   # once: training and record
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
     t0 = time.perf_counter()
@@ -517,7 +405,7 @@ def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tup
 
     configs = [_run_configs(run) for run in batch]
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")
-    data = load_or_forge(batch[0].dataset)
+    data = sources.load_or_forge(batch[0].dataset)
     prepared = prepare(data, configs[0][0], divergence_q_factor=configs[0][1].divergence_q_factor)
     outs = [Path(work_dir) / f"{run.run_id}-{run.work_key}" for run in batch]
     t0 = time.perf_counter()
@@ -545,7 +433,7 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
     record = {"experiment": "d4rl", "profile": run.profile, "groups": list(run.groups),
               "algorithm": run.algorithm, "task": run.task, "seed": run.seed, "framework": run_cfg.framework,
               "label": run.label, "sweep": run.sweep, "config": dc.to_dict(algo_cfg), "run": dc.to_dict(run_cfg),
-              "dataset": {"id": run.dataset["id"], "options": _options(run.dataset), "source": data_source(run.dataset["id"]),
+              "dataset": {"id": run.dataset["id"], "options": sources.options(run.dataset), "source": sources.dataset_kind(run.dataset["id"]),
                           "note": run.data_note, "n_transitions": len(data), "fingerprint": data.fingerprint(),
                           "provenance": data.provenance, "ref_min_score": data.ref_min_score,
                           "ref_max_score": data.ref_max_score, "ref_source": data.ref_source},

@@ -570,14 +570,25 @@ def as_run(spec: RunSpec, cfg: dict) -> runs.Run:
 
 
 def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default",
-        executor: str = "local", address: str | None = None) -> None:
-    """Run (or resume) every run of the experiment, then write the figures and the report."""
+        executor: str = "local", address: str | None = None, only: list[str] | None = None) -> None:
+    """Run (or resume) every run of the experiment, then write the figures and the report.
+    ``only``: shell patterns of run ids; the planned runs matching none of them are not run
+    (the report still reads every run file there is)."""
     from impls.experiments import gp_report
 
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
     planned = [as_run(spec, cfg) for spec, cfg in plan(mc, maze, profile)]
+    if only:
+        import fnmatch
+
+        selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in only)]
+        if not selected:
+            raise ValueError(f"--only {only}: no planned run of profile {profile!r} matches; planned ids look like "
+                             f"{planned[0].run_id!r} (see {runs_dir})")
+        print(f"[gp] --only: {len(selected)} of {len(planned)} planned runs", flush=True)
+        planned = selected
     failures = runs.execute_plan(planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
                                  label="gp", echo=lambda m: print(m, flush=True))
     gp_report.write(out_dir, mc, maze, {p: plan(mc, maze, p) for p in ("default", "full")}, smoke=smoke)

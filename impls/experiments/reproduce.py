@@ -43,6 +43,9 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
     parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
     parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
+    parser.add_argument("--only", action="append", metavar="PATTERN",
+                        help="gp: run only the planned runs whose id matches this shell pattern (repeatable; "
+                             "e.g. 'maze_deep_*ent_fixed_0.03*'); the report is still written from every run file")
     parser.add_argument("--framework", choices=("torch", "jax"),
                         help="d4rl: train CVP-SAC and naive SAC with this framework (jax: the algorithms it "
                              "implements; the rest stay torch; reports go to <dir>_jax)")
@@ -80,7 +83,7 @@ def main(argv=None) -> int:
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
-                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {})
+                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {"only": args.only})
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,
