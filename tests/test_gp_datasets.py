@@ -162,14 +162,14 @@ def test_transition_validation():
     s, a, r = np.zeros((3, 2)), np.zeros((3, 1)), np.zeros(3)
     gd.TransitionDataset(s, a, r, s, np.array([0, 1, 0], dtype=bool))
     cases = [
-        ((s[:, 0], a, r, s, r), "states must be 2-D"),
-        ((s, a, r[:, None], s, r), "rewards must be 1-D"),
-        ((s, a[:2], r, s, r), "different numbers"),
-        ((s, a, r, np.zeros((3, 3)), r), "next_states has dimension"),
-        ((s, a, np.array([0.0, np.nan, 0.0]), s, r), "rewards contains NaN"),
-        ((s, a, r, s, np.array([0.0, 0.5, 1.0])), "terminals must be 0/1"),
+        ((s[:, 0], a, r, s, r), "field 'states' must be 2-D"),
+        ((s, a, np.zeros((3, 2)), s, r), "field 'rewards' must be 1-D"),
+        ((s, a[:2], r, s, r), r"different numbers of transitions: .*'actions': 2"),
+        ((s, a, r, np.zeros((3, 3)), r), "field 'next_states' has dimension 3, 'states' has 2"),
+        ((s, a, np.array([0.0, np.nan, 0.0]), s, r), "field 'rewards' has a NaN or inf value at index 1"),
+        ((s, a, r, s, np.array([0.0, 0.5, 1.0])), "field 'terminals' must be 0/1, got 0.5 at index 1"),
         ((s[:0], a[:0], r[:0], s[:0], r[:0]), "empty"),
-        ((s, [["x"]] * 3, r, s, r), "not a numeric array"),
+        ((s, [["x"]] * 3, r, s, r), "field 'actions' is not a numeric array"),
     ]
     for args, match in cases:
         with pytest.raises(ValueError, match=match):

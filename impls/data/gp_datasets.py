@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from impls.data.offline import validate_arrays
 from impls.envs import maze as _maze
 from impls.envs import mountain_car as _mc
 
@@ -74,41 +75,21 @@ class TransitionDataset:
                 "next_states": self.next_states, "terminals": self.terminals}
 
 
-def validate_transitions(states, actions, rewards, next_states, terminals):
-    """Check a transition set and return it as float64 arrays; ValueError with a clear message.
+#: the GP datasets' names of the offline datasets' fields (impls.data.offline.FIELDS)
+GP_NAMES = {"observations": "states", "actions": "actions", "rewards": "rewards",
+            "next_observations": "next_states", "terminals": "terminals"}
 
+
+def validate_transitions(states, actions, rewards, next_states, terminals):
+    """Check a transition set and return it as float64 arrays (states, actions, rewards,
+    next_states, terminals); ValueError with a clear message. The checks are the offline
+    datasets' (:func:`impls.data.offline.validate_arrays`), in float64 and under these names:
     states (N, d_s), actions (N, d_a), rewards (N,), next_states (N, d_s), terminals (N,) with
     entries 0/1 (booleans accepted); all finite; N >= 1.
     """
-    named = {"states": states, "actions": actions, "rewards": rewards,
-             "next_states": next_states, "terminals": terminals}
-    out = {}
-    for name, x in named.items():
-        try:
-            out[name] = np.array(x, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name} is not a numeric array: {exc}") from None
-    for name in ("states", "actions", "next_states"):
-        if out[name].ndim != 2:
-            raise ValueError(f"{name} must be 2-D (N, dim), got shape {out[name].shape}")
-    for name in ("rewards", "terminals"):
-        if out[name].ndim != 1:
-            raise ValueError(f"{name} must be 1-D (N,), got shape {out[name].shape}")
-    n = len(out["states"])
-    if n == 0:
-        raise ValueError("the dataset is empty")
-    lengths = {k: len(v) for k, v in out.items()}
-    if len(set(lengths.values())) != 1:
-        raise ValueError(f"arrays have different numbers of transitions: {lengths}")
-    if out["next_states"].shape[1] != out["states"].shape[1]:
-        raise ValueError(f"next_states has dimension {out['next_states'].shape[1]}, "
-                         f"states {out['states'].shape[1]}")
-    for name, arr in out.items():
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} contains NaN or inf entries")
-    if not np.all((out["terminals"] == 0.0) | (out["terminals"] == 1.0)):
-        raise ValueError("terminals must be 0/1 (or booleans)")
-    return tuple(out[k] for k in named)
+    given = dict(zip(GP_NAMES, (states, actions, rewards, next_states, terminals)))
+    out = validate_arrays(given, fields=tuple(GP_NAMES), dtype=np.float64, labels=GP_NAMES)
+    return tuple(out[k] for k in GP_NAMES)
 
 
 # --------------------------------------------------------------------------------------------

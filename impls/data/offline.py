@@ -46,52 +46,61 @@ def _first_bad(mask: np.ndarray) -> int:
 def validate_arrays(arrays: dict, *, obs_dim: int | None = None, action_dim: int | None = None,
                     action_low: float | np.ndarray | None = None,
                     action_high: float | np.ndarray | None = None, fields: tuple[str, ...] = FIELDS,
-                    where: str | None = None, unit: str = "index") -> dict[str, np.ndarray]:
-    """Check a dict of transition arrays and return float32 copies; ValueError otherwise.
+                    where: str | None = None, unit: str = "index", dtype=np.float32,
+                    labels: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+    """Check a dict of transition arrays and return copies of dtype ``dtype``; ValueError otherwise.
 
-    Every message names the field and, for bad values, the first bad position, and says what
-    was expected. ``obs_dim`` / ``action_dim`` / ``action_low`` / ``action_high`` (from the
-    evaluation environment's spaces) are checked when given. ``fields`` are the arrays to check
-    (D4RL files have no next_observations: ``impls.data.d4rl``), ``where`` prefixes every message
-    (a file name) and ``unit`` names a position ("index" of a transition, "row" of a file).
+    The suite's one validator of transition arrays (the offline datasets' loaders and the GP
+    experiments' :class:`~impls.data.gp_datasets.TransitionDataset` both call it). Every message
+    names the field and, for bad values, the first bad position, and says what was expected.
+    ``obs_dim`` / ``action_dim`` / ``action_low`` / ``action_high`` (from the evaluation
+    environment's spaces) are checked when given. ``fields`` are the arrays to check (D4RL files
+    have no next_observations: ``impls.data.d4rl``; the GP datasets no timeouts), ``where``
+    prefixes every message (a file name), ``unit`` names a position ("index" of a transition,
+    "row" of a file) and ``labels`` renames fields in messages (the GP datasets' ``states``).
     """
     pre = f"{where}: " if where else ""
     count = {"index": "transitions", "row": "rows"}.get(unit, f"{unit}s")
+    label = (lambda name: repr((labels or {}).get(name, name)))  # noqa: E731
     missing = [k for k in fields if k not in arrays]
     if missing:
         raise ValueError(f"{pre}dataset is missing field(s) {missing}; expected all of {list(fields)}")
     out = {}
     for name in fields:
         try:
-            out[name] = np.array(arrays[name], dtype=np.float32)
+            out[name] = np.array(arrays[name], dtype=dtype)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{pre}field {name!r} is not a numeric array: {exc}") from None
+            raise ValueError(f"{pre}field {label(name)} is not a numeric array: {exc}") from None
     for name in ("observations", "actions", "next_observations"):
         if name in out and out[name].ndim != 2:
-            raise ValueError(f"{pre}field {name!r} must be 2-D (N, dim), got shape {out[name].shape}")
+            raise ValueError(f"{pre}field {label(name)} must be 2-D (N, dim), got shape {out[name].shape}")
     for name in ("rewards", "terminals", "timeouts"):
+        if name not in out:
+            continue
         if out[name].ndim == 2 and out[name].shape[1] == 1:
             out[name] = out[name][:, 0]
         if out[name].ndim != 1:
-            raise ValueError(f"{pre}field {name!r} must be 1-D (N,), got shape {out[name].shape}")
+            raise ValueError(f"{pre}field {label(name)} must be 1-D (N,), got shape {out[name].shape}")
     n = len(out["observations"])
     if n == 0:
         raise ValueError(f"{pre}dataset is empty (0 transitions)")
-    lengths = {k: len(v) for k, v in out.items()}
+    lengths = {(labels or {}).get(k, k): len(v) for k, v in out.items()}
     if len(set(lengths.values())) != 1:
         raise ValueError(f"{pre}fields have different numbers of {count}: {lengths}")
     if "next_observations" in out and out["next_observations"].shape[1] != out["observations"].shape[1]:
-        raise ValueError(f"{pre}field 'next_observations' has dimension {out['next_observations'].shape[1]}, "
-                         f"'observations' has {out['observations'].shape[1]}")
+        raise ValueError(f"{pre}field {label('next_observations')} has dimension {out['next_observations'].shape[1]}, "
+                         f"{label('observations')} has {out['observations'].shape[1]}")
     for name in fields:
         bad = ~np.isfinite(out[name])
         if bad.any():
-            raise ValueError(f"{pre}field {name!r} has a NaN or inf value at {unit} {_first_bad(bad)}")
+            raise ValueError(f"{pre}field {label(name)} has a NaN or inf value at {unit} {_first_bad(bad)}")
     for name in ("terminals", "timeouts"):
+        if name not in out:
+            continue
         bad = (out[name] != 0.0) & (out[name] != 1.0)
         if bad.any():
             i = _first_bad(bad)
-            raise ValueError(f"{pre}field {name!r} must be 0/1, got {out[name][i].item()!r} at {unit} {i}")
+            raise ValueError(f"{pre}field {label(name)} must be 0/1, got {out[name][i].item()!r} at {unit} {i}")
     check_spaces(out, obs_dim=obs_dim, action_dim=action_dim, action_low=action_low, action_high=action_high,
                  pre=pre, unit=unit)
     return out
