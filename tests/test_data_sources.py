@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from impls.data import sources
-from impls.data.loaders import load_dataset
+from impls.data.loaders import load_dataset, load_or_forge
 
 
 @pytest.mark.parametrize(("dataset_id", "kind"), [
@@ -35,7 +35,7 @@ def test_resolution_prefers_present_data_and_says_why_a_task_is_blocked(tmp_path
              next_observations=maze.next_observations, terminals=maze.terminals)
     chosen, why = sources.resolve("t", ["walker2d-medium-v2", {"id": str(npz)}])
     assert chosen == {"id": str(npz)} and why == "present on this machine"
-    loaded = sources.load_or_forge(chosen)
+    loaded = load_or_forge(chosen)
     np.testing.assert_array_equal(loaded.observations, maze.observations)
 
 

@@ -60,7 +60,6 @@ import numpy as np
 from impls.common import deep_configs, live_log
 from impls.common.preprocess import prepare
 from impls.common.provenance import git_commit
-from impls.data.offline import check_env_compatible
 
 CHECKPOINT_FORMAT = 1
 
@@ -241,7 +240,7 @@ def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
     deep_configs.validate(run_cfg)
     if algo_cfg.max_action != 1.0 and dataset.env_id is None:
         raise ValueError("max_action other than 1 needs an evaluation environment to check against")
-    check_env_compatible(dataset, max_action=algo_cfg.max_action)   # actions inside the env's action space
+    dataset.check_env_compatible(max_action=algo_cfg.max_action)   # actions inside the env's action space
     out.mkdir(parents=True, exist_ok=True)
     fingerprint = run_fingerprint(algorithm, algo_cfg, run_cfg, dataset)
     if data is None:

@@ -11,6 +11,10 @@ id                                 what it is                                   
 ``path/to/file.npz``               arrays named as OfflineDataset's fields                 the path
 =================================  ======================================================  ==================
 
+:func:`load_or_forge` loads a candidate chosen by :func:`impls.data.sources.resolve` (a D4RL
+profile's data source), forging a forged one on first use under a lock (one process makes a
+given dataset; the others wait, then load it).
+
 A missing dataset raises FileNotFoundError saying how to get it (download command, where to
 put the file, or the forge command), without touching the network. Malformed data raises
 ValueError naming the field and the index; nothing is partly loaded.
@@ -18,6 +22,9 @@ ValueError naming the field and the index; nothing is partly loaded.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
 import os
 
 from impls.data.offline import OfflineDataset
@@ -49,3 +56,42 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     if kind == "d4rl":
         return d4rl.load_d4rl(s, **options)
     return minari_io.load_minari(s, **options)
+
+
+@contextlib.contextmanager
+def _dataset_lock(key: str):
+    """One process at a time makes a given dataset (the others wait, then load it)."""
+    import fcntl
+
+    from impls.data.forge import forge_root
+
+    lock_dir = forge_root() / ".locks"
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    with open(lock_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+#: the forge's own settings among a forged candidate's options
+FORGE_OPTIONS = ("size", "seed", "policy_path", "ref_episodes")
+
+
+def load_or_forge(candidate: dict):
+    """Load a resolved candidate as an OfflineDataset; a forged one not made yet is forged first."""
+    from impls.data.sources import dataset_kind, options
+
+    opts = options(candidate)
+    if dataset_kind(candidate["id"]) != "forged":
+        return load_dataset(candidate["id"], **opts)
+    from impls.data import forge
+
+    with _dataset_lock(json.dumps(candidate, sort_keys=True)):
+        try:
+            return load_dataset(candidate["id"], **opts)
+        except FileNotFoundError:
+            task, kind = forge.parse_forged_id(candidate["id"])
+            forge.forge(task, kind, **{k: v for k, v in opts.items() if k in FORGE_OPTIONS}, progress=True)
+            return load_dataset(candidate["id"], **opts)

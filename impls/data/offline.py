@@ -137,7 +137,7 @@ def check_env_compatible(dataset: OfflineDataset, *, max_action: float | None = 
     without one): the observation and action dimensions, every action inside the environment's
     action space, and, given the actor's ``max_action``, that the actor's range [-max_action,
     max_action] lies inside it too. ValueError naming the dataset, the field, the first bad
-    index and value. Called by the training loop before a run starts (``impls.common.training``)."""
+    index and value. The training loop calls it before a run starts (as ``dataset.check_env_compatible``)."""
     if dataset.env_id is None:
         return
     import impls.envs  # noqa: F401  (registers the cvp/ environments)
@@ -207,6 +207,11 @@ class OfflineDataset:
 
     def reward_range(self) -> tuple[float, float]:
         return float(self.rewards.min()), float(self.rewards.max())
+
+    def check_env_compatible(self, *, max_action: float | None = None) -> None:
+        """:func:`check_env_compatible` on this dataset (the training loop calls it before a run
+        starts, through the dataset it is given: the loop imports nothing of ``impls.data``)."""
+        check_env_compatible(self, max_action=max_action)
 
     def fingerprint(self) -> str:
         """A short hash of the transition arrays (for checkpoints and run files)."""

@@ -8,15 +8,12 @@
   this machine, else the first that the forge can make, else says why the task is blocked and
   how to get its data. It never downloads and never reads the data itself (a file's path or a
   Minari dataset's metadata is enough).
-* :func:`load_or_forge` loads the chosen candidate, forging it on first use under a lock (one
-  process makes a given dataset; the others wait, then load it).
+
+:func:`impls.data.loaders.load_or_forge` loads the chosen candidate (forging it on first use).
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import json
 import os
 
 #: the dataset kinds :func:`dataset_kind` returns, and what each is
@@ -123,42 +120,3 @@ def resolve(task: str, entry) -> tuple[dict | None, str]:
             reasons.append(f"{c['id']}: not on this machine (see `python -c \"from impls.data.loaders import "
                            f"load_dataset; load_dataset('{c['id']}')\"` for how to get it)")
     return None, f"no data for {task}: " + " | ".join(reasons)
-
-
-@contextlib.contextmanager
-def _dataset_lock(key: str):
-    """One process at a time makes a given dataset (the others wait, then load it)."""
-    import fcntl
-
-    from impls.data.forge import forge_root
-
-    lock_dir = forge_root() / ".locks"
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    with open(lock_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-#: the forge's own settings among a forged candidate's options
-FORGE_OPTIONS = ("size", "seed", "policy_path", "ref_episodes")
-
-
-def load_or_forge(candidate: dict):
-    """Load a resolved candidate as an OfflineDataset; a forged one not made yet is forged first."""
-    from impls.data.loaders import load_dataset
-
-    opts = options(candidate)
-    if dataset_kind(candidate["id"]) != "forged":
-        return load_dataset(candidate["id"], **opts)
-    from impls.data import forge
-
-    with _dataset_lock(json.dumps(candidate, sort_keys=True)):
-        try:
-            return load_dataset(candidate["id"], **opts)
-        except FileNotFoundError:
-            task, kind = forge.parse_forged_id(candidate["id"])
-            forge.forge(task, kind, **{k: v for k, v in opts.items() if k in FORGE_OPTIONS}, progress=True)
-            return load_dataset(candidate["id"], **opts)

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
-from impls.data import sources
+from impls.data import loaders, sources
 from impls.experiments import runs
 
 CONFIG_DIR = resources.config_dir()   # shipped in the wheel (impls.resources)
@@ -99,7 +99,7 @@ def _extend(base: dict, child: dict, path: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- data
-# A task's data source is resolved, and loaded or forged, by impls.data.sources.
+# A task's data source is resolved by impls.data.sources and loaded (or forged) by impls.data.loaders.
 
 
 # ----------------------------------------------------------------------------- the plan
@@ -382,7 +382,7 @@ def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, Non
 
     algo_cfg, run_cfg = _run_configs(run)
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")   # one progress line a minute per run (several workers)
-    data = sources.load_or_forge(run.dataset)
+    data = loaders.load_or_forge(run.dataset)
     prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)   # once: training and record
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
     t0 = time.perf_counter()
@@ -405,7 +405,7 @@ def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tup
 
     configs = [_run_configs(run) for run in batch]
     os.environ.setdefault("CVP_PROGRESS_LINES", "60")
-    data = sources.load_or_forge(batch[0].dataset)
+    data = loaders.load_or_forge(batch[0].dataset)
     prepared = prepare(data, configs[0][0], divergence_q_factor=configs[0][1].divergence_q_factor)
     outs = [Path(work_dir) / f"{run.run_id}-{run.work_key}" for run in batch]
     t0 = time.perf_counter()
