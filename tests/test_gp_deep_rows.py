@@ -129,15 +129,15 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
                  *[_record("sac", s, 70, 0.02, (0.1, -0.4)) for s in range(3)],
                  *[_record("cvp_td3", s, 75, 1.0, (0.05, -0.55)) for s in range(3)],
                  *[_record("td3", s, 25, 0.02, (1.0, -1.0)) for s in range(3)])
-    rows = {r[0]: r for r in gp_report.deep_maze_rows(runs, maze_cfg)}
-    cvp_sac = [r for c, r in rows.items() if c.startswith("Maze (Fig. 7e)")]
-    assert [r[4] for r in cvp_sac] == ["no", "yes"]          # stated settings fail, our configuration reproduces
+    rows = {r["claim"]: r["reproduced"] for r in gp_report.deep_maze_rows(runs, maze_cfg)}
+    cvp_sac = [(c, v) for c, v in rows.items() if c.startswith("Maze (Fig. 7e)")]
+    assert [v for _, v in cvp_sac] == ["no", "yes"]          # stated settings fail, our configuration reproduces
     assert f"our configuration ({gp_report._variant_text(maze_cfg, 'cvp_sac_' + ours)})" in cvp_sac[1][0]
-    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
-    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
-    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near
-    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8c)")] == ["yes"]
-    assert [r[4] for c, r in rows.items() if c.startswith("Maze (Fig. 8d)")] == ["yes"]        # (1, -1): unsupported
+    assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
+    assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
+    assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near
+    assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 8c)")] == ["yes"]
+    assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 8d)")] == ["yes"]        # (1, -1): unsupported
 
 
 def test_entropy_table_and_statements(maze_cfg):

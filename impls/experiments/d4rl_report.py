@@ -23,7 +23,7 @@ import numpy as np
 
 from impls import resources
 from impls.common.provenance import versions_line
-from impls.experiments import plotting, stats
+from impls.experiments import claims, plotting, stats
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_DIR = resources.paper_dir()   # impls/paper/ (shipped in the wheel; reports/paper/ links to it)
@@ -438,18 +438,24 @@ def sensitivity_section(profile: dict, runs: dict, plan: list[dict]) -> list[str
     return lines
 
 
+# The D4RL rules of the claims engine (impls.experiments.claims): each decides one claim of a profile.
+
+def _as_rows(decide):
+    def rule_function(claim, evidence):
+        out = decide(claim, evidence)
+        return [{"claim": claim["id"], **out}]
+    return rule_function
+
+
+claims.rule("collapse")(_as_rows(lambda c, ev: claim_collapse(c, ev.runs, ev.plan)))
+claims.rule("at_least")(_as_rows(lambda c, ev: claim_at_least(c, ev.runs, ev.plan, ev.reps or stats.REPS)))
+claims.rule("alpha_diagnostics")(_as_rows(lambda c, ev: claim_alpha_diagnostics(c, ev.runs, ev.plan)))
+claims.rule("compare_settings")(_as_rows(lambda c, ev: claim_compare_settings(c, ev.runs, ev.plan)))
+
+
 def evaluate_claim(claim: dict, runs: dict, plan: list[dict], reps: int = stats.REPS) -> dict:
-    rule = claim.get("rule")
-    if rule == "collapse":
-        return claim_collapse(claim, runs, plan)
-    if rule == "at_least":
-        return claim_at_least(claim, runs, plan, reps)
-    if rule == "alpha_diagnostics":
-        return claim_alpha_diagnostics(claim, runs, plan)
-    if rule == "compare_settings":
-        return claim_compare_settings(claim, runs, plan)
-    raise ValueError(f"claim {claim.get('id')!r}: unknown rule {rule!r} "
-                     "(known: collapse, at_least, alpha_diagnostics, compare_settings)")
+    """One profile claim's row, decided by the claims engine (its rule, by name)."""
+    return claims.evaluate(claim, claims.Evidence(runs=runs, plan=plan, reps=reps))[0]
 
 
 # ----------------------------------------------------------------------------- Table 1

@@ -1,7 +1,9 @@
 """Figures and the claims table of the GP experiments, generated from the run files only.
 
 Every number in ``README.md`` is read from ``runs/*.json`` (ours) or
-``reports/paper/gp_claims.json`` (the paper's); nothing is typed in.
+``reports/paper/gp_claims.json`` (the paper's); nothing is typed in. The claims table is the
+checks of ``configs/gp_claims.yaml`` (which runs, which thresholds: ours), each decided by a
+rule of the claims engine (:mod:`impls.experiments.claims`) defined here.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 
 from impls import resources
 from impls.common.provenance import versions_line
-from impls.experiments import plotting
+from impls.experiments import claims, plotting
 
 PAPER_CLAIMS = resources.paper_file("gp_claims.json")   # shipped in the package (impls/paper/)
 
@@ -295,60 +297,125 @@ def _agreement(runs, kind, **match) -> tuple[str, bool]:
     return text, ok
 
 
-def claims_rows(runs, mc, maze) -> list[tuple[str, str, str, str, str]]:
-    rows = []
-    paper_cvp = str(_paper_claim("mc_cvp_success")["paper"]) + "/15"
-    literal = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, expert=mc["expert"], actor_input="raw"))
-    rows.append(((f"Mountain car, paper's stated settings (raw actor inputs; {mc['expert']} expert): CVP reaches the "
-                 "goal from the 15 uniform starts"), paper_cvp, _fmt_counts(literal), _seeds_steps(literal),
-                 "yes" if literal and all(r["reached_goal"] == r["n_starts"] for r in literal) else "no"))
-    main = _random_init(_select(runs, kind="mc_cvp", kappa=1.0, **_main(mc)))
-    rows.append(((f"Mountain car, our configuration ({mc['actor_input']} actor inputs; {mc['expert']} expert): CVP "
-                 "reaches the goal from the 15 uniform starts"), paper_cvp, _fmt_counts(main), _seeds_steps(main),
-                 "yes" if main and all(r["reached_goal"] == r["n_starts"] for r in main) else "no"))
-    td3 = _paper_td3(_select(runs, kind="mc_td3", **_main(mc)))
-    rows.append(("Mountain car: naive TD3 reaches the goal (same data and inputs as our configuration)",
-                 _paper_claim("mc_td3_success")["paper"], _fmt_counts(td3), _seeds_steps(td3),
-                 "yes" if td3 and all(r["reached_goal"] < r["n_starts"] for r in td3) else "no"))
-    if td3:
-        rows.append(("Mountain car: naive TD3 critic loss diverges", _paper_claim("mc_td3_diverges")["paper"],
-                     "; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
-                               f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}" for r in td3),
-                     _seeds_steps(td3), "yes" if all(td3_diverged(r) for r in td3) else "no"))
-    paper_sweep = _paper_claim("mc_sweep")["paper"]
+def load_checks() -> list[dict]:
+    """The claims table's checks (configs/gp_claims.yaml), in table order."""
+    import yaml
+
+    return yaml.safe_load((resources.config_dir() / "gp_claims.yaml").read_text())["checks"]
+
+
+def claims_rows(runs, mc, maze) -> list[dict]:
+    """The claims table: every check of configs/gp_claims.yaml decided by its rule (the claims engine)."""
+    evidence = claims.Evidence(runs=runs, configs={"mountain_car": mc, "maze": maze})
+    return claims.evaluate_all(load_checks(), evidence)
+
+
+def _filled(value, mc: dict):
+    """A check's string with the mountain-car config's {expert} / {actor_input} filled in."""
+    if isinstance(value, str) and "{" in value:
+        return value.format(expert=mc["expert"], actor_input=mc["actor_input"], kappa="{kappa}")
+    return value
+
+
+def _check_runs(check: dict, ev) -> list[dict]:
+    mc = ev.configs["mountain_car"]
+    rs = _select(ev.runs, **{k: _filled(v, mc) for k, v in check["select"].items()})
+    if check["select"]["kind"] == "mc_cvp":
+        rs = _random_init(rs)
+    if check["select"]["kind"] == "mc_td3":
+        rs = _paper_td3(rs)
+    return rs
+
+
+def _text(check: dict, ev) -> str:
+    return _filled(check["claim"], ev.configs["mountain_car"])
+
+
+def _yes(ok) -> str:
+    return "yes" if ok else "no"
+
+
+@claims.rule("reach_all")
+def rule_reach_all(check, ev) -> list[dict]:
+    """Every run's policy reaches the goal from every start."""
+    rs = _check_runs(check, ev)
+    paper = f"{_paper_claim(check['paper'])['paper']}{check.get('paper_suffix', '')}"
+    return [claims.row(check, text=_text(check, ev), paper=paper, we_get=_fmt_counts(rs), runs=_seeds_steps(rs),
+                       reproduced=_yes(rs and all(r["reached_goal"] == r["n_starts"] for r in rs)))]
+
+
+@claims.rule("fail_to_reach")
+def rule_fail_to_reach(check, ev) -> list[dict]:
+    """Every run's policy misses the goal from at least one start (the paper's "fails")."""
+    rs = _check_runs(check, ev)
+    return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
+                       we_get=_fmt_counts(rs), runs=_seeds_steps(rs),
+                       reproduced=_yes(rs and all(r["reached_goal"] < r["n_starts"] for r in rs)))]
+
+
+@claims.rule("td3_diverges")
+def rule_td3_diverges(check, ev) -> list[dict]:
+    """Every naive TD3 run's critic loss or values diverge (td3_diverged); no row without runs."""
+    rs = _check_runs(check, ev)
+    if not rs:
+        return []
+    return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
+                       we_get="; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
+                                        f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}" for r in rs),
+                       runs=_seeds_steps(rs), reproduced=_yes(all(td3_diverged(r) for r in rs)))]
+
+
+@claims.rule("sweep_counts")
+def rule_sweep_counts(check, ev) -> list[dict]:
+    """One row per κ of the sweep: every run reaches the goal from as many starts as the paper's."""
+    mc = ev.configs["mountain_car"]
+    paper_sweep = _paper_claim(check["paper"])["paper"]
+    out = []
     for kappa in mc["sweep_kappas"]:
-        rs = _sweep_runs(runs, mc, kappa, mc["actor_input"])
+        rs = _sweep_runs(ev.runs, mc, kappa, mc["actor_input"])
         paper = paper_sweep.get(f"{kappa:g}")
         ok = rs and paper is not None and all(r["reached_goal"] == paper for r in rs)
-        rows.append((f"Lengthscale sweep (our configuration): starts reaching the goal at κ = {kappa:g}",
-                     f"{paper}/15" if paper is not None else "—", _fmt_counts(rs), _seeds_steps(rs),
-                     "yes" if ok else "no"))
-    for dataset, label in (("goal_directed", "100-transition goal-directed"), ("all_directions", "400-transition all-directions")):
-        rs = _select(runs, kind="maze_cvp", dataset=dataset)
-        rows.append((f"Maze ({label}): policy reaches the goal from the 75 data states above the goal square",
-                     _paper_claim("maze_goal")["paper"], _fmt_counts(rs), _seeds_steps(rs),
-                     "yes" if rs and all(r["reached_goal"] == r["n_starts"] for r in rs) else "no"))
-        rows.append((f"Maze ({label}): fraction of policy steps in the data's support",
-                     _paper_claim("maze_support")["paper"],
-                     ", ".join(f"{r['support_fraction_mean']:.3f} (min {r['support_fraction_min']:.2f})" for r in rs) or "not run",
-                     _seeds_steps(rs), "yes" if rs and all(r["support_fraction_min"] == 1.0 for r in rs) else "no"))
-    rs = [r for r in _select(runs, kind="maze_cvp", dataset="all_directions") if "hanging_std_ratio_mean" in r]
-    theory = 1 / np.sqrt(1 + maze["gamma"] ** 2)
-    rows.append(("Maze (400): posterior std at hanging states / prior std",
-                 f"{_paper_claim('maze_hanging_ratio')['paper']}",
-                 ", ".join(f"{r['hanging_std_ratio_mean']:.3f} [{r['hanging_std_ratio_min']:.3f}, {r['hanging_std_ratio_max']:.3f}] "
-                           f"over {r['hanging_n']} states (far OOD: {r['far_std_ratio_mean']:.3f})" for r in rs) or "not run",
-                 _seeds_steps(rs) + f"; delta-kernel theory 1/√(1+γ²) = {theory:.3f}",
-                 "yes" if rs and all(abs(r["hanging_std_ratio_mean"] - 0.71) < 0.05 for r in rs) else "no"))
-    rs = _select(runs, kind="maze_cvp", dataset="goal_directed")
-    rows.append(("Maze: learned action at (2.5, 1.1) (Fig. 8a)", _paper_claim("maze_action_value")["paper"],
-                 "; ".join("learned ({:.2f}, {:.2f}), greedy on grid ({:.2f}, {:.2f})".format(*r["probe_learned_action"],
-                                                                                     *r["probe_greedy_action"]) for r in rs) or "not run",
-                 _seeds_steps(rs),
-                 "yes" if rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6) < 0.3
-                                     for r in rs) else "no"))
-    rows += deep_maze_rows(runs, maze)
-    return rows
+        out.append(claims.row(check, text=_text(check, ev).format(kappa=f"{kappa:g}"),
+                              paper=f"{paper}/15" if paper is not None else "—", we_get=_fmt_counts(rs),
+                              runs=_seeds_steps(rs), reproduced=_yes(ok)))
+    return out
+
+
+@claims.rule("in_support")
+def rule_in_support(check, ev) -> list[dict]:
+    """Every step of every run's rollouts stays in the data's support."""
+    rs = _check_runs(check, ev)
+    return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
+                       we_get=", ".join(f"{r['support_fraction_mean']:.3f} (min {r['support_fraction_min']:.2f})"
+                                        for r in rs) or "not run",
+                       runs=_seeds_steps(rs), reproduced=_yes(rs and all(r["support_fraction_min"] == 1.0 for r in rs)))]
+
+
+@claims.rule("hanging_std_ratio")
+def rule_hanging_std_ratio(check, ev) -> list[dict]:
+    """The mean posterior-std ratio at the hanging states lies within ``tolerance`` of the paper's."""
+    rs = [r for r in _check_runs(check, ev) if "hanging_std_ratio_mean" in r]
+    paper = _paper_claim(check["paper"])["paper"]
+    theory = 1 / np.sqrt(1 + ev.configs["maze"]["gamma"] ** 2)
+    return [claims.row(check, text=_text(check, ev), paper=f"{paper}",
+                       we_get=", ".join(f"{r['hanging_std_ratio_mean']:.3f} [{r['hanging_std_ratio_min']:.3f}, "
+                                        f"{r['hanging_std_ratio_max']:.3f}] over {r['hanging_n']} states (far OOD: "
+                                        f"{r['far_std_ratio_mean']:.3f})" for r in rs) or "not run",
+                       runs=_seeds_steps(rs) + f"; delta-kernel theory 1/√(1+γ²) = {theory:.3f}",
+                       reproduced=_yes(rs and all(abs(r["hanging_std_ratio_mean"] - paper) < check["tolerance"]
+                                                  for r in rs)))]
+
+
+@claims.rule("probe_action")
+def rule_probe_action(check, ev) -> list[dict]:
+    """Every run's learned action at (2.5, 1.1) lies within ``tolerance`` of the dataset's (0, -0.6)."""
+    rs = _check_runs(check, ev)
+    return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
+                       we_get="; ".join("learned ({:.2f}, {:.2f}), greedy on grid ({:.2f}, {:.2f})".format(
+                           *r["probe_learned_action"], *r["probe_greedy_action"]) for r in rs) or "not run",
+                       runs=_seeds_steps(rs),
+                       reproduced=_yes(rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6)
+                                                  < check["tolerance"] for r in rs)))]
 
 
 DEEP_LABELS = {"cvp_sac": ("7e", "CVP-SAC"), "sac": ("7f", "naive SAC"), "cvp_td3": ("7g", "CVP-TD3"),
@@ -392,52 +459,66 @@ def _naive_ok(rs) -> bool:
     return bool(rs) and all(r["reached_goal"] < r["n_starts"] or r["support_fraction_min"] < 1.0 for r in rs)
 
 
-#: the learned action at (2.5, 1.1) counts as the dataset's (0, -0.6) within this distance (as for Fig. 8a)
-PROBE_TOL = 0.3
-
-
-def _near_dataset_action(r) -> bool:
+def _near_dataset_action(r, tolerance: float) -> bool:
+    """The learned action at (2.5, 1.1) lies within ``tolerance`` of the dataset's (0, -0.6)."""
     a = r["probe_learned_action"]
-    return bool(np.hypot(a[0] - r["probe_dataset_action"][0], a[1] - r["probe_dataset_action"][1]) < PROBE_TOL)
+    return bool(np.hypot(a[0] - r["probe_dataset_action"][0], a[1] - r["probe_dataset_action"][1]) < tolerance)
 
 
-def deep_maze_rows(runs, maze=None) -> list[tuple[str, str, str, str, str]]:
-    """App. F deep rows: CVP agents reach the goal inside the support; naive ones do not stay in it. One row
-    with the paper's stated settings per agent, and for the SAC rows one with our configuration (the entropy
-    setting of deep.entropy_study.our_configuration) where it was run."""
-    maze = maze or {}
-    rows = []
-    paper_cvp, paper_naive = (x.strip() for x in _paper_claim("maze_deep_agents")["paper"].split("/"))
-    for algorithm, (fig, label) in DEEP_LABELS.items():
-        cvp = algorithm.startswith("cvp")
-        claim = f"Maze (Fig. {fig}): {label} reaches the goal from the 75 data states while staying in the data's support"
-        groups = [("the paper's stated settings", _deep_main(runs, algorithm))]
-        name, ours = _deep_our_configuration(runs, maze, algorithm)
-        if ours:
-            groups.append((f"our configuration ({_variant_text(maze, name)})", ours))
-        for setting, rs in groups:
-            steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
-            ok = _cvp_ok(rs) if cvp else _naive_ok(rs)
-            rows.append((f"{claim}, {setting}", paper_cvp if cvp else paper_naive,
-                         "; ".join(_deep_outcome(r) for r in rs) or "not run", steps, ("yes" if ok else "no") if rs else "—"))
-    paper_probe = _paper_claim("maze_action_value")["paper"]
-    for alg, fig in (("cvp_sac", "8b"), ("cvp_td3", "8c"), ("td3", "8d")):
-        cvp = alg.startswith("cvp")
-        groups = [("the paper's stated settings", _deep_main(runs, alg))]
-        name, ours = _deep_our_configuration(runs, maze, alg)
-        if ours:
-            groups.append((f"our configuration ({_variant_text(maze, name)})", ours))
-        for setting, rs in groups:
-            if not rs:
-                continue
-            want = "near the dataset's (0, -0.6)" if cvp else "an unsupported action (not near the dataset's (0, -0.6))"
-            ok = all(_near_dataset_action(r) for r in rs) if cvp else not any(_near_dataset_action(r) for r in rs)
-            rows.append((f"Maze (Fig. {fig}): {DEEP_LABELS[alg][1]}'s learned action at (2.5, 1.1) is {want}, {setting}",
-                         paper_probe if cvp else "an unsupported action",
-                         ", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"]) for r in rs),
-                         f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates; near = within {PROBE_TOL:g}",
-                         "yes" if ok else "no"))
-    return rows
+def _deep_groups(runs, maze, algorithm) -> list[tuple[str, list[dict]]]:
+    """(setting, runs): the paper's stated settings, and our configuration where it was run."""
+    groups = [("the paper's stated settings", _deep_main(runs, algorithm))]
+    name, ours = _deep_our_configuration(runs, maze, algorithm)
+    if ours:
+        groups.append((f"our configuration ({_variant_text(maze, name)})", ours))
+    return groups
+
+
+@claims.rule("deep_reach")
+def rule_deep_reach(check, ev) -> list[dict]:
+    """App. F deep rows: a CVP agent reaches the goal from every start with every step in the support;
+    a naive one misses the goal or leaves the support (in every seed)."""
+    algorithm, maze = check["algorithm"], ev.configs.get("maze") or {}
+    label, cvp = DEEP_LABELS[algorithm][1], algorithm.startswith("cvp")
+    paper_cvp, paper_naive = (x.strip() for x in _paper_claim(check["paper"])["paper"].split("/"))
+    claim = (f"Maze (Fig. {check['figure']}): {label} reaches the goal from the 75 data states while staying in "
+             "the data's support")
+    out = []
+    for setting, rs in _deep_groups(ev.runs, maze, algorithm):
+        steps = f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates" if rs else "—"
+        ok = _cvp_ok(rs) if cvp else _naive_ok(rs)
+        out.append(claims.row(check, text=f"{claim}, {setting}", paper=paper_cvp if cvp else paper_naive,
+                              we_get="; ".join(_deep_outcome(r) for r in rs) or "not run", runs=steps,
+                              reproduced=_yes(ok) if rs else "—"))
+    return out
+
+
+@claims.rule("deep_probe")
+def rule_deep_probe(check, ev) -> list[dict]:
+    """Figs. 8b-d: a CVP agent's learned action at (2.5, 1.1) is within ``tolerance`` of the dataset's
+    (0, -0.6) in every seed; naive TD3's is not, in any seed."""
+    algorithm, maze, tol = check["algorithm"], ev.configs.get("maze") or {}, check["tolerance"]
+    cvp = algorithm.startswith("cvp")
+    out = []
+    for setting, rs in _deep_groups(ev.runs, maze, algorithm):
+        if not rs:
+            continue
+        want = "near the dataset's (0, -0.6)" if cvp else "an unsupported action (not near the dataset's (0, -0.6))"
+        near = [_near_dataset_action(r, tol) for r in rs]
+        out.append(claims.row(
+            check, text=f"Maze (Fig. {check['figure']}): {DEEP_LABELS[algorithm][1]}'s learned action at (2.5, 1.1) is "
+                        f"{want}, {setting}",
+            paper=_paper_claim(check["paper"])["paper"] if cvp else "an unsupported action",
+            we_get=", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"]) for r in rs),
+            runs=f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates; near = within {tol:g}",
+            reproduced=_yes(all(near) if cvp else not any(near))))
+    return out
+
+
+def deep_maze_rows(runs, maze=None) -> list[dict]:
+    """The claims table's App. F deep rows (the deep_reach and deep_probe checks)."""
+    checks = [c for c in load_checks() if c["rule"] in ("deep_reach", "deep_probe")]
+    return claims.evaluate_all(checks, claims.Evidence(runs=runs, configs={"maze": maze or {}}))
 
 
 def _entropy_variants(maze) -> dict[str, dict]:
@@ -984,7 +1065,8 @@ def write(out_dir: Path, mc: dict, maze: dict, plans: dict, smoke: bool = False)
              + ".",
              "", "## Claims: paper vs. ours", "",
              "| claim | paper | ours | runs | reproduced |", "|---|---|---|---|---|"]
-    lines += [f"| {c} | {p} | {o} | {n} | {s} |" for c, p, o, n, s in claims_rows(runs, mc, maze)]
+    lines += [f"| {r['claim']} | {r['paper']} | {r['we_get']} | {r['runs']} | {r['reproduced']} |"
+              for r in claims_rows(runs, mc, maze)]
     lines += ["", "## Torch and JAX agree", "",
               ("The jax run of each task also trains torch from the same initial actor weights (NumPy `mlp_init`) "
               "in the same process and compares the two at three levels, next to a rounding control."), "",
