@@ -1,4 +1,4 @@
-"""Peak memory of each CVP-SAC path with a 2M-transition dataset (issue 8; halfcheetah shapes).
+"""Peak memory of each CVP-SAC path with a 2M-transition dataset (halfcheetah shapes).
 
     python -m benchmarks.memory [--transitions 2000000] [--out .benchmarks/memory.json]
 

@@ -1,4 +1,4 @@
-"""Training-unchanged evidence for the bfloat16 CVP-SAC paths (issue 8).
+"""Training-unchanged evidence for the bfloat16 CVP-SAC paths.
 
     python -m benchmarks.precision_check [--path fused_bf16|bf16] [--steps 1000] [--seeds 3] [--alpha A]
                                          [--out reports/bench/precision_check.json]

@@ -1,4 +1,4 @@
-"""Write reports/bench/README.md from the CVP-SAC benchmark JSON (issue 8): steps/s of every path,
+"""Write reports/bench/README.md from the CVP-SAC benchmark JSON: steps/s of every path,
 ratios to the CORL-style yardsticks, FLOPs and the roofline, peak memory with 2M transitions, the
 projected wall time of Table 1's CVP-SAC column, and the bfloat16 path's training-unchanged check.
 

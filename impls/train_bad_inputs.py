@@ -1,4 +1,4 @@
-"""The bad inputs of issue 22 fed to ``cvp-train``: one malformed setting, dataset or checkpoint per
+"""Bad inputs fed to ``cvp-train``: one malformed setting, dataset or checkpoint per
 case, and what the command does with it (the cvp-train rows of ``python -m spec_tests.bad_inputs``).
 
     from impls.train_bad_inputs import cases, run_case
@@ -53,7 +53,7 @@ def _argv(settings: list[str], algorithm: str = "cvp_sac", data: str = "{data}")
 
 # (name, argv, damage); the outcomes before are in BEFORE
 _CASES: list[tuple[str, list[str], str | None]] = [
-    # --- the settings issue 22 lists
+    # --- malformed settings
     ("alpha=inf", _argv(["alpha=inf"]), None),
     ("mu_q=nan", _argv(["mu_q=nan"]), None),
     ("mu_q=-inf", _argv(["mu_q=-inf"]), None),

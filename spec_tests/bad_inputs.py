@@ -1,16 +1,16 @@
-"""The bad inputs of issues 11 and 22, fed to every built-in implementation: what each one does.
+"""Bad inputs fed to every built-in implementation: what each one does.
 
     python -m spec_tests.bad_inputs [--impl reference,torch,jax] [--out FILE.md]
                                     [--before REV] [--no-train]
 
-Three tables. *Malformed calls* (issue 11, below). *Edge cases* (issue 22): well-formed calls
+Three tables. *Malformed calls* (below). *Edge cases*: well-formed calls
 at the edge of the domain -- λ = σ_r²/σ_Q² down to 1e-300 on a hanging tree, repeated GP inputs
-at σ_r² = 1e-300, rewards of 1e200, a wrong kernel name, issue 25's Eq. 8 example -- each with
+at σ_r² = 1e-300, rewards of 1e200, a wrong kernel name, Eq. 8 with a state outside data and prior -- each with
 the answer it must give (an exact value computed here in rational arithmetic, or a ValueError
 naming an argument), judged for the code of this checkout and, with ``--before REV`` (default
-b6d73ab, the commit before issue 22), for that revision too: its tree is taken with
+b6d73ab, the commit before the edge cases were handled), for that revision too: its tree is taken with
 ``git archive`` and this same file runs against it in a subprocess, so both columns are
-measured. *cvp-train* (issue 22): ``impls/train_bad_inputs.py``'s settings, datasets and
+measured. *cvp-train*: ``impls/train_bad_inputs.py``'s settings, datasets and
 damaged checkpoints, before and now (``--no-train`` skips it).
 
 Each row is one malformed call of a contract method (one defect in an otherwise valid
@@ -22,8 +22,7 @@ call); each cell says what the implementation did with it:
 * ``result: NaN`` / ``result: finite`` -- silent garbage: the call returned numbers.
 
 The script only uses the contract (``impls.contract.load_implementation``), so the same
-file runs against any version of the implementations (it produced the before/after table
-of issue 11). The spec-suite section that requires the errors is
+file runs against any version of the implementations (the before/after columns). The spec-suite section that requires the errors is
 ``spec_tests/test_validation.py``.
 """
 
@@ -148,7 +147,7 @@ CASES = [
 ]
 
 
-# ------------------------------------------------------------------ issue 22's edge cases
+# ------------------------------------------------------------------ edge cases
 
 def _hanging_tree(lam: float) -> dict:
     """One transition 0 -> 1 (γ = 0.9, μ_Q = 1, r = 1): state 1 hangs, Φ = [1, -0.9]."""
@@ -376,7 +375,7 @@ def main(argv=None) -> int:
     return 0
 
 
-#: the commit before issue 22's changes
+#: the commit before the edge cases were handled (the --before default)
 BEFORE_ISSUE_22 = "b6d73ab"
 
 if __name__ == "__main__":

@@ -224,7 +224,7 @@ def test_claim5_at_zero_pseudo_mass_is_the_proper_prior_limit():
     """Where α p = 0, Eq. 8 alone does not decide Q: two tables with the same loss. The Gaussian
     posterior with a large but finite prior variance there (Claim 5 with a proper prior) tends to
     the minimiser nearest μ_Q as the variance grows, which is what the reference returns."""
-    # issue 25's example: state 1 is neither in the data nor in the prior term
+    # the Eq. 8 example: state 1 is neither in the data nor in the prior term
     mdp = _mdp(((2,), (0,), (0,)), ((-0.15519839068920654,), (0.0,), (0.0,)), (False, False, False), 0.99)
     data = dataset_from_pairs(mdp, [(0, 0)])
     p = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])

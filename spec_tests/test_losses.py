@@ -232,7 +232,7 @@ def test_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q):
 
 @check
 def check_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q):
-    """Issue 25's example: state 1 is neither in the data nor in the prior term (p = 0), so
+    """The Eq. 8 example: state 1 is neither in the data nor in the prior term (p = 0), so
     the minimiser nearest μ_Q keeps it at μ_Q = 5.55; the other two entries are pinned by the
     transition 0 -> 2 and the prior (closed form of the 2 x 2 normal equations)."""
     p = np.array([[0.6943190033485718], [0.0], [0.3056809966514282]])
@@ -241,7 +241,7 @@ def check_fit_leaves_untouched_state_at_mu_q(impl, problem, mu_q):
     # δ = Q - μ on (0, 2): [[1 + 10 p0, -g], [-g, g² + 10 p2]] δ = (r - (1 - g) μ) [1, -g]
     rhs = (r - (1 - g) * mu_q) * np.array([1.0, -g])
     delta = np.linalg.solve([[1 + 10 * p[0, 0], -g], [-g, g * g + 10 * p[2, 0]]], rhs)
-    assert_close("Q (issue 25's example)", q, [mu_q + delta[0], mu_q, mu_q + delta[1]], atol=1e-12 * (1 + mu_q),
+    assert_close("Q (the Eq. 8 example)", q, [mu_q + delta[0], mu_q, mu_q + delta[1]], atol=1e-12 * (1 + mu_q),
                  expected_from="the 2 x 2 normal equations of the pinned entries, the free one at μ_Q")
 
 

@@ -195,8 +195,7 @@ MAZE_DATASETS: dict[str, dict] = {
     # paper (Fig. 9): 400 transitions, the four actions at every state
     "all_directions": {"kind": "all_directions", "goal_action": None},
     # ours, for comparison only (no experiment reads it by default): the goal square continues the
-    # column's "down", so 15 transitions leave the support below the maze (the deep rows' data before
-    # issue 18)
+    # column's "down", so 15 transitions leave the support below the maze
     "goal_directed_goal_down": {"kind": "goal_directed", "goal_action": "down"},
 }
 

@@ -73,7 +73,7 @@ class RunSpec:
     def fingerprint(self, cfg: dict) -> str:
         """Identifies a run's inputs: its spec and the settings a run reads (not the plan's lists)."""
         used = {k: cfg[k] for k in RUN_KEYS if k in cfg}
-        if self.kind == "mc_td3":                    # the TD3 update: the deep agent's (issue 18)
+        if self.kind == "mc_td3":                    # the TD3 update: the deep TD3 agent's
             used["td3_implementation"] = "deep_td3_agent"
         if self.kind in ("maze_cvp", "maze_deep"):   # the named dataset's definition (one place for it)
             from impls.data.gp_datasets import MAZE_DATASETS

@@ -1083,13 +1083,13 @@ def write(out_dir: Path, mc: dict, maze: dict, plans: dict, smoke: bool = False)
     lines += ["", "### Lengthscale sweep with seeds", ""] + sweep_table(runs, mc)
     td3 = td3_table(runs, mc)
     if td3:
-        impls = sorted({r.get("td3_implementation", "the stand-alone naive TD3 of impls/baselines/td3_naive.py before "
-                                                      "issue 18 (its own update, NumPy mlp_init weights)")
+        impls = sorted({r.get("td3_implementation", "an older stand-alone naive TD3 (its own update, NumPy mlp_init "
+                                                      "weights)")
                         for r in _select(runs, kind="mc_td3")})
         lines += ["", "### Naive TD3: what could make its losses diverge", "",
                   "App. D's settings, then one setting changed at a time (`full.td3_variants`); critic loss and mean "
-                  "abs Q over training in fig_td3_diagnostics.png. The runs train " + "; ".join(impls) + ". Since "
-                  "issue 18 the suite has one TD3 update: App. D's naive TD3 is the deep TD3 agent (the one CVP-TD3 "
+                  "abs Q over training in fig_td3_diagnostics.png. The runs train " + "; ".join(impls) + ". The suite "
+                  "has one TD3 update: App. D's naive TD3 is the deep TD3 agent (the one CVP-TD3 "
                   "and TD3+BC use; CORL's network initialisation) in App. D's configuration, every update on the whole "
                   "dataset; a run made before is stale and redone by the planner.", ""] + td3
     deep_state = deep_sensitivity_statements(runs, maze)
