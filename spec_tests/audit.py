@@ -36,11 +36,12 @@ from pathlib import Path
 
 from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
 from reference.clauses import CLAUSES, VALIDATION_CLAUSES
+from spec_tests import deep_variants
 from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
-USAGE = "cvp-audit TARGET [options] [-- PYTEST ARGS]"
+USAGE = "cvp-audit TARGET | --critic-loss PKG.MOD:FN [options] [-- PYTEST ARGS]"
 
 
 class UsageError(Exception):
@@ -245,7 +246,11 @@ def _parser() -> argparse.ArgumentParser:
                "or nothing to audit. Profiles: ci (40 examples, derandomised, shrinks each counter-example: "
                "the reports in reports/audit), quick (15 examples, derandomised, no shrinking: several times "
                "faster, counter-examples not minimal), dev (15 random examples), thorough (1000 examples).")
-    parser.add_argument("target", help="the variant: package.module:ATTRIBUTE, or reference / torch / jax")
+    parser.add_argument("target", nargs="?", help="the variant: package.module:ATTRIBUTE, or reference / torch / jax")
+    parser.add_argument("--critic-loss", metavar="PKG.MOD:FN",
+                        help="audit a deep critic loss instead: a torch or jax function with the signature of "
+                             "regularisers.cvp_critic_loss, wrapped into alg2_critic_loss and fit_tabular_q through "
+                             "a tabular critic (spec_tests/deep_variants.py)")
     parser.add_argument("--name", help="report file name (default: the variant's `name`)")
     parser.add_argument("--out-dir", type=Path, default=Path("reports/audit"), help="default: reports/audit")
     parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
@@ -262,6 +267,12 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ours, pytest_args = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
     parser = _parser()
     args, unknown = parser.parse_known_args(ours)
+    if args.critic_loss and args.target:
+        raise UsageError(f"give a TARGET or --critic-loss, not both (got {args.target!r} and {args.critic_loss!r})")
+    if args.critic_loss:
+        args.target = deep_variants.PREFIX + args.critic_loss
+    if not args.target:
+        raise UsageError(f"no variant to audit: {USAGE}")
     if unknown:
         raise UsageError(f"unrecognized arguments: {' '.join(unknown)}. Pass pytest arguments after `--`: "
                          f"cvp-audit {args.target} -- {' '.join(unknown)} "
@@ -280,6 +291,8 @@ def load_variant(target: str):
     if cwd not in sys.path and "" not in sys.path:
         sys.path.insert(0, cwd)
     try:
+        if deep_variants.is_critic_loss_target(target):
+            return deep_variants.critic_loss_variant(target[len(deep_variants.PREFIX):])
         return load_implementation(target)
     except Exception as err:  # noqa: BLE001 -- ImplementationNotFound, or whatever the variant's module raised on import
         if type(err).__name__ == "ImplementationNotFound":

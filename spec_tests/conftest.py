@@ -22,7 +22,7 @@ from hypothesis import HealthCheck, Phase, settings
 from impls.common.provenance import git_commit, package_versions
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from reference.clauses import get_clause
-from spec_tests import checks, domain, marks
+from spec_tests import checks, deep_variants, domain, marks
 
 _COMMON = dict(deadline=None, print_blob=True,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
@@ -72,7 +72,8 @@ def _selected(config):
     else:
         for name in (s.strip() for s in spec.split(",") if s.strip()):
             try:
-                impls.append((name, load_implementation(name)))
+                impls.append((name, deep_variants.critic_loss_variant(name[len(deep_variants.PREFIX):])
+                              if deep_variants.is_critic_loss_target(name) else load_implementation(name)))
             except ImplementationNotFound as err:
                 raise pytest.UsageError(str(err)) from None
     config._cvp_impls = impls

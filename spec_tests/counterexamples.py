@@ -100,7 +100,12 @@ def render_arguments(arguments: dict) -> dict:
 
 
 def variant_import(target: str) -> str:
-    """``from pkg.mod import ATTR as impl`` for an implementation name or import path."""
+    """``from pkg.mod import ATTR as impl`` for an implementation name or import path (for a deep
+    critic loss, ``critic-loss=pkg.mod:fn``: the lines that wrap it, spec_tests.deep_variants)."""
+    if target.startswith("critic-loss="):
+        from spec_tests.deep_variants import import_lines
+
+        return import_lines(target)
     module, attr = BUILTIN.get(target, target).split(":", 1)
     if "." in attr:
         raise ValueError(f"{target!r}: the attribute must be a plain name")

@@ -1,0 +1,83 @@
+"""`cvp-audit --critic-loss`: a deep critic loss (torch or jax, the signature of
+regularisers.cvp_critic_loss) audited on a tabular critic, with the shipped examples' verdicts,
+pasteable counter-examples, and the wrapping checked against the reference directly."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reference import impl as reference_impl
+from spec_tests import audit
+from spec_tests.deep_variants import critic_loss_variant
+
+ROOT = Path(__file__).resolve().parent.parent
+LOSS_CLAUSES = ["alg:2", "claim:5", "eq:4", "eq:8"]
+
+#: the shipped critic losses and the clauses each must fail (none: conforms)
+EXPECTED = {
+    "impls.torch_impl.deep.regularisers:cvp_critic_loss": [],
+    "impls.jax_impl.deep.regularisers:cvp_critic_loss": [],
+    "examples.deep_variants.critic_losses:half_normaliser": LOSS_CLAUSES,
+    "examples.deep_variants.critic_losses:prior_at_batch_actions": LOSS_CLAUSES,
+}
+
+
+def _problem(seed: int):
+    rng = np.random.default_rng(seed)
+    n_s, n_a, n = 4, 3, 7
+    data = dict(states=rng.integers(0, n_s, n), actions=rng.integers(0, n_a, n), rewards=rng.normal(size=n),
+                next_states=rng.integers(0, n_s, n), terminals=rng.random(n) < 0.3)
+    p = rng.random((n_s, n_a)) * (rng.random((n_s, n_a)) < 0.7)
+    return data, rng.integers(0, n_a, n_s), p / p.sum(), rng
+
+
+@pytest.mark.parametrize("path", list(EXPECTED)[:2])
+def test_the_trainers_losses_wrap_into_the_reference_contract(path):
+    """Independent of the spec suite: the wrapped loss against the reference on random tables."""
+    impl, ref = critic_loss_variant(path), reference_impl.IMPLEMENTATION
+    for seed in range(3):
+        data, pi, p, rng = _problem(seed)
+        args = [data[k] for k in ("states", "actions", "rewards", "next_states", "terminals")]
+        q = impl.fit_tabular_q(*args, pi, p, gamma=0.8, alpha=0.7, mu_q=-0.2)
+        np.testing.assert_allclose(q, ref.fit_tabular_q(*args, pi, p, gamma=0.8, alpha=0.7, mu_q=-0.2), atol=1e-10)
+        table, n_samples = rng.normal(size=p.shape), 2
+        sp = np.concatenate([data["states"], data["next_states"]]).repeat(n_samples)
+        ap = rng.integers(0, p.shape[1], len(sp))
+        got = impl.alg2_critic_loss(table, *args, pi[data["next_states"]], sp, ap, n_samples=n_samples, gamma=0.8,
+                                    alpha=0.7, mu_q=-0.2)
+        want = ref.alg2_critic_loss(table, *args, pi[data["next_states"]], sp, ap, n_samples=n_samples, gamma=0.8,
+                                    alpha=0.7, mu_q=-0.2)
+        assert got[0] == pytest.approx(want[0], rel=1e-12)
+        np.testing.assert_allclose(got[1], want[1], atol=1e-12)
+
+
+@pytest.mark.parametrize("path", list(EXPECTED))
+def test_shipped_critic_losses_get_their_verdicts(path, tmp_path):
+    status = audit.main(["--critic-loss", path, "--profile", "quick", "--clause", ",".join(LOSS_CLAUSES),
+                         "--out-dir", str(tmp_path)])
+    (report,) = tmp_path.glob("*.md")
+    text = report.read_text()
+    failing = sorted(set(re.findall(r"^\| `([a-z]+:[0-9a-z]+)` \|[^|]*\| \*\*FAIL\*\*", text, flags=re.MULTILINE)))
+    assert failing == EXPECTED[path]
+    assert status == (1 if EXPECTED[path] else 0)
+    if EXPECTED[path]:                       # the first counter-example runs as pasted and fails on the variant
+        code = re.findall(r"^```python\n(.*?)^```$", text, flags=re.DOTALL | re.MULTILINE)[0]
+        assert "critic_loss_variant(" in code
+        proc = subprocess.run([sys.executable, "-"], input=code, text=True, capture_output=True, cwd=ROOT,
+                              timeout=120, check=False)
+        assert proc.returncode != 0 and "CheckFailure" in proc.stderr
+
+
+def test_usage_errors_name_the_fix(tmp_path, capsys):
+    assert audit.main(["--critic-loss", "examples.deep_variants.critic_losses:nope", "--out-dir", str(tmp_path)]) == 2
+    assert "has no attribute 'nope'" in capsys.readouterr().err
+    assert audit.main(["--critic-loss", "numpy:sum", "--out-dir", str(tmp_path)]) == 2
+    assert "signature of regularisers.cvp_critic_loss" in capsys.readouterr().err
+    assert audit.main(["reference", "--critic-loss", "numpy:sum", "--out-dir", str(tmp_path)]) == 2
+    assert "not both" in capsys.readouterr().err
