@@ -151,6 +151,13 @@ CLAUSES: dict[str, Clause] = {c.id: c for c in [
            ("reference.losses.alg2_loss",),
            "The critic loss and its gradient are L_B + α/(|B|n) Σ (Q̂(s_p, a_p) - μ_Q)² for the given "
            "pseudo-data."),
+    Clause("alg:2-target", "Sec. 6.1, Alg. 2 with a target network (a consequence; not stated in the paper)",
+           "For a tabular critic and a fixed policy, Alg. 2's update with a target network that tracks the "
+           "critic converges to the fixed point of semi-gradient TD with the prior term, (EᵀΦ + αP)Q = Eᵀr + "
+           "αPμ_Q; it is Eq. 8's minimiser only when no transition bootstraps.",
+           ("reference.losses.semi_gradient_fixed_point",),
+           "A deep CVP critic trained with target networks estimates the semi-gradient fixed point, not Eq. 8's "
+           "minimiser (Claim 5's posterior mean); the gap is the semi-gradient bias, zero at γ = 0."),
 ]}
 
 

@@ -130,6 +130,41 @@ def eq8_minimiser(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.nd
     return (mu + delta).reshape(dataset.n_states, dataset.n_actions)
 
 
+def semi_gradient_fixed_point(dataset: TabularDataset, policy, gamma: float, p_pseudo: np.ndarray,
+                              alpha: float, mu_q: float) -> np.ndarray:
+    """The fixed point of semi-gradient TD on Eq. 8: what Alg. 2's critic update converges to, for
+    a tabular critic and a fixed policy, when the bootstrap target comes from a target network
+    that tracks the critic (a consequence of Alg. 2, not in the paper: clause ``alg:2-target``).
+
+    With the target Q̄(s', π(s')) held fixed, Eq. 8's gradient in Q is
+    2 Eᵀ(E Q - r - Γ N Q̄) + 2α P (Q - μ_Q), where E and N are the one-hot rows of (s_i, a_i) and
+    (s'_i, π(s'_i)), Γ = diag(γ_i) (Eq. 1) and P = diag(p_pseudo). A target network that tracks
+    the critic stops moving where Q̄ = Q and this vanishes:
+
+        (EᵀΦ + α P) Q = Eᵀ r + α P μ_Q,      Φ = E - Γ N  (App. B's design matrix).
+
+    Eq. 8's minimiser solves (ΦᵀΦ + α P) Q = Φᵀ r + α P μ_Q instead; the two agree when no
+    transition bootstraps (every γ_i = 0). A state-action with no data and no pseudo mass gets no
+    gradient and keeps its initial value μ_Q; on the others the system is strictly diagonally
+    dominant (row x: n_x + α p_x against at most γ n_x off the diagonal, n_x the transitions
+    from x), so the fixed point is unique and fitted-Q iteration reaches it at rate γ.
+    """
+    Phi = model.design_matrix(dataset, policy, gamma)
+    n_x = Phi.shape[1]
+    x = np.asarray(dataset.s, dtype=int) * dataset.n_actions + np.asarray(dataset.a, dtype=int)
+    E = np.zeros((len(dataset), n_x))
+    E[np.arange(len(dataset)), x] = 1.0
+    p = float(alpha) * np.ravel(p_pseudo).astype(float)
+    seen = (E.sum(0) > 0) | (p > 0)                        # the entries the update moves
+    A = (E.T @ Phi + np.diag(p))[np.ix_(seen, seen)]
+    mu = float(mu_q) * np.ones(n_x)
+    rhs = (E.T @ (dataset.r - Phi @ mu))[seen]             # in δ = Q - μ_Q, with δ = 0 where unseen
+    q = mu.copy()
+    if seen.any():
+        q[seen] += np.linalg.solve(A, rhs)
+    return q.reshape(dataset.n_states, dataset.n_actions)
+
+
 def eq8_free_directions(Phi: np.ndarray, zero: np.ndarray) -> np.ndarray:
     """The directions Eq. 8 does not see, as orthonormal columns: ker Φ among the vectors supported
     on the state-actions ``zero`` (a mask: α p = 0 there), embedded in all of X (none when α p > 0

@@ -162,3 +162,30 @@ def eq8_free_directions(states, actions, next_states, terminals, policy, p_pseud
     alpha = _frac(alpha)
     h, _ = _shifted_normal_equations(phi, [0.0] * len(phi), 0.0, n_x, [alpha * _frac(p) for p in p_pseudo])
     return [[float(v) for v in u] for u in null_space(h, n_x)]
+
+
+def semi_gradient_fixed_point(states, actions, rewards, next_states, terminals, policy, p_pseudo, *, n_states: int,
+                              n_actions: int, gamma, alpha, mu_q) -> list[float]:
+    """The fixed point of semi-gradient TD on Eq. 8 (exact): (EᵀΦ + α diag(p)) Q = Eᵀr + α p μ on the
+    state-actions with data or pseudo mass, μ on the others. E's row i is e_{x_i}; built here from
+    the transitions (Eᵀ v adds v_i at x_i)."""
+    n_x = n_states * n_actions
+    phi = design_matrix(states, actions, next_states, terminals, policy, n_actions, n_x, gamma)
+    alpha, mu = _frac(alpha), _frac(mu_q)
+    x = [int(s) * n_actions + int(a) for s, a in zip(states, actions)]
+    diag = [alpha * _frac(p) for p in p_pseudo]
+    seen = [k for k in range(n_x) if k in x or diag[k] != 0]
+    a = [[Fraction(0)] * n_x for _ in range(n_x)]            # EᵀΦ + diag(α p)
+    for i, row in enumerate(phi):
+        for j, v in enumerate(row):
+            a[x[i]][j] += v
+    rhs = [Fraction(0)] * n_x                                 # Eᵀ(r - Φ μ1)
+    for i, row in enumerate(phi):
+        rhs[x[i]] += _frac(rewards[i]) - mu * sum(row, Fraction(0))
+    for k in range(n_x):
+        a[k][k] += diag[k]
+    delta = solve([[a[i][j] for j in seen] for i in seen], [rhs[i] for i in seen]) if seen else []
+    q = [mu] * n_x
+    for k, d in zip(seen, delta):
+        q[k] = mu + d
+    return [float(v) for v in q]
