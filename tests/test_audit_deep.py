@@ -81,3 +81,13 @@ def test_usage_errors_name_the_fix(tmp_path, capsys):
     assert "signature of regularisers.cvp_critic_loss" in capsys.readouterr().err
     assert audit.main(["reference", "--critic-loss", "numpy:sum", "--out-dir", str(tmp_path)]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_semi_gradient_bias_report_is_zero_without_bootstrapping_and_positive_with_it():
+    from spec_tests import semi_gradient_bias
+
+    none, some = semi_gradient_bias.measure(20, seed=1, gammas=(0.0, 0.9), alphas=(1.0,))
+    assert none["abs"][-1] < 1e-9                 # γ = 0: semi-gradient = gradient (Eq. 8's minimiser)
+    assert some["abs"][0] > 1e-3                  # γ = 0.9: the fixed point is not Claim 5's posterior mean
+    text = semi_gradient_bias.markdown([none, some], seed=1)
+    assert text.count("\n| 0") == 1 and "| 0.9 | 1 | 20 |" in text
