@@ -90,4 +90,4 @@ def test_semi_gradient_bias_report_is_zero_without_bootstrapping_and_positive_wi
     assert none["abs"][-1] < 1e-9                 # γ = 0: semi-gradient = gradient (Eq. 8's minimiser)
     assert some["abs"][0] > 1e-3                  # γ = 0.9: the fixed point is not Claim 5's posterior mean
     text = semi_gradient_bias.markdown([none, some], seed=1)
-    assert text.count("\n| 0") == 1 and "| 0.9 | 1 | 20 |" in text
+    assert "\n| 0 | 1 | 20 |" in text and "\n| 0.9 | 1 | 20 |" in text
