@@ -41,7 +41,7 @@ from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
-USAGE = "cvp-audit TARGET | --critic-loss PKG.MOD:FN [options] [-- PYTEST ARGS]"
+USAGE = "cvp-audit TARGET | --critic-loss PKG.MOD:FN | --agent PKG.MOD:FACTORY [options] [-- PYTEST ARGS]"
 
 
 class UsageError(Exception):
@@ -251,6 +251,13 @@ def _parser() -> argparse.ArgumentParser:
                         help="audit a deep critic loss instead: a torch or jax function with the signature of "
                              "regularisers.cvp_critic_loss, wrapped into alg2_critic_loss and fit_tabular_q through "
                              "a tabular critic (spec_tests/deep_variants.py)")
+    parser.add_argument("--agent", metavar="PKG.MOD:FACTORY",
+                        help="audit a deep agent's whole update rule instead: FACTORY(dataset, policy, settings) "
+                             "builds it on a tabular critic with a fixed policy; it is trained on random tabular "
+                             "MDPs and compared with the semi-gradient fixed point (spec_tests/agent_audit.py)")
+    parser.add_argument("--draws", type=int, default=4, help="--agent: random MDPs to train on (default 4)")
+    parser.add_argument("--steps", type=int, default=4000, help="--agent: updates per MDP (default 4000)")
+    parser.add_argument("--seed", type=int, default=0, help="--agent: seed of the drawn MDPs (default 0)")
     parser.add_argument("--name", help="report file name (default: the variant's `name`)")
     parser.add_argument("--out-dir", type=Path, default=Path("reports/audit"), help="default: reports/audit")
     parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
@@ -267,8 +274,13 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ours, pytest_args = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
     parser = _parser()
     args, unknown = parser.parse_known_args(ours)
-    if args.critic_loss and args.target:
-        raise UsageError(f"give a TARGET or --critic-loss, not both (got {args.target!r} and {args.critic_loss!r})")
+    given = [x for x in (args.target, args.critic_loss, args.agent) if x]
+    if len(given) > 1:
+        raise UsageError(f"give one of TARGET, --critic-loss, --agent (got {', '.join(map(repr, given))}): not both")
+    if args.agent:
+        if args.draws < 1 or args.steps < 1:
+            raise UsageError("--draws and --steps must be at least 1")
+        return args, pytest_args
     if args.critic_loss:
         args.target = deep_variants.PREFIX + args.critic_loss
     if not args.target:
@@ -341,10 +353,30 @@ def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
     return status
 
 
+def run_agent_audit(args: argparse.Namespace) -> int:
+    from spec_tests import agent_audit
+
+    try:
+        agent_audit.load_factory(args.agent)
+    except Exception as err:  # noqa: BLE001 -- a bad path, or whatever the factory's module raised on import
+        raise UsageError(f"--agent {args.agent!r}: {type(err).__name__}: {err}") from None
+    print(f"cvp-audit: training {args.agent} on {args.draws} tabular MDPs x {args.steps} updates", flush=True)
+    results = agent_audit.run(args.agent, args.draws, args.steps, args.seed)
+    text, status = agent_audit.markdown(args.agent, results, args.steps, args.seed, agent_audit.SETTINGS)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+    out = args.out_dir / f"agent_{_slug(args.name or args.agent)}.md"
+    out.write_text(text)
+    verdict = next(line for line in text.splitlines() if line.startswith("**Verdict"))
+    print(f"cvp-audit: wrote {out}: {verdict.replace('*', '')}")
+    return status
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         args, pytest_args = parse_args(argv)
+        if args.agent:
+            return run_agent_audit(args)
         return run_audit(args, pytest_args)
     except UsageError as err:
         print(f"cvp-audit: {err}", file=sys.stderr)

@@ -91,3 +91,45 @@ def test_semi_gradient_bias_report_is_zero_without_bootstrapping_and_positive_wi
     assert some["abs"][0] > 1e-3                  # γ = 0.9: the fixed point is not Claim 5's posterior mean
     text = semi_gradient_bias.markdown([none, some], seed=1)
     assert "\n| 0 | 1 | 20 |" in text and "\n| 0.9 | 1 | 20 |" in text
+
+
+#: the shipped agent factories and whether each must conform (examples/deep_variants/agents.py)
+AGENTS = {"examples.deep_variants.agents:cvp_sac": True, "examples.deep_variants.agents:cvp_td3": True,
+          "examples.deep_variants.agents:cvp_sac_prior_on_target": False,
+          "examples.deep_variants.agents:cvp_sac_pseudo_at_source": False}
+
+
+@pytest.mark.parametrize("path", list(AGENTS))
+def test_agent_audit_verdicts(path, tmp_path):
+    """`cvp-audit --agent` on one drawn MDP (4000 updates): the project's CVP-SAC and CVP-TD3 reach the
+    semi-gradient fixed point; a prior term read from the target critics, or pseudo pairs at the wrong
+    states, does not."""
+    status = audit.main(["--agent", path, "--draws", "1", "--steps", "4000", "--out-dir", str(tmp_path)])
+    (report,) = tmp_path.glob("agent_*.md")
+    text = report.read_text()
+    assert status == (0 if AGENTS[path] else 1)
+    assert ("**Verdict: conforms" in text) == AGENTS[path]
+    row = next(line for line in text.splitlines() if line.startswith("| 0 |"))
+    dist_a, tol, within, _dist_b, bias = (c.strip() for c in row.split("|")[5:10])
+    assert (float(dist_a) <= float(tol)) == AGENTS[path] and within == ("yes" if AGENTS[path] else "**no**")
+    assert float(bias) > 0.05                  # the drawn MDP bootstraps: (a) and Eq. 8's minimiser differ
+
+
+def test_agent_audit_matches_the_harness_directly():
+    """The harness's closed forms for one problem, computed here from the transitions by hand: Alg. 2's
+    prior on the whole dataset is p = C/(2N) with α_ref = 2Nα ("mean" reduction)."""
+    from reference.mdp import TabularDataset
+    from spec_tests import agent_audit
+
+    data = TabularDataset(n_states=2, n_actions=2, states=(0, 0, 1), actions=(0, 1, 1), rewards=(1.0, 0.0, 0.5),
+                          next_states=(1, 1, 0), terminals=(False, True, False))
+    p, alpha_ref = agent_audit.alg2_prior(data, (1, 0), {**agent_audit.SETTINGS, "alpha": 0.1})
+    np.testing.assert_allclose(p, [[0, 3 / 6], [3 / 6, 0]])      # s_p ∈ {0, 0, 1, 1, 1, 0}, a_p = π(s_p)
+    assert alpha_ref == pytest.approx(2 * 3 * 0.1)
+
+
+def test_agent_audit_usage_errors(tmp_path, capsys):
+    assert audit.main(["--agent", "examples.deep_variants.agents:nope", "--out-dir", str(tmp_path)]) == 2
+    assert "no function 'nope'" in capsys.readouterr().err
+    assert audit.main(["--agent", "examples.deep_variants.agents:cvp_sac", "--steps", "0"]) == 2
+    assert "at least 1" in capsys.readouterr().err
