@@ -30,9 +30,6 @@ with (s_p, π(s_p)) = x, p = C/(2N) and α_ref = 2Nα ("mean" Bellman reduction)
 
 from __future__ import annotations
 
-import importlib
-import os
-import sys
 import time
 from dataclasses import dataclass
 
@@ -110,16 +107,10 @@ def tolerance(a: np.ndarray, settings: dict, steps: int) -> float:
 
 
 def load_factory(path: str):
-    if ":" not in path:
-        raise ValueError(f"--agent {path!r}: use package.module:FACTORY")
-    module_name, attr = path.split(":", 1)
-    cwd = os.getcwd()
-    if cwd not in sys.path and "" not in sys.path:
-        sys.path.insert(0, cwd)
-    module = importlib.import_module(module_name)
-    if not callable(getattr(module, attr, None)):
-        raise ValueError(f"--agent {path!r}: module {module_name!r} has no function {attr!r}")
-    return getattr(module, attr)
+    """The factory at ``package.module:FACTORY``."""
+    from spec_tests.deep_variants import load_function
+
+    return load_function(path, "--agent")
 
 
 def audit_draw(factory, data: TabularDataset, policy, settings: dict, steps: int) -> Draw:

@@ -345,12 +345,16 @@ def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
         raise UsageError(f"nothing to audit: the selection {' '.join(selection) or ''} ran no test of a method "
                          f"{impl.name!r} provides")
     text, status = audit_markdown(args.target, impl, results, problems=problems, selection=selection)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    out = args.out_dir / f"{_slug(args.name or impl.name)}.md"
+    _write_report(args.out_dir / f"{_slug(args.name or impl.name)}.md", text)
+    return status
+
+
+def _write_report(out: Path, text: str) -> None:
+    """Write a report and print its verdict line."""
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     verdict = next(line for line in text.splitlines() if line.startswith("**Verdict"))
     print(f"cvp-audit: wrote {out}: {verdict.replace('*', '')}")
-    return status
 
 
 def run_agent_audit(args: argparse.Namespace) -> int:
@@ -363,11 +367,7 @@ def run_agent_audit(args: argparse.Namespace) -> int:
     print(f"cvp-audit: training {args.agent} on {args.draws} tabular MDPs x {args.steps} updates", flush=True)
     results = agent_audit.run(args.agent, args.draws, args.steps, args.seed)
     text, status = agent_audit.markdown(args.agent, results, args.steps, args.seed, agent_audit.SETTINGS)
-    args.out_dir.mkdir(parents=True, exist_ok=True)
-    out = args.out_dir / f"agent_{_slug(args.name or args.agent)}.md"
-    out.write_text(text)
-    verdict = next(line for line in text.splitlines() if line.startswith("**Verdict"))
-    print(f"cvp-audit: wrote {out}: {verdict.replace('*', '')}")
+    _write_report(args.out_dir / f"agent_{_slug(args.name or args.agent)}.md", text)
     return status
 
 

@@ -52,20 +52,26 @@ def import_lines(target: str) -> str:
             f"impl = critic_loss_variant({target[len(PREFIX):]!r})")
 
 
-def _load_function(path: str):
+def load_function(path: str, option: str):
+    """The function at ``package.module:FUNCTION`` (the current directory importable); ValueError
+    naming ``option`` for a malformed path, a missing attribute or one that is not callable."""
     if ":" not in path:
-        raise ValueError(f"--critic-loss {path!r}: use package.module:FUNCTION")
+        raise ValueError(f"{option} {path!r}: use package.module:FUNCTION")
     module_name, attr = path.split(":", 1)
     cwd = os.getcwd()
     if cwd not in sys.path and "" not in sys.path:
         sys.path.insert(0, cwd)
     module = importlib.import_module(module_name)
-    try:
-        fn = getattr(module, attr)
-    except AttributeError:
-        raise ValueError(f"--critic-loss {path!r}: module {module_name!r} has no attribute {attr!r}") from None
+    fn = getattr(module, attr, None)
+    if fn is None:
+        raise ValueError(f"{option} {path!r}: module {module_name!r} has no function {attr!r}")
     if not callable(fn):
-        raise ValueError(f"--critic-loss {path!r}: {attr!r} is not a function")
+        raise ValueError(f"{option} {path!r}: {attr!r} is not a function")
+    return fn
+
+
+def _load_function(path: str):
+    fn = load_function(path, "--critic-loss")
     params = inspect.signature(fn).parameters
     missing = [k for k in ("alpha", "mu_q", "n_samples") if k not in params]
     if len(params) < 3 or missing:

@@ -76,7 +76,7 @@ def test_shipped_critic_losses_get_their_verdicts(path, tmp_path):
 
 def test_usage_errors_name_the_fix(tmp_path, capsys):
     assert audit.main(["--critic-loss", "examples.deep_variants.critic_losses:nope", "--out-dir", str(tmp_path)]) == 2
-    assert "has no attribute 'nope'" in capsys.readouterr().err
+    assert "has no function 'nope'" in capsys.readouterr().err
     assert audit.main(["--critic-loss", "numpy:sum", "--out-dir", str(tmp_path)]) == 2
     assert "signature of regularisers.cvp_critic_loss" in capsys.readouterr().err
     assert audit.main(["reference", "--critic-loss", "numpy:sum", "--out-dir", str(tmp_path)]) == 2
