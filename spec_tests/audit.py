@@ -41,6 +41,7 @@ from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
+DEFAULT_OUT_DIR = Path("reports/audit")
 USAGE = "cvp-audit TARGET | --critic-loss PKG.MOD:FN | --agent PKG.MOD:FACTORY [options] [-- PYTEST ARGS]"
 
 
@@ -259,7 +260,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--steps", type=int, default=4000, help="--agent: updates per MDP (default 4000)")
     parser.add_argument("--seed", type=int, default=0, help="--agent: seed of the drawn MDPs (default 0)")
     parser.add_argument("--name", help="report file name (default: the variant's `name`)")
-    parser.add_argument("--out-dir", type=Path, default=Path("reports/audit"), help="default: reports/audit")
+    parser.add_argument("--out-dir", type=Path, default=DEFAULT_OUT_DIR,
+                        help="default: reports/audit (--agent: reports/audit/agents)")
     parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="run only the tests whose names match "
                         "(pytest -k); the report says the run is partial")
@@ -367,7 +369,8 @@ def run_agent_audit(args: argparse.Namespace) -> int:
     print(f"cvp-audit: training {args.agent} on {args.draws} tabular MDPs x {args.steps} updates", flush=True)
     results = agent_audit.run(args.agent, args.draws, args.steps, args.seed)
     text, status = agent_audit.markdown(args.agent, results, args.steps, args.seed, agent_audit.SETTINGS)
-    _write_report(args.out_dir / f"agent_{_slug(args.name or args.agent)}.md", text)
+    out_dir = args.out_dir / "agents" if args.out_dir == DEFAULT_OUT_DIR else args.out_dir   # beside the variants'
+    _write_report(out_dir / f"agent_{_slug(args.name or args.agent)}.md", text)
     return status
 
 
