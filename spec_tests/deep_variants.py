@@ -177,18 +177,35 @@ class _CriticLossVariant:
                                      mu_q=float(mu_q), n_samples=1, bellman_reduction="sum")
             else:
                 bellman = xp.zeros((), dtype=flat.dtype)
-            total = bellman
-            for j in np.flatnonzero(flat_p):        # E[prior] = Σ_j p_j prior(every pseudo pair = j)
-                q_pred = table[s, a] if len(s) else xp.zeros(1, dtype=flat.dtype) + float(mu_q)
-                target = (xp.asarray(rew) + xp.asarray(gam) * table[s2, a2]) if len(s) else q_pred
-                _, prior = self.fn(q_pred, target, xp.zeros(n_pairs, dtype=flat.dtype) + flat[j],
-                                   alpha=float(alpha) / 2, mu_q=float(mu_q), n_samples=1, bellman_reduction="sum")
-                total = total + float(flat_p[j]) * prior
-            return total
+            q_pred = table[s, a] if len(s) else xp.zeros(1, dtype=flat.dtype) + float(mu_q)
+            target = (xp.asarray(rew) + xp.asarray(gam) * table[s2, a2]) if len(s) else q_pred
+            return bellman + self._expected_prior(flat, q_pred, target, xp, flat_p, n_pairs, alpha=float(alpha) / 2,
+                                                  mu_q=float(mu_q))
 
         q0 = np.full(p.size, float(mu_q))
         flat = _newton_nearest(lambda q, hessian=True: self._value_grad_hess(loss, q, hessian=hessian), q0)
         return flat.reshape(shape)
+
+
+    def _expected_prior(self, flat, q_pred, target, xp, weights, n_pairs: int, *, alpha: float, mu_q: float):
+        """E[prior] = Σ_j p_j prior(every pseudo pair = j): one call with a leading axis over j (the
+        trainers' losses broadcast leading axes), else one call per j."""
+        js = np.flatnonzero(weights)
+        kw = dict(alpha=alpha, mu_q=mu_q, n_samples=1, bellman_reduction="sum")
+        w = xp.asarray(weights[js])
+        try:
+            rows = xp.zeros((len(js), 1)) + q_pred[None, :]
+            _, prior = self.fn(rows, xp.zeros((len(js), 1)) + target[None, :],
+                               flat[js][:, None] + xp.zeros((1, n_pairs)), **kw)
+            if tuple(prior.shape) == (len(js),):
+                return (w * prior).sum()
+        except (TypeError, ValueError, IndexError, RuntimeError):
+            pass
+        total = 0.0
+        for j in js:
+            _, prior = self.fn(q_pred, target, xp.zeros(n_pairs) + flat[j], **kw)
+            total = total + float(weights[j]) * prior
+        return total
 
 
 class _TorchCriticLoss(_CriticLossVariant):
@@ -230,6 +247,13 @@ class _JaxCriticLoss(_CriticLossVariant):
         import impls.jax_impl  # noqa: F401  (turns on float64 before any array is made)
 
         f = lambda t: loss(t, jnp)  # noqa: E731
-        value, grad = jax.value_and_grad(f)(jnp.asarray(q, dtype=jnp.float64))
-        hess = np.asarray(jax.hessian(f)(jnp.asarray(q, dtype=jnp.float64))).reshape(q.size, q.size) if hessian else None
+        x = jnp.asarray(q, dtype=jnp.float64)
+        cached = getattr(self, "_jitted", None)
+        if (cached is None or cached[0] is not loss) and not hessian:    # one gradient: not worth compiling
+            value, grad = jax.value_and_grad(f)(x)
+            return float(value), np.asarray(grad), None
+        if cached is None or cached[0] is not loss:    # Newton's loop: compiled once per fit
+            cached = self._jitted = (loss, jax.jit(jax.value_and_grad(f)), jax.jit(jax.hessian(f)))
+        value, grad = cached[1](x)
+        hess = np.asarray(cached[2](x)).reshape(q.size, q.size) if hessian else None
         return float(value), np.asarray(grad), hess
