@@ -172,40 +172,36 @@ class _CriticLossVariant:
         def loss(flat, xp):
             table = flat.reshape(shape)
             if len(s):
-                bellman, _ = self.fn(table[s, a], xp.asarray(rew) + xp.asarray(gam) * table[s2, a2],
-                                     xp.zeros(n_pairs, dtype=flat.dtype) + float(mu_q), alpha=float(alpha) / 2,
-                                     mu_q=float(mu_q), n_samples=1, bellman_reduction="sum")
-            else:
-                bellman = xp.zeros((), dtype=flat.dtype)
-            q_pred = table[s, a] if len(s) else xp.zeros(1, dtype=flat.dtype) + float(mu_q)
-            target = (xp.asarray(rew) + xp.asarray(gam) * table[s2, a2]) if len(s) else q_pred
-            return bellman + self._expected_prior(flat, q_pred, target, xp, flat_p, n_pairs, alpha=float(alpha) / 2,
+                q_pred, target = table[s, a], xp.asarray(rew) + xp.asarray(gam) * table[s2, a2]
+            else:                                   # no data: one pair at μ_Q with zero TD error, prior only
+                q_pred = target = xp.zeros(1) + float(mu_q)
+            bellman, prior = self._expected_terms(flat, q_pred, target, xp, flat_p, n_pairs, alpha=float(alpha) / 2,
                                                   mu_q=float(mu_q))
+            return bellman + prior
 
         q0 = np.full(p.size, float(mu_q))
         flat = _newton_nearest(lambda q, hessian=True: self._value_grad_hess(loss, q, hessian=hessian), q0)
         return flat.reshape(shape)
 
 
-    def _expected_prior(self, flat, q_pred, target, xp, weights, n_pairs: int, *, alpha: float, mu_q: float):
-        """E[prior] = Σ_j p_j prior(every pseudo pair = j): one call with a leading axis over j (the
-        trainers' losses broadcast leading axes), else one call per j."""
+    def _expected_terms(self, flat, q_pred, target, xp, weights, n_pairs: int, *, alpha: float, mu_q: float):
+        """(Bellman term, E[prior]) with E[prior] = Σ_j p_j prior(every pseudo pair = j): one call with a
+        leading axis over j (the trainers' losses broadcast leading axes), else one call per j."""
         js = np.flatnonzero(weights)
         kw = dict(alpha=alpha, mu_q=mu_q, n_samples=1, bellman_reduction="sum")
-        w = xp.asarray(weights[js])
         try:
-            rows = xp.zeros((len(js), 1)) + q_pred[None, :]
-            _, prior = self.fn(rows, xp.zeros((len(js), 1)) + target[None, :],
-                               flat[js][:, None] + xp.zeros((1, n_pairs)), **kw)
-            if tuple(prior.shape) == (len(js),):
-                return (w * prior).sum()
+            bellman, prior = self.fn(xp.zeros((len(js), 1)) + q_pred[None, :],
+                                     xp.zeros((len(js), 1)) + target[None, :],
+                                     flat[js][:, None] + xp.zeros((1, n_pairs)), **kw)
+            if tuple(prior.shape) == (len(js),) and tuple(bellman.shape) == (len(js),):
+                return bellman[0], (xp.asarray(weights[js]) * prior).sum()
         except (TypeError, ValueError, IndexError, RuntimeError):
             pass
         total = 0.0
         for j in js:
-            _, prior = self.fn(q_pred, target, xp.zeros(n_pairs) + flat[j], **kw)
+            bellman, prior = self.fn(q_pred, target, xp.zeros(n_pairs) + flat[j], **kw)
             total = total + float(weights[j]) * prior
-        return total
+        return bellman, total
 
 
 class _TorchCriticLoss(_CriticLossVariant):

@@ -101,13 +101,16 @@ def _sac_config(dataset, settings, **extra):
                      normalize_states=False, reward_normalization="none", update_path="faithful", **extra)
 
 
-def cvp_sac(dataset, policy, settings):
-    """The project's CVP-SAC (SACAgent, faithful update) on a tabular critic with the policy fixed."""
+def _sac_agent(dataset, settings, **extra):
     from impls.torch_impl.deep.sac import SACAgent
 
-    cfg = _sac_config(dataset, settings)
-    agent = SACAgent(cfg, _prepared(dataset, cfg), settings["seed"])
-    return _tabularise(agent, dataset, policy, settings)
+    cfg = _sac_config(dataset, settings, **extra)
+    return SACAgent(cfg, _prepared(dataset, cfg), settings["seed"])
+
+
+def cvp_sac(dataset, policy, settings):
+    """The project's CVP-SAC (SACAgent, faithful update) on a tabular critic with the policy fixed."""
+    return _tabularise(_sac_agent(dataset, settings), dataset, policy, settings)
 
 
 def cvp_td3(dataset, policy, settings):
@@ -137,19 +140,11 @@ class _PseudoFromTarget(TabularCritics):
 
 def cvp_sac_prior_on_target(dataset, policy, settings):
     """CVP-SAC whose prior term evaluates the target critics (no gradient reaches the critics)."""
-    agent = cvp_sac(dataset, policy, settings)
-    critics = _PseudoFromTarget(dataset.observations.shape[1], dataset.actions.shape[1], settings["mu_q"])
-    critics.load_state_dict(agent.critics.state_dict())
-    agent.critics = critics
-    object.__setattr__(critics, "target", agent.target_critics)     # not a submodule: no parameters of its own
-    agent.critic_opt = torch.optim.Adam(agent.critics.parameters(), lr=agent.cfg.critic_lr)
+    agent = _tabularise(_sac_agent(dataset, settings), dataset, policy, settings, critics_cls=_PseudoFromTarget)
+    object.__setattr__(agent.critics, "target", agent.target_critics)   # not a submodule: no parameters of its own
     return agent
 
 
 def cvp_sac_pseudo_at_source(dataset, policy, settings):
     """CVP-SAC with pseudo_next_eval="state": pseudo pairs (s, a ~ π(·|s')) instead of Alg. 2's S_B = {s, s'}."""
-    from impls.torch_impl.deep.sac import SACAgent
-
-    cfg = _sac_config(dataset, settings, pseudo_next_eval="state")
-    agent = SACAgent(cfg, _prepared(dataset, cfg), settings["seed"])
-    return _tabularise(agent, dataset, policy, settings)
+    return _tabularise(_sac_agent(dataset, settings, pseudo_next_eval="state"), dataset, policy, settings)
