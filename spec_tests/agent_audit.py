@@ -10,8 +10,8 @@ action indices, ``settings`` the hyperparameters the audit fixes (``gamma``, ``a
 its own update rule -- its optimiser, target networks, Polyak averaging, update order -- on a
 *tabular* critic (one entry per state-action) with the policy fixed, every update on the whole
 dataset, and expose ``train_steps(n, log_every)`` and ``q_values(observations, actions)`` (the
-trainer's interface). :func:`tabular_torch_agent` makes such an agent of the project's torch
-SAC / TD3 agents (``examples/deep_variants/agents.py``).
+trainer's interface). ``examples/deep_variants/agents.py`` makes such agents of the project's
+torch SAC / TD3 agents, ``examples/deep_variants/jax_agents.py`` of the jax SAC agent.
 
 The audit trains it on ``--draws`` random problems and compares its critic with two closed forms
 of the reference, at the α and p_pseudo that Alg. 2 implies for these settings (every transition

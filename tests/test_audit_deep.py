@@ -95,17 +95,20 @@ def test_semi_gradient_bias_report_is_zero_without_bootstrapping_and_positive_wi
     assert "\n| 0 | 1 | 20 |" in text and "\n| 0.9 | 1 | 20 |" in text
 
 
-#: the shipped agent factories and whether each must conform (examples/deep_variants/agents.py)
+#: the shipped agent factories and whether each must conform (examples/deep_variants/agents.py, torch;
+#: jax_agents.py, the jax trainer's agent through its network hook)
 AGENTS = {"examples.deep_variants.agents:cvp_sac": True, "examples.deep_variants.agents:cvp_td3": True,
           "examples.deep_variants.agents:cvp_sac_prior_on_target": False,
-          "examples.deep_variants.agents:cvp_sac_pseudo_at_source": False}
+          "examples.deep_variants.agents:cvp_sac_pseudo_at_source": False,
+          "examples.deep_variants.jax_agents:cvp_sac": True,
+          "examples.deep_variants.jax_agents:cvp_sac_pseudo_at_source": False}
 
 
 @pytest.mark.parametrize("path", list(AGENTS))
 def test_agent_audit_verdicts(path, tmp_path):
-    """`cvp-audit --agent` on one drawn MDP (4000 updates): the project's CVP-SAC and CVP-TD3 reach the
-    semi-gradient fixed point; a prior term read from the target critics, or pseudo pairs at the wrong
-    states, does not."""
+    """`cvp-audit --agent` on one drawn MDP (4000 updates): the project's CVP-SAC (torch and jax) and
+    CVP-TD3 reach the semi-gradient fixed point; a prior term read from the target critics, or pseudo
+    pairs at the wrong states, does not."""
     status = audit.main(["--agent", path, "--draws", "1", "--steps", "4000", "--out-dir", str(tmp_path)])
     (report,) = tmp_path.glob("agent_*.md")
     text = report.read_text()

@@ -167,3 +167,17 @@ def test_data_presence_is_checked_without_reading_the_data(tmp_path, monkeypatch
     meta.mkdir(parents=True)
     (meta / "metadata.json").write_text("{}")
     assert sources.is_present({"id": "walker2d-medium-v2"}) and sources.is_present({"id": "mujoco/walker2d/medium-v0"})
+
+
+def test_a_setting_added_later_leaves_recorded_fingerprints_alone_at_its_old_value():
+    """deep_configs.ADDED_SETTINGS: a run's settings now carry ``full_batch`` (added after the committed
+    runs were made, all with minibatches); at False the fingerprint is the one the settings without it
+    hash to, and True (a different run) changes it."""
+    from dataclasses import replace
+
+    (run,) = [r for r in d4rl.plan(_profile(g={"tasks": ["hopper-medium"], "algorithms": ["cvp_sac"]}),
+                                   resolve_data=False) if r.seed == 0]
+    assert run.settings["full_batch"] is False
+    without = replace(run, settings={k: v for k, v in run.settings.items() if k != "full_batch"})
+    assert run.fingerprint == without.fingerprint and run.work_key == without.work_key
+    assert replace(run, settings={**run.settings, "full_batch": True}).fingerprint != run.fingerprint

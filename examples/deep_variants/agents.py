@@ -13,7 +13,8 @@ Each factory builds the agent class the trainer uses (``SACAgent`` on its faithf
 looked up from the one-hot inputs; the twin critics and their target copies) and the fixed policy
 (one-hot π(s), log π = 0, no parameters the update can move). Everything else -- the update, its
 Adam, the TD3 target smoothing and delayed updates, the Polyak averaging, the order of the steps
--- is the agent's own. Every update uses the whole dataset (no batch sampling noise).
+-- is the agent's own. Every update uses the whole dataset (``full_batch``: no batch sampling noise).
+The jax agent's factories are in ``jax_agents.py``.
 """
 
 from __future__ import annotations
@@ -88,7 +89,6 @@ def _tabularise(agent, dataset, policy, settings, critics_cls=TabularCritics):
     opt_kw = getattr(agent, "adam_options", {})
     agent.critic_opt = torch.optim.Adam(agent.critics.parameters(), lr=agent.cfg.critic_lr, **opt_kw)
     agent.actor_opt = torch.optim.Adam(agent.actor.parameters(), lr=agent.cfg.actor_lr, **opt_kw)
-    agent.sample_batch = lambda: dict(agent.tensors)                 # every update on the whole dataset
     return agent
 
 
@@ -97,7 +97,7 @@ def _sac_config(dataset, settings, **extra):
 
     return SACConfig(gamma=settings["gamma"], alpha=settings["alpha"], mu_q=settings["mu_q"],
                      critic_lr=settings["critic_lr"], tau=settings["tau"], n_samples=settings["n_samples"],
-                     bellman_reduction=settings["bellman_reduction"], batch_size=len(dataset.rewards),
+                     bellman_reduction=settings["bellman_reduction"], full_batch=True,
                      normalize_states=False, reward_normalization="none", update_path="faithful", **extra)
 
 
@@ -120,7 +120,7 @@ def cvp_td3(dataset, policy, settings):
 
     cfg = TD3Config(gamma=settings["gamma"], alpha=settings["alpha"], mu_q=settings["mu_q"],
                     critic_lr=settings["critic_lr"], tau=settings["tau"], n_samples=settings["n_samples"],
-                    bellman_reduction=settings["bellman_reduction"], batch_size=len(dataset.rewards),
+                    bellman_reduction=settings["bellman_reduction"], full_batch=True,
                     normalize_states=False, regulariser="cvp")
     agent = TD3Agent(cfg, _prepared(dataset, cfg), settings["seed"])
     return _tabularise(agent, dataset, policy, settings)

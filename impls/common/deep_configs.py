@@ -54,6 +54,8 @@ class RunConfig:
 class SACConfig:
     # --- backbone (Table 3 / CORL cql.py TrainConfig)
     batch_size: int = 256             # paper (Table 3) = CORL
+    full_batch: bool = False          # ours: every update on the whole dataset, no index draw (the
+                                      # agent audit's setting; batch_size is then unused)
     gamma: float = 0.99               # paper (Table 3) = CORL discount
     actor_lr: float = 3e-5            # paper (Table 3) = CORL policy_lr
     critic_lr: float = 3e-4           # paper (Table 3) = CORL qf_lr
@@ -115,6 +117,8 @@ class SACConfig:
 @dataclass
 class TD3Config:
     batch_size: int = 256             # CORL td3_bc = Fujimoto's TD3
+    full_batch: bool = False          # App. D: the GP experiments' naive TD3 trains full-batch (every
+                                      # update on the whole dataset; batch_size is then unused)
     gamma: float = 0.99               # CORL
     actor_lr: float = 3e-4            # CORL td3_bc / TD3
     critic_lr: float = 3e-4           # CORL
@@ -408,7 +412,22 @@ def to_dict(cfg) -> dict:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
+#: Settings added after runs were recorded, each with the value every earlier run had. A run's
+#: fingerprint leaves such a setting out while it holds that value, so that adding a setting does
+#: not make every recorded run (reports/*/runs) and checkpoint stale; any other value enters it.
+ADDED_SETTINGS = {"full_batch": False}
+
+
+def fingerprint_dict(settings: dict) -> dict:
+    """``settings`` (a :func:`to_dict` or a run's resolved settings) as fingerprints hash them."""
+    def at_recorded_value(key, value):
+        return key in ADDED_SETTINGS and type(value) is type(ADDED_SETTINGS[key]) and value == ADDED_SETTINGS[key]
+
+    return {k: v for k, v in settings.items() if not at_recorded_value(k, v)}
+
+
 __all__ = [
+    "ADDED_SETTINGS",
     "ALGORITHMS",
     "FAMILIES",
     "BCConfig",
@@ -421,6 +440,7 @@ __all__ = [
     "build_configs",
     "family_of",
     "field",
+    "fingerprint_dict",
     "to_dict",
     "validate",
 ]

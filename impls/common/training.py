@@ -132,7 +132,8 @@ def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
     ignored = ("progress", "checkpoint_every", "log_every") + (("steps",) if deep_configs.family_of(algorithm) != "iql"
                                                               else ())
     run = {k: v for k, v in deep_configs.to_dict(run_cfg).items() if k not in ignored}
-    blob = json.dumps({"algorithm": algorithm, "cfg": deep_configs.to_dict(algo_cfg), "run": run,
+    blob = json.dumps({"algorithm": algorithm, "cfg": deep_configs.fingerprint_dict(deep_configs.to_dict(algo_cfg)),
+                       "run": run,
                        "data": dataset.fingerprint()}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -128,7 +128,10 @@ class D4RLRun:
         return self.dataset is None
 
     def _hash(self, settings: dict) -> str:
-        blob = json.dumps({"algorithm": self.algorithm, "task": self.task, "seed": self.seed, "settings": settings,
+        from impls.common.deep_configs import fingerprint_dict  # settings added later, at their old value, left out
+
+        blob = json.dumps({"algorithm": self.algorithm, "task": self.task, "seed": self.seed,
+                           "settings": fingerprint_dict(settings),
                            "dataset": self.dataset}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -127,8 +127,28 @@ def pair_rows(obs, actions):
     return jnp.concatenate([obs, actions], -1)
 
 
-def critics_q(critics, obs, actions):
-    return critics_on_inputs(critics, pair_rows(obs, actions))
+@dataclasses.dataclass(frozen=True)
+class Networks:
+    """The functions an update evaluates its networks with: the MLPs above by default (:data:`MLP`).
+
+    Static, like :class:`Hyper` (one compiled update per instance). Another instance puts other
+    networks under the same update -- the agent audit's tabular critic and fixed policy
+    (``examples/deep_variants/agents.py``), another architecture -- with the losses, optimisers,
+    target averaging and update order unchanged. Signatures: ``critics(params, rows (N, d_s + d_a))
+    -> (C, N)``; ``actor_sample(params, obs, eps, hp) -> (actions, log π)`` with ``eps`` (N, d_a) or
+    (N, n, d_a); ``actor_deterministic(params, obs, hp) -> actions``.
+    """
+
+    critics: object = critics_on_inputs
+    actor_sample: object = actor_sample
+    actor_deterministic: object = actor_deterministic
+
+    def q(self, critics, obs, actions):
+        return self.critics(critics, pair_rows(obs, actions))
+
+
+#: CORL's MLP actor and critics (every trainer run)
+MLP = Networks()
 
 
 # ------------------------------------------------------------------------------- the update
@@ -136,7 +156,7 @@ def critics_q(critics, obs, actions):
 def init_state(params: dict, hp: Hyper, key) -> dict:
     """The training state: parameters, optimiser states, step and PRNG key."""
     actor_opt, critic_opt, alpha_opt = hp.optimisers()
-    dtype = params["critics"]["W"][0].dtype
+    dtype = jax.tree_util.tree_leaves(params["critics"])[0].dtype
     log_alpha = jnp.zeros((), dtype)                                      # CORL Scalar(0.0)
     return {"actor": params["actor"], "critics": params["critics"], "target_critics": params["target_critics"],
             "log_alpha": log_alpha, "actor_opt": actor_opt.init(params["actor"]),
@@ -144,11 +164,12 @@ def init_state(params: dict, hp: Hyper, key) -> dict:
             "step": jnp.zeros((), jnp.int32), "key": key}
 
 
-def update(state: dict, batch: dict, noise: dict, hp: Hyper):
+def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = MLP):
     """One full update (α, actor, both critics, targets); returns (new state, diagnostics).
 
     ``state["step"]`` is the number of updates done before this one. ``noise``: ``pi`` (B, d_a),
-    ``next`` (B, d_a) and, for cvp, ``pseudo`` (2B, n, d_a): the torch agent's noise dict."""
+    ``next`` (B, d_a) and, for cvp, ``pseudo`` (2B, n, d_a): the torch agent's noise dict.
+    ``nets``: the network functions (:class:`Networks`; CORL's MLPs by default)."""
     actor, critics, target = state["actor"], state["critics"], state["target_critics"]
     log_alpha = state["log_alpha"]
     obs, act, rew = batch["observations"], batch["actions"], batch["rewards"]
@@ -164,8 +185,8 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
     frozen_critics = jax.lax.stop_gradient(critics)                      # critic grads would be discarded
 
     def policy_loss_fn(actor_p):
-        new_actions, log_pi = actor_sample(actor_p, obs, noise["pi"], hp)
-        q_new = critics_q(frozen_critics, obs, new_actions)
+        new_actions, log_pi = nets.actor_sample(actor_p, obs, noise["pi"], hp)
+        q_new = nets.q(frozen_critics, obs, new_actions)
         return (ent_coef * log_pi - jnp.minimum(q_new[0], q_new[1])).mean(), log_pi
 
     (policy_loss, log_pi), actor_grad = jax.value_and_grad(policy_loss_fn, has_aux=True)(actor)
@@ -180,8 +201,8 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
         alpha_loss, alpha_grad = jnp.zeros((), log_alpha.dtype), None
 
     # ---- target and pseudo-data (no gradient into the actor: Alg. 2)
-    next_actions, next_log_pi = actor_sample(actor, nxt, noise["next"], hp)
-    q_next = critics_q(target, nxt, next_actions)
+    next_actions, next_log_pi = nets.actor_sample(actor, nxt, noise["next"], hp)
+    q_next = nets.q(target, nxt, next_actions)
     target_q = jnp.minimum(q_next[0], q_next[1])
     if hp.backup_entropy:
         target_q = target_q - ent_coef * next_log_pi
@@ -190,13 +211,13 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
     rows = pair_rows(obs, act)
     if hp.regulariser == "cvp":
         states_p = jnp.concatenate([obs, nxt], 0)                       # S_B = {s, s'}
-        a_p, _ = actor_sample(actor, states_p, noise["pseudo"], hp)      # (2B, n, d_a)
+        a_p, _ = nets.actor_sample(actor, states_p, noise["pseudo"], hp)  # (2B, n, d_a)
         if hp.pseudo_next_eval == "state":
             states_p = jnp.concatenate([obs, obs], 0)
         rows = jnp.concatenate([rows, jax.lax.stop_gradient(pair_rows(states_p, a_p))], 0)
 
     def critic_loss_fn(critics_p):
-        q_all = critics_on_inputs(critics_p, rows)        # data pairs and pseudo pairs in one pass
+        q_all = nets.critics(critics_p, rows)             # data pairs and pseudo pairs in one pass
         q_pred = q_all[:, :B]
         if hp.regulariser == "cvp":
             q_pseudo = q_all[:, B:]
@@ -241,46 +262,50 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper):
 
 
 def sample_batch_and_noise(key, data: dict, hp: Hyper, dtype):
-    """One step's batch (uniform indices into the dataset arrays) and noise, drawn on the device."""
+    """One step's batch (uniform indices into the dataset arrays, or every transition when
+    ``hp.full_batch``) and noise, drawn on the device."""
     k_idx, k_pi, k_next, k_pseudo = jax.random.split(key, 4)
     n = data["rewards"].shape[0]
-    idx = jax.random.randint(k_idx, (hp.batch_size,), 0, n)
-    batch = {k: data[k][idx] for k in DATA_KEYS}
-    B, d_a = hp.batch_size, hp.action_dim
+    if hp.full_batch:
+        batch, B = {k: data[k] for k in DATA_KEYS}, n
+    else:
+        idx = jax.random.randint(k_idx, (hp.batch_size,), 0, n)
+        batch, B = {k: data[k][idx] for k in DATA_KEYS}, hp.batch_size
+    d_a = hp.action_dim
     noise = {"pi": jax.random.normal(k_pi, (B, d_a), dtype), "next": jax.random.normal(k_next, (B, d_a), dtype)}
     if hp.regulariser == "cvp":
         noise["pseudo"] = jax.random.normal(k_pseudo, (2 * B, hp.n_samples, d_a), dtype)
     return batch, noise
 
 
-def _run_steps(state: dict, data: dict, hp: Hyper, n_steps):
+def _run_steps(state: dict, data: dict, hp: Hyper, n_steps, nets: Networks = MLP):
     """``n_steps`` (a traced integer) updates in one compiled loop; returns (state, last diagnostics)."""
-    dtype = state["critics"]["W"][0].dtype
+    dtype = jax.tree_util.tree_leaves(state["critics"])[0].dtype
 
     def one(carry):
         key = jax.random.fold_in(carry["key"], carry["step"])            # depends on the step only
         batch, noise = sample_batch_and_noise(key, data, hp, dtype)
-        return update(carry, batch, noise, hp)
+        return update(carry, batch, noise, hp, nets)
 
     shapes = jax.eval_shape(lambda st: one(st)[1], state)
     diag0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
     return jax.lax.fori_loop(0, n_steps, lambda i, carry: one(carry[0]), (state, diag0))
 
 
-@partial(jax.jit, static_argnames=("hp",), donate_argnums=(0,))
-def train_chunk(state: dict, data: dict, hp: Hyper, n_steps):
+@partial(jax.jit, static_argnames=("hp", "nets"), donate_argnums=(0,))
+def train_chunk(state: dict, data: dict, hp: Hyper, n_steps, nets: Networks = MLP):
     """``n_steps`` updates in one compiled loop (the step count is traced: one compilation serves
     every chunk length); returns (state, the last update's diagnostics)."""
-    return _run_steps(state, data, hp, n_steps)
+    return _run_steps(state, data, hp, n_steps, nets)
 
 
-@partial(jax.jit, static_argnames=("hp",), donate_argnums=(0,))
-def train_chunk_seeds(states: dict, data: dict, hp: Hyper, n_steps):
+@partial(jax.jit, static_argnames=("hp", "nets"), donate_argnums=(0,))
+def train_chunk_seeds(states: dict, data: dict, hp: Hyper, n_steps, nets: Networks = MLP):
     """``train_chunk`` vmapped over a leading seed axis of ``states`` (one shared dataset)."""
-    return jax.vmap(lambda s: _run_steps(s, data, hp, n_steps))(states)
+    return jax.vmap(lambda s: _run_steps(s, data, hp, n_steps, nets))(states)
 
 
-update_jit = jax.jit(update, static_argnames=("hp",))
+update_jit = jax.jit(update, static_argnames=("hp", "nets"))
 
 
 # ------------------------------------------------------------------------------- parameters
@@ -340,13 +365,16 @@ class JaxSACAgent:
     ``initial_params``: weights in torch's naming (e.g. a torch agent's ``parameters_numpy()``);
     default: :func:`impls.common.sac_init.sac_initial_parameters` with the run's seed.
     ``dtype``: float32 (training) or float64 (the equivalence test).
+    ``networks``: the network functions (:class:`Networks`; CORL's MLPs by default). Other networks
+    come with their own parameters: set ``agent.state = init_state(params, agent.hp, key)``.
     """
 
     algorithm = "sac_family"
 
     def __init__(self, cfg, data: Prepared, seed: int, *, initial_params: dict | None = None, dtype=jnp.float32,
-                 arrays: dict | None = None):
+                 arrays: dict | None = None, networks: Networks = MLP):
         self.cfg, self.seed, self.dtype = cfg, int(seed), jnp.dtype(dtype)
+        self.networks = networks
         self.obs_dim, self.action_dim = data.observations.shape[1], data.actions.shape[1]
         if len(data) < 1:
             raise ValueError("the dataset is empty")
@@ -370,7 +398,7 @@ class JaxSACAgent:
         ``log_every`` (one compiled loop per logged window, one host transfer per log)."""
         logs = []
         for mark, n, logged in log_windows(self.step, int(n_steps), log_every):
-            self.state, diag = train_chunk(self.state, self.data, self.hp, jnp.int32(n))
+            self.state, diag = train_chunk(self.state, self.data, self.hp, jnp.int32(n), self.networks)
             if logged:
                 logs.append((mark, {k: float(v) for k, v in jax.device_get(diag).items()}))
         return logs
@@ -379,21 +407,28 @@ class JaxSACAgent:
         """One update on a given batch and noise (the torch agent's ``update(batch, noise)``)."""
         batch = {k: jnp.asarray(np.asarray(batch[k]), self.dtype) for k in DATA_KEYS}
         noise = {k: jnp.asarray(np.asarray(v), self.dtype) for k, v in noise.items()}
-        self.state, diag = update_jit(self.state, batch, noise, self.hp)
+        self.state, diag = update_jit(self.state, batch, noise, self.hp, self.networks)
         return {k: float(v) for k, v in diag.items()}
 
     def act(self, observations: np.ndarray, deterministic: bool = True) -> np.ndarray:
         obs = (np.atleast_2d(np.asarray(observations, np.float64)) - self.state_mean) / self.state_std
         obs = jnp.asarray(obs, self.dtype)
         if deterministic:
-            a = _act_deterministic(self.state["actor"], obs, self.hp)
+            a = _act_deterministic(self.state["actor"], obs, self.hp, self.networks)
         else:
             self._act_count += 1
             # a stream apart from the training steps' (which fold in step numbers < 2^31 - 1)
             key = jax.random.fold_in(jax.random.fold_in(self.state["key"], 2**31 - 1), self._act_count)
             eps = jax.random.normal(key, (obs.shape[0], self.action_dim), self.dtype)
-            a = _act_sample(self.state["actor"], obs, eps, self.hp)
+            a = _act_sample(self.state["actor"], obs, eps, self.hp, self.networks)
         return np.asarray(a, np.float64)
+
+    def q_values(self, observations: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """min_i Q_i(s, a) for raw observations (the value the actor maximises); (N,)."""
+        obs = (np.atleast_2d(np.asarray(observations, np.float64)) - self.state_mean) / self.state_std
+        q = _q_values(self.state["critics"], jnp.asarray(obs, self.dtype),
+                      jnp.asarray(np.atleast_2d(actions), self.dtype), self.networks)
+        return np.asarray(q, np.float64)
 
     def parameters_numpy(self) -> dict[str, np.ndarray]:
         return params_to_numpy(self.state)
@@ -417,14 +452,20 @@ class JaxSACAgent:
         self._act_count = int(sd.get("act_count", 0))
 
 
-@partial(jax.jit, static_argnames=("hp",))
-def _act_deterministic(actor, obs, hp):
-    return actor_deterministic(actor, obs, hp)
+@partial(jax.jit, static_argnames=("hp", "nets"))
+def _act_deterministic(actor, obs, hp, nets=MLP):
+    return nets.actor_deterministic(actor, obs, hp)
 
 
-@partial(jax.jit, static_argnames=("hp",))
-def _act_sample(actor, obs, eps, hp):
-    return actor_sample(actor, obs, eps, hp)[0]
+@partial(jax.jit, static_argnames=("hp", "nets"))
+def _act_sample(actor, obs, eps, hp, nets=MLP):
+    return nets.actor_sample(actor, obs, eps, hp)[0]
+
+
+@partial(jax.jit, static_argnames=("nets",))
+def _q_values(critics, obs, actions, nets=MLP):
+    q = nets.q(critics, obs, actions)
+    return jnp.minimum(q[0], q[1])
 
 
 def stack_states(states: list[dict]) -> dict:

@@ -65,6 +65,10 @@ class TorchAgent:
 
     # ---- shared
     def sample_batch(self) -> dict:
+        """A minibatch of ``batch_size`` indices drawn with replacement (CORL), or, for a config with
+        ``full_batch`` set (App. D's naive TD3, the agent audit), the whole dataset."""
+        if getattr(self.cfg, "full_batch", False):
+            return dict(self.tensors)
         idx = torch.randint(self.n, (self.cfg.batch_size,), generator=self.gen)
         return {k: v[idx] for k, v in self.tensors.items()}
 

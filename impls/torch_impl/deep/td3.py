@@ -58,13 +58,6 @@ class TD3Agent(TorchAgent):
     def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(obs)
 
-    def sample_batch(self) -> dict:
-        """A minibatch of ``batch_size`` indices drawn with replacement (CORL), or, for a config with
-        ``full_batch`` set (App. D's naive TD3: impls.baselines.td3_naive), the whole dataset."""
-        if getattr(self.cfg, "full_batch", False):
-            return dict(self.tensors)
-        return super().sample_batch()
-
     def sample_noise(self, batch_size: int) -> dict:
         noise = {"target": self.randn(batch_size, self.action_dim)}
         if self.cfg.regulariser == "cvp":
