@@ -57,4 +57,4 @@ def test_gp_checks_decide_from_the_runs_they_select():
     (row,) = claims.evaluate({**check, "rule": "in_support"}, ev(_maze_run(0, 75, 1.0), _maze_run(1, 75, 0.9)))
     assert row["reproduced"] == "no"                                    # one seed leaves the support
     (row,) = claims.evaluate(check, ev())
-    assert row["we_get"] == "not run" and row["reproduced"] == "no"
+    assert row["we_get"] == "not run" and row["reproduced"].startswith("not decided")   # no run: no verdict

@@ -85,10 +85,11 @@ def test_maze_runs_fingerprint_the_dataset_definition(monkeypatch):
 
 def test_plan_deep_rows_read_the_gp_rows_dataset():
     mc, mz = gp.load_config("mountain_car", smoke=False), gp.load_config("maze", smoke=False)
-    specs = [s for s, _ in gp.plan(mc, mz, "default")]
+    specs = [s for s, _ in gp.plan(mc, mz, "full")]
     deep = [s for s in specs if s.kind == "maze_deep"]
     assert {s.params["dataset"] for s in deep} == {"goal_directed"} <= set(mz["datasets"])
-    assert len(deep) == len(mz["deep"]["algorithms"]) * len(mz["deep"]["seeds"]) and len(mz["deep"]["seeds"]) >= 3
+    main = [s for s in deep if not s.params.get("variant")]
+    assert len(main) == len(mz["deep"]["algorithms"]) * len(mz["deep"]["seeds"]) and len(mz["deep"]["seeds"]) >= 3
     full = [s for s, _ in gp.plan(mc, mz, "full") if s.kind == "maze_deep" and "_ent_" in s.params.get("variant", "")]
     study = mz["deep"]["entropy_study"]
     for alg in study["algorithms"]:

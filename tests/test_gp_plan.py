@@ -36,6 +36,28 @@ def test_default_profile_has_no_extended_runs(configs):
     assert not [s for s in specs if s.kind == "mc_td3" and s.params.get("variant")]
 
 
+def test_default_profile_is_the_short_one_and_full_has_every_seed(configs):
+    """The default profile (about 20 min on 2 cores): the deep rows at deep.default_seeds, our
+    configuration of the SAC rows with them, no other variant, no mountain-car naive TD3 (50,000
+    full-batch updates); profile full: every deep seed, every variant, naive TD3 with full.td3_seeds."""
+    mc, maze = configs
+    deep = maze["deep"]
+    default = [s for s, _ in gp.plan(*configs, profile="default")]
+    full = [s for s, _ in gp.plan(*configs, profile="full")]
+    ours = {f"{alg}_{deep['entropy_study']['our_configuration']}" for alg in deep["entropy_study"]["algorithms"]}
+    main = [s for s in default if s.kind == "maze_deep" and not s.params.get("variant")]
+    assert Counter(s.params["algorithm"] for s in main) == {alg: len(deep["default_seeds"]) for alg in deep["algorithms"]}
+    assert {s.seed for s in default if s.kind == "maze_deep"} == set(deep["default_seeds"])
+    assert {s.params.get("variant") for s in default if s.kind == "maze_deep"} - {None} == ours
+    assert not [s for s in default if s.kind == "mc_td3"] and mc["td3_seeds"] == []
+    main_full = [s for s in full if s.kind == "maze_deep" and not s.params.get("variant")]
+    assert Counter(s.params["algorithm"] for s in main_full) == {alg: len(deep["seeds"]) for alg in deep["algorithms"]}
+    for name, variant in deep["variants"].items():
+        assert {s.seed for s in full if s.params.get("variant") == name} == set(variant.get("seeds", deep["seeds"]))
+    assert {s.seed for s in full if s.kind == "mc_td3" and not s.params.get("variant")} == set(mc["full"]["td3_seeds"])
+    assert {s.run_id for s in default} <= {s.run_id for s in full}
+
+
 def test_full_profile_covers_every_cell_with_the_configured_seeds(configs):
     mc, _ = configs
     full, sens = mc["full"], mc["sensitivity"]

@@ -50,7 +50,7 @@ def load_config(name: str, smoke: bool) -> dict:
         else:
             cfg.update(action_grid=9)
             if "deep" in cfg:
-                cfg["deep"] = {**cfg["deep"], "seeds": [0],
+                cfg["deep"] = {**cfg["deep"], "seeds": [0], "default_seeds": [0],
                                "common": {**cfg["deep"]["common"], "steps": 20, "log_every": 10, "eval_every": 20,
                                           "checkpoint_every": 20, "batch_size": 32}}
     return cfg
@@ -98,8 +98,12 @@ RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hid
 
 def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
     """Every run of the experiment, with the config it depends on (duplicates merged).
-    ``profile="full"`` adds the sensitivity variants of the deep maze rows (deep.variants) and the
-    mountain car's extended study (the ``full`` section of its config)."""
+    ``profile="default"`` is sized for about 20 minutes on 2 cores: the GP rows at the paper's budgets,
+    the deep maze rows at ``deep.default_seeds`` (with our configuration of the SAC rows), no naive TD3
+    on the mountain car (``td3_seeds``: 50,000 full-batch updates, half an hour of one core).
+    ``profile="full"`` adds every seed of the deep rows and their sensitivity variants
+    (deep.variants), and the mountain car's extended study (the ``full`` section of its config,
+    naive TD3 included); its runs are the ones committed under reports/gp/runs."""
     main = {"expert": mc["expert"], "actor_input": mc["actor_input"]}
     runs: dict[str, tuple[RunSpec, dict]] = {}
 
@@ -134,13 +138,18 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
         add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)
     deep = maze.get("deep")
     if deep:                                       # App. F deep rows (Figs. 7e-h, 8b-d), Alg. 2 agents
+        # the default profile: deep.default_seeds, and of the variants only the claims table's
+        # "our configuration" (entropy_study.our_configuration) and any marked in_default
+        seeds = deep["seeds"] if profile == "full" else deep.get("default_seeds", deep["seeds"])
         for algorithm in deep["algorithms"]:
-            for seed in deep["seeds"]:
+            for seed in seeds:
                 add(RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": deep["dataset"]}), maze)
-        for variant, spec in deep.get("variants", {}).items():   # sensitivity: profile full, or in_default
-            if profile != "full" and not spec.get("in_default"):
+        ours = deep.get("entropy_study", {}).get("our_configuration")
+        in_default = {f"{alg}_{ours}" for alg in deep.get("entropy_study", {}).get("algorithms", [])} if ours else set()
+        for variant, spec in deep.get("variants", {}).items():   # sensitivity: profile full (every seed)
+            if profile != "full" and not (spec.get("in_default") or variant in in_default):
                 continue
-            for seed in spec.get("seeds", deep["seeds"]):
+            for seed in (spec.get("seeds", deep["seeds"]) if profile == "full" else seeds):
                 add(RunSpec("maze_deep", "torch", seed, {"algorithm": spec["algorithm"], "dataset": deep["dataset"],
                                                          "variant": variant}), maze)
     # the slow runs first (naive TD3 on mountain car, then the CVP deep agents), so that they overlap

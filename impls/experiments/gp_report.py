@@ -335,13 +335,22 @@ def _yes(ok) -> str:
     return "yes" if ok else "no"
 
 
+#: the verdict of a claim with no run to decide it (the default profile leaves the costly ones out)
+NOT_DECIDED = "not decided: not run (`reproduce gp --profile full` runs it)"
+
+
+def _verdict(rs, ok) -> str:
+    """yes / no from the runs ``rs``, or not decided when there are none."""
+    return _yes(ok) if rs else NOT_DECIDED
+
+
 @claims.rule("reach_all")
 def rule_reach_all(check, ev) -> list[dict]:
     """Every run's policy reaches the goal from every start."""
     rs = _check_runs(check, ev)
     paper = f"{_paper_claim(check['paper'])['paper']}{check.get('paper_suffix', '')}"
     return [claims.row(check, text=_text(check, ev), paper=paper, we_get=_fmt_counts(rs), runs=_seeds_steps(rs),
-                       reproduced=_yes(rs and all(r["reached_goal"] == r["n_starts"] for r in rs)))]
+                       reproduced=_verdict(rs, all(r["reached_goal"] == r["n_starts"] for r in rs)))]
 
 
 @claims.rule("fail_to_reach")
@@ -350,19 +359,18 @@ def rule_fail_to_reach(check, ev) -> list[dict]:
     rs = _check_runs(check, ev)
     return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
                        we_get=_fmt_counts(rs), runs=_seeds_steps(rs),
-                       reproduced=_yes(rs and all(r["reached_goal"] < r["n_starts"] for r in rs)))]
+                       reproduced=_verdict(rs, all(r["reached_goal"] < r["n_starts"] for r in rs)))]
 
 
 @claims.rule("td3_diverges")
 def rule_td3_diverges(check, ev) -> list[dict]:
-    """Every naive TD3 run's critic loss or values diverge (td3_diverged); no row without runs."""
+    """Every naive TD3 run's critic loss or values diverge (td3_diverged)."""
     rs = _check_runs(check, ev)
-    if not rs:
-        return []
     return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
                        we_get="; ".join(f"critic loss first {r['critic_loss_first']:.3g}, max {r['critic_loss_max']:.3g}, "
-                                        f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}" for r in rs),
-                       runs=_seeds_steps(rs), reproduced=_yes(all(td3_diverged(r) for r in rs)))]
+                                        f"last {r['critic_loss_last']:.3g}; max abs mean Q {r['q_mean_max']:.3g}"
+                                        for r in rs) or "not run",
+                       runs=_seeds_steps(rs), reproduced=_verdict(rs, all(td3_diverged(r) for r in rs)))]
 
 
 @claims.rule("sweep_counts")
@@ -374,10 +382,10 @@ def rule_sweep_counts(check, ev) -> list[dict]:
     for kappa in mc["sweep_kappas"]:
         rs = _sweep_runs(ev.runs, mc, kappa, mc["actor_input"])
         paper = paper_sweep.get(f"{kappa:g}")
-        ok = rs and paper is not None and all(r["reached_goal"] == paper for r in rs)
+        ok = paper is not None and all(r["reached_goal"] == paper for r in rs)
         out.append(claims.row(check, text=_text(check, ev).format(kappa=f"{kappa:g}"),
                               paper=f"{paper}/15" if paper is not None else "—", we_get=_fmt_counts(rs),
-                              runs=_seeds_steps(rs), reproduced=_yes(ok)))
+                              runs=_seeds_steps(rs), reproduced=_verdict(rs, ok)))
     return out
 
 
@@ -388,7 +396,7 @@ def rule_in_support(check, ev) -> list[dict]:
     return [claims.row(check, text=_text(check, ev), paper=_paper_claim(check["paper"])["paper"],
                        we_get=", ".join(f"{r['support_fraction_mean']:.3f} (min {r['support_fraction_min']:.2f})"
                                         for r in rs) or "not run",
-                       runs=_seeds_steps(rs), reproduced=_yes(rs and all(r["support_fraction_min"] == 1.0 for r in rs)))]
+                       runs=_seeds_steps(rs), reproduced=_verdict(rs, all(r["support_fraction_min"] == 1.0 for r in rs)))]
 
 
 @claims.rule("hanging_std_ratio")
@@ -402,8 +410,8 @@ def rule_hanging_std_ratio(check, ev) -> list[dict]:
                                         f"{r['hanging_std_ratio_max']:.3f}] over {r['hanging_n']} states (far OOD: "
                                         f"{r['far_std_ratio_mean']:.3f})" for r in rs) or "not run",
                        runs=_seeds_steps(rs) + f"; delta-kernel theory 1/√(1+γ²) = {theory:.3f}",
-                       reproduced=_yes(rs and all(abs(r["hanging_std_ratio_mean"] - paper) < check["tolerance"]
-                                                  for r in rs)))]
+                       reproduced=_verdict(rs, all(abs(r["hanging_std_ratio_mean"] - paper) < check["tolerance"]
+                                                   for r in rs)))]
 
 
 @claims.rule("probe_action")
@@ -414,8 +422,8 @@ def rule_probe_action(check, ev) -> list[dict]:
                        we_get="; ".join("learned ({:.2f}, {:.2f}), greedy on grid ({:.2f}, {:.2f})".format(
                            *r["probe_learned_action"], *r["probe_greedy_action"]) for r in rs) or "not run",
                        runs=_seeds_steps(rs),
-                       reproduced=_yes(rs and all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6)
-                                                  < check["tolerance"] for r in rs)))]
+                       reproduced=_verdict(rs, all(np.hypot(r["probe_learned_action"][0], r["probe_learned_action"][1] + 0.6)
+                                                   < check["tolerance"] for r in rs)))]
 
 
 DEEP_LABELS = {"cvp_sac": ("7e", "CVP-SAC"), "sac": ("7f", "naive SAC"), "cvp_td3": ("7g", "CVP-TD3"),
@@ -489,7 +497,7 @@ def rule_deep_reach(check, ev) -> list[dict]:
         ok = _cvp_ok(rs) if cvp else _naive_ok(rs)
         out.append(claims.row(check, text=f"{claim}, {setting}", paper=paper_cvp if cvp else paper_naive,
                               we_get="; ".join(_deep_outcome(r) for r in rs) or "not run", runs=steps,
-                              reproduced=_yes(ok) if rs else "—"))
+                              reproduced=_verdict(rs, ok)))
     return out
 
 
@@ -510,7 +518,7 @@ def rule_deep_probe(check, ev) -> list[dict]:
                         f"{want}, {setting}",
             paper=_paper_claim(check["paper"])["paper"] if cvp else "an unsupported action",
             we_get=", ".join("({:.2f}, {:.2f})".format(*r["probe_learned_action"]) for r in rs),
-            runs=f"{len(rs)} seeds (torch) × {rs[0]['steps']} updates; near = within {tol:g}",
+            runs=f"{len(rs)} seed{'s' if len(rs) != 1 else ''} (torch) × {rs[0]['steps']} updates; near = within {tol:g}",
             reproduced=_yes(all(near) if cvp else not any(near))))
     return out
 

@@ -16,7 +16,9 @@ action_grid: 41                    # ours: resolution of the action-value map at
 deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlisted settings: the agents' defaults
   dataset: goal_directed           # paper: Fig. 7's dataset, the GP rows' arrays (MAZE_DATASETS["goal_directed"])
   algorithms: [cvp_sac, sac, cvp_td3, td3]   # paper: CVP-SAC (7e), SAC (7f), CVP-TD3 (7g), TD3 (7h)
-  seeds: [0, 1, 2]                 # ours
+  seeds: [0, 1, 2]                 # ours: the seeds of profile full (the committed runs)
+  default_seeds: [0]               # ours: the default profile's (reproduce gp in about 20 min on 2 cores:
+                                   # one CVP-SAC run of 3000 updates takes about 9 min of one core here)
   common:
     steps: 3000                    # ours: the paper does not state the deep maze's training length
     batch_size: 100                # ours: the whole 100-transition dataset's size (CORL: 256)
@@ -31,7 +33,7 @@ deep:                              # App. F deep rows (Figs. 7e-h, 8b-d); unlist
   entropy_study:                   # ours: the SAC rows' entropy coefficient, which the paper does not state for the maze (variants named *_ent_*)
     algorithms: [cvp_sac, sac]
     baseline: "automatic tuning as in the D4RL backbone: Adam on log α from 0 at alpha_lr 3e-5, target entropy -dim(A) = -2"
-    our_configuration: ent_auto_lr_3e-3   # ours: the setting the claims table's "our configuration" rows use (automatic tuning, only its learning rate changed)
+    our_configuration: ent_auto_lr_3e-3   # ours: the setting the claims table's "our configuration" rows use (automatic tuning, only its learning rate changed); its variants run in the default profile too
   variants:                        # ours: sensitivity of the deep rows (reproduce gp --profile full)
     cvp_sac_ent_auto_lr_3e-3: {algorithm: cvp_sac, overrides: {alpha_lr: 3.0e-3}}
     sac_ent_auto_lr_3e-3: {algorithm: sac, overrides: {alpha_lr: 3.0e-3}}
