@@ -105,3 +105,15 @@ def test_shipped_replay_buffer_is_the_medium_runs_and_continuous():
     cont = ~((term > 0) | (tout > 0))[:-1]
     np.testing.assert_array_equal(nxt[:-1][cont], obs[1:][cont])
     assert tout[-1] == 1.0 or term[-1] == 1.0                       # the last episode is closed
+
+
+def test_default_targets_are_d4rls_medium_levels():
+    """halfcheetah / walker2d stop at D4RL's medium level (normalised ≈ 40 / 62 with D4RL's reference
+    returns, to within the rounding to a whole return); hopper keeps expert / 3 (its shipped policy)."""
+    from impls.data.offline import D4RL_REF_RETURNS
+
+    for task, level in (("halfcheetah", 40.0), ("walker2d", 62.0)):
+        lo, hi = D4RL_REF_RETURNS[task]
+        assert abs(100 * (behaviour.default_target(task) - lo) / (hi - lo) - level) < 100 * 0.5 / (hi - lo)
+    assert behaviour.default_target("hopper") == D4RL_REF_RETURNS["hopper"][1] / 3
+    assert behaviour.OnlineSACSettings("halfcheetah").as_dict()["target_return"] == 4686.0

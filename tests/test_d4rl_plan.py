@@ -117,7 +117,7 @@ def test_supportable_q_is_the_best_discounted_suffix_return():
     ends = np.zeros(40, bool)
     ends[[9, 25, 39]] = True                              # three trajectories
     terminals, timeouts = ends & (np.arange(40) != 25), ends & (np.arange(40) == 25)
-    gamma, best = 0.9, -np.inf
+    gamma, best, suffixes = 0.9, -np.inf, []
     for i in range(40):                                   # brute force: each suffix's return
         j, g, k = i, 0.0, 0
         while True:
@@ -126,7 +126,9 @@ def test_supportable_q_is_the_best_discounted_suffix_return():
                 break
             j, k = j + 1, k + 1
         best = max(best, g)
+        suffixes.append(g)
     assert d4rl.supportable_q(r, terminals, timeouts, gamma) == pytest.approx(best)
+    np.testing.assert_allclose(d4rl.returns_to_go(r, terminals, timeouts, gamma), suffixes)   # each transition's
 
 
 def test_an_extending_profile_adds_runs_and_keeps_every_base_run(tmp_path, monkeypatch):

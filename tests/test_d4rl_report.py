@@ -26,7 +26,7 @@ TASKS = ["hopper-medium", "hopper-medium-replay"]
 
 
 def run_record(algorithm, task, seed, score, *, label="default", groups=("table1",), sweep=None, diverged=None,
-               q1_max=(50.0, 60.0), supportable_q=100.0, entropy_coef=(0.1, 0.05), steps=1000, updates=None,
+               q1_max=(50.0, 60.0), supportable_q=100.0, entropy_coef=(0.1, 0.05), steps=200_000, updates=None,
                updates_per_s=20.0, wall_s=80.0, source="forged", config=None):
     updates = steps if updates is None else updates
     n = len(q1_max)
@@ -91,16 +91,18 @@ CLAIMS = [
 ]
 
 
-def fig10_records(low_diverged=True, high_score=30.0, mid_score=50.0, high_q=(80.0, 90.0), mid_diverged=None):
-    return [
-        run_record("cvp_sac", "hopper-medium", 0, 5.0, label="alpha=1e-06", groups=["fig10"], sweep={"alpha": 1e-6},
+def fig10_records(low_diverged=True, high_score=30.0, mid_score=50.0, high_q=(80.0, 90.0), mid_diverged=None,
+                  seeds=(0,), steps=200_000):
+    """Fig. 10's three alphas; each seed's score is the given one + seed (so two seeds have an interval)."""
+    return [record for seed in seeds for record in (
+        run_record("cvp_sac", "hopper-medium", seed, 5.0 + seed, label="alpha=1e-06", groups=["fig10"],
+                   sweep={"alpha": 1e-6}, steps=steps,
                    diverged={"reason": "|Q| > bound", "step": 500} if low_diverged else None,
                    q1_max=(200.0, 5e4) if low_diverged else (50.0, 60.0)),
-        run_record("cvp_sac", "hopper-medium", 0, mid_score, label="alpha=0.0001", groups=["fig10"],
-                   sweep={"alpha": 1e-4}, diverged=mid_diverged),
-        run_record("cvp_sac", "hopper-medium", 0, high_score, label="alpha=0.01", groups=["fig10"],
-                   sweep={"alpha": 1e-2}, q1_max=high_q),
-    ]
+        run_record("cvp_sac", "hopper-medium", seed, mid_score + seed, label="alpha=0.0001", groups=["fig10"],
+                   sweep={"alpha": 1e-4}, diverged=mid_diverged, steps=steps),
+        run_record("cvp_sac", "hopper-medium", seed, high_score + seed, label="alpha=0.01", groups=["fig10"],
+                   sweep={"alpha": 1e-2}, q1_max=high_q, steps=steps))]
 
 
 ENTROPY = [run_record("cvp_sac", "hopper-medium", s, sc, label=f"alpha_optimizer={opt}", groups=["entropy_optimizer"],
@@ -125,7 +127,7 @@ def table1_records():
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("d4rl")
-    records = table1_records() + fig10_records() + ENTROPY + CALIBRATION
+    records = table1_records() + fig10_records(seeds=(0, 1)) + ENTROPY + CALIBRATION
     write_runs(out, records)
     full_plan = [{"run_id": f"{a}__t__default__seed{s}", "algorithm": a, "task": "t", "groups": ["table1"], "seed": s,
                   "steps": 1_000_000, "label": "default", "status": "todo", "reason": None}
@@ -156,7 +158,7 @@ def test_table1_cells_are_numpy_means_and_sample_stds(report):
         expected = f"{scores.mean():.1f}±{scores.std(ddof=1):.1f}"
         cell = _our_part(row[1 + columns.index(alg)])
         assert expected in cell
-        assert "3 seeds × 1k updates, forged" in cell
+        assert "3 seeds × 200k updates (20% of the paper's 1M), forged" in cell
     assert _our_part(row[1 + columns.index("bc")]) == "—"
     # The paper's side of the cell is the csv's number.
     with open(PAPER / "table1_d4rl.csv") as f:
@@ -219,24 +221,38 @@ def test_claims_rows_and_missing_run(report):
     assert f"({total:.0f} s)" in text
 
 
-def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=()):
-    records = [run_record("sac", "hopper-medium", s, sc, diverged={"step": 1} if s in naive_diverged else None)
-               for s, sc in enumerate(naive_scores)]
-    records += [run_record("cvp_sac", "hopper-medium", s, sc, diverged={"step": 1} if s in ours_diverged else None)
-                for s, sc in enumerate(ours_scores)]
+def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=(), steps=200_000):
+    records = [run_record("sac", "hopper-medium", s, sc, diverged={"step": 1} if s in naive_diverged else None,
+                          steps=steps) for s, sc in enumerate(naive_scores)]
+    records += [run_record("cvp_sac", "hopper-medium", s, sc, diverged={"step": 1} if s in ours_diverged else None,
+                           steps=steps) for s, sc in enumerate(ours_scores)]
     claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
     return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)["reproduced"]
 
 
-def test_collapse_rule_on_both_sides_of_each_threshold():
-    assert _collapse([9.8, 10.0], [30.0, 30.0]) == "yes"  # naive mean 9.9 < 10
-    assert _collapse([10.0, 10.2], [30.0, 30.0]) == "no"  # naive mean 10.1
-    assert _collapse([10.0, 10.0], [30.0, 30.0]) == "no"  # naive mean exactly 10 (strict <)
-    assert _collapse([0.0, 0.0], [19.8, 20.0]) == "no"  # ours mean 19.9 < 20
-    assert _collapse([0.0, 0.0], [20.0, 20.0]) == "yes"  # ours mean exactly 20 (>=)
-    assert _collapse([50.0, 60.0], [30.0, 30.0], naive_diverged=(0, 1)) == "yes"  # all naive seeds diverged
-    assert _collapse([50.0, 60.0], [30.0, 30.0], naive_diverged=(0,)) == "no"  # only one did
-    assert _collapse([0.0, 0.0], [30.0, 30.0], ours_diverged=(1,)) == "no"  # an ours seed diverged
+def test_mean_interval_of_two_seeds_is_their_range():
+    """Bootstrap means of 2 values are a, (a+b)/2, b with probabilities 1/4, 1/2, 1/4: the 2.5% and
+    97.5% percentiles are the two values; one value has no interval."""
+    assert d4rl_report.mean_interval([3.0, 7.0], reps=4000) == (3.0, 7.0)
+    assert d4rl_report.mean_interval([3.0]) is None
+    lo, hi = d4rl_report.difference_interval([10.0, 12.0], [1.0, 3.0], reps=4000)
+    assert (lo, hi) == (7.0, 11.0)                   # (10 - 3, 12 - 1): the extremes of each side's range
+
+
+def test_collapse_rule_three_verdicts():
+    assert _collapse([1.0, 2.0], [30.0, 32.0]) == "yes"           # naive [1, 2] < 10, ours [30, 32] >= 20
+    assert _collapse([20.0, 22.0], [30.0, 32.0]) == "no"          # naive's interval [20, 22] above 10
+    assert _collapse([1.0, 2.0], [18.0, 19.5]) == "no"            # ours' interval below 20
+    undecided = _collapse([5.0, 15.0], [30.0, 32.0])              # naive's interval [5, 15] contains 10
+    assert undecided.startswith("not decided") and "contains 10" in undecided
+    assert _collapse([1.0], [30.0]).startswith("not decided")      # one seed: no interval
+    short = _collapse([1.0, 2.0], [30.0, 32.0], steps=15_000)     # 1.5% of the paper's 1M updates
+    assert short.startswith("not decided") and "15k of the paper's 1M updates (1.5% < 10%)" in short
+    # mechanisms decide at any budget: every naive seed diverged (its part is decided), an ours seed diverged (no)
+    assert _collapse([50.0, 60.0], [30.0, 32.0], naive_diverged=(0, 1)) == "yes"
+    assert _collapse([1.0, 2.0], [30.0, 32.0], ours_diverged=(1,), steps=15_000) == "no"
+    mixed = _collapse([50.0, 60.0], [30.0, 32.0], naive_diverged=(0, 1), steps=15_000)
+    assert mixed.startswith("not decided") and "cvp_sac >= 20" in mixed and "sac < 10" not in mixed
 
 
 def test_collapse_reports_q_over_supportable():
@@ -247,16 +263,19 @@ def test_collapse_reports_q_over_supportable():
     assert "max Q/supportable 3.00" in row["we_get"] and "max Q/supportable 0.50" in row["we_get"]
 
 
-def _at_least(ours_scores, baseline_scores):
-    records = [run_record("cvp_sac", "hopper-medium", s, sc) for s, sc in enumerate(ours_scores)]
-    records += [run_record("cql", "hopper-medium", s, sc) for s, sc in enumerate(baseline_scores)]
+def _at_least(ours_scores, baseline_scores, steps=200_000):
+    records = [run_record("cvp_sac", "hopper-medium", s, sc, steps=steps) for s, sc in enumerate(ours_scores)]
+    records += [run_record("cql", "hopper-medium", s, sc, steps=steps) for s, sc in enumerate(baseline_scores)]
     claim = {"id": "c", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql"}
     return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
 
 
-def test_at_least_rule_on_both_sides():
-    assert _at_least([50.0, 60.0], [40.0, 70.0])["reproduced"] == "yes"  # 55 >= 55
-    assert _at_least([50.0, 59.8], [40.0, 70.0])["reproduced"] == "no"  # 54.9 < 55
+def test_at_least_rule_three_verdicts():
+    assert _at_least([80.0, 90.0], [40.0, 50.0])["reproduced"] == "yes"   # difference's interval [30, 50]
+    assert _at_least([10.0, 20.0], [40.0, 50.0])["reproduced"] == "no"    # [-40, -20]
+    undecided = _at_least([50.0, 60.0], [40.0, 70.0])["reproduced"]        # [-20, 20] contains 0
+    assert undecided.startswith("not decided") and "contains 0" in undecided
+    assert _at_least([80.0, 90.0], [40.0, 50.0], steps=15_000)["reproduced"].startswith("not decided")
     # Probability of improvement, closed form for 2 vs 2 runs on one task: pairs (x > y) + 0.5 ties over 4.
     row = _at_least([50.0, 60.0], [40.0, 70.0])
     assert "P(cvp_sac > cql) = 0.50" in row["we_get"]  # 50>40, 60>40, 50<70, 60<70
@@ -269,6 +288,7 @@ def test_at_least_over_the_average_of_tasks():
     for task, (ours, base) in scores.items():
         records += [run_record("cvp_sac", task, s, sc) for s, sc in enumerate(ours)]
         records += [run_record("cql", task, s, sc) for s, sc in enumerate(base)]
+    records = [{**r, "run": {**r["run"], "steps": 200_000}} for r in records]
     claim = {"id": "c", "rule": "at_least", "tasks": list(scores), "ours": "cvp_sac", "baseline": "cql"}
     every = d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
     average = d4rl_report.evaluate_claim({**claim, "over": "average"}, as_runs(*records), plan_of(records), reps=REPS)
@@ -279,14 +299,14 @@ def test_at_least_over_the_average_of_tasks():
 
 
 def _fig10(**kwargs):
-    records = fig10_records(**kwargs)
+    records = fig10_records(**{"seeds": (0, 1), "steps": 200_000, **kwargs})
     claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}
     return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
 
 
 def test_alpha_diagnostics_rule():
     assert _fig10()["reproduced"] == "yes"
-    # Lowest alpha neither diverged nor above the supportable Q: not reproduced.
+    # Lowest alpha neither diverged nor above the supportable Q after 200k updates: not reproduced.
     assert _fig10(low_diverged=False)["reproduced"] == "no"
     # Highest alpha scores above the middle: fails both the "lower" and the "in between" parts.
     assert _fig10(high_score=55.0)["reproduced"] == "no"
@@ -298,6 +318,17 @@ def test_alpha_diagnostics_rule():
     # Each part's numbers are shown.
     text = _fig10()["we_get"]
     assert "alpha=1e-06 diverges: yes" in text and "last q1_max 50000.0 vs supportable 100.0" in text
+
+
+def test_alpha_diagnostics_short_runs_decide_only_the_mechanisms():
+    """At 15k updates (1.5%) with one seed: the divergence and the stability are decided (what
+    happened), the order of the scores is not; a lowest alpha that has not diverged yet is not decided."""
+    row = _fig10(seeds=(0,), steps=15_000)
+    assert row["reproduced"].startswith("not decided") and "alpha=1e-06 diverges: yes" in row["we_get"]
+    assert "scores lower" in row["reproduced"] and "diverges:" not in row["reproduced"]
+    assert _fig10(seeds=(0,), steps=15_000, high_q=(50.0, 101.0))["reproduced"] == "no"   # unstable: decided early
+    late = _fig10(seeds=(0,), steps=15_000, low_diverged=False)["reproduced"]
+    assert late.startswith("not decided") and "not diverged within 15k" in late
 
 
 def test_alpha_diagnostics_needs_three_alphas():
@@ -427,9 +458,9 @@ def test_every_run_listed_and_figures_written(report):
     for r in records:
         assert f"| {r['run_id']} |" in section
     assert _row(section, "sac__hopper-medium__default__seed1")[-1].endswith("at 800")
-    for name in ("learning_curves.png", "fig10_fig10.png", "rliable_intervals.png"):
+    for name in ("test_learning_curves.png", "test_fig10_fig10.png", "test_rliable_intervals.png"):
         assert (out / name).stat().st_size > 1000
-    assert not (out / "fig3_alpha_mu.png").exists()  # no fig3 groups ran
+    assert not (out / "test_fig3_alpha_mu.png").exists()  # no fig3 groups ran
 
 
 def test_fig3_figure_when_its_groups_ran(tmp_path):
@@ -440,10 +471,10 @@ def test_fig3_figure_when_its_groups_ran(tmp_path):
     write_runs(tmp_path, records)
     d4rl_report.write(tmp_path, {"profile": "t", "claims": []}, plan_of(records), None, reps=REPS,
                       gpu_bench=tmp_path / "none.json")
-    assert (tmp_path / "fig3_alpha_mu.png").stat().st_size > 1000
-    text = (tmp_path / "README.md").read_text()
-    assert "| alpha | 1e-05 | 40.0±0.0 | 2 seeds × 1k updates, forged |" in text
-    assert "| mu_q | rp | 45.0±0.0 | 1 seed × 1k updates, forged |" in text
+    assert (tmp_path / "t_fig3_alpha_mu.png").stat().st_size > 1000
+    text = (tmp_path / "t.md").read_text()
+    assert "| alpha | 1e-05 | 40.0±0.0 | 2 seeds × 200k updates (20% of the paper's 1M), forged |" in text
+    assert "| mu_q | rp | 45.0±0.0 | 1 seed × 200k updates (20% of the paper's 1M), forged |" in text
 
 
 def test_stats_says_how_to_install_rliable(monkeypatch):
@@ -493,7 +524,7 @@ def test_the_plan_decides_which_runs_and_groups_the_report_uses(tmp_path):
     plan.append({**plan_of([stale])[0], "status": "todo"})
     claim = {"id": "c", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql", "paper": "p"}
     d4rl_report.write(tmp_path, {"profile": "test", "claims": [claim]}, plan, None, reps=REPS)
-    text = (tmp_path / "README.md").read_text()
+    text = (tmp_path / "test.md").read_text()
     row = next(line for line in text.splitlines() if line.startswith("| c |"))
     assert "| yes |" in row and "42.0" in row                     # CQL's mean (40 + 44) / 2 counted
     hopper_m = next(line for line in text.splitlines() if line.startswith("| hopper-m |"))

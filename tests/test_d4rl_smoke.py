@@ -41,9 +41,10 @@ def test_smoke_trains_every_planned_run_and_reports(inline_out):
         assert r["updates"] == r["run"]["steps"] and r["dataset"]["source"] == "forged"
         if r["run"]["eval_episodes"]:
             assert r["eval"]["step"][-1] == r["run"]["steps"] and r["final_score"] == r["eval"]["normalized_score"][-1]
-    readme = (inline_out / "README.md").read_text()
+    readme = (inline_out / "smoke.md").read_text()
     assert "Claims" in readme and "Table 1" in readme
-    plan = json.loads((inline_out / "plan.json").read_text())
+    assert "[smoke.md](smoke.md)" in (inline_out / "README.md").read_text()     # the directory's index
+    plan = json.loads((inline_out / "plan_smoke.json").read_text())
     assert {s["status"] for s in plan["runs"]} == {"done"}
 
 

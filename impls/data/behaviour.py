@@ -13,8 +13,10 @@ uniform-random steps before the first update, one update per environment step.
 
 Stopping: every ``eval_every`` steps the policy runs ``eval_episodes`` episodes with *sampled*
 actions (how the forge will roll it out) and with its mean action; training stops when the
-sampled-action mean return reaches ``target_return`` (default: D4RL's expert reference / 3,
-e.g. 1078 for hopper), so the medium dataset's return is about the target.
+sampled-action mean return reaches ``target_return``, so the medium dataset's return is about the
+target. Default (:func:`default_target`): D4RL's medium level for halfcheetah and walker2d (the
+normalised score of D4RL's medium datasets, ≈ 40 and ≈ 62, as a return: 4686 and 2848); for hopper
+D4RL's expert reference / 3 (1078, the shipped policy's setting; its dataset came out at 44).
 
 Resume: a checkpoint (agent, optimisers, replay buffer, generators, evaluation log) is written
 every ``checkpoint_every`` steps to ``$CVP_DATASETS_DIR/behaviour/<task>-medium/`` (safely: the
@@ -46,12 +48,25 @@ from impls.data.offline import D4RL_REF_RETURNS
 from impls.data.policies import from_torch_actor, shipped_policy_path
 from impls.data.tasks import TASK_ENVS, check_task, env_spaces
 
+#: D4RL's medium datasets' level, normalised (100 (R - random) / (expert - random)), where the target
+#: is that level: halfcheetah-medium-v2 ≈ 40, walker2d-medium-v2 ≈ 62 (Fu et al. 2020's tables)
+MEDIUM_LEVEL_NORMALISED = {"halfcheetah": 40.0, "walker2d": 62.0}
+
+
+def default_target(task: str) -> float:
+    """The default stopping return: D4RL's medium level as a return (rounded to a whole return), or
+    for hopper the expert reference / 3 (the setting its shipped policy was trained with)."""
+    random_ret, expert_ret = D4RL_REF_RETURNS[task]
+    if task in MEDIUM_LEVEL_NORMALISED:
+        return float(round(random_ret + MEDIUM_LEVEL_NORMALISED[task] / 100.0 * (expert_ret - random_ret)))
+    return expert_ret / 3.0
+
 
 @dataclass(frozen=True)
 class OnlineSACSettings:
     task: str
     seed: int = 0
-    target_return: float | None = None  # None: D4RL expert reference / 3
+    target_return: float | None = None  # None: default_target(task)
     max_steps: int = 1_000_000
     start_steps: int = 5_000            # uniform random actions first (SAC, Haarnoja et al.)
     batch_size: int = 256
@@ -64,7 +79,7 @@ class OnlineSACSettings:
     checkpoint_every: int = 10_000
 
     def resolved_target(self) -> float:
-        return self.target_return if self.target_return is not None else D4RL_REF_RETURNS[self.task][1] / 3.0
+        return self.target_return if self.target_return is not None else default_target(self.task)
 
     def as_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -281,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("task", choices=sorted(TASK_ENVS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--target-return", type=float, default=None, help="stop at this sampled-action return "
-                   "(default: D4RL's expert reference / 3)")
+                   "(default: D4RL's medium level; hopper: expert reference / 3)")
     p.add_argument("--max-steps", type=int, default=OnlineSACSettings.max_steps)
     p.add_argument("--eval-every", type=int, default=OnlineSACSettings.eval_every)
     p.add_argument("--out", default=None, help="policy file (default: the shipped location)")

@@ -334,16 +334,25 @@ def plan_summary(planned: list[D4RLRun], runs_dir: Path) -> list[dict]:
 
 # ----------------------------------------------------------------------------- one run (worker)
 
+def returns_to_go(rewards, terminals, timeouts, gamma: float) -> np.ndarray:
+    """Each transition's discounted return to the end of its trajectory in the data (a terminal or
+    a timeout ends one; a dataset's last transition ends its trajectory; a timeout's continuation is
+    not in the data, so its suffixes are cut there)."""
+    out = np.empty(len(rewards))
+    g = 0.0
+    for i in range(len(rewards) - 1, -1, -1):
+        if terminals[i] or timeouts[i]:
+            g = 0.0
+        g = float(rewards[i]) + gamma * g
+        out[i] = g
+    return out
+
+
 def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
     """The largest discounted return of any trajectory suffix in the data: what a critic of the
-    data's own behaviour can support. A dataset's last transition ends its trajectory."""
-    g, best = 0.0, -np.inf
-    for r, d, t in zip(rewards[::-1], terminals[::-1], timeouts[::-1]):
-        if d or t:
-            g = 0.0
-        g = float(r) + gamma * g
-        best = max(best, g)
-    return float(best)
+    data's own behaviour can support. Its limits: a policy that stitches pieces of trajectories
+    can be worth more, and the trainer's q1_max is the largest Q over one batch of data pairs."""
+    return float(returns_to_go(rewards, terminals, timeouts, gamma).max())
 
 
 def _read_metrics(path: Path) -> tuple[dict, dict, dict | None]:
@@ -433,6 +442,7 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
         diverged["reason"] = diverged.get("reason") or (div_rec or {}).get("reason")
         diverged["step"] = (div_rec or {}).get("step") or (diags["step"][-1] if diags["step"] else None)
     scores = evals.get("normalized_score", [])
+    rtg = returns_to_go(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma)
     record = {"experiment": "d4rl", "profile": run.profile, "groups": list(run.groups),
               "algorithm": run.algorithm, "task": run.task, "seed": run.seed, "framework": run_cfg.framework,
               "label": run.label, "sweep": run.sweep, "config": dc.to_dict(algo_cfg), "run": dc.to_dict(run_cfg),
@@ -445,7 +455,9 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
               "eval": evals, "diagnostics": diags,
               "final_score": float(scores[-1]) if scores else None, "diverged": diverged,
               "q_bound": float(prepared.q_bound),
-              "supportable_q": supportable_q(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma),
+              "supportable_q": float(rtg.max()),
+              # mean Q at the data's actions (q1_mean) is compared with this: the data's mean discounted return-to-go
+              "data_mean_return_to_go": float(rtg.mean()),
               "work_dir": str(out)}
     return record
 
@@ -496,10 +508,11 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     planned = plan(prof)
     summary = plan_summary(planned, runs_dir)
     _print_plan(planned, summary, echo)
+    plan_file = out_dir / f"plan_{name}.json"   # one per profile: quick and sensitivity share the directory
     full = planned if name == "full" else plan(load_profile("full"), resolve_data=False)
     full_summary = plan_summary(full, runs_dir) if name == "full" else [
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
-    (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    plan_file.write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
     # runs whose data is already here first (a forge waits for no one), then the longest first, so
     # that the workers stay busy to the end
     ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
@@ -515,7 +528,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
         echo(f"[d4rl] vmap over seeds: {sum(len(b.members) for b in batches)} jax runs train in {len(batches)} "
              "seed batches (one process each)")
     if plan_only:
-        echo(f"[d4rl] --plan-only: wrote {out_dir / 'plan.json'}")
+        echo(f"[d4rl] --plan-only: wrote {plan_file}")
         return
     failures = runs.execute_plan(work, runs_dir, runs.make_executor(executor, workers=workers,
                                                                                 address=address),
@@ -525,7 +538,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     for s in summary:
         if s["run_id"] in failed:
             s["status"], s["reason"] = "failed", failed[s["run_id"]]
-    (out_dir / "plan.json").write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    plan_file.write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
     from impls.experiments import stats
 
     report = d4rl_report.write(out_dir, prof, summary, full_summary, reps=int(prof.get("bootstrap_reps", stats.REPS)))

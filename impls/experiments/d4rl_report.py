@@ -2,7 +2,8 @@
 
 ``write(out_dir, profile, plan, full_plan)`` reads ``<out_dir>/runs/*.json`` (the run-file
 contract of the D4RL planner) and ``impls/paper/*.csv`` (the paper's numbers, linked from ``reports/paper/``) and writes
-``<out_dir>/README.md`` and the figures next to it. Nothing in the report is typed by hand.
+``<out_dir>/<profile>.md`` with its figures ``<profile>_*.png`` next to it, and the directory's index
+``README.md`` (the profile reports present). Nothing in the report is typed by hand.
 
 README sections: header (profile, commits, runs done / planned and why the rest are not, compute),
 claims (rules collapse / at_least / alpha_diagnostics / compare_settings, stated in the text),
@@ -149,15 +150,33 @@ def _fmt_updates(n) -> str:
     return str(n)
 
 
+def _planned_updates(r: dict) -> int:
+    return int(r.get("run", {}).get("steps", r["updates"]))
+
+
+def _widths(r: dict) -> str:
+    """The critic's hidden layers, e.g. '3×256' (IQL/BC: their one ``hidden``)."""
+    cfg = r.get("config", {})
+    hidden = cfg.get("critic_hidden", cfg.get("hidden"))
+    if not hidden:
+        return ""
+    hidden = list(hidden)
+    return f"{len(hidden)}×{hidden[0]}" if len(set(hidden)) == 1 else "-".join(str(h) for h in hidden)
+
+
 def describe_runs(rs: list[dict]) -> str:
-    """'2 seeds × 20k updates, forged' (+ how many diverged or have no score)."""
+    """The runs' budget: '2 seeds × 15k updates (1.5% of the paper's 1M), 3×128 networks, forged'
+    (+ how many diverged or have no score)."""
     if not rs:
         return "—"
-    planned = sorted({int(r.get("run", {}).get("steps", r["updates"])) for r in rs})
+    planned = sorted({_planned_updates(r) for r in rs})
     sources = sorted({str(r.get("dataset", {}).get("source", "?")) for r in rs})
+    widths = sorted({_widths(r) for r in rs} - {""})
     seeds = len({r["seed"] for r in rs})
-    text = (f"{seeds} seed{'s' if seeds != 1 else ''} × {'/'.join(_fmt_updates(p) for p in planned)} updates, "
-            f"{'/'.join(sources)}")
+    share = "/".join(f"{p / PAPER_UPDATES:.1%}".replace(".0%", "%") for p in planned)
+    text = (f"{seeds} seed{'s' if seeds != 1 else ''} × {'/'.join(_fmt_updates(p) for p in planned)} updates "
+            f"({share} of the paper's {_fmt_updates(PAPER_UPDATES)}), "
+            + (f"{'/'.join(widths)} networks, " if widths else "") + '/'.join(sources))
     n_div = sum(1 for r in rs if r.get("diverged"))
     n_none = sum(1 for r in rs if r.get("final_score") is None)
     if n_div:
@@ -182,6 +201,91 @@ def _last(run: dict, key: str):
 
 
 # ----------------------------------------------------------------------------- claims
+# Three verdicts: "yes" (reproduced), "no" (not reproduced) and "not decided: <why>". A *score*
+# comparison (a mean final score against a threshold, or two algorithms' means) is decided only at
+# DECIDE_FRACTION of the paper's updates or more, and only when the seeds' 95% bootstrap interval
+# of the mean (of the difference, for two algorithms) leaves the threshold on one side. A
+# *mechanism* outcome -- a run diverged, its Q left or stayed within what the data supports -- is
+# decided at any budget (it is what happened in the run) and the row says it was decided early.
+
+#: Table 3: the paper's deep runs train for 1M updates
+PAPER_UPDATES = 1_000_000
+#: ours: a score claim run at less than this share of the paper's updates is not decided
+DECIDE_FRACTION = 0.10
+NOT_DECIDED = "not decided"
+
+
+def mean_interval(values, reps: int = stats.REPS, seed: int = 0) -> tuple[float, float] | None:
+    """95% percentile-bootstrap interval of the mean over seeds (seeded); None for fewer than 2."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return None
+    means = np.random.default_rng(seed).choice(values, (reps, values.size)).mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def difference_interval(x, y, reps: int = stats.REPS, seed: int = 0) -> tuple[float, float] | None:
+    """95% bootstrap interval of mean(x) - mean(y), seeds resampled within each; None for fewer than 2 each."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.size < 2 or y.size < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    diffs = rng.choice(x, (reps, x.size)).mean(axis=1) - rng.choice(y, (reps, y.size)).mean(axis=1)
+    return float(np.percentile(diffs, 2.5)), float(np.percentile(diffs, 97.5))
+
+
+def budget_reason(rs: list[dict]) -> str | None:
+    """Why runs ``rs`` are too short for a score claim (under DECIDE_FRACTION of the paper's updates), or None."""
+    if not rs:
+        return "no runs"
+    updates = min(_planned_updates(r) for r in rs)
+    if updates < DECIDE_FRACTION * PAPER_UPDATES:
+        return (f"{_fmt_updates(updates)} of the paper's {_fmt_updates(PAPER_UPDATES)} updates "
+                f"({updates / PAPER_UPDATES:.1%} < {DECIDE_FRACTION:.0%})")
+    return None
+
+
+def score_outcome(rs: list[dict], threshold: float, below: bool) -> tuple[str, str]:
+    """(state, why) of "the mean score is below (``below``) / at least ``threshold``": state "yes",
+    "no" or NOT_DECIDED (too few updates, fewer than 2 scored seeds, or an interval across it)."""
+    why = budget_reason(rs)
+    if why:
+        return NOT_DECIDED, why
+    scores = _scores(rs)
+    interval = mean_interval(scores)
+    if interval is None:
+        return NOT_DECIDED, f"{len(scores)} scored seed{'s' if len(scores) != 1 else ''}: no interval"
+    lo, hi = interval
+    if lo < threshold < hi or (below and hi == threshold) or (not below and lo == threshold):
+        return NOT_DECIDED, f"the seeds' 95% interval [{_fmt(lo)}, {_fmt(hi)}] contains {threshold:g}"
+    holds = hi < threshold if below else lo >= threshold
+    return ("yes" if holds else "no"), f"95% interval [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def comparison_outcome(ours: list[dict], other: list[dict]) -> tuple[str, str]:
+    """(state, why) of "mean(ours) >= mean(other)" with the interval of the difference."""
+    why = budget_reason(ours + other)
+    if why:
+        return NOT_DECIDED, why
+    interval = difference_interval(_scores(ours), _scores(other))
+    if interval is None:
+        return NOT_DECIDED, "fewer than 2 scored seeds on a side: no interval"
+    lo, hi = interval
+    if lo < 0 < hi:
+        return NOT_DECIDED, f"the difference's 95% interval [{_fmt(lo)}, {_fmt(hi)}] contains 0"
+    return ("yes" if lo >= 0 else "no"), f"difference's 95% interval [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def combine(states: list[tuple[str, str]]) -> str:
+    """A claim's verdict from its parts' (state, why): "no" if a decided part fails, else
+    not decided (with the reasons) if any part is, else "yes"."""
+    if any(state == "no" for state, _ in states):
+        return "no"
+    undecided = [why for state, why in states if state == NOT_DECIDED]
+    if undecided:
+        return f"{NOT_DECIDED}: " + "; ".join(dict.fromkeys(undecided))
+    return "yes"
+
 
 def _planned_for(plan: list[dict], match) -> list[dict]:
     return [p for p in plan if match(p)]
@@ -216,21 +320,31 @@ def claim_collapse(claim, runs, plan) -> dict:
     missing = _table1_missing(claim, plan, runs, (naive, ours))
     if missing:
         return missing
-    parts, ok, used = [], True, []
+    parts, states, used = [], [], []
     for task in tasks:
         rn, ro = table1_runs(runs, naive, task), table1_runs(runs, ours, task)
         used += rn + ro
         naive_mean, ours_mean = mean_std(_scores(rn))[0], mean_std(_scores(ro))[0]
         naive_all_diverged = bool(rn) and all(r.get("diverged") for r in rn)
         ours_diverged = sum(1 for r in ro if r.get("diverged"))
-        naive_collapses = (not math.isnan(naive_mean) and naive_mean < naive_below) or naive_all_diverged
-        ours_holds = not math.isnan(ours_mean) and ours_mean >= ours_above and ours_diverged == 0
-        ok = ok and naive_collapses and ours_holds and bool(rn) and bool(ro)
-        ratios_n = [_q_ratio_max(r) for r in rn]
-        ratios_o = [_q_ratio_max(r) for r in ro]
         if not rn or not ro:
+            states.append(("no", "no runs"))
             parts.append(f"{task}: no runs of {' or '.join(a for a, r in ((naive, rn), (ours, ro)) if not r)}")
             continue
+        # naive collapses: every seed diverged (a mechanism: decided at any budget), or its mean score < naive_below
+        if naive_all_diverged:
+            states.append(("yes", f"{task}: every {naive} seed diverged (a mechanism outcome: decided early)"))
+        else:
+            state, why = score_outcome(rn, naive_below, below=True)
+            states.append((state, f"{task}: {naive} < {naive_below:g}: {why}"))
+        # ours holds: no seed diverged (mechanism) and its mean score >= ours_above
+        if ours_diverged:
+            states.append(("no", f"{task}: {ours_diverged} {ours} seed(s) diverged"))
+        else:
+            state, why = score_outcome(ro, ours_above, below=False)
+            states.append((state, f"{task}: {ours} >= {ours_above:g}: {why}"))
+        ratios_n = [_q_ratio_max(r) for r in rn]
+        ratios_o = [_q_ratio_max(r) for r in ro]
         parts.append(
             f"{task}: {naive} {_fmt(naive_mean)} ({sum(1 for r in rn if r.get('diverged'))}/{len(rn)} diverged, "
             f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_n)}), "
@@ -238,7 +352,7 @@ def claim_collapse(claim, runs, plan) -> dict:
             f"max Q/supportable {', '.join(_fmt(x, 2) for x in ratios_o)})")
     parts.append(f"thresholds: {naive} < {naive_below:g}, {ours} >= {ours_above:g}")
     return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "; ".join(parts),
-            "runs": describe_runs(used), "reproduced": "yes" if ok else "no", "details": []}
+            "runs": describe_runs(used), "reproduced": combine(states), "details": []}
 
 
 def claim_at_least(claim, runs, plan, reps) -> dict:
@@ -249,18 +363,20 @@ def claim_at_least(claim, runs, plan, reps) -> dict:
     over = claim.get("over", "every_task")
     if over not in ("every_task", "average"):
         raise ValueError(f"claim {claim['id']!r}: 'over' must be every_task or average, got {over!r}")
-    parts, ok, used, means = [], True, [], []
+    parts, states, used, means = [], [], [], []
     for task in tasks:
         ro, rb = table1_runs(runs, ours, task), table1_runs(runs, baseline, task)
         used += ro + rb
         mo, mb = mean_std(_scores(ro))[0], mean_std(_scores(rb))[0]
-        holds = not (math.isnan(mo) or math.isnan(mb)) and mo >= mb
-        ok = ok and holds
         means.append((mo, mb))
+        state, why = comparison_outcome(ro, rb)
+        states.append((state, f"{task}: {why}"))
         parts.append(f"{task}: {ours} {_fmt_ms(_scores(ro))} vs {baseline} {_fmt_ms(_scores(rb))}")
     if over == "average":           # Table 1's average row: the mean over tasks of the per-task means
         avg_o, avg_b = (float(np.mean([m[i] for m in means])) for i in (0, 1))
-        ok = not (math.isnan(avg_o) or math.isnan(avg_b)) and avg_o >= avg_b
+        holds = not (math.isnan(avg_o) or math.isnan(avg_b)) and avg_o >= avg_b
+        why = budget_reason(used)    # the average's interval: the probability of improvement below
+        states = [(NOT_DECIDED, why) if why else ("yes" if holds else "no", "average")]
         parts.append(f"average over the {len(tasks)} tasks: {ours} {_fmt(avg_o)} vs {baseline} {_fmt(avg_b)} "
                      f"(higher on {sum(1 for mo, mb in means if mo >= mb)} of {len(tasks)} tasks)")
     x, y = score_matrix(runs, ours, tasks), score_matrix(runs, baseline, tasks)
@@ -273,7 +389,7 @@ def claim_at_least(claim, runs, plan, reps) -> dict:
         except ImportError as error:
             parts.append(f"probability of improvement: rliable not installed ({error})")
     return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": "; ".join(parts),
-            "runs": describe_runs(used), "reproduced": "yes" if ok else "no", "details": []}
+            "runs": describe_runs(used), "reproduced": combine(states), "details": []}
 
 
 def _by_value(rs: list[dict], key: str) -> dict:
@@ -307,25 +423,43 @@ def alpha_diagnostics_parts(rs: list[dict]) -> dict:
         raise ValueError(f"alpha_diagnostics: the group must sweep exactly 3 alpha values, found {alphas}")
     low, mid, high = (by_alpha[a] for a in alphas)
     score = {a: mean_std(_scores(by_alpha[a]))[0] for a in alphas}
-    # Lowest alpha "diverges": every seed stopped diverged or ended with Q above what the data supports.
-    low_diverges = all(bool(r.get("diverged")) or bool(_exceeds_support(r)) for r in low)
-    # Highest alpha "stable": no seed diverged, every last q1_max within support, and it scores less than the middle.
+    early = f"a mechanism outcome, decided at {_fmt_updates(min(_planned_updates(r) for r in rs))} updates"
+    # Lowest alpha "diverges" (mechanism): every seed stopped diverged or ended with Q above what the
+    # data supports; if not, a longer run still could, so a short one does not decide it.
+    if all(bool(r.get("diverged")) or bool(_exceeds_support(r)) for r in low):
+        low_state = ("yes", early)
+    else:
+        why = budget_reason(low)
+        low_state = (NOT_DECIDED, f"not diverged within {why}") if why else ("no", "not diverged")
+    # Highest alpha "stable" (mechanism: no seed diverged, every last q1_max within support) and it
+    # scores less than the middle (a score comparison).
     high_stable = all(not r.get("diverged") and _exceeds_support(r) is False for r in high)
-    high_lower = score[alphas[2]] < score[alphas[1]]
-    # Middle alpha "in between": no seed diverged, scores at least the highest alpha's.
-    mid_ok = all(not r.get("diverged") for r in mid) and score[alphas[1]] >= score[alphas[2]]
+    stable_state = ("yes", early) if high_stable else ("no", early)
+    order_state = comparison_outcome(mid, high)            # mean(mid) >= mean(high)
+    strictly = order_state if order_state[0] != "yes" or score[alphas[1]] > score[alphas[2]] else ("no", "equal means")
+    # Middle alpha "in between": no seed diverged (mechanism), scores at least the highest alpha's.
+    mid_state = ("no", "a seed diverged") if any(r.get("diverged") for r in mid) else order_state
 
     def runs_text(group):
         return "; ".join(f"seed {r['seed']}: {'diverged at ' + str(r['diverged'].get('step')) if r.get('diverged') else 'not diverged'}, "
                          f"last q1_max {_fmt(_last(r, 'q1_max'))} vs supportable {_fmt(r.get('supportable_q'))}, "
-                         f"score {_fmt(r.get('final_score'))}" for r in group)
+                         + (f"last mean Q1 {_fmt(_last(r, 'q1_mean'))} vs the data's mean return-to-go "
+                            f"{_fmt(r['data_mean_return_to_go'])}, " if r.get("data_mean_return_to_go") is not None else "")
+                         + (f"last max Q at pseudo actions {_fmt(_last(r, 'q_pseudo_max'))}, "
+                            if _last(r, "q_pseudo_max") is not None else "")
+                         + f"score {_fmt(r.get('final_score'))}" for r in group)
+    def state_of(*states):
+        verdict = combine(list(states))
+        return verdict, "; ".join(why for _, why in states)
+
     return {
         "alphas": alphas, "scores": score,
         "checks": [
-            (f"alpha={alphas[0]:g} diverges", low_diverges, runs_text(low)),
-            (f"alpha={alphas[2]:g} stable and scores lower than alpha={alphas[1]:g}", high_stable and high_lower,
+            (f"alpha={alphas[0]:g} diverges", *state_of(low_state), runs_text(low)),
+            (f"alpha={alphas[2]:g} stable and scores lower than alpha={alphas[1]:g}",
+             *state_of(stable_state, strictly),
              f"{runs_text(high)}; mean score {_fmt(score[alphas[2]])} vs {_fmt(score[alphas[1]])}"),
-            (f"alpha={alphas[1]:g} in between (not diverged, score >= alpha={alphas[2]:g}'s)", mid_ok,
+            (f"alpha={alphas[1]:g} in between (not diverged, score >= alpha={alphas[2]:g}'s)", *state_of(mid_state),
              f"{runs_text(mid)}; mean score {_fmt(score[alphas[1]])} vs {_fmt(score[alphas[2]])}"),
         ]}
 
@@ -337,10 +471,13 @@ def claim_alpha_diagnostics(claim, runs, plan) -> dict:
         return _missing_row(claim, len(have), len(planned))
     rs = group_runs(runs, group, task)
     parts = alpha_diagnostics_parts(rs)
-    ok = all(c[1] for c in parts["checks"])
-    we_get = "; ".join(f"{name}: {'yes' if passed else 'no'} ({numbers})" for name, passed, numbers in parts["checks"])
+    # each check's state is a verdict ("yes", "no" or "not decided: why"); the claim's combines them
+    verdict = combine([(NOT_DECIDED, f"{name}: {state.split(': ', 1)[1]}") if state.startswith(NOT_DECIDED)
+                       else (state, name) for name, state, _why, _numbers in parts["checks"]])
+    we_get = "; ".join(f"{name}: {state.split(':')[0]} ({why}; {numbers})"
+                       for name, state, why, numbers in parts["checks"])
     return {"id": claim["id"], "paper": claim.get("paper", ""), "we_get": we_get, "runs": describe_runs(rs),
-            "reproduced": "yes" if ok else "no", "details": []}
+            "reproduced": verdict, "details": []}
 
 
 def compare_settings_table(rs: list[dict], key: str) -> list[dict]:
@@ -588,7 +725,7 @@ def aggregate_inputs(runs: dict) -> tuple[list[str], dict[str, np.ndarray]]:
     return tasks, matrices
 
 
-def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
+def aggregate_section(runs: dict, out_dir: Path, reps: int, prefix: str = "") -> list[str]:
     tasks, matrices = aggregate_inputs(runs)
     lines = [(f"Score matrices: normalised final score / 100, runs × tasks, over the {len(tasks)} task(s) every "
               f"compared algorithm ran ({', '.join(tasks) or 'none'}); per algorithm, the seeds scored on all of "
@@ -612,7 +749,7 @@ def aggregate_section(runs: dict, out_dir: Path, reps: int) -> list[str]:
             if a != OURS:
                 p, lo, hi = stats.probability_of_improvement(matrices[OURS], matrices[a], reps=reps)
                 lines.append(f"| {TABLE1_COLUMNS[a]} | {p:.2f} [{lo:.2f}, {hi:.2f}] |")
-    figure = _interval_plot(estimates, out_dir / "rliable_intervals.png")
+    figure = _interval_plot(estimates, out_dir / f"{prefix}rliable_intervals.png")
     lines += ["", f"![rliable interval estimates]({figure.name})"]
     return lines
 
@@ -732,6 +869,23 @@ def fig3_table(runs: dict) -> list[str]:
     return lines
 
 
+#: the Q diagnostics Fig. 10 draws (row 3), with their legends: mean Q at the batch's data actions, the
+#: largest Q at them, at the actor's sampled actions, and at the pseudo actions (logged since issue 19)
+Q_SERIES = {"q1_mean": "mean Q1 at data actions", "q1_max": "max Q1 at data actions (one batch)",
+            "q_policy_max": "max min-Q at the actor's actions", "q_pseudo_max": "max Q1 at the pseudo actions"}
+
+#: what the report says about the supportable-Q bound and the diagnostics beside it
+BOUND_TEXT = ("Overestimation diagnostics: *supportable Q* is the largest discounted return of any trajectory "
+              "suffix in the data. It is not an upper bound on a good policy's value -- a policy that stitches "
+              "pieces of trajectories can be worth more -- and the trainer's q1_max is the largest Q over the data "
+              "pairs of one batch of 256, so 'Q above supportable' is a symptom, not a proof, of overestimation. "
+              "Beside it: mean Q1 at the data's actions against the data's mean discounted return-to-go (what the "
+              "behaviour policy's values average to; the learned policy's may be higher, but not by orders of "
+              "magnitude), and the largest Q at the actor's sampled actions and at Alg. 2's pseudo actions (the "
+              "2|B|n out-of-data pairs of each update), where a critic's extrapolation shows first. Runs made before "
+              "these were logged show the first two only.")
+
+
 def fig10_figure(rs: list[dict], path: Path) -> Path:
     """Fig. 10 (App. H): columns = alpha (one exemplar seed each: the lowest), rows = diagnostics."""
     plt = _plt()
@@ -753,13 +907,14 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
         for key in ("reg1_loss", "reg2_loss"):
             if key in d:
                 axes[1, j].plot(x, series(key), label=key.replace("reg", "ood"))
-        if "q1_mean" in d:
-            axes[2, j].plot(x, series("q1_mean"), label="q1_mean")
-        if "q1_max" in d:
-            axes[2, j].plot(x, series("q1_max"), alpha=0.5, label="q1_max")
+        q_keys = [k for k in Q_SERIES if k in d]
+        for k in q_keys:
+            axes[2, j].plot(x, series(k), alpha=1.0 if k == "q1_mean" else 0.6, label=Q_SERIES[k])
+        if run.get("data_mean_return_to_go") is not None:
+            axes[2, j].axhline(run["data_mean_return_to_go"], color="C0", ls=":", label="data's mean return-to-go")
         if run.get("supportable_q") is not None:
             axes[2, j].axhline(run["supportable_q"], color="k", ls="--", label="supportable Q")
-            q = np.concatenate([series(k) for k in ("q1_mean", "q1_max") if k in d] or [np.zeros(1)])
+            q = np.concatenate([series(k) for k in q_keys] or [np.zeros(1)])
             if np.isfinite(q).any() and np.nanmax(np.abs(q)) > 10 * abs(float(run["supportable_q"])):
                 axes[2, j].set_yscale("symlog")  # a diverging Q would flatten the supportable line
         sx, sy = _curve(run)
@@ -879,6 +1034,7 @@ RULES_TEXT = [
      f"seeds diverged, and ours' mean >= `ours_above` (default {OURS_ABOVE:g}) with no seed diverged. Also shown: each run's max over "
      "training of q1_max / supportable_q (the highest discounted return of any trajectory suffix in the data; > 1 "
      "means Q above anything the data supports)."),
+    "- " + BOUND_TEXT,
     ("- `at_least`: on every task (`over: every_task`, the default), or on the average over the tasks as "
      "Table 1's average row (`over: average`), ours' mean >= the baseline's; also the probability of improvement "
      "(rliable, 95% stratified-bootstrap CI) over the tasks."),
@@ -886,6 +1042,14 @@ RULES_TEXT = [
      "diverged, or its last q1_max > supportable_q); the highest is *stable* (no seed diverged, last q1_max <= "
      "supportable_q) and its mean score < the middle's; the middle is *in between* (no seed diverged, mean score "
      ">= the highest's). Reproduced iff all three hold."),
+    (f"- Three verdicts: **yes**, **no**, **not decided** (with why). A score comparison (a mean against a "
+     f"threshold, or two means) is decided only with runs of at least {DECIDE_FRACTION:.0%} of the paper's "
+     f"{_fmt_updates(PAPER_UPDATES)} updates (Table 3) and when the seeds' 95% bootstrap interval of the mean (of the "
+     "difference of means, for two algorithms) lies on one side of the threshold; one seed gives no interval. A "
+     "mechanism outcome (a run diverged; its Q ended within or above what the data supports) is what happened in "
+     "the run, so it is decided at any budget and the row says so; a run that has not diverged yet decides "
+     "*diverges* only at the budget above. A claim is *no* when a decided part fails, else *not decided* when a "
+     "part is."),
     ("- `compare_settings`: measured, not decided — the paper contradicts itself (Table 3 says SGD for the entropy "
      "coefficient, App. G says Adam); the column says which value scored higher and by how much."),
     "- A claim with planned runs missing says `not run (N of M runs)`.",
@@ -899,6 +1063,8 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     # without redoing it); run files of other profiles or with stale settings stay out
     done = {p["run_id"]: p for p in plan if p["status"] == "done"}
     runs = {k: {**r, "groups": list(done[k]["groups"])} for k, r in load_runs(out_dir / "runs").items() if k in done}
+    name = profile.get("profile", "report")
+    prefix = f"{name}_"
     lines = _header(profile, plan, runs)
 
     claims = [evaluate_claim(c, runs, plan, reps=reps) for c in profile.get("claims", [])]
@@ -925,13 +1091,13 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines += comparison_table(runs, "table5_mcq.csv", "MCQ", paper_dir)
     lines += ["", "### Table 6: ATAC", ""] + comparison_table(runs, "table6_atac.csv", "ATAC", paper_dir)
 
-    lines += ["", "## Aggregate statistics (rliable)", ""] + aggregate_section(runs, out_dir, reps)
+    lines += ["", "## Aggregate statistics (rliable)", ""] + aggregate_section(runs, out_dir, reps, prefix)
 
     lines += ["", "## Figures", ""]
-    figure = learning_curves_figure(runs, out_dir / "learning_curves.png")
+    figure = learning_curves_figure(runs, out_dir / f"{prefix}learning_curves.png")
     lines.append(f"Learning curves (normalised score vs updates; mean ± std over seeds, each seed faint):\n\n![learning curves]({figure.name})"
                  if figure else "Learning curves: no Table 1 runs.")
-    figure = fig3_figure(runs, out_dir / "fig3_alpha_mu.png")
+    figure = fig3_figure(runs, out_dir / f"{prefix}fig3_alpha_mu.png")
     lines.append("" if figure is None else f"\nFig. 3 (final score vs alpha and vs mu_Q; RP runs as the dashed line):\n\n![Fig. 3]({figure.name})")
     if figure is None:
         lines.append("Fig. 3: the fig3 groups did not run in this profile.")
@@ -941,9 +1107,10 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     for claim in fig10_claims:
         rs = group_runs(runs, claim["group"], claim["task"])
         if rs:
-            figure = fig10_figure(rs, out_dir / f"fig10_{claim['group']}.png")
-            lines.append(f"\nFig. 10 (`{claim['group']}`, {claim['task']}: rows qf1/qf2 loss, CVP (ood) loss, q1_mean "
-                         f"with supportable Q, normalised score; columns alpha):\n\n![Fig. 10]({figure.name})")
+            figure = fig10_figure(rs, out_dir / f"{prefix}fig10_{claim['group']}.png")
+            lines.append(f"\nFig. 10 (`{claim['group']}`, {claim['task']}: rows qf1/qf2 loss, CVP (ood) loss, Q "
+                         f"diagnostics with the data's mean return-to-go and supportable Q, normalised score; columns "
+                         f"alpha):\n\n![Fig. 10]({figure.name})\n\n{BOUND_TEXT}")
         else:
             lines.append(f"\nFig. 10 (`{claim['group']}`): not run.")
 
@@ -956,6 +1123,35 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
         lines.append(f"| {run_id} | {', '.join(r.get('groups', []))} | {_fmt(r.get('final_score'))} | {r.get('updates')} | "
                      f"{_fmt(r.get('updates_per_s'), 2)} | {_fmt(r.get('wall_s'), 0)} | {div} |")
 
-    readme = out_dir / "README.md"
-    readme.write_text("\n".join(lines) + "\n")
-    return readme
+    report = report_path(out_dir, name)
+    report.write_text("\n".join(lines) + "\n")
+    write_index(out_dir)
+    return report
+
+
+def report_path(out_dir: Path, profile_name: str) -> Path:
+    """A profile's report: ``<out_dir>/<profile>.md`` (several profiles share a directory and its
+    run files -- quick and sensitivity -- so each writes its own file and figures, ``<profile>_*.png``)."""
+    return Path(out_dir) / f"{profile_name}.md"
+
+
+def write_index(out_dir: Path) -> Path:
+    """``<out_dir>/README.md``: the profile reports present in the directory, each with its
+    profile's description (the first line of its YAML's header comment)."""
+    from impls.experiments.d4rl import PROFILE_DIR, PROFILES
+
+    out_dir = Path(out_dir)
+    present = [p for p in PROFILES if report_path(out_dir, p).exists()]
+    lines = ["# D4RL reproduction (Section 6.2–6.3, Apps. G–I): reports by profile", "",
+             ("Each profile of `nox -s reproduce -- d4rl --profile NAME` writes its own report here, generated from "
+              "the run files in `runs/` (profiles that share this directory share its run files); this index is "
+              "generated from the reports present."), "", "| profile | report | the profile |", "|---|---|---|"]
+    for name in present:
+        header = [line.lstrip("# ").strip() for line in (PROFILE_DIR / f"{name}.yaml").read_text().splitlines()
+                  if line.startswith("#")]
+        lines.append(f"| `{name}` | [{name}.md]({name}.md) | {_cell(header[0] if header else '')} |")
+    if not present:
+        lines.append("| — | no profile report yet | — |")
+    index = out_dir / "README.md"
+    index.write_text("\n".join(lines) + "\n")
+    return index

@@ -187,9 +187,10 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
     def policy_loss_fn(actor_p):
         new_actions, log_pi = nets.actor_sample(actor_p, obs, noise["pi"], hp)
         q_new = nets.q(frozen_critics, obs, new_actions)
-        return (ent_coef * log_pi - jnp.minimum(q_new[0], q_new[1])).mean(), log_pi
+        q_min = jnp.minimum(q_new[0], q_new[1])
+        return (ent_coef * log_pi - q_min).mean(), (log_pi, q_min)
 
-    (policy_loss, log_pi), actor_grad = jax.value_and_grad(policy_loss_fn, has_aux=True)(actor)
+    (policy_loss, (log_pi, q_policy)), actor_grad = jax.value_and_grad(policy_loss_fn, has_aux=True)(actor)
     log_pi = jax.lax.stop_gradient(log_pi)
 
     def alpha_loss_fn(la):
@@ -224,15 +225,15 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
             bellman, reg = regularisers.cvp_critic_loss(
                 q_pred, y, q_pseudo, alpha=hp.alpha, mu_q=hp.mu_q, n_samples=hp.n_samples,
                 bellman_reduction=hp.bellman_reduction)
-            q_pseudo_mean = q_pseudo.mean()
+            q_pseudo_stats = (q_pseudo.mean(), q_pseudo[0].max())
         else:
             td = q_pred - y
             bellman = (td * td).mean(-1) if hp.bellman_reduction == "mean" else (td * td).sum(-1)
             reg = jnp.zeros_like(bellman)
-            q_pseudo_mean = None
-        return (bellman + reg).sum(), (q_pred, bellman, reg, q_pseudo_mean)
+            q_pseudo_stats = None
+        return (bellman + reg).sum(), (q_pred, bellman, reg, q_pseudo_stats)
 
-    (_, (q_pred, bellman, reg, q_pseudo_mean)), critic_grad = jax.value_and_grad(
+    (_, (q_pred, bellman, reg, q_pseudo_stats)), critic_grad = jax.value_and_grad(
         critic_loss_fn, has_aux=True)(critics)
 
     # ---- optimiser steps (CORL's order; each from its own loss at the starting parameters)
@@ -255,9 +256,9 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
             "q2_max": q_pred[1].max(), "q_abs_max": jnp.abs(q_pred).max(),
             "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
             "entropy_coef": ent_coef, "alpha_loss": alpha_loss, "log_pi": log_pi.mean(),
-            "policy_loss": policy_loss}
-    if q_pseudo_mean is not None:
-        diag["q_pseudo_mean"] = q_pseudo_mean
+            "policy_loss": policy_loss, "q_policy_max": jax.lax.stop_gradient(q_policy).max()}
+    if q_pseudo_stats is not None:
+        diag["q_pseudo_mean"], diag["q_pseudo_max"] = q_pseudo_stats
     return new, diag
 
 

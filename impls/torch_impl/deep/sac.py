@@ -159,6 +159,7 @@ class SACAgent(TorchAgent):
                 q_pred, y, q_pseudo, alpha=cfg.alpha, mu_q=self.mu_q, n_samples=cfg.n_samples,
                 bellman_reduction=cfg.bellman_reduction)
             diag["q_pseudo_mean"] = q_pseudo.detach().mean()
+            diag["q_pseudo_max"] = q_pseudo.detach()[0].max()
         elif cfg.regulariser == "cql":
             with torch.no_grad():
                 a_cur, logp_cur = self.actor.sample(obs, noise["cql_current"])
@@ -181,7 +182,8 @@ class SACAgent(TorchAgent):
             reg = torch.zeros(2)
         critic_loss = (bellman + reg).sum()
         self.apply_steps(alpha_loss, policy_loss, critic_loss.backward)
-        diag.update(self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss))
+        diag.update(self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss,
+                                     q_new))
         return diag
 
     def apply_steps(self, alpha_loss, policy_loss, critic_backward) -> None:
@@ -202,8 +204,10 @@ class SACAgent(TorchAgent):
             soft_update(self.target_critics, self.critics, cfg.tau)
 
     @staticmethod
-    def diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss) -> dict:
-        """The Appendix H diagnostics of one update (0-d tensors)."""
+    def diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss, q_new) -> dict:
+        """The Appendix H diagnostics of one update (0-d tensors), with ``q_policy_max``: the largest
+        min_i Q_i(s, ã) at the actor's sampled actions ã ~ π(·|s) over the batch (where a critic's
+        overestimation shows: the data's actions are what the Bellman term fits)."""
         qd = q_pred.detach()
         return {
             "qf1_loss": bellman[0].detach(), "qf2_loss": bellman[1].detach(),
@@ -213,6 +217,7 @@ class SACAgent(TorchAgent):
             "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
             "entropy_coef": ent_coef.detach(), "alpha_loss": alpha_loss.detach(),
             "log_pi": log_pi.detach().mean(), "policy_loss": policy_loss.detach(),
+            "q_policy_max": torch.min(q_new[0], q_new[1]).detach().max(),
         }
 
 
@@ -347,5 +352,5 @@ class FastSACAgent(SACAgent):
 
         # 7. the optimiser steps (α, actor, critics) and the targets' Polyak average; 8. diagnostics
         self.apply_steps(alpha_loss, policy_loss, critic_backward)
-        return {"q_pseudo_mean": q_pseudo.detach().mean(),
-                **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss)}
+        return {"q_pseudo_mean": q_pseudo.detach().mean(), "q_pseudo_max": q_pseudo.detach()[0].max(),
+                **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss, q_new)}

@@ -44,7 +44,7 @@ groups:
     tasks: [halfcheetah-medium]
     algorithms: [cvp_sac]
     sweep: {mu_q: [-20.0, -10.0, -5.0, 0.0, 5.0, 10.0, rp]}
-  fig10:                  # Fig. 10's alphas on the Fig. 3 task (the paper does not name Fig. 10's task)
+  fig10:                  # Fig. 10's alphas; App. H: "We take as reference the halfcheetah-medium task"
     tasks: [halfcheetah-medium]
     algorithms: [cvp_sac]
     sweep: {alpha: [1.0e-6, 1.0e-4, 1.0e-2]}

@@ -1,7 +1,7 @@
-# D4RL reproduction, quick profile: decides the paper's qualitative claims on forged Hopper data
+# D4RL reproduction, quick profile: the paper's qualitative claims on forged Hopper data, Fig. 10 on forged halfcheetah-medium
 # in <= 90 minutes on the project's 2-core CPU machine (two runs at a time, one thread each).
 #
-# How it was chosen (ours): Hopper is the one task with a shipped medium behaviour policy, so the
+# How it was chosen (ours): Hopper was the first task with a shipped medium behaviour policy, so the
 # forge can make its medium and medium-replay data here; it is also where Table 1's naive SAC
 # collapses hardest (0.8 and 7.4 vs CVP-SAC's 72.2 and 100.5). Update rates measured on this
 # machine, one thread (3 x 128 networks): CVP-SAC (bf16 pseudo pass) ~32 updates/s, CQL ~16,
@@ -26,6 +26,7 @@ overrides:
 datasets:
   hopper-medium: {id: forged/hopper-medium-v0, size: 1000000}   # D4RL's size; the shipped medium policy
   hopper-medium-replay: {id: forged/hopper-medium-replay-v0}    # the medium policy's SAC replay buffer (65k)
+  halfcheetah-medium: {id: forged/halfcheetah-medium-v0, size: 1000000}   # Fig. 10's task (App. H); the shipped policy
 groups:
   table1:                 # Table 1 rows hopper-m, hopper-m-r for the three algorithms the claims need
     tasks: [hopper-medium, hopper-medium-replay]
@@ -33,8 +34,8 @@ groups:
   table1_cql:             # CQL (CORL's per-task settings) on hopper-medium only: it is 2x CVP-SAC's cost
     tasks: [hopper-medium]
     algorithms: [cql]
-  fig10:                  # Fig. 10's three alphas (the paper shows one exemplar run of each)
-    tasks: [hopper-medium]
+  fig10:                  # Fig. 10's three alphas (the paper shows one exemplar run of each) on its task: App. H
+    tasks: [halfcheetah-medium]   # "We take as reference the halfcheetah-medium task" (Table 4's alpha there: 1e-5)
     algorithms: [cvp_sac]
     sweep: {alpha: [1.0e-6, 1.0e-4, 1.0e-2]}
     seeds: [0]
@@ -62,7 +63,7 @@ claims:
      paper: "naive SAC collapses on medium and medium-replay data (Table 1: 0.8 and 7.4 on hopper) while CVP-SAC does not (72.2 and 100.5)"}
   - {id: cvp_ge_cql, rule: at_least, tasks: [hopper-medium], ours: cvp_sac, baseline: cql,
      paper: "CVP-SAC scores at least as well as CQL on the same data (Table 1, hopper-m: 72.2 vs 53.0)"}
-  - {id: fig10, rule: alpha_diagnostics, task: hopper-medium, group: fig10,
+  - {id: fig10, rule: alpha_diagnostics, task: halfcheetah-medium, group: fig10,
      paper: "alpha = 1e-6 diverges (losses and Q grow as without regularisation), 1e-2 is stable but scores lower, 1e-4 in between (Fig. 10, App. H)"}
   - {id: entropy_optimizer, rule: compare_settings, task: hopper-medium, group: entropy_optimizer, key: alpha_optimizer,
      paper: "Table 3 says the entropy coefficient is trained with SGD; App. G says it was changed to Adam"}
