@@ -65,6 +65,14 @@ class SACConfig:
     critic_hidden: tuple = (256, 256, 256)  # paper: 3 x 256 = CORL q_n_hidden_layers 3
     orthogonal_init: bool = True      # CORL: critics orthogonal (gain √2, last layer 1e-2); the actor
                                       # ignores the flag in CORL's code (see networks.py) and so do we
+                                      # (init_scheme "corl_2023"; "corl_2022"'s actor honours it)
+    init_scheme: str = "corl_2023"    # CORL, which version: "corl_2023" = CORL's cql.py since 52aa3cf
+                                      # (2023-06-14; f099cca's code crashed with orthogonal_init), the
+                                      # current behaviour: critics' hidden layers orthogonal √2, last 1e-2,
+                                      # actor nn.Linear default with a xavier 1e-2 last layer; "corl_2022" =
+                                      # CORL 12a5fc1 (2022-10-24) .. a89ebb5 (2023-05-23): every Linear layer
+                                      # orthogonal gain √2, bias 0, actor and critics, output layers too.
+                                      # The paper's CORL version is unknown (sac_init.py, networks.py)
     log_std_multiplier: float = 1.0   # CORL policy_log_std_multiplier (a learned scalar, init 1)
     log_std_offset: float = -1.0      # CORL TanhGaussianPolicy log_std_offset (a learned scalar, init -1)
     log_std_min: float = -20.0        # CORL ReparameterizedTanhGaussian clamp
@@ -74,7 +82,8 @@ class SACConfig:
     state_norm_eps: float = 1e-3      # CORL compute_mean_std eps
     reward_normalization: str = "none"  # CORL normalize_reward: "none" or "corl" (r * 1000 / (max_ret -
                                       # min_ret) for locomotion); CORL's default False; of CORL's 15 CQL
-                                      # locomotion yamls only hopper-medium turns it on
+                                      # locomotion yamls only hopper-medium turns it on (its cvp_sac, sac
+                                      # and cql yamls too: erratum deep-base-per-task)
     # --- entropy coefficient (SAC, Haarnoja et al. 2018b)
     use_automatic_entropy_tuning: bool = True  # CORL
     alpha_lr: float = 3e-5            # paper (Table 3) = CORL (the policy lr)
@@ -201,8 +210,12 @@ _CHOICES = {
     "pseudo_next_eval": ("next_state", "state"),
     "update_path": ("faithful", "fused", "fused_bf16", "bf16"),
     "reward_normalization": ("none", "corl"),
+    "init_scheme": ("corl_2023", "corl_2022"),
     "framework": ("torch", "jax"),
 }
+
+#: SACConfig.init_scheme's choices (the initialisers in sac_init.py and networks.py check against it)
+INIT_SCHEMES: tuple[str, ...] = _CHOICES["init_scheme"]
 
 
 def algorithm_config(algorithm: str):
@@ -415,7 +428,7 @@ def to_dict(cfg) -> dict:
 #: Settings added after runs were recorded, each with the value every earlier run had. A run's
 #: fingerprint leaves such a setting out while it holds that value, so that adding a setting does
 #: not make every recorded run (reports/*/runs) and checkpoint stale; any other value enters it.
-ADDED_SETTINGS = {"full_batch": False}
+ADDED_SETTINGS = {"full_batch": False, "init_scheme": "corl_2023"}
 
 
 def fingerprint_dict(settings: dict) -> dict:
@@ -430,6 +443,7 @@ __all__ = [
     "ADDED_SETTINGS",
     "ALGORITHMS",
     "FAMILIES",
+    "INIT_SCHEMES",
     "BCConfig",
     "IQLConfig",
     "RunConfig",

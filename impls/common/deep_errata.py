@@ -61,6 +61,19 @@ DEEP_ERRATA: tuple[DeepErratum, ...] = (
         "the BC, SAC, CQL, TD3+BC and IQL columns are copied from Lyu et al. (2022), not run by the authors "
         "on their backbone.",
         "the suite runs every baseline on one data path and training loop, each with CORL's defaults and "
-        "per-task settings (SAC: CORL's CQL backbone with α = 0, since CORL has no plain offline SAC).",
+        "per-task settings (SAC: CORL's CQL backbone with α = 0, CVP-SAC's own backbone less the prior term; "
+        "CORL's plain offline SAC, sac_n.py with num_critics 2, has a backbone of its own).",
         "impls/experiments/configs/deep/<algorithm>/<task>.yaml", "the D4RL reproduction"),
+    DeepErratum(
+        "deep-base-per-task", "App. G vs CORL's per-task CQL yamls",
+        "App. G: 'the results presented do not require any additional hyperparameter tuning to the base "
+        "algorithm beyond changing the optimiser of the entropy coefficient loss'; the base algorithm, CORL's "
+        "CQL, has per-task settings (configs/offline/cql/<env>/<dataset>_v2.yaml), and App. G does not say "
+        "whether CVP-SAC took them. Of the 15 locomotion yamls' non-CQL keys only hopper-medium's "
+        "normalize_reward: true changes training (rewards x 1000 / episode-return range).",
+        "CVP-SAC and naive SAC take CORL's per-task base settings, i.e. its CQL yaml less the cql_* keys: "
+        "reward_normalization 'corl' on hopper-medium (written by configs/deep/generate.py, CORL_BASE), as "
+        "CQL does; 'none' is the setting the runs before had.",
+        "SACConfig.reward_normalization = 'none' | 'corl' in configs/deep/{cvp_sac,sac}/<task>.yaml",
+        "the sensitivity profile's reward-normalisation A/B on hopper-medium"),
 )

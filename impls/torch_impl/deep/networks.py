@@ -10,6 +10,15 @@ CORL's ``init_module_weights(module, orthogonal_init)`` (algorithms/offline/cql.
   base_network)`` without it, so whatever the flag says the actor gets the *False* branch:
   default hidden layers, xavier_uniform(gain 1e-2) last layer. We do what the code does.
 
+That is CORL's code since 52aa3cf (2023-06-14; SACConfig.init_scheme "corl_2023", the default).
+CORL's earlier code, 12a5fc1 (2022-10-24) to a89ebb5 (2023-05-23), initialised differently
+(``init_scheme="corl_2022"``): ``network.apply(lambda m: init_module_weights(m, True))`` on the
+actor *and* the critics, i.e. every nn.Linear, the output layers too, orthogonal with gain √2
+and bias 0; with the flag off only the last layer's weight was reset (xavier_uniform, gain 1e-2;
+its bias kept nn.Linear's default). The commits between (d81e7ec, 76ef2a0, f099cca, 2023-06-10
+to -14) were transitional: d81e7ec ignored the flag for the critics too, and 76ef2a0 and f099cca
+raise a TypeError with orthogonal_init=True. Which version the paper ran is not known.
+
 Twin critics are stored stacked (weights (2, fan_in, fan_out)) and evaluated with one batched
 matmul per layer: the same function as two separate critics, each slice initialised as CORL
 initialises one critic (and each critic still has its own Adam state, Adam being per-parameter
@@ -39,9 +48,25 @@ def mlp(sizes: tuple[int, ...], output_activation: nn.Module | None = None) -> n
     return nn.Sequential(*layers)
 
 
-def corl_init(module: nn.Sequential, orthogonal_init: bool) -> None:
-    """CORL's init_module_weights (see the module docstring)."""
+def _check_scheme(init_scheme: str) -> None:
+    from impls.common.deep_configs import INIT_SCHEMES
+
+    if init_scheme not in INIT_SCHEMES:
+        raise ValueError(f"init_scheme must be one of {list(INIT_SCHEMES)}, got {init_scheme!r}")
+
+
+def corl_init(module: nn.Sequential, orthogonal_init: bool, init_scheme: str = "corl_2023") -> None:
+    """CORL's init_module_weights (see the module docstring) as of ``init_scheme``."""
+    _check_scheme(init_scheme)
     linears = [m for m in module if isinstance(m, nn.Linear)]
+    if init_scheme == "corl_2022":              # CORL 2022: module.apply(init_module_weights(m, flag))
+        if orthogonal_init:
+            for layer in linears:
+                nn.init.orthogonal_(layer.weight, gain=math.sqrt(2))
+                nn.init.constant_(layer.bias, 0.0)
+        else:
+            nn.init.xavier_uniform_(linears[-1].weight, gain=1e-2)
+        return
     if orthogonal_init:
         for layer in linears[:-1]:
             nn.init.orthogonal_(layer.weight, gain=math.sqrt(2))
@@ -80,13 +105,17 @@ class TanhGaussianActor(nn.Module):
 
     def __init__(self, obs_dim: int, action_dim: int, hidden=(256, 256, 256), *, max_action: float = 1.0,
                  log_std_multiplier: float = 1.0, log_std_offset: float = -1.0,
-                 log_std_min: float = -20.0, log_std_max: float = 2.0):
+                 log_std_min: float = -20.0, log_std_max: float = 2.0,
+                 init_scheme: str = "corl_2023", orthogonal_init: bool = False):
         super().__init__()
         self.action_dim = action_dim
         self.max_action = float(max_action)
         self.log_std_min, self.log_std_max = float(log_std_min), float(log_std_max)
         self.base = mlp((obs_dim, *hidden, 2 * action_dim))
-        corl_init(self.base, orthogonal_init=False)        # what CORL's code applies to the actor
+        # what CORL's code applies to the actor: since 2023 the flag is ignored (the False branch);
+        # CORL 2022 passed it on (``init_scheme``, module docstring)
+        corl_init(self.base, orthogonal_init=orthogonal_init and init_scheme == "corl_2022",
+                  init_scheme=init_scheme)
         self.log_std_multiplier = nn.Parameter(torch.tensor(float(log_std_multiplier)))
         self.log_std_offset = nn.Parameter(torch.tensor(float(log_std_offset)))
 
@@ -139,20 +168,23 @@ class StackedCritics(nn.Module):
 
     ``init``: "corl_orthogonal" (CORL's orthogonal init per critic), "corl_default" (CORL's
     init_module_weights with the flag off) or "torch_default" (nn.Linear's own init, as
-    CORL's TD3+BC and IQL critics use). Each critic is built as an nn.Sequential, initialised,
-    then stacked, so critic c is exactly what CORL would build in that place of the RNG stream.
+    CORL's TD3+BC and IQL critics use); ``init_scheme``: which CORL version's init_module_weights
+    the two "corl_*" inits are (module docstring). Each critic is built as an nn.Sequential,
+    initialised, then stacked, so critic c is exactly what CORL would build in that place of the
+    RNG stream.
     """
 
     def __init__(self, obs_dim: int, action_dim: int, hidden=(256, 256, 256), *, n_critics: int = 2,
-                 init: str = "corl_orthogonal"):
+                 init: str = "corl_orthogonal", init_scheme: str = "corl_2023"):
         super().__init__()
+        _check_scheme(init_scheme)
         nets = []
         for _ in range(n_critics):
             net = mlp((obs_dim + action_dim, *hidden, 1))
             if init == "corl_orthogonal":
-                corl_init(net, orthogonal_init=True)
+                corl_init(net, orthogonal_init=True, init_scheme=init_scheme)
             elif init == "corl_default":
-                corl_init(net, orthogonal_init=False)
+                corl_init(net, orthogonal_init=False, init_scheme=init_scheme)
             elif init != "torch_default":
                 raise ValueError(f"unknown critic init {init!r}")
             nets.append([m for m in net if isinstance(m, nn.Linear)])
@@ -192,6 +224,20 @@ class StackedCritics(nn.Module):
                                    hidden_dtype)
             return q.reshape(self.n_critics, obs.shape[0], n)
         return self.forward_input(torch.cat([obs, actions], -1), detached, hidden_dtype)
+
+
+def sac_networks(obs_dim: int, action_dim: int, cfg) -> tuple[StackedCritics, TanhGaussianActor]:
+    """The twin critics and the actor of a SAC-family agent (``cfg``: SACConfig), initialised as
+    ``cfg.orthogonal_init`` and ``cfg.init_scheme`` say, built in CORL's order (critic 1, critic 2,
+    then the actor: train() in cql.py), drawing from torch's global RNG (see build_with_seed)."""
+    scheme = getattr(cfg, "init_scheme", "corl_2023")
+    critics = StackedCritics(obs_dim, action_dim, cfg.critic_hidden,
+                             init="corl_orthogonal" if cfg.orthogonal_init else "corl_default", init_scheme=scheme)
+    actor = TanhGaussianActor(obs_dim, action_dim, cfg.actor_hidden, max_action=cfg.max_action,
+                              log_std_multiplier=cfg.log_std_multiplier, log_std_offset=cfg.log_std_offset,
+                              log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
+                              init_scheme=scheme, orthogonal_init=cfg.orthogonal_init)
+    return critics, actor
 
 
 # ----------------------------------------------------------------------------------------------

@@ -3,7 +3,7 @@
 # what it depends on"). Every quick run is shared (same settings, same run files in reports/d4rl/);
 # this profile only adds runs, one setting changed at a time, on hopper-medium:
 #
-#   nox -s reproduce -- d4rl --profile sensitivity     (about 70 min of one core beyond quick)
+#   nox -s reproduce -- d4rl --profile sensitivity     (about 100 min of one core beyond quick)
 #
 # What the quick runs showed (reports/d4rl/README.md): after 15k updates CVP-SAC and naive SAC
 # both score < 16 (no separation, though naive SAC's Q is 7-39x what the data supports and
@@ -31,6 +31,17 @@ groups:
     algorithms: [cvp_sac]
     sweep: {update_path: [bf16]}
     seeds: [0, 1]
+  sens_reward_norm:       # CORL's hopper/medium_v2.yaml sets normalize_reward true, which CVP-SAC now takes (erratum
+    tasks: [hopper-medium] #  deep-base-per-task); runs before it had none. corl = the table1 runs, none = the old setting
+    algorithms: [cvp_sac]
+    sweep: {reward_normalization: [none, corl]}
+    seeds: [0, 1]
+  sens_init_scheme:       # CORL's initialisation: since 52aa3cf (2023; corl_2023, the table1 runs) or before
+    tasks: [hopper-medium] #  (corl_2022: every Linear of actor and critics orthogonal √2); the paper's version is unknown.
+                          #  Torch honours it once sac.py builds with networks.sac_networks (tests/test_corl_settings.py)
+    algorithms: [cvp_sac]
+    sweep: {init_scheme: [corl_2023, corl_2022]}
+    seeds: [0, 1]
 sensitivity:
   - {id: actor_lr, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_actor_lr, baseline: table1,
      key: actor_lr, question: "do CVP-SAC and naive SAC separate at 15k updates when the actor learns 10x faster?"}
@@ -40,3 +51,7 @@ sensitivity:
      key: alpha, question: "does a second seed keep Fig. 10's order of scores (1e-2 above 1e-4)?"}
   - {id: precision_bf16, claims: [], task: hopper-medium, group: precision_bf16, baseline: table1,
      key: update_path, question: "does training with every hidden layer in bfloat16 (update_path bf16) change a 15k-update run?"}
+  - {id: reward_norm, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_reward_norm, baseline: table1,
+     key: reward_normalization, question: "does CVP-SAC's hopper-medium score depend on CORL's per-task reward normalisation (normalize_reward true)?"}
+  - {id: init_scheme, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_init_scheme, baseline: table1,
+     key: init_scheme, question: "does CVP-SAC's hopper-medium score depend on which CORL version's initialisation it starts from?"}
