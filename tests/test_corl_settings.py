@@ -82,9 +82,6 @@ def test_corl_2022_torch_networks_are_orthogonal_sqrt2_everywhere():
     check_corl_2022(params)
 
 
-@pytest.mark.xfail(strict=True, reason="impls/torch_impl/deep/sac.py builds its networks without init_scheme; "
-                                       "when it calls networks.sac_networks(obs_dim, action_dim, cfg), drop "
-                                       "this marker")
 def test_corl_2022_torch_agent_is_orthogonal_sqrt2_everywhere():
     check_corl_2022(torch_agent_params(small_cfg(init_scheme="corl_2022")))
 

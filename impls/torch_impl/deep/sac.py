@@ -54,7 +54,7 @@ import torch
 from impls.common.deep_configs import SACConfig  # noqa: F401  (re-exported: the config of this agent)
 from impls.torch_impl.deep import networks, regularisers
 from impls.torch_impl.deep.base import TorchAgent, soft_update
-from impls.torch_impl.deep.networks import StackedCritics, TanhGaussianActor, build_with_seed
+from impls.torch_impl.deep.networks import build_with_seed, sac_networks
 
 #: SACConfig.update_path: the faithful update (SACAgent.update) or a fused one (FastSACAgent.update)
 UPDATE_PATHS = ("faithful", "fused", "fused_bf16", "bf16")
@@ -73,13 +73,7 @@ class SACAgent(TorchAgent):
 
         def networks():
             # CORL builds critic 1, critic 2, then the actor (train() in cql.py)
-            critics = StackedCritics(self.obs_dim, self.action_dim, cfg.critic_hidden,
-                                     init="corl_orthogonal" if cfg.orthogonal_init else "corl_default")
-            actor = TanhGaussianActor(self.obs_dim, self.action_dim, cfg.actor_hidden,
-                                      max_action=cfg.max_action, log_std_multiplier=cfg.log_std_multiplier,
-                                      log_std_offset=cfg.log_std_offset, log_std_min=cfg.log_std_min,
-                                      log_std_max=cfg.log_std_max)
-            return critics, actor
+            return sac_networks(self.obs_dim, self.action_dim, cfg)   # orthogonal_init, init_scheme
 
         self.critics, self.actor = build_with_seed(self.seed, networks)
         self.target_critics = copy.deepcopy(self.critics)
