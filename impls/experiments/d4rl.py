@@ -485,12 +485,13 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
         plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None,
-        logger: str | None = None) -> None:
+        logger: str | None = None, report_only: bool = False) -> None:
     """Plan, run (or resume) and report one profile of the D4RL reproduction. ``framework="jax"``
     trains the algorithms the jax trainer implements (CVP-SAC, naive SAC) with it; ``vmap_seeds``
     then trains each such run's seeds together in one process (vmap: the GPU path). ``logger``
     (tensorboard, wandb): live learning curves of every run, named by run id, in
-    ``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>/tensorboard``) or ``<out_dir>/wandb/``."""
+    ``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>/tensorboard``) or ``<out_dir>/wandb/``.
+    ``report_only``: write the plan and the report from the run files present, train nothing."""
     from impls.experiments import d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
@@ -512,7 +513,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     full = planned if name == "full" else plan(load_profile("full"), resolve_data=False)
     full_summary = plan_summary(full, runs_dir) if name == "full" else [
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
-    plan_file.write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    plan_file.write_text(d4rl_report._portable(json.dumps({"profile": name, "runs": summary}, indent=1)))
     # runs whose data is already here first (a forge waits for no one), then the longest first, so
     # that the workers stay busy to the end
     ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
@@ -530,15 +531,15 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     if plan_only:
         echo(f"[d4rl] --plan-only: wrote {plan_file}")
         return
-    failures = runs.execute_plan(work, runs_dir, runs.make_executor(executor, workers=workers,
-                                                                                address=address),
-                                 label="d4rl", max_runs=max_runs, echo=echo)
+    failures = [] if report_only else runs.execute_plan(
+        work, runs_dir, runs.make_executor(executor, workers=workers, address=address),
+        label="d4rl", max_runs=max_runs, echo=echo)
     summary = plan_summary(planned, runs_dir)
     failed = dict(failures)
     for s in summary:
         if s["run_id"] in failed:
             s["status"], s["reason"] = "failed", failed[s["run_id"]]
-    plan_file.write_text(json.dumps({"profile": name, "runs": summary}, indent=1))
+    plan_file.write_text(d4rl_report._portable(json.dumps({"profile": name, "runs": summary}, indent=1)))
     from impls.experiments import stats
 
     report = d4rl_report.write(out_dir, prof, summary, full_summary, reps=int(prof.get("bootstrap_reps", stats.REPS)))

@@ -1001,6 +1001,12 @@ def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path
 
 # ----------------------------------------------------------------------------- README
 
+def _portable(text: str) -> str:
+    """``text`` with this checkout's and this user's paths written as the repository-relative path and
+    ``~`` (a report must not depend on where the repository or the home directory lie)."""
+    return text.replace(str(REPO) + "/", "").replace(str(Path.home()), "~")
+
+
 def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     name = profile.get("profile", "?")
     commits = sorted({str(r.get("commit")) for r in runs.values()})
@@ -1022,7 +1028,7 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     no_file = [p for p in done if p["run_id"] not in runs]
     if not_done or no_file:
         lines += ["", "Runs not done:", "", "| run | status | reason |", "|---|---|---|"]
-        lines += [f"| {p['run_id']} | {p.get('status')} | {_cell(p.get('reason') or '—')} |" for p in not_done]
+        lines += [f"| {p['run_id']} | {p.get('status')} | {_cell(_portable(p.get('reason') or '—'))} |" for p in not_done]
         lines += [f"| {p['run_id']} | done in the plan, but no run file | — |" for p in no_file]
     return lines
 

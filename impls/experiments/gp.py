@@ -579,10 +579,12 @@ def as_run(spec: RunSpec, cfg: dict) -> runs.Run:
 
 
 def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default",
-        executor: str = "local", address: str | None = None, only: list[str] | None = None) -> None:
+        executor: str = "local", address: str | None = None, only: list[str] | None = None,
+        report_only: bool = False) -> None:
     """Run (or resume) every run of the experiment, then write the figures and the report.
     ``only``: shell patterns of run ids; the planned runs matching none of them are not run
-    (the report still reads every run file there is)."""
+    (the report still reads every run file there is). ``report_only``: run nothing, write the
+    report from the run files present."""
     from impls.experiments import gp_report
 
     out_dir = Path(out_dir)
@@ -598,8 +600,9 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "de
                              f"{planned[0].run_id!r} (see {runs_dir})")
         print(f"[gp] --only: {len(selected)} of {len(planned)} planned runs", flush=True)
         planned = selected
-    failures = runs.execute_plan(planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
-                                 label="gp", echo=lambda m: print(m, flush=True))
+    failures = [] if report_only else runs.execute_plan(
+        planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
+        label="gp", echo=lambda m: print(m, flush=True))
     gp_report.write(out_dir, mc, maze, {p: plan(mc, maze, p) for p in ("default", "full")}, smoke=smoke)
     if failures:
         raise RuntimeError(f"{len(failures)} run(s) failed (the others are saved; rerun to resume): {failures}")

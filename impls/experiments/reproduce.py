@@ -2,7 +2,8 @@
 
     python -m impls.experiments.reproduce [all | gp | d4rl ...] [--smoke] [--profile NAME]
                                           [--executor local|ray] [--address ADDR] [--workers N]
-                                          [--max-runs N] [--plan-only] [--framework torch|jax] [--vmap-seeds]
+                                          [--max-runs N] [--plan-only] [--report-only] [--framework torch|jax]
+                                          [--vmap-seeds]
                                           [--out reports]
 
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
@@ -43,6 +44,9 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
     parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
     parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
+    parser.add_argument("--report-only", action="store_true",
+                        help="write the reports from the run files present, train nothing (a run still to do "
+                             "shows as not run)")
     parser.add_argument("--only", action="append", metavar="PATTERN",
                         help="gp: run only the planned runs whose id matches this shell pattern (repeatable; "
                              "e.g. 'maze_deep_*ent_fixed_0.03*'); the report is still written from every run file")
@@ -84,6 +88,7 @@ def main(argv=None) -> int:
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
                   "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {"only": args.only})
+        extra["report_only"] = args.report_only
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,
