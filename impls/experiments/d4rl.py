@@ -36,9 +36,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from impls import resources
+from impls.common.stability import returns_to_go  # each transition's discounted return-to-go
 from impls.data import loaders, sources
 from impls.experiments import runs
 
@@ -333,20 +332,6 @@ def plan_summary(planned: list[D4RLRun], runs_dir: Path) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- one run (worker)
-
-def returns_to_go(rewards, terminals, timeouts, gamma: float) -> np.ndarray:
-    """Each transition's discounted return to the end of its trajectory in the data (a terminal or
-    a timeout ends one; a dataset's last transition ends its trajectory; a timeout's continuation is
-    not in the data, so its suffixes are cut there)."""
-    out = np.empty(len(rewards))
-    g = 0.0
-    for i in range(len(rewards) - 1, -1, -1):
-        if terminals[i] or timeouts[i]:
-            g = 0.0
-        g = float(rewards[i]) + gamma * g
-        out[i] = g
-    return out
-
 
 def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
     """The largest discounted return of any trajectory suffix in the data: what a critic of the
