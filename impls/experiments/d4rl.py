@@ -443,6 +443,10 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
               "supportable_q": float(rtg.max()),
               # mean Q at the data's actions (q1_mean) is compared with this: the data's mean discounted return-to-go
               "data_mean_return_to_go": float(rtg.mean()),
+              # the rewards the critic trains on (after any normalisation / RP) and the μ_Q it uses:
+              # what impls.common.stability derives its thresholds from
+              "training_rewards": {"min": float(prepared.rewards.min()), "max": float(prepared.rewards.max())},
+              "mu_q_used": float(prepared.mu_q),
               "work_dir": str(out)}
     return record
 
