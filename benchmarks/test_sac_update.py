@@ -7,6 +7,9 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
     fused         impls.torch_impl.deep.sac.FastSACAgent, float32
     fused_bf16    the same with the pseudo-data pass's hidden layers in bfloat16 (AMX)
     bf16          every hidden layer in bfloat16 (pseudo pass, Bellman term, actor, target), Q in float32
+    cql_faithful  CQL (regulariser cql, CORL's settings, cql_n_actions = 10) through SACAgent.update
+    cql_fused, cql_fused_bf16, cql_bf16   CQL through FastSACAgent's fused CQL path, as above (the
+                  3|B|n sampled-action rows in place of the 2|B|n pseudo rows)
     jax_scan      impls.jax_impl.deep.sac: jit + the compiled multi-step loop, one seed
     jax_vmap5     the same vmapped over 5 seeds (seed-steps per second)
     gemm_fp32/bf16  one (2, 5120, 256) x (2, 256, 256) batched matrix product: the roofline
@@ -30,7 +33,7 @@ import pytest
 OBS, ACT, BATCH, N_SAMPLES, DATA = 17, 6, 256, 10, 100_000
 ROUNDS = int(os.environ.get("CVP_BENCH_ROUNDS", "3"))
 STEPS = {"corl_cql": 3, "corl_cvp": 3, "faithful": 3, "fused": 3, "fused_bf16": 5, "bf16": 6, "jax_scan": 10,
-         "jax_vmap5": 4}
+         "jax_vmap5": 4, "cql_faithful": 3, "cql_fused": 3, "cql_fused_bf16": 4, "cql_bf16": 5}
 
 
 @pytest.fixture(scope="module")
@@ -102,21 +105,31 @@ def test_corl_style(benchmark, torch1, regulariser):
     assert np.isfinite(benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1))
 
 
-def _suite_agent(update_path):
+def _suite_agent(update_path, algorithm="cvp_sac"):
     from impls.common import deep_configs as dc
     from impls.common.preprocess import prepare
     from impls.torch_impl.deep.agents import make_agent
 
-    cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), {"update_path": update_path})
-    return make_agent("cvp_sac", cfg, prepare(halfcheetah_shaped(), cfg), 0, 10**6)
+    cfg = dc.apply_overrides(dc.algorithm_config(algorithm), {"update_path": update_path})
+    return make_agent(algorithm, cfg, prepare(halfcheetah_shaped(), cfg), 0, 10**6)
 
 
 @pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16", "bf16"])
 def test_suite_torch(benchmark, torch1, path):
-    torch = torch1
+    _bench_suite(benchmark, torch1, _suite_agent(path), path)
+
+
+@pytest.mark.parametrize("path", ["faithful", "fused", "fused_bf16", "bf16"])
+def test_suite_torch_cql(benchmark, torch1, path):
+    """CQL, the baseline every claim is compared with, on the same paths (rows ``cql_<path>``)."""
+    agent = _suite_agent(path, "cql")
+    assert agent.cfg.cql_n_actions == N_SAMPLES
+    _bench_suite(benchmark, torch1, agent, f"cql_{path}")
+
+
+def _bench_suite(benchmark, torch, agent, path):
     from impls.torch_impl.deep import networks
 
-    agent = _suite_agent(path)
     # the flop formulas do not see oneDNN's fused Linear+ReLU: count with the same products as addmm
     fused_op, networks._HAS_LINEAR_POINTWISE = networks._HAS_LINEAR_POINTWISE, False
     try:

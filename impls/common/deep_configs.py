@@ -103,8 +103,9 @@ class SACConfig:
     pseudo_next_eval: str = "next_state"  # paper (Alg. 2): Q(s', a ~ π(·|s')); "state" evaluates
                                       # Q(s, a ~ π(·|s')) as CORL's CQL term does
     update_path: str = "faithful"     # ours, torch only: "faithful" (sac.py, CORL's structure), "fused"
-                                      # (sac.py FastSACAgent: the same update with fewer passes, float32) or
-                                      # "fused_bf16" (its pseudo-data pass in bfloat16) or "bf16" (every
+                                      # (sac.py FastSACAgent: the same update with fewer passes, float32; for
+                                      # regulariser cvp and cql, none runs the faithful update) or
+                                      # "fused_bf16" (its sampled-action pass in bfloat16) or "bf16" (every
                                       # hidden layer in bfloat16, Q and losses float32; evidence for both
                                       # in reports/bench). The jax trainer always runs its own fused update
     # --- CQL (CORL cql.py; per-task values in configs/cql/*.yaml)

@@ -24,7 +24,9 @@ from impls.common.deep_configs import family_of
 def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
     family = family_of(algorithm)
     if family == "sac" and getattr(cfg, "update_path", "faithful") != "faithful":
-        from impls.torch_impl.deep.sac import FastSACAgent  # the fused CVP-SAC update (the reported path)
+        # the fused update: CVP-SAC (the reported path) and CQL fused; naive SAC (regulariser none)
+        # runs SACAgent.update inside it
+        from impls.torch_impl.deep.sac import FastSACAgent
         agent = FastSACAgent(cfg, data, seed)
     elif family == "sac":
         from impls.torch_impl.deep.sac import SACAgent

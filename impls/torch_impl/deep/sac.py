@@ -5,8 +5,10 @@ Two computations of one update, chosen by ``update_path``:
 
     SACAgent.update       "faithful": CORL's structure, autograd throughout, float32
     FastSACAgent.update   "fused" (float32), "fused_bf16", "bf16": the same update with fewer passes
-                          and the prior term's backward by hand; the D4RL reports ran "fused_bf16"
-                          (impls/experiments/configs/d4rl/quick.yaml and full.yaml)
+                          and the regulariser's sampled-action pass (CVP's pseudo rows, CQL's
+                          random / current / next-policy rows) forward and backward by hand; the
+                          D4RL reports ran "fused_bf16" (impls/experiments/configs/d4rl/quick.yaml
+                          and full.yaml)
 
 The reported path reads in three files: this one (the update, the noise, the optimiser steps), the
 networks it calls (``networks.py``: the tanh-Gaussian actor, the stacked critics, the pseudo pass
@@ -230,35 +232,55 @@ class _ParamHolder:
 
 
 class FastSACAgent(SACAgent):
-    """SACAgent with the fused update of the CVP regulariser (``update_path`` "fused", "fused_bf16",
-    "bf16"): the same function as :meth:`SACAgent.update`, computed with less work. What changes,
-    and why it is the same function:
+    """SACAgent with the fused update of the CVP and the CQL regularisers (``update_path`` "fused",
+    "fused_bf16", "bf16"): the same function as :meth:`SACAgent.update`, computed with less work.
+    What changes, and why it is the same function:
 
-    * One actor pass on cat(s, s') serves ã ~ π(·|s) (with gradient), a' ~ π(·|s') and the pseudo
-      actions of S_B = {s, s'} (both without gradient, Alg. 2); the faithful update runs the actor
-      on s, s' and cat(s, s') separately (4|B| rows instead of 2|B|).
-    * The pseudo-data pass (2|B|n state-action pairs through both stacked critics, most of an
-      update's FLOPs) is differentiated by hand instead of by autograd
-      (:func:`~impls.torch_impl.deep.networks.pseudo_forward`, ``pseudo_backward``): its loss
-      α/(|B|n) Σ (Q - μ_Q)² has dL/dQ = 2α/(|B|n) (Q - μ_Q), so the backward pass is three batched
-      matrix products per layer with the ReLU masks applied in place. These gradients are added to
-      the Bellman term's autograd gradients before the critic optimiser steps.
+    * One actor pass on cat(s, s') serves ã ~ π(·|s) (with gradient), a' ~ π(·|s') and the sampled
+      actions of the regulariser (without gradient, as in the faithful update): CVP's pseudo actions
+      of S_B = {s, s'} (Alg. 2); CQL's a ~ π(·|s) and a ~ π(·|s') with their log π. The faithful
+      update runs the actor on s, s' and cat(s, s') separately (4|B| rows instead of 2|B|); a row's
+      μ(s), log σ(s) do not depend on which other rows share its pass.
+    * The regulariser's sampled-action pass (most of an update's FLOPs) runs through both stacked
+      critics by hand (:func:`~impls.torch_impl.deep.networks.pseudo_forward`) and is differentiated
+      by hand (``pseudo_backward``), with no autograd graph over its rows; the gradient of the loss
+      w.r.t. those Q values comes from the regulariser's one source of truth by autograd at the Q
+      level, and the backward pass is three matrix products per layer with the ReLU masks applied
+      in place. These gradients are added to the Bellman term's autograd gradients before the
+      critic optimiser steps.
+
+      - cvp: the 2|B|n pseudo rows (s_p, a_p); the prior α/(|B|n) Σ (Q - μ_Q)² of
+        ``regularisers.cvp_critic_loss`` has dL/dQ = 2α/(|B|n) (Q - μ_Q).
+      - cql: the 3|B|n rows (s, a) with a uniform in [-max_action, max_action], a ~ π(·|s) and
+        a ~ π(·|s') (evaluated at s, as CORL does), in that order per state; the penalty
+        cql_alpha · ``regularisers.cql_penalty`` (logsumexp over the sampled Q values, with or
+        without importance sampling, minus Q(s, a) of the data, clipped, batch mean). Its gradient
+        w.r.t. the sampled Q values (softmax weights · cql_alpha/|B| where the clip is inactive) is
+        backpropagated by hand; its gradient through Q(s, a) of the data reaches the critics by
+        autograd together with the Bellman term's.
     * Adam runs as torch's fused kernel (``fused=True``), the same rule as the faithful update's
       multi-tensor Adam up to the order of floating-point operations.
-    * ``fused_bf16``: the pseudo pass's hidden layers (forward and backward matrix products) run in
-      bfloat16 with float32 accumulation; its output layer, the Bellman term, the actor, the targets
-      and every optimiser stay float32. Rounding touches only the prior term's value and gradient
-      (relative 2^-8 per hidden activation); ``benchmarks/precision_check.py`` compares learning
-      curves and Appendix H diagnostics against the float32 path.
+    * ``fused_bf16``: the sampled-action pass's hidden layers (forward and backward matrix
+      products) run in bfloat16 with float32 accumulation; its output layer, the Bellman term, the
+      actor, the targets and every optimiser stay float32. Rounding touches only the regulariser's
+      value and gradient (relative 2^-8 per hidden activation); ``benchmarks/precision_check.py``
+      compares learning curves and Appendix H diagnostics against the float32 path (for CVP-SAC;
+      CQL's bfloat16 paths have only tests/test_fast_cql.py's one-update checks so far).
     * ``bf16``: also the actor's and the critics' hidden layers in the Bellman term, the actor loss
-      and the target (``hidden_dtype`` of the networks, autograd through the casts), and the pseudo
-      pass's output layer with μ_Q folded into its float32 bias (Q - μ_Q rounded once, relative to
-      itself). Every output layer stays float32, so Q(s, a), the TD target y and Q - y are never
-      rounded to bfloat16 -- only the activations that feed them. Master weights, optimiser
-      states, losses, log-probabilities and the targets' Polyak averages stay float32.
+      and the target (``hidden_dtype`` of the networks, autograd through the casts). For cvp also
+      the pseudo pass's output layer, with μ_Q folded into its float32 bias (Q - μ_Q rounded once,
+      relative to itself). For cql the sampled pass's output layer stays float32: CQL's penalty
+      uses differences of Q values (logsumexp - Q(s, a)), which rounding Q itself to bfloat16 would
+      lose at large |Q|. Every other output layer stays float32, so Q(s, a), the TD target y and
+      Q - y are never rounded to bfloat16 -- only the activations that feed them. Master weights,
+      optimiser states, losses, log-probabilities and the targets' Polyak averages stay float32.
 
-    In float64 the hand-written backward equals autograd's to rounding (tests/test_fast_sac.py).
-    Only the CVP regulariser is fused; ``sac`` (α = 0) and ``cql`` run :meth:`SACAgent.update`.
+    In float64 the hand-written backward equals autograd's to rounding, and the fused update is the
+    faithful one (tests/test_fast_sac.py for cvp, tests/test_fast_cql.py for cql). ``sac`` (α = 0,
+    regulariser "none") runs :meth:`SACAgent.update`. Every CQL setting SACAgent supports is
+    fused (cql_importance_sample true and false, cql_temp, the clip bounds, backup_entropy,
+    bellman_reduction); cql_lagrange and cql_max_target_backup are refused by SACAgent.build for
+    both paths.
     """
 
     # Adam as one fused kernel per optimiser (torch's fused=True, also on CPU): the same update rule
@@ -270,7 +292,7 @@ class FastSACAgent(SACAgent):
         path = getattr(self.cfg, "update_path", "fused")
         if path not in UPDATE_PATHS:
             raise ValueError(f"update_path must be one of {list(UPDATE_PATHS)}, got {path!r}")
-        # the pseudo pass's hidden layers in bfloat16 (fused_bf16, bf16); None: the weights' dtype
+        # the sampled-action pass's hidden layers in bfloat16 (fused_bf16, bf16); None: the weights' dtype
         self.hidden_dtype = torch.bfloat16 if path in ("fused_bf16", "bf16") else None
         # "bf16": the actor's and the critics' hidden layers everywhere else too (Bellman term,
         # actor loss, target); None keeps those float32
@@ -279,8 +301,9 @@ class FastSACAgent(SACAgent):
     def update(self, batch: dict, noise: dict | None = None) -> dict:
         """One update; the steps are numbered as in the module docstring's walk-through."""
         cfg = self.cfg
-        if cfg.regulariser != "cvp":
+        if cfg.regulariser not in ("cvp", "cql"):
             return super().update(batch, noise)
+        cql = cfg.regulariser == "cql"
         # 0. the batch B (drawn by TorchAgent.sample_batch) and the step's noise
         obs, act, rew = batch["observations"], batch["actions"], batch["rewards"]
         nxt, done = batch["next_observations"], batch["terminals"]
@@ -288,8 +311,9 @@ class FastSACAgent(SACAgent):
         if noise is None:
             noise = self.sample_noise(B)
 
-        # 1. one actor pass on cat(s, s'): ã ~ π(·|s) with gradient; a' ~ π(·|s') and the pseudo
-        #    actions a_p ~ π(·|s_p), s_p ∈ S_B = {s, s'}, without (Alg. 2 lines 2-4)
+        # 1. one actor pass on cat(s, s'): ã ~ π(·|s) with gradient; a' ~ π(·|s') and the sampled
+        #    actions without: cvp: a_p ~ π(·|s_p), s_p ∈ S_B = {s, s'} (Alg. 2 lines 2-4); cql: a ~ π(·|s)
+        #    (rows :B) and a ~ π(·|s') (rows B:), n per state, with their log π
         hd = self.net_dtype
         mean, log_std = self.actor.mean_log_std(torch.cat([obs, nxt], 0), hidden_dtype=hd)
         new_actions, log_pi = networks.squashed_sample(mean[:B], log_std[:B], noise["pi"], self.actor.max_action)
@@ -297,7 +321,8 @@ class FastSACAgent(SACAgent):
         with torch.no_grad():
             next_actions, next_log_pi = networks.squashed_sample(mean_d[B:], log_std_d[B:], noise["next"],
                                                                  self.actor.max_action)
-            a_p, _ = networks.squashed_sample(mean_d, log_std_d, noise["pseudo"], self.actor.max_action)  # (2B, n, d_a)
+            eps_p = torch.cat([noise["cql_current"], noise["cql_next"]], 0) if cql else noise["pseudo"]
+            a_p, logp_p = networks.squashed_sample(mean_d, log_std_d, eps_p, self.actor.max_action)  # (2B, n, d_a)
 
         # 2. the entropy coefficient's loss and c
         if cfg.use_automatic_entropy_tuning:
@@ -318,26 +343,56 @@ class FastSACAgent(SACAgent):
             if cfg.backup_entropy:
                 target_q = target_q - ent_coef * next_log_pi
             y = rew + (1.0 - done) * cfg.gamma * target_q
-            # 6a. the 2|B|n pseudo rows (s_p, a_p) through both critics, forward by hand
-            states_p = torch.cat([obs, obs], 0) if cfg.pseudo_next_eval == "state" else torch.cat([obs, nxt], 0)
-            n = cfg.n_samples
-            rows = torch.cat([states_p.unsqueeze(1).expand(-1, n, -1), a_p], -1).reshape(-1, states_p.shape[1] + a_p.shape[-1])
+            # 6a. the sampled rows through both critics, forward by hand. cvp: the 2|B|n pseudo rows
+            #     (s_p, a_p); cql: 3n rows per state s: (s, uniform), (s, a ~ π(·|s)), (s, a ~ π(·|s'))
+            if cql:
+                n = cfg.cql_n_actions
+                states_p = obs
+                a_rows = torch.cat([noise["cql_random"] * cfg.max_action, a_p[:B], a_p[B:]], 1)   # (B, 3n, d_a)
+            else:
+                n = cfg.n_samples
+                states_p = torch.cat([obs, obs], 0) if cfg.pseudo_next_eval == "state" else torch.cat([obs, nxt], 0)
+                a_rows = a_p
+            k = a_rows.shape[1]
+            rows = torch.cat([states_p.unsqueeze(1).expand(-1, k, -1), a_rows], -1).reshape(
+                -1, states_p.shape[1] + a_rows.shape[-1])
             weights = [W.detach() for W in self.critics.weights]
             biases = [b.detach() for b in self.critics.biases]
             hidden_dtype = self.hidden_dtype or weights[0].dtype
-            q_pseudo, acts, h_out = networks.pseudo_forward(weights, biases, rows, hidden_dtype,
-                                                            round_output=self.net_dtype is not None, mu_q=self.mu_q)
-        # 6b. Alg. 2 line 5 from the one source of truth (L_B and the prior term); the prior's
-        #     gradient w.r.t. the pseudo Q values, dL/dQ = 2α/(|B|n)(Q - μ_Q), by autograd at the
-        #     Q level, then 6c. backpropagated through the critics by hand
-        q_pseudo.requires_grad_(True)
-        bellman, reg = regularisers.cvp_critic_loss(q_pred, y, q_pseudo, alpha=cfg.alpha, mu_q=self.mu_q,
-                                                    n_samples=n, bellman_reduction=cfg.bellman_reduction)
-        (grad_q_pseudo,) = torch.autograd.grad(reg.sum(), q_pseudo)
-        dW, db = networks.pseudo_backward(weights, acts, h_out, grad_q_pseudo, hidden_dtype)
+            # cql's Q stays float32 (its penalty is a difference of Q values: class docstring)
+            q_rows, acts, h_out = networks.pseudo_forward(
+                weights, biases, rows, hidden_dtype, round_output=self.net_dtype is not None and not cql,
+                mu_q=0.0 if cql else self.mu_q)
+        q_rows.requires_grad_(True)
+        if cql:
+            # 6b. CORL's CQL term from the one source of truth, its gradient w.r.t. the sampled Q
+            #     values by autograd at the Q level (its gradient through Q(s, a) of the data goes
+            #     with the Bellman term's, by autograd), then 6c. backpropagated by hand
+            q_rand, q_cur, q_nxt = q_rows.reshape(q_rows.shape[0], B, 3, n).unbind(2)   # (C, B, n) each
+            td = q_pred - y
+            bellman = (td * td).mean(-1) if cfg.bellman_reduction == "mean" else (td * td).sum(-1)
+            diff, std = regularisers.cql_penalty(
+                q_pred, q_rand, q_cur, q_nxt, logp_p[:B], logp_p[B:], action_dim=self.action_dim,
+                importance_sample=cfg.cql_importance_sample, temp=cfg.cql_temp,
+                clip_min=cfg.cql_clip_diff_min, clip_max=cfg.cql_clip_diff_max)
+            reg = cfg.cql_alpha * diff
+            (grad_q_rows,) = torch.autograd.grad(reg.sum(), q_rows, retain_graph=True)
+            autograd_loss = (bellman + reg).sum()          # reaches the critics through Q(s, a) only
+            extra = {"cql_std_q1": std[0].detach(), "q_rand_mean": q_rand.detach().mean()}
+        else:
+            # 6b. Alg. 2 line 5 from the one source of truth (L_B and the prior term); the prior's
+            #     gradient w.r.t. the pseudo Q values, dL/dQ = 2α/(|B|n)(Q - μ_Q), by autograd at the
+            #     Q level, then 6c. backpropagated through the critics by hand
+            bellman, reg = regularisers.cvp_critic_loss(q_pred, y, q_rows, alpha=cfg.alpha, mu_q=self.mu_q,
+                                                        n_samples=n, bellman_reduction=cfg.bellman_reduction)
+            (grad_q_rows,) = torch.autograd.grad(reg.sum(), q_rows)
+            autograd_loss = bellman.sum()
+            extra = {"q_pseudo_mean": q_rows.detach().mean(), "q_pseudo_max": q_rows.detach()[0].max()}
+        dW, db = networks.pseudo_backward(weights, acts, h_out, grad_q_rows, hidden_dtype)
+        critic_params = [*self.critics.weights, *self.critics.biases]
 
-        def critic_backward():                   # Bellman grads by autograd, prior grads by hand
-            bellman.sum().backward()
+        def critic_backward():                   # Bellman (and Q(s, a)) grads by autograd, sampled rows' by hand
+            torch.autograd.backward(autograd_loss, inputs=critic_params)
             with torch.no_grad():
                 for p, g in zip(self.critics.weights, dW):
                     p.grad.add_(g)
@@ -346,5 +401,5 @@ class FastSACAgent(SACAgent):
 
         # 7. the optimiser steps (α, actor, critics) and the targets' Polyak average; 8. diagnostics
         self.apply_steps(alpha_loss, policy_loss, critic_backward)
-        return {"q_pseudo_mean": q_pseudo.detach().mean(), "q_pseudo_max": q_pseudo.detach()[0].max(),
-                **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss, q_new)}
+        return {**extra, **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi,
+                                            policy_loss, q_new)}
