@@ -73,3 +73,16 @@ def test_end_to_end_on_forged_data_writes_its_report_and_resumes(tmp_path, monke
     stamps = [p.stat().st_mtime_ns for p in runs]
     assert tune_alpha.main(argv) == status
     assert [p.stat().st_mtime_ns for p in sorted((out / "runs").glob("*.json"))] == stamps
+
+
+def test_on_the_deep_maze_with_ground_truth_beside_the_verdicts(tmp_path):
+    """One round of two α on App. F's maze (20 updates, width 16): each verdict with the score the
+    tool does not use (share reaching the goal x share of steps in support)."""
+    argv = ["maze/goal_directed", "--alphas", "1e-3", "1e-1", "--rounds", "1", "--first-steps", "20", "--seeds", "1",
+            "--width", "16", "--executor", "inline", "--out", str(tmp_path)]
+    status = tune_alpha.main(argv)
+    report = (tmp_path / "maze_goal_directed" / "README.md").read_text()
+    assert status in (0, 1) and "## Round 1: 20 updates, seeds [0]" in report
+    row = next(line for line in report.splitlines() if line.startswith("| 0.1 |"))
+    assert float(row.rstrip(" |").rsplit("|", 1)[1]) >= 0.0                 # a score in [0, 100]
+    assert tune_alpha.main(["maze/nowhere", "--out", str(tmp_path)]) == 2   # unknown maze dataset: an error

@@ -333,6 +333,14 @@ def plan_summary(planned: list[D4RLRun], runs_dir: Path) -> list[dict]:
 
 # ----------------------------------------------------------------------------- one run (worker)
 
+def stability_scale(prepared, data, gamma: float, rtg=None) -> dict:
+    """A run file's ``stability_scale`` (impls.common.stability.DataScale's fields) for the prepared data."""
+    if rtg is None:
+        rtg = returns_to_go(prepared.rewards, data.terminals, data.timeouts, gamma)
+    return {"r_min": float(prepared.rewards.min()), "r_max": float(prepared.rewards.max()), "gamma": float(gamma),
+            "mu_q": float(prepared.mu_q), "mean_return_to_go": float(rtg.mean())}
+
+
 def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
     """The largest discounted return of any trajectory suffix in the data: what a critic of the
     data's own behaviour can support. Its limits: a policy that stitches pieces of trajectories
@@ -443,10 +451,9 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
               "supportable_q": float(rtg.max()),
               # mean Q at the data's actions (q1_mean) is compared with this: the data's mean discounted return-to-go
               "data_mean_return_to_go": float(rtg.mean()),
-              # the rewards the critic trains on (after any normalisation / RP) and the μ_Q it uses:
-              # what impls.common.stability derives its thresholds from
-              "training_rewards": {"min": float(prepared.rewards.min()), "max": float(prepared.rewards.max())},
-              "mu_q_used": float(prepared.mu_q),
+              # the scale impls.common.stability derives its thresholds from: the rewards the critic
+              # trains on (after any normalisation / RP), γ, the μ_Q it uses, the mean return-to-go
+              "stability_scale": stability_scale(prepared, data, algo_cfg.gamma, rtg),
               "work_dir": str(out)}
     return record
 

@@ -467,9 +467,11 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     on the named maze dataset (the GP rows' arrays) with the deep trainer (impls.common.training);
     evaluated (rollouts from the 75 data states, action at (2.5, 1.1)) every ``eval_every`` updates."""
     from impls.common.deep_configs import build_configs
+    from impls.common.preprocess import prepare
     from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
     from impls.data.loaders import load_dataset
     from impls.envs import maze
+    from impls.experiments.d4rl import stability_scale
 
     deep, algorithm = cfg["deep"], spec.params["algorithm"]
     variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
@@ -494,7 +496,6 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
         diverged = str(err)
         import torch
 
-        from impls.common.preprocess import prepare
         from impls.torch_impl.deep.agents import make_agent
 
         agent = make_agent(algorithm, algo_cfg, prepare(data, algo_cfg), spec.seed, run_cfg.steps)
@@ -504,7 +505,13 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     final = evaluator(agent)
     metrics = [json.loads(x) for x in (work_dir / spec.run_id / "metrics.jsonl").read_text().splitlines()]
     train_recs = [m for m in metrics if m["kind"] == "train"]
+    train_keys = sorted({k for m in train_recs for k in m if k.startswith("train/")})
     record = {"algorithm": algorithm, "dataset": spec.params["dataset"], "n_transitions": len(data),
+              # the trainer's diagnostics every log_every updates, and the data's scale: what
+              # impls.common.stability's verdict reads (cvp-tune-alpha on the maze)
+              "diagnostics": {"step": [m["step"] for m in train_recs],
+                              **{k[len("train/"):]: [m.get(k) for m in train_recs] for k in train_keys}},
+              "stability_scale": stability_scale(prepare(data, algo_cfg), data, algo_cfg.gamma),
               "reached_goal": final["reached_goal"], "n_starts": final["n_starts"],
               "support_fraction_mean": final["support_fraction_mean"],
               "support_fraction_min": final["support_fraction_min"],

@@ -137,15 +137,52 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
     return evaluate
 
 
+def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", overrides: dict | None = None,
+                   executor: str = "local", workers: int = 2, address: str | None = None, echo=print):
+    """``evaluate`` for :func:`successive_halving` on App. F's deep maze (``dataset``: goal_directed or
+    all_directions): the GP experiment's deep runs (impls.experiments.gp, its maze config's deep
+    settings) with α and the budget as a variant; the score (ground truth, reported only) is the
+    share of the 75 starts that reach the goal times the share of steps in the data's support."""
+    from impls.data.gp_datasets import MAZE_DATASETS
+    from impls.experiments import gp, runs
+
+    if dataset not in MAZE_DATASETS:
+        raise ValueError(f"unknown maze dataset {dataset!r}; choose from {sorted(MAZE_DATASETS)}")
+    maze = gp.load_config("maze", False)
+    runs_dir = Path(out_dir) / "runs"
+
+    def evaluate(alphas, seeds, steps):
+        variants = {f"tune_alpha_{a:g}_steps{steps}": {"algorithm": algorithm,
+                                                       "overrides": {**(overrides or {}), "alpha": a, "steps": steps,
+                                                                     "log_every": max(1, steps // 40),
+                                                                     "eval_every": steps, "checkpoint_every": steps}}
+                    for a in alphas}
+        cfg = {**maze, "deep": {**maze["deep"], "variants": {**maze["deep"].get("variants", {}), **variants}}}
+        specs = [(a, gp.RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": dataset,
+                                                             "variant": name}))
+                 for a, name in zip(alphas, variants) for seed in seeds]
+        failures = runs.execute_plan([gp.as_run(spec, cfg) for _, spec in specs], runs_dir,
+                                     runs.make_executor(executor, workers=workers, address=address),
+                                     label="tune-alpha", echo=echo)
+        if failures:
+            raise RuntimeError(f"{len(failures)} run(s) failed (rerun to resume): {failures}")
+        out = {}
+        for a, spec in specs:
+            record = json.loads((runs_dir / f"{spec.run_id}.json").read_text())
+            score = 100.0 * record["reached_goal"] / record["n_starts"] * record["support_fraction_mean"]
+            out.setdefault(float(a), []).append((spec.seed, record_verdict(record), score))
+        return out
+
+    return evaluate
+
+
 def record_verdict(record: dict) -> stability.Verdict:
-    """The stability verdict of one D4RL run file (its diagnostics and its data's scale)."""
-    rewards = record.get("training_rewards")
-    if rewards is None:
-        raise ValueError(f"run {record.get('run_id')}: no 'training_rewards' (made before the stability verdict "
-                         "existed); delete the run file to redo it")
-    scale = stability.DataScale(rewards["min"], rewards["max"], float(record["config"]["gamma"]),
-                                float(record.get("mu_q_used", 0.0)), record.get("data_mean_return_to_go"))
-    v = stability.verdict(record["diagnostics"], scale)
+    """The stability verdict of one run file (D4RL or deep maze): its ``diagnostics`` stream and
+    its ``stability_scale``."""
+    if "stability_scale" not in record or "diagnostics" not in record:
+        raise ValueError(f"run {record.get('run_id')}: no 'stability_scale' or 'diagnostics' (made before the "
+                         "stability verdict existed); delete the run file to redo it")
+    v = stability.verdict(record["diagnostics"], stability.DataScale(**record["stability_scale"]))
     if record.get("diverged"):                 # the trainer stopped it: unstable whatever the stream shows
         v = stability.Verdict(False, [*v.checks, ("not stopped as diverged", False,
                                                   f"stopped at {record['diverged'].get('step')}")], v.over_regularised)
@@ -176,7 +213,10 @@ def markdown(task: str, result: Result, command: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="cvp-tune-alpha", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("task", help="a D4RL task, e.g. hopper-medium (its data: the full profile's sources)")
+    p.add_argument("task", help="a D4RL task, e.g. hopper-medium (its data: the full profile's sources), or "
+                   "maze/goal_directed, maze/all_directions (App. F's deep maze)")
+    p.add_argument("--algorithm", default="cvp_sac", choices=["cvp_sac", "cvp_td3"],
+                   help="the CVP agent (cvp_td3: the maze only)")
     p.add_argument("--alphas", type=float, nargs="+", default=list(DEFAULT_ALPHAS))
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--eta", type=int, default=2)
@@ -185,20 +225,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", help="a data source id (e.g. forged/hopper-medium-v0; default: the full profile's)")
     p.add_argument("--data-size", type=int, help="transitions of a forged --data source (default: the forge's)")
     p.add_argument("--eval-episodes", type=int, default=0, help="score each run too (validation; 0: no simulator)")
-    p.add_argument("--width", type=int, help="hidden width of actor and critics (default: the paper's 256)")
+    p.add_argument("--width", type=int, help="hidden width of actor and critics (default: the paper's 256; "
+                   "on the maze the deep rows' default)")
     p.add_argument("--executor", choices=["local", "ray", "inline"], default="local")
     p.add_argument("--address")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("reports/tune_alpha"))
     args = p.parse_args(argv)
     overrides = ({"actor_hidden": [args.width] * 3, "critic_hidden": [args.width] * 3} if args.width else {})
-    out_dir = args.out / args.task
+    out_dir = args.out / args.task.replace("/", "_")
     command = "cvp-tune-alpha " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
-        evaluate = d4rl_evaluator(args.task, out_dir, data=args.data, data_size=args.data_size,
-                                  eval_episodes=args.eval_episodes,
-                                  overrides=overrides, executor=args.executor, workers=args.workers,
-                                  address=args.address)
+        if args.task.startswith("maze/"):
+            evaluate = maze_evaluator(args.task.split("/", 1)[1], out_dir, algorithm=args.algorithm,
+                                      overrides=overrides, executor=args.executor, workers=args.workers,
+                                      address=args.address)
+        elif args.algorithm != "cvp_sac":
+            raise ValueError("on D4RL tasks the tuner trains cvp_sac (the paper's D4RL agent)")
+        else:
+            evaluate = d4rl_evaluator(args.task, out_dir, data=args.data, data_size=args.data_size,
+                                      eval_episodes=args.eval_episodes, overrides=overrides,
+                                      executor=args.executor, workers=args.workers, address=args.address)
         result = successive_halving(args.alphas, evaluate, rounds=args.rounds, eta=args.eta,
                                     first_steps=args.first_steps, seeds=args.seeds)
     except (ValueError, RuntimeError) as err:

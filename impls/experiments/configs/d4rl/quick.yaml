@@ -3,8 +3,8 @@
 #
 # How it was chosen (ours): Hopper was the first task with a shipped medium behaviour policy, so the
 # forge can make its medium and medium-replay data here; it is also where Table 1's naive SAC
-# collapses hardest (0.8 and 7.4 vs CVP-SAC's 72.2 and 100.5). Update rates measured on this
-# machine, one thread (3 x 128 networks): CVP-SAC (bf16 pseudo pass) ~32 updates/s, CQL ~16,
+# collapses hardest (0.8 and 7.4 vs CVP-SAC's 72.2 and 100.5). Update rates measured on a Xeon with AMX (an earlier
+# session's machine), one thread (3 x 128 networks): CVP-SAC (bf16 pseudo pass) ~32 updates/s, CQL ~16,
 # naive SAC ~128; at the paper's 3 x 256 they are ~14, ~6 and ~60, which would leave ~7k updates
 # per run in the budget -- too few for naive SAC's Q-values to run away. So this profile halves
 # the width (a 4x cheaper critic pass) and gives every run 15k updates; everything else is the
@@ -22,7 +22,10 @@ overrides:
     actor_hidden: [128, 128, 128]
     critic_hidden: [128, 128, 128]
   cvp_sac:
-    update_path: fused_bf16   # ours: the bf16 pseudo-data pass (reports/bench: training unchanged within seed noise)
+    update_path: fused        # ours: the fused float32 update (the faithful function, fewer passes). The bf16
+                              # paths pay off only with bfloat16 matrix units (AMX): on this AVX2-only CPU they
+                              # are 5-6x slower than float32 (measured at f1656b7); the sensitivity profile's
+                              # precision_bf16 study keeps measuring whether bf16 changes training
 datasets:
   hopper-medium: {id: forged/hopper-medium-v0, size: 1000000}   # D4RL's size; the shipped medium policy
   hopper-medium-replay: {id: forged/hopper-medium-replay-v0}    # the medium policy's SAC replay buffer (65k)
