@@ -98,6 +98,10 @@ class SACConfig:
     mu_q: float | str = 0.0           # paper: μ_Q (Table 4): a number, or "rp" = reward preprocessing
                                       # r -> r - min_D r with μ_Q = 0 (App. C, reference.priors)
     n_samples: int = 10               # paper (App. G): n = 10 pseudo actions per state
+    adaptive_alpha: bool = False      # ours (App. H's open idea): α by dual ascent so that the mean Q at the pseudo
+                                      # actions stays below the data's mean return-to-go (impls/torch_impl/deep/base.py
+                                      # AdaptiveAlpha); alpha is its starting value
+    adaptive_alpha_lr: float = 1e-3   # ours: the dual step on log α per update, per unit of (excess / max|r|/(1-γ))
     bellman_reduction: str = "mean"   # ours = CORL: "mean" (F.mse_loss over the batch, the scale the
                                       # paper's α were tuned at) or "sum" (Eq. 4 as printed)
     pseudo_next_eval: str = "next_state"  # paper (Alg. 2): Q(s', a ~ π(·|s')); "state" evaluates
@@ -147,6 +151,8 @@ class TD3Config:
     mu_q: float | str = 0.0           # paper App. F: μ_Q = 0
     n_samples: int = 10               # paper (App. G's n)
     sigma_a: float = 0.2              # ours: σ_a of Alg. 2 is unstated; TD3's target-noise scale
+    adaptive_alpha: bool = False      # ours: α by dual ascent (see SACConfig)
+    adaptive_alpha_lr: float = 1e-3   # ours (see SACConfig)
     bellman_reduction: str = "mean"   # ours = CORL (see SACConfig)
     bc_alpha: float = 0.0             # TD3+BC's α (2.5 for td3_bc, CORL); 0 = no BC term
 
@@ -300,6 +306,7 @@ def apply_overrides(cfg, overrides: dict, *, what: str = "config"):
 _RULES: dict[str, str] = {
     # learning rates, scales and bounds that must be positive
     "actor_lr": "pos", "critic_lr": "pos", "value_lr": "pos", "alpha_lr": "pos", "max_action": "pos",
+    "adaptive_alpha_lr": "pos",
     "state_norm_eps": "pos", "cql_temp": "pos", "exp_adv_max": "pos", "divergence_q_factor": "pos",
     # rates in (0, 1]
     "tau": "unit",
@@ -429,7 +436,8 @@ def to_dict(cfg) -> dict:
 #: Settings added after runs were recorded, each with the value every earlier run had. A run's
 #: fingerprint leaves such a setting out while it holds that value, so that adding a setting does
 #: not make every recorded run (reports/*/runs) and checkpoint stale; any other value enters it.
-ADDED_SETTINGS = {"full_batch": False, "init_scheme": "corl_2023"}
+ADDED_SETTINGS = {"full_batch": False, "init_scheme": "corl_2023", "adaptive_alpha": False,
+                  "adaptive_alpha_lr": 1e-3}
 
 
 def fingerprint_dict(settings: dict) -> dict:

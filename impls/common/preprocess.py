@@ -33,6 +33,8 @@ class Prepared:
     reward_shift: float
     mu_q: float                  # the μ_Q the critic loss uses (0 under RP)
     q_bound: float               # |Q| beyond which a run counts as diverged (in training reward units)
+    mean_return_to_go: float = 0.0   # the training rewards' mean discounted return-to-go (adaptive α's bound)
+    value_scale: float = 1.0     # max |r_train| / (1 - γ): the largest |Q| any policy can have (μ_Q aside)
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -79,7 +81,11 @@ def prepare(dataset, cfg, *, divergence_q_factor: float = 100.0) -> Prepared:
     gamma = getattr(cfg, "gamma", 0.99)
     r_abs = max(float(np.abs(r).max()), 1e-6)
     q_bound = divergence_q_factor * r_abs / (1.0 - gamma) + abs(float(mu))
+    from impls.common.stability import returns_to_go
+
+    rtg = returns_to_go(r, dataset.terminals, dataset.timeouts, gamma)
     return Prepared(observations=(obs - mean) / std, actions=dataset.actions.astype(np.float32),
                     rewards=r.astype(np.float32), next_observations=(nxt - mean) / std,
                     terminals=dataset.terminals.astype(np.float32), state_mean=mean, state_std=std,
-                    reward_scale=float(scale), reward_shift=float(shift), mu_q=float(mu), q_bound=float(q_bound))
+                    reward_scale=float(scale), reward_shift=float(shift), mu_q=float(mu), q_bound=float(q_bound),
+                    mean_return_to_go=float(rtg.mean()), value_scale=float(r_abs / (1.0 - gamma)))

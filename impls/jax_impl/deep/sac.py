@@ -51,6 +51,8 @@ class _HyperMethods:
     def from_config(cls, cfg: SACConfig, obs_dim: int, action_dim: int, mu_q: float) -> Hyper:
         """``cfg``'s settings, each as its annotated type, with what the data fix: the dimensions,
         μ_Q (a number, after reward preprocessing) and the entropy target (-|A| when unset)."""
+        if getattr(cfg, "adaptive_alpha", False):
+            raise ValueError("adaptive_alpha is implemented by the torch agents only; use --framework torch")
         if cfg.regulariser not in ("cvp", "none"):
             raise ValueError(f"the jax SAC implements regulariser 'cvp' and 'none', not {cfg.regulariser!r}; "
                              "use --framework torch for cql")

@@ -55,7 +55,7 @@ import torch
 
 from impls.common.deep_configs import SACConfig  # noqa: F401  (re-exported: the config of this agent)
 from impls.torch_impl.deep import networks, regularisers
-from impls.torch_impl.deep.base import TorchAgent, soft_update
+from impls.torch_impl.deep.base import AdaptiveAlpha, TorchAgent, soft_update
 from impls.torch_impl.deep.networks import build_with_seed, sac_networks
 
 #: SACConfig.update_path: the faithful update (SACAgent.update) or a fused one (FastSACAgent.update)
@@ -82,6 +82,7 @@ class SACAgent(TorchAgent):
         for p in self.target_critics.parameters():
             p.requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.zeros(()))           # CORL Scalar(0.0)
+        self.cvp_alpha = AdaptiveAlpha(cfg, self.data)                  # Alg. 2's α (cfg.alpha unless adaptive_alpha)
         self.target_entropy = (-float(self.action_dim) if cfg.target_entropy is None
                                else float(cfg.target_entropy))
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, **self.adam_options)
@@ -92,9 +93,12 @@ class SACAgent(TorchAgent):
             self.alpha_opt = torch.optim.SGD([self.log_alpha], lr=cfg.alpha_lr)
 
     def modules(self) -> dict:
-        return {"actor": self.actor, "critics": self.critics, "target_critics": self.target_critics,
-                "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt,
-                "log_alpha": _ParamHolder(self.log_alpha)}
+        out = {"actor": self.actor, "critics": self.critics, "target_critics": self.target_critics,
+               "actor_opt": self.actor_opt, "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt,
+               "log_alpha": _ParamHolder(self.log_alpha)}
+        if self.cvp_alpha.on:                # only then: checkpoints of the other runs keep their contents
+            out["cvp_alpha"] = self.cvp_alpha
+        return out
 
     def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor.deterministic(obs)
@@ -152,10 +156,12 @@ class SACAgent(TorchAgent):
                     states_p = torch.cat([obs, obs], 0)
             q_pseudo = self.critics(states_p, a_p).reshape(2, -1)        # (2, 2Bn)
             bellman, reg = regularisers.cvp_critic_loss(
-                q_pred, y, q_pseudo, alpha=cfg.alpha, mu_q=self.mu_q, n_samples=cfg.n_samples,
+                q_pred, y, q_pseudo, alpha=self.cvp_alpha.value, mu_q=self.mu_q, n_samples=cfg.n_samples,
                 bellman_reduction=cfg.bellman_reduction)
             diag["q_pseudo_mean"] = q_pseudo.detach().mean()
             diag["q_pseudo_max"] = q_pseudo.detach()[0].max()
+            if self.cvp_alpha.on:
+                diag["cvp_alpha"] = torch.tensor(self.cvp_alpha.value, dtype=torch.float64)   # the α this update used
         elif cfg.regulariser == "cql":
             with torch.no_grad():
                 a_cur, logp_cur = self.actor.sample(obs, noise["cql_current"])
@@ -178,6 +184,8 @@ class SACAgent(TorchAgent):
             reg = torch.zeros(2)
         critic_loss = (bellman + reg).sum()
         self.apply_steps(alpha_loss, policy_loss, critic_loss.backward)
+        if cfg.regulariser == "cvp":
+            self.cvp_alpha.step(diag["q_pseudo_mean"])
         diag.update(self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi, policy_loss,
                                      q_new))
         return diag
@@ -383,11 +391,13 @@ class FastSACAgent(SACAgent):
             # 6b. Alg. 2 line 5 from the one source of truth (L_B and the prior term); the prior's
             #     gradient w.r.t. the pseudo Q values, dL/dQ = 2α/(|B|n)(Q - μ_Q), by autograd at the
             #     Q level, then 6c. backpropagated through the critics by hand
-            bellman, reg = regularisers.cvp_critic_loss(q_pred, y, q_rows, alpha=cfg.alpha, mu_q=self.mu_q,
+            bellman, reg = regularisers.cvp_critic_loss(q_pred, y, q_rows, alpha=self.cvp_alpha.value, mu_q=self.mu_q,
                                                         n_samples=n, bellman_reduction=cfg.bellman_reduction)
             (grad_q_rows,) = torch.autograd.grad(reg.sum(), q_rows)
             autograd_loss = bellman.sum()
             extra = {"q_pseudo_mean": q_rows.detach().mean(), "q_pseudo_max": q_rows.detach()[0].max()}
+            if self.cvp_alpha.on:
+                extra["cvp_alpha"] = torch.tensor(self.cvp_alpha.value, dtype=torch.float64)
         dW, db = networks.pseudo_backward(weights, acts, h_out, grad_q_rows, hidden_dtype)
         critic_params = [*self.critics.weights, *self.critics.biases]
 
@@ -401,5 +411,7 @@ class FastSACAgent(SACAgent):
 
         # 7. the optimiser steps (α, actor, critics) and the targets' Polyak average; 8. diagnostics
         self.apply_steps(alpha_loss, policy_loss, critic_backward)
+        if cfg.regulariser == "cvp":
+            self.cvp_alpha.step(extra["q_pseudo_mean"])        # adaptive α: its dual step (no-op when off)
         return {**extra, **self.diagnostics(q_pred, bellman, reg, target_q, ent_coef, alpha_loss, log_pi,
                                             policy_loss, q_new)}
