@@ -63,7 +63,7 @@ def test_the_dual_step_is_the_closed_form(factory, monkeypatch):
 
 
 def test_off_alpha_is_the_configs_exactly():
-    data, policy, dataset = _problem()
+    _, policy, dataset = _problem()
     agent = factories.cvp_sac(dataset, policy, {**agent_audit.SETTINGS, "alpha": 1e-3})
     for _ in range(3):
         diag = agent.update(agent.sample_batch())
