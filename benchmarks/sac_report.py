@@ -23,6 +23,10 @@ LABELS = {
     "bf16": "fused PyTorch, every hidden layer in bf16 (`update_path=bf16`)",
     "jax_scan": "JAX jit + compiled loop, 1 seed (`--framework jax`)",
     "jax_vmap5": "JAX vmap over 5 seeds (`SeedBatch`), per seed-step",
+    "cql_faithful": "faithful PyTorch CQL (`regulariser=cql`, `update_path=faithful`)",
+    "cql_fused": "fused PyTorch CQL, float32 (`update_path=fused`)",
+    "cql_fused_bf16": "fused PyTorch CQL, bf16 sampled-action pass (`update_path=fused_bf16`)",
+    "cql_bf16": "fused PyTorch CQL, every hidden layer in bf16 (`update_path=bf16`)",
 }
 ORDER = list(LABELS)
 TABLE1_UPDATES = 75 * 1_000_000          # Table 1's CVP-SAC column: 15 tasks x 5 seeds x 1M updates
@@ -100,7 +104,7 @@ def main(argv=None) -> int:
                    f"{fmt(100 * r['gemm_share'] if r.get('gemm_share') is not None else None, 2)} |")
     out += ["", (f"Measured matrix-product rate (one (2, 5120, 256) × (2, 256, 256) batched product, the "
              f"pseudo pass's hidden layer): float32 **{gemm32 / 1e9:.1f} GFLOP/s**, bfloat16 "
-             f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32, AMX); the same product in XLA, float32: "
+             f"**{gemm16 / 1e9:.1f} GFLOP/s** ({gemm16 / gemm32:.1f}× float32: above 1 only where the CPU has bfloat16 matrix units, e.g. AMX); the same product in XLA, float32: "
              f"**{gemm_jax / 1e9:.1f} GFLOP/s** (the jax rows' roofline)."), "",
             ("FLOPs are counted, not guessed: torch paths with `torch.utils.flop_counter`'s formulas over one "
              "update, per dtype (matrix products: 2·m·n·k each, forward and backward); the JAX path by XLA's cost analysis "
