@@ -4,6 +4,7 @@ failures that do not stop the others, results written by the driver, executors t
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -96,3 +97,16 @@ def test_local_processes_give_the_inline_results(tmp_path):
     for n in (2, 6, 9):
         a, b = (json.loads((tmp_path / d / f"toy_{n}.json").read_text()) for d in ("inline", "local"))
         assert a["sum_sq"] == b["sum_sq"] and a["fingerprint"] == b["fingerprint"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl is Linux's")
+def test_local_workers_ask_to_die_with_the_driver():
+    """runs.die_with_parent (the local executor's worker initializer) sets the parent-death signal
+    to SIGTERM, read back with prctl(PR_GET_PDEATHSIG) in a fresh process."""
+    import subprocess
+
+    code = ("import ctypes, signal; from impls.experiments import runs; runs.die_with_parent(); "
+            "libc = ctypes.CDLL(None); v = ctypes.c_int(); libc.prctl(2, ctypes.byref(v), 0, 0, 0); "
+            "print(v.value == int(signal.SIGTERM))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "True"

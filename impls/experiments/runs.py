@@ -170,8 +170,22 @@ class InlineExecutor:
                 yield run, None, err
 
 
+def die_with_parent() -> None:
+    """In a worker: ask Linux to send SIGTERM when the driver dies (prctl PR_SET_PDEATHSIG), so that
+    killing ``reproduce`` does not leave its workers training on, orphaned; the runs they had resume
+    from their checkpoints. A no-op where prctl is not available."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)          # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 class LocalExecutor:
-    """``workers`` spawned processes on this machine (one thread each)."""
+    """``workers`` spawned processes on this machine (one thread each), which end with the driver."""
 
     name = "local"
 
@@ -182,7 +196,8 @@ class LocalExecutor:
 
     def map(self, runs, work_dir):
         ctx = multiprocessing.get_context("spawn")
-        with worker_environment(), cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
+        with worker_environment(), cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                                           initializer=die_with_parent) as pool:
             futures = {pool.submit(execute, run, str(work_dir)): run for run in runs}
             try:
                 for fut in cf.as_completed(futures):
