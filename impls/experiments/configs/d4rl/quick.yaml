@@ -1,5 +1,5 @@
 # D4RL reproduction, quick profile: the paper's qualitative claims on forged Hopper data, Fig. 10 on forged halfcheetah-medium
-# in <= 90 minutes on the project's 2-core CPU machine (two runs at a time, one thread each).
+# in <= 90 minutes on a 2-core Xeon with AMX (two runs at a time, one thread each); several hours of CPU on an AVX2-only one.
 #
 # How it was chosen (ours): Hopper was the first task with a shipped medium behaviour policy, so the
 # forge can make its medium and medium-replay data here; it is also where Table 1's naive SAC
