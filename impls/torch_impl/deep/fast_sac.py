@@ -1,4 +1,4 @@
-"""The fused CVP-SAC update paths by their former import path.
+"""The fused update paths (CVP-SAC and, since the speed issue, CQL) by their former import path.
 
 The update is :class:`impls.torch_impl.deep.sac.FastSACAgent` (beside the faithful one, with a
 step-by-step walk-through against Alg. 2 in ``sac.py``'s docstring); the hand-written pseudo pass
