@@ -106,14 +106,15 @@ def test_installed_wheel_finds_its_data_outside_the_checkout(installed):
 def test_installed_wheel_forges_trains_and_audits(installed):
     bindir, env, work = installed
     # forge a tiny medium dataset with the shipped behaviour policy (no Minari copy), as an .npz
-    _ok(_run([bindir / "cvp-datasets", "hopper", "medium", "--size", "600", "--ref-episodes", "2", "--no-minari",
+    _ok(_run([bindir / "cvp-datasets", "hopper", "medium", "--size", "2000", "--ref-episodes", "2", "--no-minari",
               "--quiet"], work, env))
     export = ("import numpy as np; from impls.data.forge import load_forged; from impls.data.offline import FIELDS; "
-              "d = load_forged('forged/hopper-medium-v0', size=600, ref_episodes=2); "
+              "d = load_forged('forged/hopper-medium-v0', size=2000, ref_episodes=2); "
               "np.savez('tiny.npz', env_id=d.env_id, ref_min_score=d.ref_min_score, ref_max_score=d.ref_max_score, "
               "**{k: getattr(d, k) for k in FIELDS})")
     _ok(_run([bindir / "python", "-c", export], work, env))
-    # train with the per-task config named by its checkout path (resolved to the shipped file)
+    # train with the per-task config named by its checkout path (resolved to the shipped file); 2000
+    # transitions: several episodes, which hopper-medium's CORL reward normalisation needs
     _ok(_run([bindir / "cvp-train", "cvp_sac", "--dataset", "tiny.npz",
               "--config", "impls/experiments/configs/deep/cvp_sac/hopper-medium.yaml",
               "--set", "steps=20", "log_every=10", "eval_every=20", "eval_episodes=1", "checkpoint_every=20",
