@@ -14,7 +14,7 @@ from impls.common import deep_configs as dc
 from impls.common.preprocess import prepare
 from impls.torch_impl.deep import networks, regularisers
 from impls.torch_impl.deep.agents import make_agent
-from tests.test_fast_sac import dataset
+from tests.test_fast_sac import batch_of, dataset, in_float64
 
 
 def cfg_for(path, **extra):
@@ -24,18 +24,12 @@ def cfg_for(path, **extra):
 
 
 def agent_f64(path, data, seed=2, **extra):
-    agent = make_agent("cql", cfg_for(path, **extra), data, seed, 10)
-    for m in (agent.actor, agent.critics, agent.target_critics):
-        m.double()
-    agent.log_alpha.data = agent.log_alpha.data.double()
-    return agent
+    return in_float64(make_agent("cql", cfg_for(path, **extra), data, seed, 10))
 
 
 def draws(data, cfg, rng, dtype=torch.float64):
     """A batch and CQL's noise (SACAgent.sample_noise's keys for regulariser cql)."""
-    idx = rng.integers(0, len(data), cfg.batch_size)
-    batch = {k: torch.as_tensor(getattr(data, k)[idx], dtype=dtype)
-             for k in ("observations", "actions", "rewards", "next_observations", "terminals")}
+    batch = batch_of(data, cfg.batch_size, rng, dtype)
     B, n, d_a = cfg.batch_size, cfg.cql_n_actions, data.actions.shape[1]
     noise = {"pi": rng.normal(size=(B, d_a)), "next": rng.normal(size=(B, d_a)),
              "cql_random": rng.uniform(-1, 1, (B, n, d_a)), "cql_current": rng.normal(size=(B, n, d_a)),

@@ -32,18 +32,27 @@ def cfg_for(path, **extra):
         "alpha": 0.5, "mu_q": 1.5, "update_path": path, **extra})
 
 
-def agent_f64(path, data, seed=2, **extra):
-    agent = make_agent("cvp_sac", cfg_for(path, **extra), data, seed, 10)
+def in_float64(agent):
+    """A SAC-family agent with its networks and log α in float64 (for the equivalence tests)."""
     for m in (agent.actor, agent.critics, agent.target_critics):
         m.double()
     agent.log_alpha.data = agent.log_alpha.data.double()
     return agent
 
 
+def agent_f64(path, data, seed=2, **extra):
+    return in_float64(make_agent("cvp_sac", cfg_for(path, **extra), data, seed, 10))
+
+
+def batch_of(data, batch_size, rng, dtype=torch.float64):
+    """``batch_size`` transitions drawn uniformly, as tensors of ``dtype``."""
+    idx = rng.integers(0, len(data), batch_size)
+    return {k: torch.as_tensor(getattr(data, k)[idx], dtype=dtype)
+            for k in ("observations", "actions", "rewards", "next_observations", "terminals")}
+
+
 def draws(data, cfg, rng, dtype=torch.float64):
-    idx = rng.integers(0, len(data), cfg.batch_size)
-    batch = {k: torch.as_tensor(getattr(data, k)[idx], dtype=dtype)
-             for k in ("observations", "actions", "rewards", "next_observations", "terminals")}
+    batch = batch_of(data, cfg.batch_size, rng, dtype)
     B, d_a = cfg.batch_size, data.actions.shape[1]
     noise = {"pi": rng.normal(size=(B, d_a)), "next": rng.normal(size=(B, d_a)),
              "pseudo": rng.normal(size=(2 * B, cfg.n_samples, d_a))}
