@@ -333,12 +333,11 @@ def plan_summary(planned: list[D4RLRun], runs_dir: Path) -> list[dict]:
 
 # ----------------------------------------------------------------------------- one run (worker)
 
-def stability_scale(prepared, data, gamma: float, rtg=None) -> dict:
-    """A run file's ``stability_scale`` (impls.common.stability.DataScale's fields) for the prepared data."""
-    if rtg is None:
-        rtg = returns_to_go(prepared.rewards, data.terminals, data.timeouts, gamma)
+def stability_scale(prepared, gamma: float) -> dict:
+    """A run file's ``stability_scale`` (impls.common.stability.DataScale's fields) for the prepared
+    data (its mean return-to-go is the one ``prepare`` computed)."""
     return {"r_min": float(prepared.rewards.min()), "r_max": float(prepared.rewards.max()), "gamma": float(gamma),
-            "mu_q": float(prepared.mu_q), "mean_return_to_go": float(rtg.mean())}
+            "mu_q": float(prepared.mu_q), "mean_return_to_go": float(prepared.mean_return_to_go)}
 
 
 def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
@@ -435,7 +434,7 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
         diverged["reason"] = diverged.get("reason") or (div_rec or {}).get("reason")
         diverged["step"] = (div_rec or {}).get("step") or (diags["step"][-1] if diags["step"] else None)
     scores = evals.get("normalized_score", [])
-    rtg = returns_to_go(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma)
+    rtg = returns_to_go(prepared.rewards, data.terminals, data.timeouts, algo_cfg.gamma)   # its max: supportable Q
     record = {"experiment": "d4rl", "profile": run.profile, "groups": list(run.groups),
               "algorithm": run.algorithm, "task": run.task, "seed": run.seed, "framework": run_cfg.framework,
               "label": run.label, "sweep": run.sweep, "config": dc.to_dict(algo_cfg), "run": dc.to_dict(run_cfg),
@@ -450,10 +449,10 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
               "q_bound": float(prepared.q_bound),
               "supportable_q": float(rtg.max()),
               # mean Q at the data's actions (q1_mean) is compared with this: the data's mean discounted return-to-go
-              "data_mean_return_to_go": float(rtg.mean()),
+              "data_mean_return_to_go": float(prepared.mean_return_to_go),
               # the scale impls.common.stability derives its thresholds from: the rewards the critic
               # trains on (after any normalisation / RP), γ, the μ_Q it uses, the mean return-to-go
-              "stability_scale": stability_scale(prepared, data, algo_cfg.gamma, rtg),
+              "stability_scale": stability_scale(prepared, algo_cfg.gamma),
               "work_dir": str(out)}
     return record
 

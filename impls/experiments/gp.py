@@ -511,7 +511,7 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
               # impls.common.stability's verdict reads (cvp-tune-alpha on the maze)
               "diagnostics": {"step": [m["step"] for m in train_recs],
                               **{k[len("train/"):]: [m.get(k) for m in train_recs] for k in train_keys}},
-              "stability_scale": stability_scale(prepare(data, algo_cfg), data, algo_cfg.gamma),
+              "stability_scale": stability_scale(prepare(data, algo_cfg), algo_cfg.gamma),
               "reached_goal": final["reached_goal"], "n_starts": final["n_starts"],
               "support_fraction_mean": final["support_fraction_mean"],
               "support_fraction_min": final["support_fraction_min"],
