@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 #: the keys of every row a rule returns: the claim's id, what is claimed, the paper's number, ours,
 #: the runs it comes from (seeds x steps), the verdict ("yes", "no", "not run (...)", ...), details
 ROW_KEYS = ("id", "claim", "paper", "we_get", "runs", "reproduced", "details")
+#: the third verdict, beside "yes" and "no": the runs cannot decide the claim (followed by why)
+NOT_DECIDED = "not decided"
 
 RULES: dict[str, Callable] = {}
 

@@ -212,7 +212,7 @@ def _last(run: dict, key: str):
 PAPER_UPDATES = 1_000_000
 #: ours: a score claim run at less than this share of the paper's updates is not decided
 DECIDE_FRACTION = 0.10
-NOT_DECIDED = "not decided"
+NOT_DECIDED = claims.NOT_DECIDED
 
 
 def mean_interval(values, reps: int = stats.REPS, seed: int = 0) -> tuple[float, float] | None:

@@ -336,7 +336,7 @@ def _yes(ok) -> str:
 
 
 #: the verdict of a claim with no run to decide it (the default profile leaves the costly ones out)
-NOT_DECIDED = "not decided: not run (`reproduce gp --profile full` runs it)"
+NOT_DECIDED = f"{claims.NOT_DECIDED}: not run (`reproduce gp --profile full` runs it)"
 
 
 def _verdict(rs, ok) -> str:
