@@ -215,6 +215,20 @@ def test_kill_minus_nine_then_resume_gives_the_uninterrupted_parameters(tmp_path
     assert ma == mb                            # the same metric lines, none duplicated
 
 
+@pytest.mark.parametrize("algorithm", sorted(a for a in dc.ALGORITHMS if dc.family_of(a) == "td3"))
+def test_td3_logged_every_update_reports_no_nan_before_its_first_actor_step(algorithm, tmp_path):
+    """TD3's actor first steps at update policy_freq (CORL); logged at update 1, its actor loss is the
+    loss at the initial weights, -mean Q1(s, pi(s)) (TD3+BC: with its BC term), not a NaN that the
+    divergence check would stop the run for."""
+    res = train(algorithm, small_cfg(algorithm), run_cfg(steps=4, log_every=1, checkpoint_every=4, eval_every=4,
+                                                         eval_episodes=0), tiny_dataset(), tmp_path,
+                echo=lambda m: None)
+    lines = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    losses = [x["train/actor_loss"] for x in lines if x["kind"] == "train"]
+    assert len(losses) == 4 and all(math.isfinite(v) for v in losses)
+    assert res.agent is not None
+
+
 def test_divergence_stop_on_q_bound_and_on_nan(tmp_path):
     cfg = small_cfg("sac")
     with pytest.raises(TrainingDiverged, match=r"exceeds the bound"):

@@ -86,3 +86,79 @@ def test_on_the_deep_maze_with_ground_truth_beside_the_verdicts(tmp_path):
     row = next(line for line in report.splitlines() if line.startswith("| 0.1 |"))
     assert float(row.rstrip(" |").rsplit("|", 1)[1]) >= 0.0                 # a score in [0, 100]
     assert tune_alpha.main(["maze/nowhere", "--out", str(tmp_path)]) == 2   # unknown maze dataset: an error
+
+
+def scored(threshold, score_of, final_of=None):
+    """A trainer with ground truth: α >= threshold is stable; the score is score_of(α, seed, adaptive);
+    an adaptive run ends at final_of(α)."""
+    def evaluate(alphas, seeds, steps, adaptive=False):
+        return {a: [(s, Verdict(a >= threshold), score_of(a, s, adaptive),
+                     (final_of(a) if adaptive and final_of else a)) for s in seeds] for a in alphas}
+    return evaluate
+
+
+def test_validation_regret_against_hand_computed_means(tmp_path):
+    """Scores peak at α = 1e-3; the rule picks 1e-4 (the smallest stable): its regret is the hand-computed
+    difference of the seed means, the paper's α (1e-2) and the adaptive α likewise; the tuning's cost
+    counts every round's updates."""
+    ladder = (1e-5, 1e-4, 1e-3, 1e-2)
+    table = {1e-5: 10.0, 1e-4: 40.0, 1e-3: 60.0, 1e-2: 30.0}
+    evaluate = scored(1e-4, lambda a, s, adaptive: (55.0 + s if adaptive else table[a] + 2 * s), lambda a: 7e-4)
+    result = tune_alpha.successive_halving(ladder, evaluate, rounds=2, eta=2, first_steps=100, seeds=(1, 2))
+    assert result.chosen == 1e-4
+    val = tune_alpha.validate(result, evaluate, ladder=ladder, seeds=range(3), paper_alpha=1e-2,
+                              adaptive_start=1e-4)
+    # seed means: table[a] + 2 * mean(0, 1, 2) = table[a] + 2; adaptive: 55 + 1
+    assert val.steps == 200 and val.best_alpha() == 1e-3
+    rows = {r["method"]: r for r in tune_alpha.regret_rows(result, val)}
+    assert rows[tune_alpha.BEST]["regret"] == 0.0
+    assert rows[tune_alpha.TOOL]["regret"] == pytest.approx((60 + 2) - (40 + 2))
+    assert rows[tune_alpha.PAPER]["regret"] == pytest.approx((60 + 2) - (30 + 2))
+    assert rows[tune_alpha.ADAPTIVE]["regret"] == pytest.approx((60 + 2) - 56)
+    assert "0.0007" in rows[tune_alpha.ADAPTIVE]["alpha"]
+    # round 1: 4 α x 1 seed x 100; round 2: the smallest half of the 3 stable (2 α) x 2 seeds x 200
+    assert val.tuning_updates == 4 * 100 + 2 * 2 * 200
+    text = tune_alpha.rule_failures(result, val)
+    assert "it chose 0.0001" in text and "the best fixed α is 0.001" in text
+
+    # the index gathers the task's table from result.json
+    task_dir = tmp_path / "fake_task"
+    task_dir.mkdir()
+    (task_dir / "result.json").write_text(__import__("json").dumps(
+        {"task": "fake/task", "algorithm": "cvp_td3", "validation": tune_alpha.validation_json(result, val)}))
+    index = tune_alpha.write_index(tmp_path).read_text()
+    line = next(x for x in index.splitlines() if x.startswith("| fake/task"))
+    assert "| 3 × 200 |" in line and "0.001 (62.0)" in line and "0.0001: 20.0" in line and "6.0× one run" in line   # (400 + 800) / 200
+
+
+def test_validation_where_the_rule_is_right_and_without_ground_truth():
+    ladder = (1e-4, 1e-3)
+    evaluate = scored(1e-4, lambda a, s, adaptive: 50.0 if a == 1e-4 else 20.0)
+    result = tune_alpha.successive_halving(ladder, evaluate, rounds=1, first_steps=10, seeds=(1,))
+    val = tune_alpha.validate(result, evaluate, ladder=ladder, seeds=range(2), paper_alpha=1e-3, adaptive_start=1e-4)
+    assert tune_alpha.rule_failures(result, val).startswith("nowhere")
+    blind = scored(1e-4, lambda a, s, adaptive: None)
+    val = tune_alpha.validate(result, blind, ladder=ladder, seeds=range(1), paper_alpha=1e-3, adaptive_start=1e-4)
+    with pytest.raises(ValueError, match="--eval-episodes"):
+        tune_alpha.regret_rows(result, val)
+
+
+def test_validate_seeds_on_a_d4rl_task_needs_the_ground_truth(tmp_path, capsys):
+    assert tune_alpha.main(["hopper-medium", "--validate-seeds", "2", "--out", str(tmp_path)]) == 2
+    assert "--eval-episodes" in capsys.readouterr().err
+
+
+def test_validation_end_to_end_on_the_deep_maze(tmp_path):
+    """--validate-seeds on the maze (20 updates, width 16): the task's report gets its regret table and
+    the index a row; the adaptive α's run logs the α it moved to."""
+    argv = ["maze/goal_directed", "--algorithm", "cvp_td3", "--alphas", "1e-3", "1e-1", "--rounds", "1",
+            "--first-steps", "20", "--seeds", "1", "--width", "16", "--validate-seeds", "1", "--adaptive-lr", "0.1",
+            "--executor", "inline", "--out", str(tmp_path)]
+    status = tune_alpha.main(argv)
+    report = (tmp_path / "maze_goal_directed" / "README.md").read_text()
+    assert status in (0, 1) and "## Regret: 1 seeds × 20 updates each" in report
+    assert "| the paper's α | 0.001 |" in report
+    result = __import__("json").loads((tmp_path / "maze_goal_directed" / "result.json").read_text())
+    adaptive = result["validation"]["adaptive"][0]
+    assert adaptive["final_alpha"] is not None and adaptive["final_alpha"] != pytest.approx(0.01)  # sqrt(1e-3 * 1e-1)
+    assert "| maze/goal_directed (cvp_td3) | 1 × 20 |" in (tmp_path / "README.md").read_text()

@@ -499,9 +499,13 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
         from impls.torch_impl.deep.agents import make_agent
 
         agent = make_agent(algorithm, algo_cfg, prepare(data, algo_cfg), spec.seed, run_cfg.steps)
-        ck = torch.load(work_dir / spec.run_id / "checkpoint.pt", weights_only=False)
-        agent.load_state_dict(ck["agent"])
-        evals = list(ck.get("evals", []))
+        checkpoint = work_dir / spec.run_id / "checkpoint.pt"
+        if checkpoint.exists():                         # the last weights before the divergence
+            ck = torch.load(checkpoint, weights_only=False)
+            agent.load_state_dict(ck["agent"])
+            evals = list(ck.get("evals", []))
+        else:                                           # it diverged before the first checkpoint
+            diverged += " (before the first checkpoint: the evaluation is of the initial weights)"
     final = evaluator(agent)
     metrics = [json.loads(x) for x in (work_dir / spec.run_id / "metrics.jsonl").read_text().splitlines()]
     train_recs = [m for m in metrics if m["kind"] == "train"]

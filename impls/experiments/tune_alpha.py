@@ -24,6 +24,15 @@ per-task settings, the planner, the executors, resumable run files): a profile i
 round in code, under ``<out>/<task>/runs``; a rerun reads finished runs instead of training them.
 ``--eval-episodes 0`` (the default) never touches the simulator; validation (the regret against the
 best α in hindsight) passes a positive number and reads the scores the tool did not use.
+
+Validation (``--validate-seeds N``, :func:`validate`): after the tuning, every α of the ladder (and
+the paper's: Table 4's on D4RL, App. F's on the maze) trains at the last round's budget with N
+seeds, and so does the adaptive α (``adaptive_alpha``: dual ascent from ``--adaptive-start``). The
+regret of a way of choosing α is the best fixed α's mean score in hindsight minus the mean score of
+the α it chose; ``<out>/README.md`` gathers every task's regret table (:func:`write_index`).
+
+    cvp-tune-alpha maze/goal_directed --algorithm cvp_td3 --first-steps 750 --validate-seeds 3
+    cvp-tune-alpha hopper-medium --eval-episodes 10 --validate-seeds 2
 """
 
 from __future__ import annotations
@@ -50,7 +59,11 @@ class Round:
     verdicts: dict = field(default_factory=dict)     # alpha -> [(seed, Verdict, score or None)]
 
     def stable(self, alpha: float) -> bool:
-        return all(v.stable for _, v, _ in self.verdicts[alpha])
+        return all(t[1].stable for t in self.verdicts[alpha])
+
+    def updates(self) -> int:
+        """Updates this round trained (every α, every seed)."""
+        return self.steps * sum(len(self.verdicts[a]) for a in self.alphas)
 
 
 @dataclass
@@ -60,11 +73,12 @@ class Result:
     note: str
 
 
-def successive_halving(alphas, evaluate: Callable[[list[float], list[int], int], dict], *, rounds: int = 3,
+def successive_halving(alphas, evaluate: Callable[..., dict], *, rounds: int = 3,
                        eta: int = 2, first_steps: int = 5000, seeds=(1, 2, 2)) -> Result:
     """The smallest stable α of the ladder ``alphas``. ``evaluate(alphas, seeds, steps)`` trains
-    each α with each seed for ``steps`` updates and returns {alpha: [(seed, Verdict, score), ...]}
-    (the score, ground truth, is only reported: None when not evaluated)."""
+    each α with each seed for ``steps`` updates and returns {alpha: [(seed, Verdict, score,
+    final α), ...]} (the score, ground truth, is only reported: None when not evaluated; the final
+    α differs from the α only for an adaptive run; evaluators may leave it out)."""
     ladder = sorted(float(a) for a in alphas)
     if not ladder or any(a <= 0 for a in ladder):
         raise ValueError(f"the α ladder must be positive numbers, got {list(alphas)}")
@@ -97,9 +111,10 @@ def successive_halving(alphas, evaluate: Callable[[list[float], list[int], int],
 
 def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data: str | None = None,
                    data_size: int | None = None, eval_episodes: int = 0, overrides: dict | None = None, executor: str = "local",
-                   workers: int = 2, address: str | None = None, echo=print):
+                   workers: int = 2, address: str | None = None, adaptive_lr: float | None = None, echo=print):
     """``evaluate`` for :func:`successive_halving` on a D4RL task: the reproduction's planner and
-    executors; run files in ``out_dir/runs``."""
+    executors; run files in ``out_dir/runs``. ``evaluate(..., adaptive=True)`` trains the adaptive α
+    (``adaptive_alpha``) from each given α instead."""
     from impls.experiments import d4rl, runs
 
     full = d4rl.load_profile("full")
@@ -109,14 +124,18 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
                else full["datasets"][task])
     runs_dir = Path(out_dir) / "runs"
 
-    def evaluate(alphas, seeds, steps):
-        group = f"steps{steps}"
-        # the budget is set by the group, so that it is in every run's id (label "alpha=...,steps=...")
+    def evaluate(alphas, seeds, steps, adaptive=False):
+        # the budget is set by the group, so that it is in every run's id (label "alpha=...,steps=...");
+        # the adaptive runs' setting is the group's too, so that it is in their label
+        group = f"{'adaptive_' if adaptive else ''}steps{steps}"
+        adaptive_settings = ({"adaptive_alpha": True, **({"adaptive_alpha_lr": adaptive_lr} if adaptive_lr else {})}
+                             if adaptive else {})
         profile = {"profile": f"tune_alpha_{task}", "framework": "torch", "steps": 1,
                    "eval_every": steps, "eval_episodes": eval_episodes, "log_every": max(1, steps // 40),
                    "checkpoint_every": max(1, steps // 4), "seeds": seeds, "datasets": {task: dataset},
                    "overrides": {algorithm: dict(overrides or {})},
                    "groups": {group: {"tasks": [task], "algorithms": [algorithm], "steps": steps,
+                                      "overrides": {algorithm: adaptive_settings},
                                       "sweep": {"alpha": list(alphas)}}}}
         planned = d4rl.plan(profile)
         blocked = [r for r in planned if r.blocked]
@@ -130,19 +149,21 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
         out = {}
         for r in planned:
             record = json.loads((runs_dir / f"{r.run_id}.json").read_text())
-            out.setdefault(float(r.settings["alpha"]), []).append((r.seed, record_verdict(record),
-                                                                   record.get("final_score")))
+            out.setdefault(float(r.settings["alpha"]), []).append(
+                (r.seed, record_verdict(record), record.get("final_score"), final_alpha(record)))
         return out
 
     return evaluate
 
 
 def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", overrides: dict | None = None,
-                   executor: str = "local", workers: int = 2, address: str | None = None, echo=print):
+                   executor: str = "local", workers: int = 2, address: str | None = None,
+                   adaptive_lr: float | None = None, echo=print):
     """``evaluate`` for :func:`successive_halving` on App. F's deep maze (``dataset``: goal_directed or
     all_directions): the GP experiment's deep runs (impls.experiments.gp, its maze config's deep
     settings) with α and the budget as a variant; the score (ground truth, reported only) is the
-    share of the 75 starts that reach the goal times the share of steps in the data's support."""
+    share of the 75 starts that reach the goal times the share of steps in the data's support.
+    ``evaluate(..., adaptive=True)`` trains the adaptive α (``adaptive_alpha``) from each given α."""
     from impls.data.gp_datasets import MAZE_DATASETS
     from impls.experiments import gp, runs
 
@@ -151,11 +172,14 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
     maze = gp.load_config("maze", False)
     runs_dir = Path(out_dir) / "runs"
 
-    def evaluate(alphas, seeds, steps):
-        variants = {f"tune_alpha_{a:g}_steps{steps}": {"algorithm": algorithm,
-                                                       "overrides": {**(overrides or {}), "alpha": a, "steps": steps,
-                                                                     "log_every": max(1, steps // 40),
-                                                                     "eval_every": steps, "checkpoint_every": steps}}
+    def evaluate(alphas, seeds, steps, adaptive=False):
+        adaptive_settings = ({"adaptive_alpha": True, **({"adaptive_alpha_lr": adaptive_lr} if adaptive_lr else {})}
+                             if adaptive else {})
+        kind = "tune_alpha_adaptive" + (f"_lr{adaptive_lr:g}" if adaptive_lr else "") if adaptive else "tune_alpha"
+        variants = {f"{kind}_{a:g}_steps{steps}": {"algorithm": algorithm,
+                                                   "overrides": {**(overrides or {}), **adaptive_settings, "alpha": a,
+                                                                 "steps": steps, "log_every": max(1, steps // 40),
+                                                                 "eval_every": steps, "checkpoint_every": steps}}
                     for a in alphas}
         cfg = {**maze, "deep": {**maze["deep"], "variants": {**maze["deep"].get("variants", {}), **variants}}}
         specs = [(a, gp.RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": dataset,
@@ -170,10 +194,183 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
         for a, spec in specs:
             record = json.loads((runs_dir / f"{spec.run_id}.json").read_text())
             score = 100.0 * record["reached_goal"] / record["n_starts"] * record["support_fraction_mean"]
-            out.setdefault(float(a), []).append((spec.seed, record_verdict(record), score))
+            out.setdefault(float(a), []).append((spec.seed, record_verdict(record), score, final_alpha(record)))
         return out
 
     return evaluate
+
+
+def final_alpha(record: dict) -> float | None:
+    """The α a run ended with: the adaptive α's last logged value, else the config's α."""
+    trace = [v for v in (record.get("diagnostics") or {}).get("cvp_alpha", []) if v is not None]
+    if trace:
+        return float(trace[-1])
+    cfg = record.get("config") or (record.get("settings") or {})
+    return float(cfg["alpha"]) if "alpha" in cfg else None
+
+
+def paper_alpha(task: str, algorithm: str = "cvp_sac") -> float:
+    """The paper's α for ``task``: Table 4's on a D4RL task (configs/deep/cvp_sac/<task>.yaml), App.
+    F's on the maze (gp_maze.yaml, deep.per_algorithm)."""
+    if task.startswith("maze/"):
+        from impls.experiments import gp
+
+        return float(gp.load_config("maze", False)["deep"]["per_algorithm"][algorithm]["alpha"])
+    from impls.common.deep_configs import SACConfig
+    from impls.experiments import d4rl
+
+    return float(d4rl._task_defaults(algorithm, task).get("alpha", SACConfig().alpha))
+
+
+# ----------------------------------------------------------------------------- validation: the regret
+
+#: the regret table's rows
+BEST, PAPER, TOOL, ADAPTIVE = ("best fixed α in hindsight", "the paper's α", "cvp-tune-alpha (App. H's rule)",
+                               "adaptive α (dual ascent)")
+
+@dataclass
+class Validation:
+    steps: int                    # the budget of each run: the tuning's last round's
+    seeds: list[int]
+    paper_alpha: float
+    adaptive_start: float
+    fixed: dict                   # alpha -> [(seed, Verdict, score, final α)]: every α of the ladder and the paper's
+    adaptive: list                # [(seed, Verdict, score, final α)]: the adaptive α from adaptive_start
+    tuning_updates: int           # what the tool trained, every round
+
+    def mean(self, alpha: float) -> float:
+        return _mean_score(self.fixed[alpha])
+
+    def best_alpha(self) -> float:
+        """The best fixed α in hindsight: the highest mean score over the seeds (ties: the smaller α)."""
+        return max(sorted(self.fixed), key=lambda a: (self.mean(a), -a))
+
+
+def _mean_score(trials) -> float:
+    scores = [t[2] for t in trials]
+    if any(sc is None for sc in scores):
+        raise ValueError("a validation run has no score: validation needs the ground truth (--eval-episodes > 0)")
+    return float(sum(scores) / len(scores))
+
+
+def validate(result: Result, evaluate, *, ladder, seeds, paper_alpha: float, adaptive_start: float) -> Validation:
+    """Every α of ``ladder`` and ``paper_alpha`` fixed, and the adaptive α from ``adaptive_start``, each
+    with ``seeds`` at the last round's budget (the tool's last-round runs are shared, not retrained)."""
+    if not result.rounds:
+        raise ValueError("nothing to validate: the tuning ran no round")
+    steps = result.rounds[-1].steps
+    alphas = sorted({float(a) for a in ladder} | {float(paper_alpha)})
+    fixed = evaluate(alphas, list(seeds), steps)
+    adaptive = evaluate([float(adaptive_start)], list(seeds), steps, adaptive=True)[float(adaptive_start)]
+    return Validation(steps, list(seeds), float(paper_alpha), float(adaptive_start), fixed, adaptive,
+                      sum(r.updates() for r in result.rounds))
+
+
+def regret_rows(result: Result, val: Validation) -> list[dict]:
+    """The regret table: each way of choosing α, its α, its per-seed scores, mean and regret."""
+    best = val.best_alpha()
+    best_mean = val.mean(best)
+
+    def row(method, alpha_text, trials):
+        mean = _mean_score(trials)
+        return {"method": method, "alpha": alpha_text, "scores": [t[2] for t in trials], "mean": mean,
+                "regret": best_mean - mean}
+
+    rows = [row(BEST, f"{best:g}", val.fixed[best]), row(PAPER, f"{val.paper_alpha:g}", val.fixed[val.paper_alpha])]
+    if result.chosen is not None:
+        rows.append(row(TOOL, f"{result.chosen:g}", val.fixed[result.chosen]))
+    else:
+        rows.append({"method": TOOL, "alpha": "none chosen", "scores": [], "mean": None, "regret": None})
+    finals = ", ".join("—" if t[3] is None else f"{t[3]:.2g}" for t in val.adaptive)
+    rows.append(row(ADAPTIVE, f"{val.adaptive_start:g} → {finals}", val.adaptive))
+    return rows
+
+
+def regret_markdown(result: Result, val: Validation) -> str:
+    rows = regret_rows(result, val)
+    one_run = val.steps
+    lines = [f"## Regret: {len(val.seeds)} seeds × {val.steps} updates each", "",
+             ("Regret = the best fixed α's mean score in hindsight minus the method's mean score (the scores are "
+              "the ground truth the tool never reads)."), "",
+             "| method | α | score per seed | mean | regret |", "|---|---|---|---|---|"]
+    for r in rows:
+        per = ", ".join(f"{sc:.1f}" for sc in r["scores"]) or "—"
+        mean = "—" if r["mean"] is None else f"{r['mean']:.1f}"
+        regret = "—" if r["regret"] is None else f"{r['regret']:.1f}"
+        lines.append(f"| {r['method']} | {r['alpha']} | {per} | {mean} | {regret} |")
+    lines += ["", (f"Cost of tuning: {val.tuning_updates:,} updates, {val.tuning_updates / one_run:.1f}× one run of "
+                   f"{one_run:,} updates."), "", "Every fixed α (the ladder and the paper's):", "",
+              "| α | stable (every seed) | score per seed | mean |", "|---|---|---|---|"]
+    for a in sorted(val.fixed):
+        trials = val.fixed[a]
+        stable = ", ".join("yes" if t[1].stable else "no" for t in trials)
+        lines.append(f"| {a:g} | {stable} | {', '.join(f'{t[2]:.1f}' for t in trials)} | {val.mean(a):.1f} |")
+    lines += ["", "Where the rule fails: " + rule_failures(result, val), ""]
+    return "\n".join(lines)
+
+
+def rule_failures(result: Result, val: Validation) -> str:
+    """The findings against App. H's rule, in words, from the validation runs."""
+    best = val.best_alpha()
+    notes = []
+    if result.chosen is None:
+        notes.append("it chose no α")
+    elif result.chosen != best:
+        gap = val.mean(best) - val.mean(result.chosen)
+        notes.append(f"it chose {result.chosen:g} (mean {val.mean(result.chosen):.1f}); the best fixed α is {best:g} "
+                     f"(mean {val.mean(best):.1f}), a regret of {gap:.1f}")
+    unstable_better = [a for a in sorted(val.fixed) if not all(t[1].stable for t in val.fixed[a])
+                       and result.chosen is not None and val.mean(a) > val.mean(result.chosen)]
+    if unstable_better:
+        notes.append("α judged unstable at this budget score higher than the chosen one: "
+                     + ", ".join(f"{a:g} ({val.mean(a):.1f})" for a in unstable_better))
+    stable_worse = [a for a in sorted(val.fixed) if all(t[1].stable for t in val.fixed[a])
+                    and result.chosen is not None and a < result.chosen]
+    if stable_worse:
+        notes.append("smaller α than the chosen one are stable at the validation budget (the tuning's shorter or "
+                     "fewer-seed rounds ruled them out): " + ", ".join(f"{a:g}" for a in stable_worse))
+    return ("; ".join(notes) + ".") if notes else "nowhere on this task: its α is the best fixed α in hindsight."
+
+
+def validation_json(result: Result, val: Validation) -> dict:
+    return {"steps": val.steps, "seeds": val.seeds, "paper_alpha": val.paper_alpha,
+            "adaptive_start": val.adaptive_start, "tuning_updates": val.tuning_updates,
+            "best_alpha": val.best_alpha(), "rows": regret_rows(result, val),
+            "fixed": {f"{a:g}": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(), "score": t[2]}
+                                 for t in val.fixed[a]] for a in sorted(val.fixed)},
+            "adaptive": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(), "score": t[2],
+                          "final_alpha": t[3]} for t in val.adaptive],
+            "failures": rule_failures(result, val)}
+
+
+def write_index(root: Path) -> Path:
+    """``root/README.md``: every task's regret table, from the ``result.json`` files under ``root``."""
+    root = Path(root)
+    lines = ["# cvp-tune-alpha: the regret of choosing α", "",
+             ("Generated by `impls/experiments/tune_alpha.py` (write_index) from the `*/result.json` files below. "
+              "Regret: the best fixed α's mean score in hindsight minus the method's (scores: D4RL normalised score; "
+              "maze: 100 × share of starts reaching the goal × share of steps in the data's support)."), "",
+             ("| task | seeds × updates | best fixed α (mean) | paper's α: regret | tool's α: regret "
+              "| adaptive α: regret | cost of tuning | where the rule fails |"), "|---|---|---|---|---|---|---|---|"]
+    found = 0
+    for path in sorted(root.glob("*/result.json")):
+        res = json.loads(path.read_text())
+        val = res.get("validation")
+        if not val:
+            continue
+        found += 1
+        by = {r["method"]: r for r in val["rows"]}
+        cells = ["—" if by[m]["regret"] is None else f"{by[m]['alpha']}: {by[m]['regret']:.1f}"
+                 for m in (PAPER, TOOL, ADAPTIVE)]
+        best = by[BEST]
+        lines.append(f"| {res['task']} ({res.get('algorithm', 'cvp_sac')}) | {len(val['seeds'])} × {val['steps']:,} "
+                     f"| {best['alpha']} ({best['mean']:.1f}) | {' | '.join(cells)} "
+                     f"| {val['tuning_updates'] / val['steps']:.1f}× one run | {val['failures']} |")
+    if not found:
+        lines.append("| no validated task yet (`cvp-tune-alpha TASK --validate-seeds N`) | | | | | | | |")
+    out = root / "README.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out
 
 
 def record_verdict(record: dict) -> stability.Verdict:
@@ -203,8 +400,8 @@ def markdown(task: str, result: Result, command: str) -> str:
         lines += [f"## Round {i + 1}: {rnd.steps} updates, seeds {rnd.seeds}", "",
                   "| α | stable in every seed | per seed | score (validation only) |", "|---|---|---|---|"]
         for a in rnd.alphas:
-            per = "; ".join(f"seed {s}: {v.summary()}" for s, v, _ in rnd.verdicts[a])
-            scores = ", ".join("—" if sc is None else f"{sc:.1f}" for _, _, sc in rnd.verdicts[a])
+            per = "; ".join(f"seed {t[0]}: {t[1].summary()}" for t in rnd.verdicts[a])
+            scores = ", ".join("—" if t[2] is None else f"{t[2]:.1f}" for t in rnd.verdicts[a])
             lines.append(f"| {a:g} | {'yes' if rnd.stable(a) else 'no'} | {per} | {scores} |")
         lines.append("")
     return "\n".join(lines)
@@ -227,6 +424,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-episodes", type=int, default=0, help="score each run too (validation; 0: no simulator)")
     p.add_argument("--width", type=int, help="hidden width of actor and critics (default: the paper's 256; "
                    "on the maze the deep rows' default)")
+    p.add_argument("--validate-seeds", type=int, default=0,
+                   help="validation: train every α of the ladder, the paper's α and the adaptive α with this many "
+                   "seeds at the last round's budget and write the regret table (needs the ground truth: on D4RL "
+                   "tasks --eval-episodes > 0)")
+    p.add_argument("--adaptive-start", type=float,
+                   help="validation: the adaptive α's starting value (default: the geometric mean of the ladder's "
+                   "ends, so that it knows nothing the tool does not)")
+    p.add_argument("--adaptive-lr", type=float, help="validation: the adaptive α's dual step (adaptive_alpha_lr; "
+                   "default: the agents' 1e-3)")
     p.add_argument("--executor", choices=["local", "ray", "inline"], default="local")
     p.add_argument("--address")
     p.add_argument("--workers", type=int, default=2)
@@ -235,31 +441,47 @@ def main(argv: list[str] | None = None) -> int:
     overrides = ({"actor_hidden": [args.width] * 3, "critic_hidden": [args.width] * 3} if args.width else {})
     out_dir = args.out / args.task.replace("/", "_")
     command = "cvp-tune-alpha " + " ".join(sys.argv[1:] if argv is None else argv)
+    validation = None
     try:
+        if args.validate_seeds < 0:
+            raise ValueError(f"--validate-seeds must be >= 0, got {args.validate_seeds}")
         if args.task.startswith("maze/"):
             evaluate = maze_evaluator(args.task.split("/", 1)[1], out_dir, algorithm=args.algorithm,
                                       overrides=overrides, executor=args.executor, workers=args.workers,
-                                      address=args.address)
+                                      address=args.address, adaptive_lr=args.adaptive_lr)
         elif args.algorithm != "cvp_sac":
             raise ValueError("on D4RL tasks the tuner trains cvp_sac (the paper's D4RL agent)")
         else:
+            if args.validate_seeds and args.eval_episodes <= 0:
+                raise ValueError("--validate-seeds needs the ground truth on a D4RL task: pass --eval-episodes N "
+                                 "(e.g. 10); the tool's own choice still reads the diagnostics only")
             evaluate = d4rl_evaluator(args.task, out_dir, data=args.data, data_size=args.data_size,
                                       eval_episodes=args.eval_episodes, overrides=overrides,
-                                      executor=args.executor, workers=args.workers, address=args.address)
+                                      executor=args.executor, workers=args.workers, address=args.address,
+                                      adaptive_lr=args.adaptive_lr)
         result = successive_halving(args.alphas, evaluate, rounds=args.rounds, eta=args.eta,
                                     first_steps=args.first_steps, seeds=args.seeds)
+        if args.validate_seeds:
+            start = args.adaptive_start or math.sqrt(min(args.alphas) * max(args.alphas))
+            validation = validate(result, evaluate, ladder=args.alphas, seeds=range(args.validate_seeds),
+                                  paper_alpha=paper_alpha(args.task, args.algorithm), adaptive_start=start)
     except (ValueError, RuntimeError) as err:
         print(f"cvp-tune-alpha: error: {err}", file=sys.stderr)
         return 2
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "README.md").write_text(markdown(args.task, result, command) + "\n")
+    report = markdown(args.task, result, command) + ("\n" + regret_markdown(result, validation) if validation else "")
+    (out_dir / "README.md").write_text(report + "\n")
     (out_dir / "result.json").write_text(json.dumps(
-        {"task": args.task, "chosen": result.chosen, "note": result.note, "command": command,
+        {"task": args.task, "algorithm": args.algorithm, "chosen": result.chosen, "note": result.note,
+         "command": command,
          "rounds": [{"steps": r.steps, "seeds": r.seeds, "alphas": r.alphas,
-                     "verdicts": {f"{a:g}": [{"seed": s, "stable": v.stable, "summary": v.summary(), "score": sc}
-                                            for s, v, sc in r.verdicts[a]]
-                                  for a in r.alphas}} for r in result.rounds]}, indent=1))
-    print(f"cvp-tune-alpha: {args.task}: chosen α {result.chosen} ({result.note}); report {out_dir / 'README.md'}")
+                     "verdicts": {f"{a:g}": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(),
+                                             "score": t[2]} for t in r.verdicts[a]]
+                                  for a in r.alphas}} for r in result.rounds],
+         **({"validation": validation_json(result, validation)} if validation else {})}, indent=1))
+    index = write_index(args.out)
+    print(f"cvp-tune-alpha: {args.task}: chosen α {result.chosen} ({result.note}); report {out_dir / 'README.md'}"
+          + (f"; regret table {index}" if validation else ""))
     return 0 if result.chosen is not None else 1
 
 

@@ -119,6 +119,14 @@ class TD3Agent(TorchAgent):
             soft_update(self.target_critics, self.critics, cfg.tau)
             soft_update(self.target_actor, self.actor, cfg.tau)
             self.last_actor_loss = actor_loss.detach()
+        elif not torch.isfinite(self.last_actor_loss):
+            # before the first actor step (CORL's: at update policy_freq) the loss at the current
+            # weights, so that no diagnostic reads NaN (the divergence check treats NaN as divergence)
+            with torch.no_grad():
+                pi = self.actor(obs)
+                q1 = self.critics(obs, pi, detached=True)[0]
+                self.last_actor_loss = (-(cfg.bc_alpha / q1.abs().mean()) * q1.mean() + F.mse_loss(pi, act)
+                                        if cfg.bc_alpha > 0 else -q1.mean())
 
         qd = q_pred.detach()
         diag.update({"qf1_loss": bellman[0].detach(), "qf2_loss": bellman[1].detach(),
