@@ -409,6 +409,16 @@ def test_report_is_generated_from_the_forge_metadata(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| hopper-random | 90 | 2 |"))
     assert f"| {np.mean(returns):.1f} ± {np.std(returns):.1f} |" in row and f"| {len(returns)} |" in row
     assert "cvp-datasets hopper random --size 90 --seed 2" in text
+    # the report reads the committed records: a forge cache that is gone (a fresh clone) keeps its row,
+    # and a record carries no path of the machine that forged it
+    records = sorted((tmp_path / "forged").glob("hopper-random__*.json"))
+    assert len(records) == 1
+    assert set(__import__("json").loads(records[0].read_text())) <= set(report.RECORD_KEYS)   # no argv, no paths
+    again = report.write_report(tmp_path / "README.md", root=tmp_path / "empty_cache").read_text()
+    assert row in again.splitlines()
+    (tmp_path / "forged" / "junk.json").write_text("{}")
+    with pytest.raises(ValueError, match="not a forge record"):
+        report.write_report(tmp_path / "README.md", root=tmp_path / "empty_cache")
 
 
 def test_medium_expert_is_medium_then_expert(tmp_path, monkeypatch):
