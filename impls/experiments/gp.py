@@ -98,9 +98,11 @@ RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hid
 
 def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
     """Every run of the experiment, with the config it depends on (duplicates merged).
-    ``profile="default"`` is sized for about 20 minutes on 2 cores: the GP rows at the paper's budgets,
+    ``profile="default"`` is sized for 20 minutes on 2 cores: the GP rows at the paper's budgets (one
+    seed a mountain-car sensitivity cell; the torch-jax agreement on ``default_agreement_datasets``),
     the deep maze rows at ``deep.default_seeds`` (with our configuration of the SAC rows), no naive TD3
-    on the mountain car (``td3_seeds``: 50,000 full-batch updates, half an hour of one core).
+    on the mountain car (``td3_seeds``: 50,000 full-batch updates, half an hour of one core). Runs
+    come longest first (:func:`estimated_core_s`).
     ``profile="full"`` adds every seed of the deep rows and their sensitivity variants
     (deep.variants), and the mountain car's extended study (the ``full`` section of its config,
     naive TD3 included); its runs are the ones committed under reports/gp/runs."""
@@ -135,7 +137,8 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
     for dataset in maze["datasets"]:
         for seed in maze["seeds"]:
             add(RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze)
-        add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)
+        if profile == "full" or dataset in maze.get("default_agreement_datasets", maze["datasets"]):
+            add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)
     deep = maze.get("deep")
     if deep:                                       # App. F deep rows (Figs. 7e-h, 8b-d), Alg. 2 agents
         # the default profile: deep.default_seeds, and of the variants only the claims table's
@@ -152,11 +155,29 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
             for seed in (spec.get("seeds", deep["seeds"]) if profile == "full" else seeds):
                 add(RunSpec("maze_deep", "torch", seed, {"algorithm": spec["algorithm"], "dataset": deep["dataset"],
                                                          "variant": variant}), maze)
-    # the slow runs first (naive TD3 on mountain car, then the CVP deep agents), so that they overlap
-    # with everything else
-    order = {"mc_td3": 0, "maze_deep": 1}
-    return sorted(runs.values(), key=lambda r: (order.get(r[0].kind, 2),
-                                                r[0].params.get("algorithm", "") not in ("cvp_sac", "cvp_td3")))
+    # the longest runs first (longest-processing-time order): with a pool of workers the last runs to
+    # start are short ones, so that no worker trains alone at the end
+    return sorted(runs.values(), key=lambda r: -estimated_core_s(*r))
+
+
+#: seconds of one core per update of the deep maze agents (batch 100, 3 x 256; AMD EPYC, AVX2, one
+#: thread, 2026-12-20): the planner's order and the ETA, nothing else
+MAZE_DEEP_S_PER_UPDATE = {"cvp_sac": 0.175, "cvp_td3": 0.090, "sac": 0.031, "td3": 0.014}
+
+
+def estimated_core_s(spec: RunSpec, cfg: dict) -> float:
+    """A run's rough wall time on one core (measured on this project's 2-core machine), for the
+    order runs start in and the ETA."""
+    if spec.kind == "mc_td3":
+        return 0.035 * spec.params["steps"]                          # full batch, 50,000 updates: ~30 min
+    if spec.kind == "maze_deep":
+        deep = cfg["deep"]
+        variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
+        steps = variant.get("overrides", {}).get("steps", deep["common"]["steps"])
+        return MAZE_DEEP_S_PER_UPDATE.get(spec.params["algorithm"], 0.175) * steps
+    # Alg. 1 rows: a jax agreement run also trains torch twice (the run and its rounding control)
+    base = {"mc_cvp": 27.0, "maze_cvp": 55.0 if spec.params.get("dataset") == "all_directions" else 12.0}[spec.kind]
+    return base * (3.0 if spec.framework == "jax" else 1.0)
 
 
 def _mc_extended_specs(mc: dict, full: dict) -> list[RunSpec]:
@@ -585,8 +606,8 @@ def execute_run(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
 
 def as_run(spec: RunSpec, cfg: dict) -> runs.Run:
     """The planner's view of a GP run (impls.experiments.runs)."""
-    cost = {"mc_td3": 20.0, "maze_deep": 20.0}.get(spec.kind, 1.0)   # rough relative wall time, for the ETA
-    return runs.Run(spec.run_id, spec.fingerprint(cfg), "impls.experiments.gp:execute_run", (spec, cfg), cost=cost)
+    return runs.Run(spec.run_id, spec.fingerprint(cfg), "impls.experiments.gp:execute_run", (spec, cfg),
+                    cost=estimated_core_s(spec, cfg))
 
 
 def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "default",

@@ -9,6 +9,9 @@ steps: 1000                        # paper: 1000 steps
 lr: 1.0e-3                         # ours: the mountain-car value (not stated for the maze)
 seeds: [0, 1, 2]                   # ours
 agreement_seed: 0                  # ours
+default_agreement_datasets: [goal_directed]   # ours: the default profile's torch-jax agreement runs (an
+                                   # agreement run trains torch twice and jax once: all_directions's takes
+                                   # 130 s of one core, so it is in profile full only)
 datasets: [goal_directed, all_directions]   # paper: the 100- and 400-transition datasets (by name: impls.data.gp_datasets.MAZE_DATASETS)
 max_episode_steps: 50              # ours
 map_grid: [81, 61]                 # ours: x in [-0.5, 3.5], y in [-0.5, 2.5]

@@ -27,7 +27,8 @@ sweep_seeds: [0]                   # ours (kappa = 1 also has the main seeds)
 sensitivity:                       # ours: which unstated choices the outcome depends on (kappa = 1)
   experts: [bang_bang, bang_bang_left, proportional]
   actor_inputs: [raw, normalised]
-  seeds: [0, 1]
+  seeds: [0]                       # ours: one seed a cell in the default profile (reproduce gp in 20 min on
+                                   # 2 cores); profile full has full.sensitivity_seeds of every cell
 map_grid: [80, 80]                 # ours: resolution of the value / std maps (position x velocity)
 full:                              # ours: the extended sensitivity study (reproduce gp --profile full only)
   sensitivity_seeds: [0, 1, 2]     # ours: actor seeds of each expert x actor input x actor init cell
