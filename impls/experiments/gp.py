@@ -99,7 +99,8 @@ RUN_KEYS = ("lengthscales", "kernel_variance", "mu_q", "sigma_r2", "gamma", "hid
 def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, dict]]:
     """Every run of the experiment, with the config it depends on (duplicates merged).
     ``profile="default"`` is sized for 20 minutes on 2 cores: the GP rows at the paper's budgets (one
-    seed a mountain-car sensitivity cell; the torch-jax agreement on ``default_agreement_datasets``),
+    seed a mountain-car sensitivity cell; the maze at ``default_seeds`` and the torch-jax agreement on
+    ``default_agreement_datasets``),
     the deep maze rows at ``deep.default_seeds`` (with our configuration of the SAC rows), no naive TD3
     on the mountain car (``td3_seeds``: 50,000 full-batch updates, half an hour of one core). Runs
     come longest first (:func:`estimated_core_s`).
@@ -135,7 +136,7 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
         for spec in _mc_extended_specs(mc, full):
             add(spec, mc)
     for dataset in maze["datasets"]:
-        for seed in maze["seeds"]:
+        for seed in (maze["seeds"] if profile == "full" else maze.get("default_seeds", maze["seeds"])):
             add(RunSpec("maze_cvp", "torch", seed, {"dataset": dataset}), maze)
         if profile == "full" or dataset in maze.get("default_agreement_datasets", maze["datasets"]):
             add(RunSpec("maze_cvp", "jax", maze["agreement_seed"], {"dataset": dataset}), maze)

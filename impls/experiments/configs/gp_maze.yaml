@@ -8,6 +8,8 @@ hidden: [256, 256]                 # paper
 steps: 1000                        # paper: 1000 steps
 lr: 1.0e-3                         # ours: the mountain-car value (not stated for the maze)
 seeds: [0, 1, 2]                   # ours
+default_seeds: [0]                 # ours: the default profile's (with the agreement seed's jax run; profile
+                                   # full: every seed; reproduce gp in 20 min on 2 cores)
 agreement_seed: 0                  # ours
 default_agreement_datasets: [goal_directed]   # ours: the default profile's torch-jax agreement runs (an
                                    # agreement run trains torch twice and jax once: all_directions's takes
