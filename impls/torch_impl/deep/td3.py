@@ -106,13 +106,7 @@ class TD3Agent(TorchAgent):
             self.cvp_alpha.step(diag["q_pseudo_mean"])                  # adaptive α (no-op when off)
 
         if self.step % cfg.policy_freq == 0:
-            pi = self.actor(obs)
-            q1 = self.critics(obs, pi, detached=True)[0]                 # Q_1 with the critics' new weights
-            if cfg.bc_alpha > 0:
-                lmbda = cfg.bc_alpha / q1.abs().mean().detach()          # TD3+BC's λ
-                actor_loss = -lmbda * q1.mean() + F.mse_loss(pi, act)
-            else:
-                actor_loss = -q1.mean()
+            actor_loss = self._actor_loss(obs, act)
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
@@ -123,10 +117,7 @@ class TD3Agent(TorchAgent):
             # before the first actor step (CORL's: at update policy_freq) the loss at the current
             # weights, so that no diagnostic reads NaN (the divergence check treats NaN as divergence)
             with torch.no_grad():
-                pi = self.actor(obs)
-                q1 = self.critics(obs, pi, detached=True)[0]
-                self.last_actor_loss = (-(cfg.bc_alpha / q1.abs().mean()) * q1.mean() + F.mse_loss(pi, act)
-                                        if cfg.bc_alpha > 0 else -q1.mean())
+                self.last_actor_loss = self._actor_loss(obs, act)
 
         qd = q_pred.detach()
         diag.update({"qf1_loss": bellman[0].detach(), "qf2_loss": bellman[1].detach(),
@@ -136,6 +127,16 @@ class TD3Agent(TorchAgent):
                      "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
                      "actor_loss": self.last_actor_loss})
         return diag
+
+    def _actor_loss(self, obs, act):
+        """TD3's actor loss, -mean Q_1(s, π(s)) with the critics' current weights; TD3+BC's adds its
+        behaviour-cloning term with λ = bc_alpha / mean|Q_1|."""
+        pi = self.actor(obs)
+        q1 = self.critics(obs, pi, detached=True)[0]
+        if self.cfg.bc_alpha > 0:
+            lmbda = self.cfg.bc_alpha / q1.abs().mean().detach()         # TD3+BC's λ
+            return -lmbda * q1.mean() + F.mse_loss(pi, act)
+        return -q1.mean()
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "last_actor_loss": self.last_actor_loss}
