@@ -1,7 +1,7 @@
-"""Training-unchanged evidence for the bfloat16 CVP-SAC paths.
+"""Training-unchanged evidence for the bfloat16 paths of CVP-SAC and CQL.
 
-    python -m benchmarks.precision_check [--path fused_bf16|bf16] [--steps 1000] [--seeds 3] [--alpha A]
-                                         [--out reports/bench/precision_check.json]
+    python -m benchmarks.precision_check [--algorithm cvp_sac|cql] [--path fused_bf16|bf16] [--steps 1000]
+                                         [--seeds 3] [--alpha A] [--out reports/bench/precision_check.json]
 
 On a HalfCheetah-v5 dataset made on the fly (random-policy episodes in MuJoCo; halfcheetah
 shapes, observation 17, action 6), the paper's CVP-SAC config (3 x 256 networks, batch 256,
@@ -31,8 +31,10 @@ import numpy as np
 
 REFERENCE = "fused"                       # float32
 REDUCED = ("fused_bf16", "bf16")
-KEYS = ("q1_mean", "q2_mean", "q1_max", "target_q_mean", "qf1_loss", "qf2_loss", "reg1_loss", "q_pseudo_mean",
-        "entropy_coef", "log_pi", "policy_loss")
+COMMON_KEYS = ("q1_mean", "q2_mean", "q1_max", "target_q_mean", "qf1_loss", "qf2_loss", "reg1_loss",
+               "entropy_coef", "log_pi", "policy_loss")
+#: the diagnostics compared, per algorithm: the common ones and the regulariser's own sampled-Q mean
+KEYS_BY_ALGORITHM = {"cvp_sac": (*COMMON_KEYS, "q_pseudo_mean"), "cql": (*COMMON_KEYS, "q_rand_mean", "cql_std_q1")}
 
 
 def halfcheetah_dataset(n_transitions: int, seed: int = 0):
@@ -86,7 +88,9 @@ def compare(runs: dict) -> dict:
         raise ValueError(f"compare needs {REFERENCE!r} and one other path, got {sorted(runs)}")
     out = {}
     seeds = sorted(runs[paths[0]])
-    for k in KEYS:
+    first = runs[paths[0]][seeds[0]]["diagnostics"]
+    every_key = dict.fromkeys(k for keys in KEYS_BY_ALGORITHM.values() for k in keys)   # ordered, once each
+    for k in [k for k in every_key if k in first]:
         a = np.array([runs[paths[0]][s]["diagnostics"][k] for s in seeds])      # (seeds, points)
         b = np.array([runs[paths[1]][s]["diagnostics"][k] for s in seeds])
         se = np.sqrt(a.var(0, ddof=1) / len(seeds) + b.var(0, ddof=1) / len(seeds))
@@ -104,18 +108,23 @@ def compare(runs: dict) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algorithm", choices=sorted(KEYS_BY_ALGORITHM), default="cvp_sac",
+                        help="whose update paths to compare (cql: CQL through the fused CQL path)")
     parser.add_argument("--path", choices=REDUCED, default="fused_bf16", help="the reduced-precision path to check")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--log-every", type=int, default=100)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--transitions", type=int, default=20_000)
-    parser.add_argument("--alpha", type=float, help="the prior weight α (default: the cvp_sac config's)")
+    parser.add_argument("--alpha", type=float, help="cvp_sac: the prior weight α (default: the config's)")
     parser.add_argument("--out", type=Path, default=Path("reports/bench/precision_check.json"))
     args = parser.parse_args(argv)
     if args.steps % args.log_every or args.steps < 2 * args.log_every:
         parser.error("--steps must be a multiple of --log-every and at least two logs long")
     if args.seeds < 2:
         parser.error("--seeds must be >= 2 (the test needs a seed-to-seed spread)")
+    if args.alpha is not None and args.algorithm != "cvp_sac":
+        parser.error("--alpha is CVP-SAC's prior weight; CQL's weight is its config's cql_alpha")
+    keys = KEYS_BY_ALGORITHM[args.algorithm]
     import torch
 
     from impls.common import deep_configs as dc
@@ -129,24 +138,28 @@ def main(argv=None) -> int:
     timing = {}
     for path in paths:
         overrides = {"update_path": path, **({"alpha": args.alpha} if args.alpha is not None else {})}
-        cfg = dc.apply_overrides(dc.algorithm_config("cvp_sac"), overrides)
+        cfg = dc.apply_overrides(dc.algorithm_config(args.algorithm), overrides)
         data = prepare(dataset, cfg)
         t0 = time.perf_counter()
         for seed in range(args.seeds):
-            agent = make_agent("cvp_sac", cfg, data, seed, args.steps)
+            agent = make_agent(args.algorithm, cfg, data, seed, args.steps)
             logs = []
             for done in range(0, args.steps, args.log_every):
                 logs += agent.train_steps(args.log_every, args.log_every)
-                print(f"\r[precision] {path} seed {seed}: {done + args.log_every}/{args.steps}", end="",
+                print(f"\r[precision] {args.algorithm} {path} seed {seed}: {done + args.log_every}/{args.steps}", end="",
                       file=sys.stderr, flush=True)
             runs[path][seed] = {"steps": [s for s, _ in logs],
-                                "diagnostics": {k: [d[k] for _, d in logs] for k in KEYS},
+                                "diagnostics": {k: [d[k] for _, d in logs] for k in keys},
                                 "final_return": evaluate_once(agent, seed)}
         timing[path] = (time.perf_counter() - t0) / (args.seeds * args.steps)
     print(file=sys.stderr)
     result = {"dataset": {"name": dataset.name, "n_transitions": len(dataset), "env_id": dataset.env_id,
                           "provenance": dataset.provenance},
-              "paths": list(paths), "config": f"cvp_sac defaults (3x256, batch 256, n = 10) with α = {cfg.alpha:g}", "alpha": cfg.alpha,
+              "algorithm": args.algorithm, "paths": list(paths),
+              "config": (f"cvp_sac defaults (3x256, batch 256, n = 10) with α = {cfg.alpha:g}" if args.algorithm == "cvp_sac"
+                         else f"cql defaults (3x256, batch 256, cql_n_actions = {cfg.cql_n_actions}) with cql_alpha = "
+                              f"{cfg.cql_alpha:g}"),
+              "alpha": cfg.alpha if args.algorithm == "cvp_sac" else cfg.cql_alpha,
               "steps": args.steps,
               "log_every": args.log_every, "seeds": args.seeds, "seconds_per_update": timing,
               "load_average": os.getloadavg(), "runs": {p: {str(s): r for s, r in v.items()} for p, v in runs.items()},

@@ -15,10 +15,16 @@ action 6), the paper's networks (3 x 256), batch 256, n = 10, one thread per pat
     gemm_fp32/bf16  one (2, 5120, 256) x (2, 256, 256) batched matrix product: the roofline
     gemm_jax_float32  the same product in XLA (the jax paths' roofline)
 
+    loop_fused, loop_cql_fused   train() itself (impls.common.training: logging, checkpoint, the
+                  loop's bookkeeping) on the fused path, evaluation off; its phases say where the time goes
+
     nox -s bench   (pytest benchmarks/test_sac_update.py --benchmark-only --benchmark-json=FILE)
 
-Each round times ``STEPS[path]`` updates; benchmarks/sac_report.py turns the JSON into
-reports/bench/README.md (steps/s = updates per round / minimum round time). FLOPs per update
+``test_interleaved`` times every path round by round in one process (benchmarks/interleaved.py:
+the order rotated each round, the load read after each): the rates and ratios the report leads
+with, which hold under a changing load. The per-path tests time each path on its own (pytest-benchmark's
+rounds) and count its FLOPs and its time in matrix products. Each round times ``STEPS[path]``
+updates; benchmarks/sac_report.py turns the JSON into reports/bench/README.md. FLOPs per update
 are counted on one update with torch.utils.flop_counter's formulas, per dtype (matrix products;
 ``_flops_by_dtype``), for jax by XLA's cost analysis of the compiled update.
 """
@@ -32,8 +38,13 @@ import pytest
 
 OBS, ACT, BATCH, N_SAMPLES, DATA = 17, 6, 256, 10, 100_000
 ROUNDS = int(os.environ.get("CVP_BENCH_ROUNDS", "3"))
+INTERLEAVED_ROUNDS = int(os.environ.get("CVP_BENCH_INTERLEAVED_ROUNDS", "5"))
 STEPS = {"corl_cql": 3, "corl_cvp": 3, "faithful": 3, "fused": 3, "fused_bf16": 5, "bf16": 6, "jax_scan": 10,
-         "jax_vmap5": 4, "cql_faithful": 3, "cql_fused": 3, "cql_fused_bf16": 4, "cql_bf16": 5}
+         "jax_vmap5": 4, "cql_faithful": 3, "cql_fused": 3, "cql_fused_bf16": 4, "cql_bf16": 5, "loop_fused": 10,
+         "loop_cql_fused": 10}
+#: the train() loop entries: name -> (algorithm, update_path); one log record and one checkpoint per round
+LOOP_PATHS = {"loop_fused": ("cvp_sac", "fused"), "loop_cql_fused": ("cql", "fused")}
+GEMM_REPS = {"float32": 10, "bfloat16": 50}
 
 
 @pytest.fixture(scope="module")
@@ -263,3 +274,100 @@ def test_gemm_jax(benchmark):
     _info(benchmark, "gemm_jax_float32", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
     benchmark.extra_info["steps_per_round"] = 1
     benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
+
+
+def _gemm_round(torch, dtype):
+    dt = getattr(torch, dtype)
+    a = torch.randn(2, 2 * BATCH * N_SAMPLES, 256, dtype=dt)
+    b = torch.randn(2, 256, 256, dtype=dt)
+
+    def run():
+        for _ in range(GEMM_REPS[dtype]):
+            torch.bmm(a, b)
+    return run, 2 * 2 * a.shape[1] * 256 * 256 * GEMM_REPS[dtype]
+
+
+def _loop_round(algorithm, update_path, tmp_dir, record):
+    """One round of train(): the same run directory extended by ``STEPS`` updates (train() resumes
+    from the last round's checkpoint, as a long run resumes), with one log record and one checkpoint
+    (the loop's overheads at their most frequent), evaluation off. The loop's own clock (result.time_s,
+    from after the set-up and the checkpoint read) goes to ``record``."""
+    import dataclasses
+
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+    from impls.common.training import train
+
+    name = f"loop_{'cql_' if algorithm == 'cql' else ''}{update_path}"
+    n = STEPS[name]
+    cfg = dc.apply_overrides(dc.algorithm_config(algorithm), {"update_path": update_path})
+    data = halfcheetah_shaped()
+    prepared = prepare(data, cfg)
+    rc = dc.apply_overrides(dc.RunConfig(), {"steps": n, "log_every": n, "eval_every": n, "eval_episodes": 0,
+                                              "checkpoint_every": n, "progress": False, "num_threads": 1})
+    out, rounds = tmp_dir / name, iter(range(1, 10**6))
+
+    def run():
+        result = train(algorithm, cfg, dataclasses.replace(rc, steps=n * next(rounds)), data, out,
+                       echo=lambda m: None, prepared=prepared)
+        record.append({"n_updates": n, **result.time_s})
+    return run
+
+
+def test_interleaved(benchmark, torch1, tmp_path):
+    """Every torch path, the yardsticks, the GEMM roofline and train()'s loop, timed round by round."""
+    from benchmarks.corl_style import CorlStyleSAC
+    from benchmarks.interleaved import interleave
+    from impls.common import deep_configs as dc
+    from impls.common.preprocess import prepare
+
+    torch = torch1
+    gen = torch.Generator().manual_seed(0)
+    entries, steps, flops = {}, {}, {}
+    corl_data = prepare(halfcheetah_shaped(), dc.algorithm_config("cvp_sac"))
+    for reg in ("cql", "cvp"):
+        agent = CorlStyleSAC(OBS, ACT, regulariser=reg, n_actions=N_SAMPLES)
+
+        def corl(agent=agent, n=STEPS[f"corl_{reg}"]):
+            for _ in range(n):
+                agent.train(_torch_batch(torch, corl_data, gen))
+        entries[f"corl_{reg}"] = corl
+    for algorithm, prefix in (("cvp_sac", ""), ("cql", "cql_")):
+        for path in ("faithful", "fused", "fused_bf16", "bf16"):
+            agent = _suite_agent(path, algorithm)
+            entries[prefix + path] = lambda agent=agent, n=STEPS[prefix + path]: agent.train_steps(n, n)
+    loop_records: dict[str, list] = {}
+    for name, (algorithm, path) in LOOP_PATHS.items():
+        loop_records[name] = []
+        entries[name] = _loop_round(algorithm, path, tmp_path, loop_records[name])
+    for dtype in GEMM_REPS:
+        entries[f"gemm_{dtype}"], flops[f"gemm_{dtype}"] = _gemm_round(torch, dtype)
+    steps = {name: STEPS.get(name, 1) for name in entries}
+    try:
+        import jax  # noqa: F401
+        import optax  # noqa: F401
+    except ImportError:
+        pass                                 # the jax rows come from their own tests, or not at all
+    else:
+        from impls.jax_impl.deep.sac import JaxSACAgent, SeedBatch
+
+        cfg, data = _jax_setup()
+        jax_agent, seed_batch = JaxSACAgent(cfg, data, 0), SeedBatch(cfg, data, seeds=range(5))
+        entries["jax_scan"] = lambda: jax_agent.train_steps(STEPS["jax_scan"], STEPS["jax_scan"])
+        entries["jax_vmap5"] = lambda: np.asarray(seed_batch.train_steps(STEPS["jax_vmap5"])["qf1_loss"])
+        steps["jax_scan"], steps["jax_vmap5"] = STEPS["jax_scan"], 5 * STEPS["jax_vmap5"]
+
+    result = {}
+
+    def run():
+        for records in loop_records.values():
+            records.clear()                 # the warm-up round's records go
+        result.update(interleave(entries, rounds=INTERLEAVED_ROUNDS, warmup_rounds=0))
+
+    # warm-up: one untimed round of every entry (lazy initialisation, oneDNN's kernel selection)
+    for fn in entries.values():
+        fn()
+    benchmark.pedantic(run, rounds=1, iterations=1)
+    benchmark.extra_info.update(bench="sac_update_interleaved", batch=BATCH, n=N_SAMPLES, steps_per_round=steps,
+                                gemm_flops=flops, loop_phases=loop_records, **result)
+    assert all(len(v) == INTERLEAVED_ROUNDS for v in result["seconds"].values())

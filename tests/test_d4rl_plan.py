@@ -183,3 +183,29 @@ def test_a_setting_added_later_leaves_recorded_fingerprints_alone_at_its_old_val
     without = replace(run, settings={k: v for k, v in run.settings.items() if k != "full_batch"})
     assert run.fingerprint == without.fingerprint and run.work_key == without.work_key
     assert replace(run, settings={**run.settings, "full_batch": True}).fingerprint != run.fingerprint
+
+
+def test_long_profile_is_table_1s_hopper_row_and_fig_10_on_halfcheetah():
+    """The long profile: the six Table 1 algorithms on hopper-medium, 3 seeds x 100k updates at the
+    paper's widths (3 x 256), and Fig. 10's three alphas on halfcheetah-medium, 2 seeds x 50k."""
+    planned = d4rl.plan(d4rl.load_profile("long"), resolve_data=False)
+    table1 = [r for r in planned if "table1" in r.groups]
+    assert {(r.algorithm, r.seed) for r in table1} == {(a, s) for a in ("bc", "sac", "cql", "td3_bc", "iql", "cvp_sac")
+                                                        for s in (0, 1, 2)}
+    assert {r.task for r in table1} == {"hopper-medium"} and {r.settings["steps"] for r in table1} == {100_000}
+    assert all(r.settings["actor_hidden"] == [256, 256, 256] and r.settings["critic_hidden"] == [256, 256, 256]
+               for r in table1 if r.algorithm in ("cvp_sac", "sac", "cql"))
+    assert all(r.dataset["id"].startswith("forged/") for r in planned)
+    fig10 = [r for r in planned if "fig10" in r.groups]
+    assert sorted((r.settings["alpha"], r.seed) for r in fig10) == [(a, s) for a in (1e-6, 1e-4, 1e-2) for s in (0, 1)]
+    assert {r.task for r in fig10} == {"halfcheetah-medium"} and {r.settings["steps"] for r in fig10} == {50_000}
+    assert {(r.settings["eval_every"], r.settings["eval_episodes"]) for r in planned} == {(5000, 10)}   # App. G
+
+
+def test_seed_major_profiles_start_every_seed_0_run_before_any_seed_1_run():
+    prof = _profile(table1={"tasks": ["hopper-medium"], "algorithms": ["sac", "cql"]})
+    planned = d4rl.plan(prof, resolve_data=False)
+    longest_first = d4rl.execution_order(planned, prof)
+    assert [r.algorithm for r in longest_first][:2] == ["cql", "cql"]     # CQL's update costs more than SAC's
+    by_seed = d4rl.execution_order(planned, {**prof, "seed_major": True})
+    assert [(r.seed, r.algorithm) for r in by_seed] == [(0, "cql"), (0, "sac"), (1, "cql"), (1, "sac")]

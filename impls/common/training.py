@@ -15,7 +15,9 @@ A run directory holds
                      SHA-256 digest of it, written every ``checkpoint_every`` updates and at the end:
                      to a temporary file in the same directory, fsynced, then renamed over the old one
     checkpoint.prev.pt  the checkpoint before it (the fallback when checkpoint.pt is damaged)
-    result.json      final scores, wall time, updates/s (written when the run finishes)
+    result.json      final scores, wall time, updates/s with and without the evaluation, and the
+                     seconds per phase of the loop (``time_s``: updates, log, eval, checkpoint,
+                     other; written when the run finishes)
     divergence.json  the last diagnostics, when the divergence stop fired
 
 Resume: rerunning with the same settings and directory continues from the checkpoint; metrics
@@ -87,6 +89,8 @@ class TrainResult:
     evals: list
     diverged: bool = False
     agent: object = None            # the trained agent (not serialised)
+    time_s: dict | None = None      # where this call's wall time went (:class:`PhaseClock`)
+    updates_per_s_excluding_eval: float = float("nan")   # updates / (wall - evaluation), this call
 
 
 # ------------------------------------------------------------------------------- helpers
@@ -195,6 +199,46 @@ class _Progress:
     def close(self) -> None:
         if self.enabled and not self.line_every:
             print(file=sys.stderr, flush=True)
+
+
+#: the loop's phases, in the order result.json lists them; ``other`` is the rest of the wall time
+#: (divergence checks, progress lines, Python between the phases)
+PHASES = ("updates", "log", "eval", "checkpoint", "other")
+
+
+class PhaseClock:
+    """Seconds a training call spends per phase (``PHASES``): what says where the time goes when the
+    loop's rate falls short of the bare update's (``nox -s bench``). ``with clock("eval"): ...``"""
+
+    def __init__(self):
+        self.seconds = dict.fromkeys(PHASES, 0.0)
+
+    @contextlib.contextmanager
+    def __call__(self, phase: str):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[phase] += time.perf_counter() - t
+
+    def timed(self, phase: str, iterable):
+        """Iterate ``iterable``, counting the time spent producing each item to ``phase``."""
+        it = iter(iterable)
+        while True:
+            with self(phase):
+                item = next(it, _END)
+            if item is _END:
+                return
+            yield item
+
+    def summary(self, wall: float) -> dict:
+        """The phases' seconds with ``other`` = wall minus the timed phases, and ``total`` = wall."""
+        timed = sum(v for k, v in self.seconds.items() if k != "other")
+        return {**{k: v for k, v in self.seconds.items() if k != "other"}, "other": max(wall - timed, 0.0),
+                "total": wall}
+
+
+_END = object()
 
 
 def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
@@ -455,15 +499,21 @@ def _eval_due(step: int, run_cfg, dataset) -> bool:
 
 
 def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, end: int, wall: float,
-                  last_diag: dict, evals: list, diverged: str | None = None) -> tuple[float, dict]:
-    """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds."""
+                  last_diag: dict, evals: list, diverged: str | None = None,
+                  time_s: dict | None = None) -> tuple[float, float, dict]:
+    """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds
+    (``time_s``: :meth:`PhaseClock.summary`). Returns updates/s, updates/s without the evaluation,
+    and the final diagnostics and evaluation."""
     rate = (end - start) / wall if wall > 0 else float("nan")
+    no_eval = wall - (time_s or {}).get("eval", 0.0)
+    rate_no_eval = (end - start) / no_eval if no_eval > 0 else float("nan")
     final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
     result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
-              "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate, **final,
+              "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate,
+              "updates_per_s_excluding_eval": rate_no_eval, **({"time_s": time_s} if time_s else {}), **final,
               "evals": evals, **({"diverged": diverged} if diverged else {})}
     _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
-    return rate, final
+    return rate, rate_no_eval, final
 
 
 class _OneAgent:
@@ -526,6 +576,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                                       config={"algorithm": algorithm, **deep_configs.to_dict(algo_cfg),
                                               **deep_configs.to_dict(rc)})
                  for spec, out, name, rc in zip(loggers, outs, live_names, run_cfgs)]
+        clock = PhaseClock()
         t0 = time.perf_counter()
         step = start
         with contextlib.ExitStack() as stack:
@@ -534,13 +585,14 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                 stack.enter_context(contextlib.closing(live))
 
             def log(i: int, rec: dict) -> None:
-                files[i].write(json.dumps(rec) + "\n")
-                files[i].flush()
-                lives[i].log(rec)   # the live logger (live_log: TensorBoard, W&B) sees what metrics.jsonl gets
+                with clock("log"):
+                    files[i].write(json.dumps(rec) + "\n")
+                    files[i].flush()
+                    lives[i].log(rec)   # the live logger (live_log: TensorBoard, W&B) sees what metrics.jsonl gets
 
             while step < rc0.steps and active:
                 nxt = _next_stop(step, rc0)
-                for mark, diags in trainer.train_logged(nxt - step, rc0.log_every):
+                for mark, diags in clock.timed("updates", trainer.train_logged(nxt - step, rc0.log_every)):
                     for i in active:
                         last_diag[i] = {"step": mark, **diags[i]}
                         log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diags[i].items()}})
@@ -556,30 +608,36 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                             _record_divergence(last_diag[i], why, data.q_bound, outs[i], algorithm, log_i)
                             diverged[i] = why
                             active.remove(i)
-                            _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
-                                             fw)
+                            with clock("checkpoint"):
+                                _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(),
+                                                 evals[i], fw)
                             continue
                     ev = None
-                    if evaluator is not None and (step % rc0.eval_every == 0 or step == rc0.steps):
-                        ev = {**evaluator(trainer.agent(i)), "step": step}
-                    elif evaluator is None and _eval_due(step, rc0, dataset):
-                        ev = {**evaluate(trainer.agent(i), dataset, rc0.eval_episodes, seeds[i]), "step": step}
-                        progress.score = ev.get("normalized_score", ev.get("return_mean"))
+                    with clock("eval"):
+                        if evaluator is not None and (step % rc0.eval_every == 0 or step == rc0.steps):
+                            ev = {**evaluator(trainer.agent(i)), "step": step}
+                        elif evaluator is None and _eval_due(step, rc0, dataset):
+                            ev = {**evaluate(trainer.agent(i), dataset, rc0.eval_episodes, seeds[i]), "step": step}
+                            progress.score = ev.get("normalized_score", ev.get("return_mean"))
                     if ev is not None:
                         evals[i].append(ev)
                         log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
                     if _checkpoint_due(step, rc0):
-                        _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i], fw)
+                        with clock("checkpoint"):
+                            _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
+                                             fw)
                 progress.update(step, force=step == rc0.steps)
         progress.close()
         wall = time.perf_counter() - t0
+        time_s = clock.summary(wall)
         results = []
         for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
             end = int(last_diag[i]["step"]) if i in diverged else step
-            rate, final = _write_result(out, algorithm, fingerprints[i], rc, start, end, wall, last_diag[i], evals[i],
-                                        diverged.get(i))
+            rate, rate_no_eval, final = _write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
+                                                      last_diag[i], evals[i], diverged.get(i), time_s)
             results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
-                                       agent=trainer.agent(i)))
+                                       agent=trainer.agent(i), time_s=time_s,
+                                       updates_per_s_excluding_eval=rate_no_eval))
         return results
 
 

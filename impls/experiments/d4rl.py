@@ -44,7 +44,7 @@ from impls.experiments import runs
 CONFIG_DIR = resources.config_dir()   # shipped in the wheel (impls.resources)
 PROFILE_DIR = CONFIG_DIR / "d4rl"
 TASK_CONFIG_DIR = CONFIG_DIR / "deep"
-PROFILES = ("smoke", "quick", "sensitivity", "full")
+PROFILES = ("smoke", "quick", "sensitivity", "long", "full")
 #: run-config keys a profile or group may set (everything else is an algorithm setting)
 RUN_KEYS = ("steps", "eval_every", "eval_episodes", "log_every", "checkpoint_every", "framework",
             "divergence_stop", "divergence_q_factor")
@@ -309,6 +309,15 @@ def as_runs(planned: list[D4RLRun], vmap_seeds: bool = False, logger: str | None
     return out
 
 
+def execution_order(planned: list[D4RLRun], profile: dict) -> list[D4RLRun]:
+    """The order runs start in: those whose data is already here first (a forge waits for no one);
+    then, with the profile's ``seed_major: true``, seed by seed (a session cut short leaves whole rows
+    of seeds behind it); then the longest first, so that the workers stay busy to the end."""
+    return sorted(planned, key=lambda r: (r.data_note != "present on this machine",
+                                          r.seed if profile.get("seed_major") else 0,
+                                          -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
+
+
 def _relative_cost(algorithm: str) -> float:
     """Rough cost of one update relative to CVP-SAC's (for the ETA only; measured on this machine)."""
     return {"cvp_sac": 1.0, "cql": 2.3, "sac": 0.25, "cvp_td3": 0.9, "td3": 0.15, "td3_bc": 0.15,
@@ -390,14 +399,13 @@ def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, Non
     prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)   # once: training and record
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
     t0 = time.perf_counter()
-    diverged, rate = None, None
+    diverged, result = None, None
     try:
         result = train(run.algorithm, algo_cfg, run_cfg, data, out, echo=lambda m: print(m, file=sys.stderr),
                        label=run.run_id, logger=logger, prepared=prepared)
-        rate = result.updates_per_s
     except TrainingDiverged as err:          # a finding, not a failure: recorded with its diagnostics
         diverged = {"reason": str(err), "step": None}
-    return _record(run, algo_cfg, run_cfg, data, prepared, out, diverged, rate, time.perf_counter() - t0), None
+    return _record(run, algo_cfg, run_cfg, data, prepared, out, diverged, result, time.perf_counter() - t0), None
 
 
 def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tuple[dict, None]]:
@@ -419,14 +427,15 @@ def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tup
                                logger=logger, prepared=prepared)
     wall = time.perf_counter() - t0
     return [(_record(run, algo_cfg, rc, data, prepared, out, {"reason": None, "step": None} if res.diverged else None,
-                     res.updates_per_s, wall) | {"seed_batch": [r.run_id for r in batch]}, None)
+                     res, wall) | {"seed_batch": [r.run_id for r in batch]}, None)
             for run, (algo_cfg, rc), out, res in zip(batch, configs, outs, results)]
 
 
-def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged: dict | None, rate,
+def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged: dict | None, result,
             train_wall: float) -> dict:
     """A run's record from its training directory (metrics, evaluations, divergence); ``prepared``: the
-    data as the run trained on it (the Q bound, the preprocessed rewards)."""
+    data as the run trained on it (the Q bound, the preprocessed rewards); ``result``: the training
+    call's :class:`~impls.common.training.TrainResult` (None when it diverged: no rates)."""
     from impls.common import deep_configs as dc
 
     evals, diags, div_rec = _read_metrics(out / "metrics.jsonl")
@@ -443,7 +452,10 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
                           "provenance": data.provenance, "ref_min_score": data.ref_min_score,
                           "ref_max_score": data.ref_max_score, "ref_source": data.ref_source},
               "updates": int(diags["step"][-1]) if diverged and diags["step"] else int(run_cfg.steps),
-              "updates_per_s": rate, "train_wall_s": train_wall,
+              "updates_per_s": result.updates_per_s if result else None, "train_wall_s": train_wall,
+              # the loop's own rate (evaluation excluded) and where its time went: beside nox -s bench's rate
+              "updates_per_s_excluding_eval": result.updates_per_s_excluding_eval if result else None,
+              "loop_time_s": result.time_s if result else None,
               "eval": evals, "diagnostics": diags,
               "final_score": float(scores[-1]) if scores else None, "diverged": diverged,
               "q_bound": float(prepared.q_bound),
@@ -509,10 +521,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     full_summary = plan_summary(full, runs_dir) if name == "full" else [
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
     plan_file.write_text(d4rl_report._portable(json.dumps({"profile": name, "runs": summary}, indent=1)))
-    # runs whose data is already here first (a forge waits for no one), then the longest first, so
-    # that the workers stay busy to the end
-    ordered = sorted(planned, key=lambda r: (r.data_note != "present on this machine",
-                                             -float(r.settings["steps"]) * _relative_cost(r.algorithm)))
+    ordered = execution_order(planned, prof)
     if logger not in (None, "none"):
         from impls.common.live_log import check_available
 

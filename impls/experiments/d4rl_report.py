@@ -800,11 +800,15 @@ def _mean_curve(curves):
     return np.array(steps), np.array(mean), np.array(std)
 
 
-def learning_curves_figure(runs: dict, path: Path) -> Path | None:
+def learning_curves_figure(runs: dict, path: Path, paper_dir: Path = PAPER_DIR) -> Path | None:
+    """Table 1 runs' normalised score against updates, one panel per task, each algorithm's mean ± std
+    over seeds, and the paper's final Table 1 score of each algorithm (after 1M updates) as a dashed
+    line of the same colour."""
     ours = table1_ours(runs)
     tasks = [t for t in TABLE1_TASKS if t in ours]
     if not tasks:
         return None
+    paper = paper_table1(paper_dir)
     plt = _plt()
     cols = min(3, len(tasks))
     rows = math.ceil(len(tasks) / cols)
@@ -819,6 +823,8 @@ def learning_curves_figure(runs: dict, path: Path) -> Path | None:
             x, m, s = _mean_curve(curves)
             ax.plot(x, m, color=_color(a), lw=2, label=f"{TABLE1_COLUMNS[a]} ({len(curves)} seeds)")
             ax.fill_between(x, m - s, m + s, color=_color(a), alpha=0.15)
+            ax.axhline(paper[paper_task_name(task)][a][0], color=_color(a), ls="--", lw=1)
+        ax.plot([], [], color="grey", ls="--", lw=1, label="paper's final score (1M updates)")
         ax.set_title(task)
         ax.set_xlabel("updates")
         ax.set_ylabel("normalised score")
@@ -1100,8 +1106,8 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines += ["", "## Aggregate statistics (rliable)", ""] + aggregate_section(runs, out_dir, reps, prefix)
 
     lines += ["", "## Figures", ""]
-    figure = learning_curves_figure(runs, out_dir / f"{prefix}learning_curves.png")
-    lines.append(f"Learning curves (normalised score vs updates; mean ± std over seeds, each seed faint):\n\n![learning curves]({figure.name})"
+    figure = learning_curves_figure(runs, out_dir / f"{prefix}learning_curves.png", paper_dir)
+    lines.append(f"Learning curves (normalised score vs updates; mean ± std over seeds, each seed faint; dashed: the paper's final Table 1 score, after 1M updates):\n\n![learning curves]({figure.name})"
                  if figure else "Learning curves: no Table 1 runs.")
     figure = fig3_figure(runs, out_dir / f"{prefix}fig3_alpha_mu.png")
     lines.append("" if figure is None else f"\nFig. 3 (final score vs alpha and vs mu_Q; RP runs as the dashed line):\n\n![Fig. 3]({figure.name})")

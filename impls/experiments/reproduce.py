@@ -10,7 +10,8 @@
 (few steps, few seeds) that exercises the whole pipeline, as CI does. ``--profile`` picks an
 experiment's profile: gp ``default`` (<= 15 min here) or ``full`` (adds the sensitivity
 studies); d4rl ``quick`` (the default, <= 90 min here), ``sensitivity`` (quick plus the seeded
-sensitivity study of the claims quick does not reproduce, same directory), ``full`` (the paper's
+sensitivity study of the claims quick does not reproduce, same directory), ``long`` (Table 1's
+hopper-medium row at 100k updates and Fig. 10 at 50k, in reports/d4rl_long), ``full`` (the paper's
 protocol: a GPU or a cluster) or ``smoke``. Runs are planned and executed by :mod:`impls.experiments.runs`
 (local worker processes, or Ray with ``--executor ray``) and resume where they stopped.
 The spec suite's conformance report is written by ``nox -s spec`` / ``nox -s reproduce``.
@@ -27,7 +28,7 @@ from pathlib import Path
 #: experiment name -> (module with run(out_dir, smoke, profile, executor, workers, address, ...), its profiles)
 EXPERIMENTS = {
     "gp": ("impls.experiments.gp", ("default", "full")),
-    "d4rl": ("impls.experiments.d4rl", ("default", "smoke", "quick", "sensitivity", "full")),
+    "d4rl": ("impls.experiments.d4rl", ("default", "smoke", "quick", "sensitivity", "long", "full")),
 }
 
 
