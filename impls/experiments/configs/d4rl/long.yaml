@@ -8,12 +8,14 @@
 # length App. H's diagnostics are plotted over. Its report and run files go to reports/d4rl_long/
 # (its runs have the quick profile's ids, not their settings).
 #
-# Cost on one core (the loop's rates, evaluation included, measured with the quick profile's run
-# files on a 2-core AVX2 EPYC, float32): CVP-SAC (fused) ~7.5 updates/s, so one 100k run ~3.7 h;
-# CQL (fused) ~5.3/s, ~5.2 h; naive SAC, TD3+BC, IQL and BC far less. That is more than one
-# 150-minute block per CVP-SAC and CQL run: every run checkpoints every 2,500 updates and resumes
-# where a killed session left it, and seed_major runs every algorithm's seed 0 before any seed 1,
-# so each session's runs leave a complete row behind them.
+# Cost on one core, at the paper's widths: the interleaved bench (nox -s bench) on a 2-core AVX2-only
+# EPYC at load 3.3 measured the fused CVP-SAC update at 2.3 updates/s and the fused CQL update at 1.6
+# (float32; the bf16 paths are slower still without bfloat16 matrix units); on a quiet core about
+# twice that, so one 100k CVP-SAC run takes ~7 h and one CQL run ~9 h there, and the profile ~75 h of
+# one core (with AMX, where the committed bench measured 11.4 and ~6, about a third of that). No run
+# fits one 150-minute block on such a machine: every run checkpoints every 2,500 updates and resumes
+# where a killed session left it, and seed_major runs every algorithm's seed 0 before any seed 1, so
+# the sessions' runs leave complete rows behind them.
 profile: long
 seed_major: true          # ours: all seed-0 runs first, then seed 1, then seed 2
 framework: torch          # paper: CORL's PyTorch backbone
@@ -21,7 +23,7 @@ steps: 100000             # ours (paper: 1M)
 eval_every: 5000          # paper: every 5k updates (CORL eval_freq)
 eval_episodes: 10         # paper: 10 evaluation episodes
 log_every: 1000           # ours: Appendix H diagnostics every 1k updates
-checkpoint_every: 2500    # ours: a killed session loses at most 2,500 updates (~6 min of CVP-SAC)
+checkpoint_every: 2500    # ours: a killed session loses at most 2,500 updates (~10 min of CVP-SAC here)
 seeds: [0, 1, 2]          # ours (paper: 5)
 overrides:
   cvp_sac:
