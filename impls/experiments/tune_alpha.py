@@ -128,8 +128,7 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
         # the budget is set by the group, so that it is in every run's id (label "alpha=...,steps=...");
         # the adaptive runs' setting is the group's too, so that it is in their label
         group = f"{'adaptive_' if adaptive else ''}steps{steps}"
-        adaptive_settings = ({"adaptive_alpha": True, **({"adaptive_alpha_lr": adaptive_lr} if adaptive_lr else {})}
-                             if adaptive else {})
+        adaptive_settings = _adaptive_settings(adaptive, adaptive_lr)
         profile = {"profile": f"tune_alpha_{task}", "framework": "torch", "steps": 1,
                    "eval_every": steps, "eval_episodes": eval_episodes, "log_every": max(1, steps // 40),
                    "checkpoint_every": max(1, steps // 4), "seeds": seeds, "datasets": {task: dataset},
@@ -156,6 +155,13 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
     return evaluate
 
 
+def _adaptive_settings(adaptive: bool, adaptive_lr: float | None) -> dict:
+    """The settings that make a run train the adaptive α (none for a fixed α)."""
+    if not adaptive:
+        return {}
+    return {"adaptive_alpha": True, **({"adaptive_alpha_lr": adaptive_lr} if adaptive_lr else {})}
+
+
 def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", overrides: dict | None = None,
                    executor: str = "local", workers: int = 2, address: str | None = None,
                    adaptive_lr: float | None = None, echo=print):
@@ -173,8 +179,7 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
     runs_dir = Path(out_dir) / "runs"
 
     def evaluate(alphas, seeds, steps, adaptive=False):
-        adaptive_settings = ({"adaptive_alpha": True, **({"adaptive_alpha_lr": adaptive_lr} if adaptive_lr else {})}
-                             if adaptive else {})
+        adaptive_settings = _adaptive_settings(adaptive, adaptive_lr)
         kind = "tune_alpha_adaptive" + (f"_lr{adaptive_lr:g}" if adaptive_lr else "") if adaptive else "tune_alpha"
         variants = {f"{kind}_{a:g}_steps{steps}": {"algorithm": algorithm,
                                                    "overrides": {**(overrides or {}), **adaptive_settings, "alpha": a,
