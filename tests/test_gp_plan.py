@@ -108,3 +108,20 @@ def test_unknown_settings_are_refused(configs):
                                            "actor_init": "bc", "bc_steps": 5, "bc_lr": 1e-3})
     with pytest.raises(ValueError, match="'bc' with torch"):
         gp._mc_actor_init(spec, mc, None, None)
+
+
+def test_a_maze_runs_estimate_counts_the_steps_it_trains_with():
+    """The estimate's step count is the run's own: common, then per-algorithm, then variant settings
+    (the same merge the run trains with)."""
+    cfg = {"deep": {"common": {"steps": 1000}, "per_algorithm": {"cvp_td3": {"steps": 3000}},
+                    "variants": {"long": {"algorithm": "cvp_sac", "overrides": {"steps": 5000}}}}}
+    rate = gp.MAZE_DEEP_S_PER_UPDATE
+
+    def spec(algorithm, variant=None):
+        return gp.RunSpec("maze_deep", "torch", 0, {"algorithm": algorithm, "dataset": "goal_directed",
+                                                     **({"variant": variant} if variant else {})})
+
+    assert gp.estimated_core_s(spec("cvp_sac"), cfg) == pytest.approx(rate["cvp_sac"] * 1000)
+    assert gp.estimated_core_s(spec("cvp_td3"), cfg) == pytest.approx(rate["cvp_td3"] * 3000)
+    assert gp.estimated_core_s(spec("cvp_sac", "long"), cfg) == pytest.approx(rate["cvp_sac"] * 5000)
+    assert gp.maze_deep_settings(spec("cvp_td3"), cfg) == {"steps": 3000}

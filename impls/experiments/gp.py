@@ -166,15 +166,22 @@ def plan(mc: dict, maze: dict, profile: str = "default") -> list[tuple[RunSpec, 
 MAZE_DEEP_S_PER_UPDATE = {"cvp_sac": 0.175, "cvp_td3": 0.090, "sac": 0.031, "td3": 0.014}
 
 
+def maze_deep_settings(spec: RunSpec, cfg: dict) -> dict:
+    """A deep maze run's settings: the maze config's common deep settings, then its algorithm's
+    (``per_algorithm``), then its variant's overrides."""
+    deep = cfg["deep"]
+    variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
+    return {**deep["common"], **deep.get("per_algorithm", {}).get(spec.params["algorithm"], {}),
+            **variant.get("overrides", {})}
+
+
 def estimated_core_s(spec: RunSpec, cfg: dict) -> float:
     """A run's rough wall time on one core (measured on this project's 2-core machine), for the
     order runs start in and the ETA."""
     if spec.kind == "mc_td3":
         return 0.035 * spec.params["steps"]                          # full batch, 50,000 updates: ~30 min
     if spec.kind == "maze_deep":
-        deep = cfg["deep"]
-        variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
-        steps = variant.get("overrides", {}).get("steps", deep["common"]["steps"])
+        steps = int(maze_deep_settings(spec, cfg)["steps"])
         return MAZE_DEEP_S_PER_UPDATE.get(spec.params["algorithm"], 0.175) * steps
     # Alg. 1 rows: a jax agreement run also trains torch twice (the run and its rounding control)
     base = {"mc_cvp": 27.0, "maze_cvp": 55.0 if spec.params.get("dataset") == "all_directions" else 12.0}[spec.kind]
@@ -495,10 +502,8 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     from impls.envs import maze
     from impls.experiments.d4rl import stability_scale
 
-    deep, algorithm = cfg["deep"], spec.params["algorithm"]
-    variant = deep.get("variants", {}).get(spec.params.get("variant"), {})
-    settings = {**deep["common"], **deep.get("per_algorithm", {}).get(algorithm, {}),
-                **variant.get("overrides", {}), "seed": spec.seed, "progress": False, "num_threads": 1,
+    algorithm = spec.params["algorithm"]
+    settings = {**maze_deep_settings(spec, cfg), "seed": spec.seed, "progress": False, "num_threads": 1,
                 "eval_episodes": 0}
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
                                                       for k, v in settings.items()})
