@@ -219,6 +219,13 @@ def main(argv=None) -> int:
              "kernels (mm, bmm, addmm, baddbmm, oneDNN linear): the rest is what bounds a path beyond the "
              "roofline (elementwise kernels such as ReLU and its backward, dtype conversions, copies, the "
              "optimisers, dispatch).")]
+    over = [p for p, pct in roofline.items() if pct is not None and pct > 100]
+    if over:
+        out += ["", (f"Above 100% of the roofline ({', '.join(f'`{p}`' for p in over)}): the path ran its products "
+                 "faster than the benchmark's batched product runs in that dtype, so that product's rate is not "
+                 "what bounds it here (on a CPU without bfloat16 units the bfloat16 products go through "
+                 "conversion kernels whose speed depends on the shapes), and the percentage says nothing "
+                 "about its headroom.")]
     if "fused_bf16" in rows and rows["fused_bf16"].get("flops_bf16"):
         r = rows["fused_bf16"]
         share = r["flops_bf16"] / r["flops"]

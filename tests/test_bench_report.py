@@ -202,3 +202,24 @@ def test_report_leads_with_the_interleaved_rounds_and_the_loop(tmp_path):
     cad = yaml.safe_load((Path(__file__).resolve().parents[1] / "impls/experiments/configs/d4rl/quick.yaml").read_text())
     per_update = 3.0 / 10 + (0.5 + 0.5) / cad["log_every"] + 2.0 / cad["checkpoint_every"]
     assert lc[-2] == f"{1 / per_update:.3g}" and lc[-1] == f"{1 / per_update / 4:.3g}"
+
+
+def test_a_path_above_its_roofline_is_called_out(tmp_path):
+    """A bf16 product slower than the path that uses it (no bfloat16 units) puts the path above 100%."""
+    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
+        _bench("corl_cql", 1.0, 1, flops=10e9),
+        _bench("fused", 1.0, 2, flops=10e9),
+        _bench("bf16", 1.0, 1, flops=10e9, flops_bf16=9e9),     # 9 GFLOP at 1 GFLOP/s: roofline 1/9.01 steps/s
+        _bench("gemm_float32", 1.0, 1, flops=1000e9),
+        _bench("gemm_bfloat16", 1.0, 1, flops=1e9),
+    ]}
+    src = tmp_path / "b.json"
+    src.write_text(json.dumps(data))
+    out = tmp_path / "README.md"
+    assert sac_report.main([str(src), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "Above 100% of the roofline (`bf16`)" in text
+    data["benchmarks"][-1] = _bench("gemm_bfloat16", 1.0, 1, flops=1000e9)
+    src.write_text(json.dumps(data))
+    assert sac_report.main([str(src), "--out", str(out)]) == 0
+    assert "Above 100% of the roofline" not in out.read_text()
