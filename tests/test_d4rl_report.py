@@ -555,3 +555,17 @@ def test_sensitivity_section_pairs_each_study_with_its_baseline_runs():
     lines = d4rl_report.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study], [missing]))
     assert "Not run (2 of 3 runs)." in lines
     assert d4rl_report.sensitivity_section({}, runs, []) == []
+
+
+def test_every_run_shows_the_loops_rate_without_evaluation_and_its_share_in_updates(tmp_path):
+    timed = run_record("cvp_sac", "hopper-medium", 0, 30.0)
+    timed.update(updates_per_s_excluding_eval=25.0,
+                 loop_time_s={"updates": 6.0, "log": 0.5, "eval": 2.0, "checkpoint": 1.0, "other": 0.5, "total": 10.0})
+    untimed = run_record("cvp_sac", "hopper-medium", 1, 30.0)          # recorded before the phase clock
+    write_runs(tmp_path, [timed, untimed])
+    d4rl_report.write(tmp_path, {"profile": "t", "claims": []}, plan_of([timed, untimed]), None, reps=REPS,
+                      gpu_bench=tmp_path / "none.json")
+    section = (tmp_path / "t.md").read_text().split("## Every run")[1]
+    row = _row(section, timed["run_id"])
+    assert row[4:7] == ["20.00", "25.00", "75.0"]        # 6 s of updates in the 10 - 2 s outside evaluation
+    assert _row(section, untimed["run_id"])[5:7] == ["—", "—"]

@@ -1128,12 +1128,21 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
 
     lines += ["", "## Projected wall time of the full profile", ""] + projection_section(runs, full_plan, gpu_bench)
 
-    lines += ["", "## Every run", "", "| run | groups | final score | updates | updates/s | wall (s) | diverged |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["", "## Every run", "",
+              ("updates/s: the training call's updates over its wall time; without evaluation: over its wall time "
+               "less the evaluation episodes, and the share of that time in the update steps themselves (the rest: "
+               "logging, checkpoints, the loop's bookkeeping), from the loop's phase clock (`loop_time_s`; runs "
+               "recorded before it have none)."), "",
+              ("| run | groups | final score | updates | updates/s | updates/s without evaluation | in updates (%) | "
+               "wall (s) | diverged |"), "|---|---|---|---|---|---|---|---|---|"]
     for run_id, r in sorted(runs.items()):
         div = _cell(f"{r['diverged'].get('reason', '')} at {r['diverged'].get('step')}") if r.get("diverged") else "no"
+        phases = r.get("loop_time_s") or {}
+        no_eval = phases.get("total", 0.0) - phases.get("eval", 0.0)
+        in_updates = 100 * phases["updates"] / no_eval if phases and no_eval > 0 else None
         lines.append(f"| {run_id} | {', '.join(r.get('groups', []))} | {_fmt(r.get('final_score'))} | {r.get('updates')} | "
-                     f"{_fmt(r.get('updates_per_s'), 2)} | {_fmt(r.get('wall_s'), 0)} | {div} |")
+                     f"{_fmt(r.get('updates_per_s'), 2)} | {_fmt(r.get('updates_per_s_excluding_eval'), 2)} | "
+                     f"{_fmt(in_updates, 1)} | {_fmt(r.get('wall_s'), 0)} | {div} |")
 
     report = report_path(out_dir, name)
     report.write_text("\n".join(lines) + "\n")
