@@ -209,3 +209,30 @@ def test_seed_major_profiles_start_every_seed_0_run_before_any_seed_1_run():
     assert [r.algorithm for r in longest_first][:2] == ["cql", "cql"]     # CQL's update costs more than SAC's
     by_seed = d4rl.execution_order(planned, {**prof, "seed_major": True})
     assert [(r.seed, r.algorithm) for r in by_seed] == [(0, "cql"), (0, "sac"), (1, "cql"), (1, "sac")]
+
+
+def test_only_runs_the_planned_runs_whose_id_matches_and_an_unmatched_pattern_is_an_error(tmp_path, monkeypatch):
+    """``reproduce d4rl --only PATTERN``: the runs to do that match one of the shell patterns are handed
+    to the executor, no others; a pattern matching nothing is refused before anything runs."""
+    from impls.experiments import d4rl_report, runs
+
+    prof = _profile(table1={"tasks": ["hopper-medium"], "algorithms": ["sac", "cql"]})
+    monkeypatch.setattr(d4rl, "load_profile", lambda name: dict(prof))
+    handed = []
+    monkeypatch.setattr(runs, "execute_plan", lambda work, *a, **k: handed.extend(r.run_id for r in work) or [])
+    monkeypatch.setattr(runs, "make_executor", lambda *a, **k: None)
+    monkeypatch.setattr(d4rl_report, "write", lambda *a, **k: tmp_path / "report.md")
+    d4rl.run(tmp_path / "out", profile="quick", only=["cql__*", "*__seed1"], echo=lambda m: None)
+    every = [r.run_id for r in d4rl.plan(prof, resolve_data=False)]
+    expected = {i for i in every if i.startswith("cql__") or i.endswith("__seed1")}
+    assert set(handed) == expected and len(handed) == 3          # cql s0, cql s1, sac s1 of the four
+    with pytest.raises(ValueError, match="no planned run"):
+        d4rl.run(tmp_path / "out", profile="quick", only=["td3_bc__*"], echo=lambda m: None)
+
+
+def test_only_is_refused_for_more_than_one_experiment(capsys):
+    from impls.experiments import reproduce
+
+    with pytest.raises(SystemExit):
+        reproduce.main(["all", "--only", "cql__*"])
+    assert "--only selects run ids of one experiment" in capsys.readouterr().err

@@ -489,16 +489,30 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
     echo(f"[d4rl] status: {counts['done']} done, {counts['todo']} to do, {counts['blocked']} blocked (no data)")
 
 
+def _select(planned: list, patterns: list[str], profile: str, echo) -> list:
+    """The planned runs whose id matches one of the shell ``patterns`` (``--only``); an error when none does."""
+    import fnmatch
+
+    selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in patterns)]
+    if not selected:
+        raise ValueError(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids look like "
+                         f"{planned[0].run_id!r} (--plan-only lists them all)")
+    echo(f"[d4rl] --only: {len(selected)} of {len(planned)} planned runs")
+    return selected
+
+
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
         plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None,
-        logger: str | None = None, report_only: bool = False) -> None:
+        logger: str | None = None, report_only: bool = False, only: list[str] | None = None) -> None:
     """Plan, run (or resume) and report one profile of the D4RL reproduction. ``framework="jax"``
     trains the algorithms the jax trainer implements (CVP-SAC, naive SAC) with it; ``vmap_seeds``
     then trains each such run's seeds together in one process (vmap: the GPU path). ``logger``
     (tensorboard, wandb): live learning curves of every run, named by run id, in
     ``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>/tensorboard``) or ``<out_dir>/wandb/``.
-    ``report_only``: write the plan and the report from the run files present, train nothing."""
+    ``report_only``: write the plan and the report from the run files present, train nothing.
+    ``only``: shell patterns of run ids; the planned runs to do that match none of them are not run
+    this time (they stay to do; the plan and the report still cover the whole profile)."""
     from impls.experiments import d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
@@ -522,6 +536,8 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
         {**s, "status": "todo"} for s in plan_summary(full, runs_dir)]
     plan_file.write_text(d4rl_report._portable(json.dumps({"profile": name, "runs": summary}, indent=1)))
     ordered = execution_order(planned, prof)
+    if only:
+        ordered = _select(ordered, only, name, echo)
     if logger not in (None, "none"):
         from impls.common.live_log import check_available
 

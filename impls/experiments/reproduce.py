@@ -3,7 +3,7 @@
     python -m impls.experiments.reproduce [all | gp | d4rl ...] [--smoke] [--profile NAME]
                                           [--executor local|ray] [--address ADDR] [--workers N]
                                           [--max-runs N] [--plan-only] [--report-only] [--framework torch|jax]
-                                          [--vmap-seeds]
+                                          [--vmap-seeds] [--only PATTERN ...]
                                           [--out reports]
 
 ``all`` runs every experiment that exists; ``--smoke`` runs a minutes-long version of each
@@ -49,8 +49,9 @@ def main(argv=None) -> int:
                         help="write the reports from the run files present, train nothing (a run still to do "
                              "shows as not run)")
     parser.add_argument("--only", action="append", metavar="PATTERN",
-                        help="gp: run only the planned runs whose id matches this shell pattern (repeatable; "
-                             "e.g. 'maze_deep_*ent_fixed_0.03*'); the report is still written from every run file")
+                        help="gp, d4rl: run only the planned runs whose id matches this shell pattern (repeatable; "
+                             "e.g. 'maze_deep_*ent_fixed_0.03*', '*reward_normalization=none*'); the others stay to "
+                             "do, and the report is still written from every run file")
     parser.add_argument("--framework", choices=("torch", "jax"),
                         help="d4rl: train CVP-SAC and naive SAC with this framework (jax: the algorithms it "
                              "implements; the rest stay torch; reports go to <dir>_jax)")
@@ -72,6 +73,9 @@ def main(argv=None) -> int:
         if args.profile not in EXPERIMENTS[name][1]:
             parser.error(f"experiment {name!r} has no profile {args.profile!r}; choose from "
                          f"{', '.join(EXPERIMENTS[name][1])}")
+    if args.only and len(names) != 1:
+        parser.error(f"--only selects run ids of one experiment; name one of {', '.join(EXPERIMENTS)} "
+                     f"(got {names or 'none'})")
     if args.address and args.executor != "ray":
         parser.error("--address needs --executor ray")
     if args.vmap_seeds and args.framework != "jax":
@@ -88,7 +92,8 @@ def main(argv=None) -> int:
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
-                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {"only": args.only})
+                  "vmap_seeds": args.vmap_seeds, "logger": args.logger, "only": args.only} if name == "d4rl"
+                 else {"only": args.only})
         extra["report_only"] = args.report_only
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
