@@ -164,7 +164,7 @@ def _repeated_gp(sigma_r2: float) -> dict:
                 sigma_r2=sigma_r2)
 
 
-_ISSUE25 = dict(states=np.array([0]), actions=np.array([0]), rewards=np.array([-0.15519839068920654]),
+_EQ8_OUTSIDE_DATA_AND_PRIOR = dict(states=np.array([0]), actions=np.array([0]), rewards=np.array([-0.15519839068920654]),
                 next_states=np.array([2]), terminals=np.array([False]), policy=np.array([0, 0, 0]),
                 p_pseudo=np.array([[0.6943190033485718], [0.0], [0.3056809966514282]]), gamma=0.99, alpha=10.0,
                 mu_q=5.55)
@@ -178,7 +178,7 @@ EDGE_CASES = [
     ("Alg. 2 loss with rewards of 1e200", "alg2_critic_loss",
      _tabular_call("alg2_critic_loss", rewards=np.array([1e200, 0.5, -1.0])), ("error", "rewards")),
     ("kernel='RBF' (quoted in the message)", "gp_posterior", _gp_call(kernel="RBF"), ("error", "'RBF'")),
-    ("Eq. 8 with a state outside data and prior (issue 25)", "fit_tabular_q", _ISSUE25, ("value", None)),
+    ("Eq. 8 with a state outside data and prior", "fit_tabular_q", _EQ8_OUTSIDE_DATA_AND_PRIOR, ("value", None)),
 ]
 
 
@@ -363,10 +363,10 @@ def main(argv=None) -> int:
     if args.raw_json:
         print(json.dumps(_raw_outcomes(names)))
         return 0
-    text = ("## Malformed calls (issue 11)\n\n" + table(names)
-            + "\n## Edge cases (issue 22): the answer each must give\n\n" + edge_table(names, args.before or None))
+    text = ("## Malformed calls\n\n" + table(names)
+            + "\n## Edge cases: the answer each must give\n\n" + edge_table(names, args.before or None))
     if not args.no_train:
-        text += "\n## cvp-train (issue 22)\n\n" + train_table()
+        text += "\n## cvp-train: its settings checked before anything runs\n\n" + train_table()
     if args.out:
         with open(args.out, "w") as fh:
             fh.write(text)
