@@ -569,3 +569,39 @@ def test_every_run_shows_the_loops_rate_without_evaluation_and_its_share_in_upda
     row = _row(section, timed["run_id"])
     assert row[4:7] == ["20.00", "25.00", "75.0"]        # 6 s of updates in the 10 - 2 s outside evaluation
     assert _row(section, untimed["run_id"])[5:7] == ["—", "—"]
+
+
+def test_projection_names_the_calibration_machines_and_warns_when_they_differ():
+    amx = {"cpu": "Intel Xeon", "logical_cores": 4, "units": "amx"}
+    avx2 = {"cpu": "AMD EPYC", "logical_cores": 2, "units": "avx2"}
+    plan = [{"run_id": "cql__t__default__seed0", "algorithm": "cql", "task": "t", "groups": ["table1"], "seed": 0,
+             "steps": 100, "label": "default", "status": "todo", "reason": None}]
+
+    def calib(alg, m):
+        return {"algorithm": alg, "groups": ["calibration"], "updates_per_s": 5.0, **({"machine": m} if m else {})}
+
+    same = "\n".join(d4rl_report.projection_section({"a": calib("cql", avx2), "b": calib("sac", avx2)}, plan,
+                                                    Path("/nonexistent")))
+    assert "Measured on: AMD EPYC (2 logical cores, avx2): cql, sac." in same and "different machines" not in same
+    mixed = "\n".join(d4rl_report.projection_section({"a": calib("cql", amx), "b": calib("sac", avx2),
+                                                      "c": calib("iql", None)}, plan, Path("/nonexistent")))
+    assert "Intel Xeon (4 logical cores, amx): cql" in mixed and "not recorded: iql" in mixed
+    assert "different machines" in mixed
+
+
+def test_machine_reads_the_cpu_model_and_its_widest_units(tmp_path, monkeypatch):
+    import builtins
+
+    from impls.common import provenance
+
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: Test CPU 9000\nflags\t\t: fpu sse2 avx2 avx512f amx_tile\n"
+                       "processor\t: 1\nmodel name\t: Other\n")
+    real_open = builtins.open
+    monkeypatch.setattr(builtins, "open", lambda path, *a, **k: real_open(cpuinfo if path == "/proc/cpuinfo" else path,
+                                                                        *a, **k))
+    m = provenance.machine()
+    assert m["cpu"] == "Test CPU 9000" and m["units"] == "amx"
+    cpuinfo.write_text("model name\t: Plain\nflags\t\t: fpu sse2 avx2\n")
+    assert provenance.machine()["units"] == "avx2"
+    assert provenance.machine_line(None) == "not recorded"

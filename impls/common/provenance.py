@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import platform
 import subprocess
 
@@ -28,6 +29,35 @@ def package_versions() -> dict[str, str]:
         except importlib.metadata.PackageNotFoundError:
             versions[name] = "not installed"
     return versions
+
+
+def machine() -> dict:
+    """The CPU a result was measured on: its model name, logical cores and widest matrix/vector units
+    (``amx`` > ``avx512`` > ``avx2`` > ``other``), read from /proc/cpuinfo (Linux; elsewhere the
+    platform's processor string). Rates from machines with different units do not compare."""
+    model, flags = None, set()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:                      # the first processor's entries are enough
+                key, _, value = (part.strip() for part in line.partition(":"))
+                if key == "model name" and model is None:
+                    model = value
+                elif key == "flags":
+                    flags = set(value.split())
+                    break
+    except OSError:
+        pass
+    model = model or platform.processor() or "unknown"
+    units = ("amx" if "amx_tile" in flags else "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags
+             else "other")
+    return {"cpu": model, "logical_cores": os.cpu_count(), "units": units}
+
+
+def machine_line(m: dict | None) -> str:
+    """'AMD EPYC 7B13 (2 logical cores, avx2)' for a report ("not recorded" for older files)."""
+    if not m:
+        return "not recorded"
+    return f"{m.get('cpu', 'unknown CPU')} ({m.get('logical_cores', '?')} logical cores, {m.get('units', '?')})"
 
 
 def versions_line(versions: dict[str, str] | None) -> str:

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
-from impls.common.provenance import versions_line
+from impls.common.provenance import machine_line, versions_line
 from impls.experiments import claims, plotting, stats
 
 REPO = Path(__file__).resolve().parents[2]
@@ -942,6 +942,20 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
 
 # ----------------------------------------------------------------------------- projection
 
+def _calibration_machines(calib: list[dict]) -> list[str]:
+    """Which machines the calibration rates come from; a warning when they are not all one kind (a rate
+    measured with AMX units is several times one measured with AVX2 only)."""
+    by_machine = defaultdict(list)
+    for r in sorted(calib, key=lambda r: r["algorithm"]):
+        by_machine[machine_line(r.get("machine"))].append(r["algorithm"])
+    text = "Measured on: " + "; ".join(f"{m}: {', '.join(algs)}" for m, algs in sorted(by_machine.items())) + "."
+    if len(by_machine) > 1:
+        text += (" The rates come from different machines (or from files that do not record theirs), so the "
+                 "algorithms' hours do not compare with one another and the total is a mixture; rerun the "
+                 "calibration group on one machine for a projection of that machine.")
+    return [text]
+
+
 def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path) -> list[str]:
     """Hours of updates of the full plan at the calibration rates (and at a GPU bench's, if one exists).
 
@@ -975,6 +989,7 @@ def projection_section(runs: dict, full_plan: list[dict] | None, gpu_bench: Path
                  f"**{total:.1f}** ({total / 24:.1f} days) | **{total / 2:.1f}** ({total / 48:.1f} days) |")
     if missing:
         lines += ["", f"Not in the total (no calibration run file): {', '.join(missing)}."]
+    lines += ["", *_calibration_machines(calib)]
     # How much of a run's wall time is not updates (evaluation, data loading), from the other run files.
     others = [r for r in runs.values() if CALIBRATION_GROUP not in r.get("groups", [])
               and r.get("updates_per_s") and r.get("updates") and r.get("wall_s")]
