@@ -55,12 +55,11 @@ def summarise(times: dict, steps: dict[str, float], yardstick: str) -> dict[str,
     seconds = times["seconds"]
     if yardstick not in seconds:
         raise ValueError(f"the yardstick {yardstick!r} was not timed (timed: {sorted(seconds)})")
-    yard = np.asarray(seconds[yardstick], dtype=float)
+    yard_rates = steps[yardstick] / np.asarray(seconds[yardstick], dtype=float)
     out = {}
     for name, secs in seconds.items():
         secs = np.asarray(secs, dtype=float)
         rates = steps[name] / secs
-        yard_rates = steps[yardstick] / yard
         out[name] = {"median_rate": float(np.median(rates)), "best_rate": float(rates.max()),
                      "ratio_median": float(np.median(rates / yard_rates)),
                      "ratio_best": float(rates.max() / yard_rates.max()),

@@ -136,10 +136,9 @@ def loop_section(bench: dict, rates: dict, cadence: dict) -> list[str]:
 
 def _quick_cadence() -> dict:
     """The quick D4RL profile's log and checkpoint cadence (what train()'s overheads are amortised over)."""
-    import yaml
+    from impls.experiments.d4rl import load_profile
 
-    path = Path(__file__).resolve().parents[1] / "impls" / "experiments" / "configs" / "d4rl" / "quick.yaml"
-    prof = yaml.safe_load(path.read_text())
+    prof = load_profile("quick")
     return {"log_every": int(prof["log_every"]), "checkpoint_every": int(prof["checkpoint_every"])}
 
 

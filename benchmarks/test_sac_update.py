@@ -239,20 +239,23 @@ def test_jax_vmap5(benchmark):
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
 def test_gemm(benchmark, torch1, dtype):
-    torch = torch1
+    run, flops = _gemm_round(torch1, dtype)
+    _info(benchmark, f"gemm_{dtype}", flops=flops)
+    benchmark.extra_info["steps_per_round"] = 1
+    benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
+
+
+def _gemm_round(torch, dtype):
+    """One round of the roofline's product, (2, 5120, 256) x (2, 256, 256), ``GEMM_REPS[dtype]`` times;
+    and its FLOPs."""
     dt = getattr(torch, dtype)
     a = torch.randn(2, 2 * BATCH * N_SAMPLES, 256, dtype=dt)
     b = torch.randn(2, 256, 256, dtype=dt)
-    reps = 10 if dtype == "float32" else 50
 
     def run():
-        for _ in range(reps):
-            out = torch.bmm(a, b)
-        return out
-
-    _info(benchmark, f"gemm_{dtype}", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
-    benchmark.extra_info["steps_per_round"] = 1
-    benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
+        for _ in range(GEMM_REPS[dtype]):
+            torch.bmm(a, b)
+    return run, 2 * 2 * a.shape[1] * 256 * 256 * GEMM_REPS[dtype]
 
 
 def test_gemm_jax(benchmark):
@@ -274,17 +277,6 @@ def test_gemm_jax(benchmark):
     _info(benchmark, "gemm_jax_float32", flops=2 * 2 * a.shape[1] * 256 * 256 * reps)
     benchmark.extra_info["steps_per_round"] = 1
     benchmark.pedantic(run, rounds=ROUNDS, iterations=1, warmup_rounds=1)
-
-
-def _gemm_round(torch, dtype):
-    dt = getattr(torch, dtype)
-    a = torch.randn(2, 2 * BATCH * N_SAMPLES, 256, dtype=dt)
-    b = torch.randn(2, 256, 256, dtype=dt)
-
-    def run():
-        for _ in range(GEMM_REPS[dtype]):
-            torch.bmm(a, b)
-    return run, 2 * 2 * a.shape[1] * 256 * 256 * GEMM_REPS[dtype]
 
 
 def _loop_round(algorithm, update_path, tmp_dir, record):
@@ -360,14 +352,13 @@ def test_interleaved(benchmark, torch1, tmp_path):
     result = {}
 
     def run():
+        # one untimed warm-up round (lazy initialisation, oneDNN's kernel selection), then the timed ones
+        result.update(interleave(entries, rounds=INTERLEAVED_ROUNDS, warmup_rounds=1))
         for records in loop_records.values():
-            records.clear()                 # the warm-up round's records go
-        result.update(interleave(entries, rounds=INTERLEAVED_ROUNDS, warmup_rounds=0))
+            del records[0]                  # the warm-up round's
 
-    # warm-up: one untimed round of every entry (lazy initialisation, oneDNN's kernel selection)
-    for fn in entries.values():
-        fn()
     benchmark.pedantic(run, rounds=1, iterations=1)
     benchmark.extra_info.update(bench="sac_update_interleaved", batch=BATCH, n=N_SAMPLES, steps_per_round=steps,
                                 gemm_flops=flops, loop_phases=loop_records, **result)
     assert all(len(v) == INTERLEAVED_ROUNDS for v in result["seconds"].values())
+    assert all(len(v) == INTERLEAVED_ROUNDS for v in loop_records.values())
