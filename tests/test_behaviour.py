@@ -117,3 +117,41 @@ def test_default_targets_are_d4rls_medium_levels():
         assert abs(100 * (behaviour.default_target(task) - lo) / (hi - lo) - level) < 100 * 0.5 / (hi - lo)
     assert behaviour.default_target("hopper") == D4RL_REF_RETURNS["hopper"][1] / 3
     assert behaviour.OnlineSACSettings("halfcheetah").as_dict()["target_return"] == 4686.0
+
+
+def test_the_jax_trainer_trains_resumes_and_exports_the_policy_it_acts_with(tmp_path):
+    """--framework jax: the same loop on JaxSACAgent; the exported NumPy policy's mean action is the
+    agent's own deterministic action (the forge rolls out what was trained); a rerun resumes from the
+    checkpoint."""
+    pytest.importorskip("jax")
+    s = tiny(target_return=1e9, framework="jax", max_steps=250, checkpoint_every=200)
+    out = tmp_path / "p.npz"
+    first = behaviour.train(s, out=out, progress=False)
+    assert first["steps"] == 250 and first["framework"] == "jax" and [e["step"] for e in first["evals"]] == [150]
+    agent = behaviour.make_sac_agent(11, 3, s)
+    import torch
+
+    ck = torch.load(forge.run_dir("hopper") / "checkpoint.pt", weights_only=False)
+    agent.load_state_dict(ck["agent"])
+    assert agent.step == 250 - s.start_steps + 1        # one update per step from start_steps on
+    obs = np.random.default_rng(0).standard_normal((5, 11))
+    policy = behaviour.export_policy(agent, s)
+    mean, _ = policy.mean_log_std(obs.astype(np.float32))
+    np.testing.assert_allclose(np.tanh(mean), agent.act(obs, deterministic=True), rtol=1e-5, atol=1e-6)
+    again = behaviour.train(s, out=out, progress=False)       # resumes at 250: nothing left to do
+    assert again["steps"] == 250 and again["evals"] == first["evals"]
+
+
+def test_from_parameters_is_from_torch_actor_for_a_torch_agent():
+    s = tiny()
+    agent = behaviour.make_sac_agent(11, 3, s)
+    from impls.data.policies import from_parameters, from_torch_actor
+
+    a, b = from_torch_actor(agent.actor), from_parameters(agent.parameters_numpy(), log_std_min=-20.0,
+                                                          log_std_max=2.0, max_action=1.0)
+    assert a.checksum() == b.checksum()
+
+
+def test_an_unknown_framework_is_refused():
+    with pytest.raises(ValueError, match="framework must be one of"):
+        behaviour.make_sac_agent(11, 3, tiny(framework="flax"))

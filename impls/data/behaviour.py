@@ -2,9 +2,10 @@
 expert return) and the replay buffer behind ``medium-replay``.
 
     cvp-train-behaviour hopper                      # -> impls/data/behaviour_policies/hopper-medium.npz
-    cvp-train-behaviour walker2d --target-return 1530 --max-steps 500000
+    cvp-train-behaviour walker2d --max-steps 600000 --framework jax
 
-The agent is the project's SAC backbone (impls/torch_impl/deep/sac.py, CORL's CQL backbone) with
+The agent is the project's SAC backbone (impls/torch_impl/deep/sac.py, CORL's CQL backbone; with
+``--framework jax`` the same update in impls/jax_impl/deep/sac.py, compiled by XLA) with
 no critic regulariser; this module is only the online part D4RL's recipe needs: environment
 interaction, a replay buffer, periodic evaluation, stopping at the target return, saving the
 policy weights. Settings are standard online SAC (Haarnoja et al. 2018), not the paper's
@@ -30,6 +31,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -77,6 +79,8 @@ class OnlineSACSettings:
     eval_every: int = 5_000
     eval_episodes: int = 10
     checkpoint_every: int = 10_000
+    framework: str = "torch"            # torch (how the shipped policies were trained) or jax: the same
+                                        # update compiled by XLA, ~1.4x the steps/s on one AVX2 core
 
     def resolved_target(self) -> float:
         return self.target_return if self.target_return is not None else default_target(self.task)
@@ -91,21 +95,66 @@ class OnlineSACSettings:
 # --------------------------------------------------------------------------------------------
 
 
-def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
-    """The project's torch SAC agent (the training loop's framework entry, ``impls.common.training``)
-    with online-SAC settings: no regulariser, α = 0, no state normalisation, entropy in the target."""
-    import torch
+FRAMEWORKS = ("torch", "jax")
 
+
+def sac_config(s: OnlineSACSettings):
+    """The backbone's config with online-SAC settings: no regulariser, α = 0, no state normalisation,
+    entropy in the target."""
     from impls.common.deep_configs import SACConfig
-    from impls.common.training import framework
 
-    cfg = SACConfig(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
+    return SACConfig(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
                     actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
                     critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
                     use_automatic_entropy_tuning=True, alpha_optimizer="adam", mu_q=0.0)
+
+
+def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
+    """The project's SAC agent of ``s.framework`` with :func:`sac_config`'s settings: the torch trainer's
+    (the training loop's framework entry, ``impls.common.training``) or the jax trainer's
+    ``JaxSACAgent`` (one thread: XLA_FLAGS is set here when jax has not started yet)."""
+    if s.framework not in FRAMEWORKS:
+        raise ValueError(f"framework must be one of {FRAMEWORKS}, got {s.framework!r}")
+    cfg = sac_config(s)
+    if s.framework == "jax":
+        if "jax" not in sys.modules:            # XLA's thread pool is fixed when jax starts
+            os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+        from impls.jax_impl.deep.sac import JaxSACAgent
+        from impls.torch_impl.deep.base import online_data
+
+        return JaxSACAgent(cfg, online_data(obs_dim, action_dim, cfg), s.seed)
+    import torch
+
+    from impls.common.training import framework
+
     agent = framework("torch").make_online_agent("sac", cfg, obs_dim, action_dim, s.seed, s.max_steps)
     torch.set_num_threads(1)
     return agent
+
+
+def _update(agent, batch: dict, rng: np.random.Generator) -> None:
+    """One SAC update on a batch of NumPy arrays. The torch agent draws its own noise (torch's
+    generator, as the shipped policies were trained); the jax agent's comes from ``rng``."""
+    if hasattr(agent, "hp"):                   # JaxSACAgent
+        B, d_a = len(batch["rewards"]), agent.action_dim
+        agent.update(batch, {"pi": rng.standard_normal((B, d_a), np.float32),
+                             "next": rng.standard_normal((B, d_a), np.float32)})
+        return
+    import torch
+
+    agent.step += 1
+    agent.update({k: torch.from_numpy(v) for k, v in batch.items()})
+
+
+def export_policy(agent, s: OnlineSACSettings, info: dict | None = None):
+    """The agent's actor as a NumPy :class:`~impls.data.policies.TanhGaussianPolicy` (what the forge rolls out)."""
+    if hasattr(agent, "hp"):
+        from impls.data.policies import from_parameters
+
+        cfg = sac_config(s)
+        return from_parameters(agent.parameters_numpy(), log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
+                               max_action=cfg.max_action, info=info)
+    return from_torch_actor(agent.actor, info=info)
 
 
 class ReplayBuffer:
@@ -138,6 +187,15 @@ class ReplayBuffer:
 
 
 def _sample_action(agent, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    if hasattr(agent, "hp"):                   # JaxSACAgent: its compiled sampler, on the same draws
+        import jax.numpy as jnp
+
+        from impls.jax_impl.deep.sac import _act_sample
+
+        eps = rng.standard_normal((1, agent.action_dim)).astype(np.float32)
+        a = _act_sample(agent.state["actor"], jnp.asarray(obs[None], jnp.float32), jnp.asarray(eps), agent.hp,
+                        agent.networks)
+        return np.asarray(a[0], np.float32)
     import torch
 
     with torch.no_grad():
@@ -229,12 +287,10 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
             state["episodes"] += 1
             obs, _ = env.reset(seed=int(np.random.SeedSequence([s.seed, state["episodes"]]).generate_state(1)[0]))
         if state["t"] >= s.start_steps:
-            idx = torch.from_numpy(rng.integers(0, buf.n, s.batch_size))
-            batch = {k: torch.from_numpy(v)[idx] for k, v in buf.arrays().items() if k != "timeouts"}
-            agent.step += 1
-            agent.update(batch)
+            idx = rng.integers(0, buf.n, s.batch_size)
+            _update(agent, {k: v[idx] for k, v in buf.arrays().items() if k != "timeouts"}, rng)
         if state["t"] % s.eval_every == 0 and state["t"] >= s.start_steps:
-            policy = from_torch_actor(agent.actor)
+            policy = export_policy(agent, s)
             sampled = evaluate(policy, env_id, s.eval_episodes, s.seed, sampled=True)
             mean_act = evaluate(policy, env_id, s.eval_episodes, s.seed, sampled=False)
             state["wall_s"] = time.perf_counter() - t0
@@ -274,8 +330,12 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
     from impls.common.provenance import git_commit
 
     summary.update({"mujoco": mujoco.__version__, "torch": torch.__version__, "git_commit": git_commit(),
-                    "torch_threads": torch.get_num_threads()})
-    policy = from_torch_actor(agent.actor, info={"kind": "medium", "trained_by": "impls/data/behaviour.py",
+                    "torch_threads": torch.get_num_threads(), "framework": s.framework})
+    if s.framework == "jax":
+        import jax
+
+        summary.update({"jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", "")})
+    policy = export_policy(agent, s, info={"kind": "medium", "trained_by": "impls/data/behaviour.py",
                                                  **{k: summary[k] for k in ("task", "steps", "command", "final_eval")}})
     if state["reached"]:
         policy.save(out)
@@ -299,11 +359,14 @@ def main(argv: list[str] | None = None) -> int:
                    "(default: D4RL's medium level; hopper: expert reference / 3)")
     p.add_argument("--max-steps", type=int, default=OnlineSACSettings.max_steps)
     p.add_argument("--eval-every", type=int, default=OnlineSACSettings.eval_every)
+    p.add_argument("--framework", choices=FRAMEWORKS, default=OnlineSACSettings.framework,
+                   help="torch (default; how the shipped policies were trained) or jax (the same update "
+                        "compiled by XLA: ~1.4x the steps/s on one core)")
     p.add_argument("--out", default=None, help="policy file (default: the shipped location)")
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     s = OnlineSACSettings(args.task, seed=args.seed, target_return=args.target_return, max_steps=args.max_steps,
-                          eval_every=args.eval_every)
+                          eval_every=args.eval_every, framework=args.framework)
     cmd = "cvp-train-behaviour " + " ".join(sys.argv[1:] if argv is None else argv)
     try:
         summary = train(s, out=args.out, progress=not args.quiet, command=cmd)

@@ -139,5 +139,20 @@ def from_torch_actor(actor, info: dict | None = None) -> TanhGaussianPolicy:
         float(actor.log_std_max), float(actor.max_action), info=dict(info or {}))
 
 
+def from_parameters(flat: dict, *, log_std_min: float, log_std_max: float, max_action: float,
+                    info: dict | None = None) -> TanhGaussianPolicy:
+    """Export an actor given in torch's parameter naming, as both frameworks' agents give it
+    (``parameters_numpy()``): ``actor.base.<i>.weight`` (fan_out, fan_in) and ``.bias`` for the Linear
+    layers at even indices of ``actor.base``, ``actor.log_std_multiplier``, ``actor.log_std_offset``."""
+    idx = sorted(int(k.split(".")[2]) for k in flat if k.startswith("actor.base.") and k.endswith(".weight"))
+    if not idx:
+        raise ValueError("no actor layers (actor.base.<i>.weight) among the parameters")
+    return TanhGaussianPolicy(
+        tuple(np.asarray(flat[f"actor.base.{i}.weight"]).T.astype(np.float32).copy() for i in idx),
+        tuple(np.asarray(flat[f"actor.base.{i}.bias"]).astype(np.float32).copy() for i in idx),
+        float(np.asarray(flat["actor.log_std_multiplier"])), float(np.asarray(flat["actor.log_std_offset"])),
+        float(log_std_min), float(log_std_max), float(max_action), info=dict(info or {}))
+
+
 def shipped_policy_path(task: str, kind: str) -> Path:
     return SHIPPED_DIR / f"{task}-{kind}.npz"
