@@ -5,10 +5,10 @@
 #
 #   nox -s reproduce -- d4rl --profile sensitivity     (about 100 min of one core beyond quick)
 #
-# What the quick runs showed (reports/d4rl/README.md): after 15k updates CVP-SAC and naive SAC
-# both score < 16 (no separation, though naive SAC's Q is 7-39x what the data supports and
-# CVP-SAC's is below it); CQL scores 37; of Fig. 10's alphas 1e-2 scored highest; and a 10x
-# entropy-coefficient learning rate changed nothing. Three candidate causes, each tested alone:
+# What the quick runs showed (reports/d4rl/quick.md): after 15k updates (1.5% of the paper's 1M)
+# CVP-SAC and naive SAC both score < 16 on hopper (no separation, though naive SAC's Q is 17-38x
+# what the data supports and CVP-SAC's is below it); CQL scores 37; on halfcheetah-medium Fig. 10's
+# alpha 1e-2 scored highest. Candidate causes and the base settings' choices, each tested alone:
 extends: quick
 groups:
   sens_actor_lr:          # ours: is the actor's learning rate (paper: 3e-5) what keeps both policies poor at 15k?
@@ -21,8 +21,8 @@ groups:
     algorithms: [cvp_sac, sac]
     sweep: {steps: [45000]}
     seeds: [0]
-  fig10_seed1:            # ours: is Fig. 10's score order (1e-2 above 1e-4) a one-seed accident? (1e-6's
-    tasks: [hopper-medium] #  divergence, 43x the supportable Q, needs no second seed)
+  fig10_seed1:            # ours: is Fig. 10's score order on its task (App. H: halfcheetah-medium) a one-seed
+    tasks: [halfcheetah-medium] # accident? (1e-6's divergence is a mechanism outcome: one seed decides it)
     algorithms: [cvp_sac]
     sweep: {alpha: [1.0e-4, 1.0e-2]}
     seeds: [1]
@@ -47,8 +47,8 @@ sensitivity:
      key: actor_lr, question: "do CVP-SAC and naive SAC separate at 15k updates when the actor learns 10x faster?"}
   - {id: updates, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_updates, baseline: table1,
      key: steps, question: "do CVP-SAC and naive SAC separate with 45k updates instead of 15k?"}
-  - {id: fig10_seeds, claims: [fig10], task: hopper-medium, group: fig10_seed1, baseline: fig10,
-     key: alpha, question: "does a second seed keep Fig. 10's order of scores (1e-2 above 1e-4)?"}
+  - {id: fig10_seeds, claims: [fig10], task: halfcheetah-medium, group: fig10_seed1, baseline: fig10,
+     key: alpha, question: "does a second seed keep Fig. 10's order of scores on halfcheetah-medium?"}
   - {id: precision_bf16, claims: [], task: hopper-medium, group: precision_bf16, baseline: table1,
      key: update_path, question: "does training with every hidden layer in bfloat16 (update_path bf16) change a 15k-update run?"}
   - {id: reward_norm, claims: [sac_collapses, cvp_ge_cql], task: hopper-medium, group: sens_reward_norm, baseline: table1,
