@@ -81,7 +81,10 @@ def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
         behaviour.train(s, out=tmp_path / "p.npz", progress=False)
 
 
-def test_medium_replay_without_a_run_says_how_to_make_it():
+def test_medium_replay_without_a_run_says_how_to_make_it(tmp_path, monkeypatch):
+    # every task ships its replay buffer now: pretend walker2d's (and its policy's sidecar) are not there
+    monkeypatch.setattr(forge, "shipped_replay_path", lambda task: tmp_path / f"{task}-medium.replay.npz")
+    monkeypatch.setattr(forge, "shipped_policy_path", lambda task, kind: tmp_path / f"{task}-{kind}.npz")
     with pytest.raises(FileNotFoundError, match="cvp-train-behaviour walker2d"):
         forge.forge_settings("walker2d", "medium-replay")
 
