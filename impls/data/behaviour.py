@@ -47,7 +47,7 @@ from impls.data.forge import (  # noqa: F401 -- where the behaviour run writes; 
     shipped_replay_path,
 )
 from impls.data.offline import D4RL_REF_RETURNS
-from impls.data.policies import from_torch_actor, shipped_policy_path
+from impls.data.policies import from_parameters, shipped_policy_path
 from impls.data.tasks import TASK_ENVS, check_task, env_spaces
 
 #: D4RL's medium datasets' level, normalised (100 (R - random) / (expert - random)), where the target
@@ -147,14 +147,11 @@ def _update(agent, batch: dict, rng: np.random.Generator) -> None:
 
 
 def export_policy(agent, s: OnlineSACSettings, info: dict | None = None):
-    """The agent's actor as a NumPy :class:`~impls.data.policies.TanhGaussianPolicy` (what the forge rolls out)."""
-    if hasattr(agent, "hp"):
-        from impls.data.policies import from_parameters
-
-        cfg = sac_config(s)
-        return from_parameters(agent.parameters_numpy(), log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
-                               max_action=cfg.max_action, info=info)
-    return from_torch_actor(agent.actor, info=info)
+    """The agent's actor as a NumPy :class:`~impls.data.policies.TanhGaussianPolicy` (what the forge rolls
+    out), from its parameters in torch's naming, which both frameworks' agents give."""
+    cfg = sac_config(s)
+    return from_parameters(agent.parameters_numpy(), log_std_min=cfg.log_std_min, log_std_max=cfg.log_std_max,
+                           max_action=cfg.max_action, info=info)
 
 
 class ReplayBuffer:

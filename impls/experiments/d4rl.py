@@ -489,18 +489,6 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
     echo(f"[d4rl] status: {counts['done']} done, {counts['todo']} to do, {counts['blocked']} blocked (no data)")
 
 
-def _select(planned: list, patterns: list[str], profile: str, echo) -> list:
-    """The planned runs whose id matches one of the shell ``patterns`` (``--only``); an error when none does."""
-    import fnmatch
-
-    selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in patterns)]
-    if not selected:
-        raise ValueError(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids look like "
-                         f"{planned[0].run_id!r} (--plan-only lists them all)")
-    echo(f"[d4rl] --only: {len(selected)} of {len(planned)} planned runs")
-    return selected
-
-
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
         plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None,
@@ -537,7 +525,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     plan_file.write_text(d4rl_report._portable(json.dumps({"profile": name, "runs": summary}, indent=1)))
     ordered = execution_order(planned, prof)
     if only:
-        ordered = _select(ordered, only, name, echo)
+        ordered = runs.select(ordered, only, label="d4rl", profile=name, hint="--plan-only lists them all", echo=echo)
     if logger not in (None, "none"):
         from impls.common.live_log import check_available
 

@@ -630,14 +630,8 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "de
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)
     planned = [as_run(spec, cfg) for spec, cfg in plan(mc, maze, profile)]
     if only:
-        import fnmatch
-
-        selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in only)]
-        if not selected:
-            raise ValueError(f"--only {only}: no planned run of profile {profile!r} matches; planned ids look like "
-                             f"{planned[0].run_id!r} (see {runs_dir})")
-        print(f"[gp] --only: {len(selected)} of {len(planned)} planned runs", flush=True)
-        planned = selected
+        planned = runs.select(planned, only, label="gp", profile=profile, hint=f"see {runs_dir}",
+                              echo=lambda m: print(m, flush=True))
     failures = [] if report_only else runs.execute_plan(
         planned, runs_dir, runs.make_executor(executor, workers=workers, address=address),
         label="gp", echo=lambda m: print(m, flush=True))

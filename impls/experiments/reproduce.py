@@ -92,9 +92,8 @@ def main(argv=None) -> int:
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
-                  "vmap_seeds": args.vmap_seeds, "logger": args.logger, "only": args.only} if name == "d4rl"
-                 else {"only": args.only})
-        extra["report_only"] = args.report_only
+                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {})
+        extra.update(only=args.only, report_only=args.report_only)
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,
