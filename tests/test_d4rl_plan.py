@@ -236,3 +236,16 @@ def test_only_is_refused_for_more_than_one_experiment(capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["all", "--only", "cql__*"])
     assert "--only selects run ids of one experiment" in capsys.readouterr().err
+
+
+def test_only_matching_nothing_is_a_usage_error_without_traceback(capsys, tmp_path):
+    """``reproduce d4rl --only PATTERN`` that matches no planned id exits 2 with one line naming the
+    pattern and where the ids are listed, and runs nothing (the report-only path, so no training)."""
+    from impls.experiments import reproduce
+
+    rc = reproduce.main(["d4rl", "--profile", "quick", "--report-only", "--only", "no_such_algorithm__*",
+                         "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    made = {p.name for p in tmp_path.rglob("*") if p.is_file()}
+    assert rc == 2 and made <= {"plan_quick.json"}              # the plan only: no run file, no report
+    assert "no_such_algorithm__*" in err and "--plan-only lists them all" in err and "Traceback" not in err

@@ -132,10 +132,11 @@ def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
     return agent
 
 
-def _update(agent, batch: dict, rng: np.random.Generator) -> None:
-    """One SAC update on a batch of NumPy arrays. The torch agent draws its own noise (torch's
-    generator, as the shipped policies were trained); the jax agent's comes from ``rng``."""
-    if hasattr(agent, "hp"):                   # JaxSACAgent
+def _update(agent, framework: str, batch: dict, rng: np.random.Generator) -> None:
+    """One SAC update on a batch of NumPy arrays by ``framework``'s agent (:func:`make_agent`). The torch
+    agent draws its own noise (torch's generator, as the shipped policies were trained); the jax agent's
+    comes from ``rng``."""
+    if framework == "jax":                     # JaxSACAgent
         B, d_a = len(batch["rewards"]), agent.action_dim
         agent.update(batch, {"pi": rng.standard_normal((B, d_a), np.float32),
                              "next": rng.standard_normal((B, d_a), np.float32)})
@@ -183,8 +184,8 @@ class ReplayBuffer:
         self.n = n
 
 
-def _sample_action(agent, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    if hasattr(agent, "hp"):                   # JaxSACAgent: its compiled sampler, on the same draws
+def _sample_action(agent, framework: str, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    if framework == "jax":                     # JaxSACAgent: its compiled sampler, on the same draws
         import jax.numpy as jnp
 
         from impls.jax_impl.deep.sac import _act_sample
@@ -270,7 +271,7 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
         if state["t"] < s.start_steps:
             a = rng.uniform(sp.action_low, sp.action_high).astype(np.float32)
         else:
-            a = _sample_action(agent, obs, rng)
+            a = _sample_action(agent, s.framework, obs, rng)
         nxt, r, term, trunc, _ = env.step(a)
         state["t"] += 1
         if state["t"] == s.max_steps:
@@ -285,7 +286,7 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
             obs, _ = env.reset(seed=int(np.random.SeedSequence([s.seed, state["episodes"]]).generate_state(1)[0]))
         if state["t"] >= s.start_steps:
             idx = rng.integers(0, buf.n, s.batch_size)
-            _update(agent, {k: v[idx] for k, v in buf.arrays().items() if k != "timeouts"}, rng)
+            _update(agent, s.framework, {k: v[idx] for k, v in buf.arrays().items() if k != "timeouts"}, rng)
         if state["t"] % s.eval_every == 0 and state["t"] >= s.start_steps:
             policy = export_policy(agent, s)
             sampled = evaluate(policy, env_id, s.eval_episodes, s.seed, sampled=True)

@@ -25,6 +25,8 @@ import sys
 import time
 from pathlib import Path
 
+from impls.experiments.runs import NothingSelected
+
 #: experiment name -> (module with run(out_dir, smoke, profile, executor, workers, address, ...), its profiles)
 EXPERIMENTS = {
     "gp": ("impls.experiments.gp", ("default", "full")),
@@ -103,6 +105,9 @@ def main(argv=None) -> int:
                   f"{out_dir / 'runs'}, interrupted ones keep their last checkpoint; rerun the same command to "
                   "resume", file=sys.stderr, flush=True)
             return 130
+        except NothingSelected as err:              # a usage error: say it, no traceback, nothing was run
+            print(f"[reproduce] {name}: {err}", file=sys.stderr, flush=True)
+            return 2
         print(f"[reproduce] {name} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0
 

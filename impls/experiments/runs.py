@@ -79,14 +79,18 @@ def is_done(run: Run, runs_dir: Path) -> bool:
     return _file_done(run.run_id, run.fingerprint, run.arrays, runs_dir)
 
 
+class NothingSelected(ValueError):
+    """``--only`` matched no planned run: a usage error (``reproduce`` reports it without a traceback)."""
+
+
 def select(planned: list, patterns: list[str], *, label: str, profile: str, hint: str, echo=print) -> list:
     """The planned runs whose id matches one of the shell ``patterns`` (``reproduce --only``), in their
-    order; a ValueError naming ``hint`` (where the ids are listed) when none does."""
+    order; :class:`NothingSelected` naming ``hint`` (where the ids are listed) when none does."""
     import fnmatch
 
     selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in patterns)]
     if not selected:
-        raise ValueError(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids look like "
+        raise NothingSelected(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids look like "
                          f"{planned[0].run_id!r} ({hint})")
     echo(f"[{label}] --only: {len(selected)} of {len(planned)} planned runs")
     return selected
