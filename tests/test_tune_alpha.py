@@ -116,6 +116,12 @@ def test_validation_regret_against_hand_computed_means(tmp_path):
     assert rows[tune_alpha.PAPER]["regret"] == pytest.approx((60 + 2) - (30 + 2))
     assert rows[tune_alpha.ADAPTIVE]["regret"] == pytest.approx((60 + 2) - 56)
     assert "0.0007" in rows[tune_alpha.ADAPTIVE]["alpha"]
+    # intervals: the best α's seeds are 60, 62, 64 and the tool's 40, 42, 44, so every bootstrap difference
+    # lies in [60 - 44, 64 - 40]; the best row has no regret interval (0 by definition)
+    low, high = rows[tune_alpha.TOOL]["regret_ci"]
+    assert 16.0 <= low < 20.0 < high <= 24.0 and rows[tune_alpha.BEST]["regret_ci"] is None
+    assert 40.0 <= rows[tune_alpha.TOOL]["mean_ci"][0] < 42.0 < rows[tune_alpha.TOOL]["mean_ci"][1] <= 44.0
+    assert f"20.0 [{low:.1f}, {high:.1f}]" in tune_alpha.regret_markdown(result, val)
     # round 1: 4 α x 1 seed x 100; round 2: the smallest half of the 3 stable (2 α) x 2 seeds x 200
     assert val.tuning_updates == 4 * 100 + 2 * 2 * 200
     text = tune_alpha.rule_failures(result, val)

@@ -121,3 +121,38 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray, reps:
     alpha = 100 * (1 - CONFIDENCE) / 2
     low, high = np.percentile(boot, [alpha, 100 - alpha])
     return point, float(low), float(high)
+
+
+def _bootstrap_means(scores: np.ndarray, reps: int, rng: np.random.RandomState) -> np.ndarray:
+    """``reps`` bootstrap means of a 1-D score vector (its seeds resampled with replacement)."""
+    return scores[rng.randint(0, len(scores), (reps, len(scores)))].mean(axis=1)
+
+
+def _one_d(name: str, scores) -> np.ndarray:
+    scores = np.asarray(scores, dtype=float)
+    if scores.ndim != 1 or len(scores) == 0:
+        raise ValueError(f"{name}: expected a non-empty 1-D vector of per-seed scores, got shape {scores.shape}")
+    if not np.all(np.isfinite(scores)):
+        raise ValueError(f"{name}: scores must be finite, got {scores.tolist()}")
+    return scores
+
+
+def mean_ci(scores, reps: int = REPS, seed: int = SEED) -> tuple[float, float, float]:
+    """The mean of per-seed scores with its 95% percentile-bootstrap CI (seeds resampled). With few
+    seeds the interval is coarse (two seeds: it spans them); it is reported, not hidden."""
+    scores = _one_d("scores", scores)
+    boot = _bootstrap_means(scores, reps, np.random.RandomState(seed))
+    alpha = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(boot, [alpha, 100 - alpha])
+    return float(scores.mean()), float(low), float(high)
+
+
+def difference_of_means_ci(scores_x, scores_y, reps: int = REPS, seed: int = SEED) -> tuple[float, float, float]:
+    """mean(x) - mean(y) with its 95% percentile-bootstrap CI, x's and y's seeds resampled
+    independently (stratified: two groups of runs); e.g. a regret, best α's scores minus a method's."""
+    x, y = _one_d("scores_x", scores_x), _one_d("scores_y", scores_y)
+    rng = np.random.RandomState(seed)
+    boot = _bootstrap_means(x, reps, rng) - _bootstrap_means(y, reps, rng)
+    alpha = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(boot, [alpha, 100 - alpha])
+    return float(x.mean() - y.mean()), float(low), float(high)
