@@ -110,3 +110,18 @@ def test_local_workers_ask_to_die_with_the_driver():
             "print(v.value == int(signal.SIGTERM))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "True"
+
+
+def test_a_run_records_the_commit_it_started_at_and_the_one_it_finished_at(tmp_path, monkeypatch):
+    """The record's ``commit`` is HEAD when the worker started (the code it imported); a commit that
+    landed while it ran is recorded beside it as ``commit_at_finish``, and only then."""
+    from impls.common import provenance
+
+    heads = iter(["aaa1111", "bbb2222", "ccc3333", "ccc3333"])
+    monkeypatch.setattr(provenance, "git_commit", lambda: next(heads))
+    runs.execute_plan(_runs([2]), tmp_path, runs.InlineExecutor(), echo=lambda m: None)
+    rec = json.loads((tmp_path / "toy_2.json").read_text())
+    assert rec["commit"] == "aaa1111" and rec["commit_at_finish"] == "bbb2222"
+    runs.execute_plan(_runs([4]), tmp_path, runs.InlineExecutor(), echo=lambda m: None)
+    rec = json.loads((tmp_path / "toy_4.json").read_text())
+    assert rec["commit"] == "ccc3333" and "commit_at_finish" not in rec

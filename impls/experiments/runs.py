@@ -104,15 +104,19 @@ def _resolve(worker: str) -> Callable:
 
 
 def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
-    """Worker side: run the worker and stamp the record (fingerprint, commit, versions, wall time).
+    """Worker side: run the worker and stamp the record (fingerprint, the commit at its start -- and at
+    its finish where that differs --, versions, machine, wall time).
     Returns the record and the arrays as .npz bytes (so they travel back to the driver from any node)."""
     from impls.common.provenance import git_commit, machine, package_versions
 
+    commit = git_commit()                        # the code that runs: HEAD when the run starts
     start = time.perf_counter()
     out = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
     wall = time.perf_counter() - start
-    stamp = {"commit": git_commit(), "versions": package_versions(), "machine": machine(),
+    stamp = {"commit": commit, "versions": package_versions(), "machine": machine(),
              "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+    if (at_finish := git_commit()) != commit:    # commits landed while it ran (its worker imported the first)
+        stamp["commit_at_finish"] = at_finish
     if run.members:                              # one result per member run, in the members' order
         if len(out) != len(run.members):
             raise RuntimeError(f"{run.worker} returned {len(out)} results for {len(run.members)} member runs")
