@@ -55,7 +55,10 @@ def test_a_stream_still_climbing_at_the_end_is_unstable_though_within_the_bound(
 
 def test_an_over_regularised_stream_is_stable_and_flagged():
     v = stability.verdict(stream(1.0, q_mean=0.5), SCALE)      # Q at the data stays near μ_Q = 0, the data's mean is 8
-    assert v.stable and v.over_regularised and v.summary() == "stable, over-regularised"
+    assert v.stable and v.over_regularised
+    # the value fit by hand: (0.5 - μ_Q) / (8 - μ_Q) with μ_Q = 0
+    assert v.value_fit == pytest.approx(0.5 / 8.0)
+    assert v.summary() == "stable, over-regularised (mean Q at 0.06 of the return-to-go)"
 
 
 def test_nan_or_a_broken_fit_is_unstable():

@@ -5,6 +5,8 @@ forged data through the reproduction's planner (run files, resumable)."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from impls.common.stability import Verdict
@@ -168,3 +170,31 @@ def test_validation_end_to_end_on_the_deep_maze(tmp_path):
     adaptive = result["validation"]["adaptive"][0]
     assert adaptive["final_alpha"] is not None and adaptive["final_alpha"] != pytest.approx(0.01)  # sqrt(1e-3 * 1e-1)
     assert "| maze/goal_directed (cvp_td3) | 1 × 20 |" in (tmp_path / "README.md").read_text()
+
+
+def test_where_every_alpha_is_stable_and_flagged_the_failure_note_says_so():
+    """Every α stable and every run over-regularised (value fit 0.1-0.2, the smallest α included): the note
+    says that the rule could not separate the ladder at this budget and that the flag reads the budget;
+    neither sentence appears when one α is unstable or one run fits the data."""
+    ladder = (1e-5, 1e-4, 1e-3)
+
+    def evaluate(alphas, seeds, steps, adaptive=False):
+        return {a: [(s, Verdict(True, [], True, 0.1 + 0.1 * s), 10.0 * math.log10(a / 1e-6), a) for s in seeds]
+                for a in alphas}
+
+    result = tune_alpha.successive_halving(ladder, evaluate, rounds=1, first_steps=10, seeds=(2,))
+    val = tune_alpha.validate(result, evaluate, ladder=ladder, seeds=range(2), paper_alpha=1e-3, adaptive_start=1e-4)
+    text = tune_alpha.rule_failures(result, val)
+    assert result.chosen == 1e-5 and "cannot separate them" in text and "at 10 updates" in text
+    assert "value fits 0.10–0.20" in text and "reads the budget" in text
+    assert "| 1e-05 | yes, yes | 0.10, 0.20 |" in tune_alpha.regret_markdown(result, val)
+
+    def evaluate_fit(alphas, seeds, steps, adaptive=False):   # the smallest α unstable; the largest fits the data
+        return {a: [(s, Verdict(a > 1e-5, [], None if a == 1e-5 else a < 1e-3, 0.9 if a == 1e-3 else 0.1),
+                     10.0 * math.log10(a / 1e-6), a) for s in seeds] for a in alphas}
+
+    result = tune_alpha.successive_halving(ladder, evaluate_fit, rounds=1, first_steps=10, seeds=(2,))
+    val = tune_alpha.validate(result, evaluate_fit, ladder=ladder, seeds=range(2), paper_alpha=1e-3,
+                              adaptive_start=1e-4)
+    text = tune_alpha.rule_failures(result, val)
+    assert "cannot separate" not in text and "reads the budget" not in text

@@ -83,12 +83,14 @@ class DataScale:
 
 @dataclass
 class Verdict:
-    """``stable``, the checks ``[(name, passed, numbers)]``, and the over-regularisation flag
-    (None when the stream or the data cannot say)."""
+    """``stable``, the checks ``[(name, passed, numbers)]``, the over-regularisation flag and the
+    value fit it is read from, (last mean Q at the data's actions − μ_Q) / (the data's mean
+    return-to-go − μ_Q) (both None when the stream or the data cannot say)."""
 
     stable: bool
     checks: list = field(default_factory=list)
     over_regularised: bool | None = None
+    value_fit: float | None = None
 
     @property
     def reasons(self) -> list[str]:
@@ -98,6 +100,8 @@ class Verdict:
         word = "stable" if self.stable else "unstable (" + "; ".join(self.reasons) + ")"
         if self.over_regularised:
             word += ", over-regularised"
+            if self.value_fit is not None:
+                word += f" (mean Q at {self.value_fit:.2f} of the return-to-go)"
         return word
 
 
@@ -154,10 +158,12 @@ def verdict(stream: dict, scale: DataScale, horizon: float = 2.0) -> Verdict:
                        f"last {name} {last:.4g} vs q_max^2 {bound ** 2:.4g}"))
 
     stable = all(passed for _, passed, _ in checks)
-    over_reg = None
+    over_reg = fit = None
     q_mean = _series(stream, "q1_mean")
-    if stable and q_mean is not None and scale.mean_return_to_go is not None:
+    if q_mean is not None and scale.mean_return_to_go is not None:
         y = q_mean[1][np.isfinite(q_mean[1])]
         if y.size and abs(scale.mean_return_to_go - scale.mu_q) > 0:
-            over_reg = bool(abs(y[-1] - scale.mu_q) < 0.5 * abs(scale.mean_return_to_go - scale.mu_q))
-    return Verdict(stable, checks, over_reg)
+            fit = float((y[-1] - scale.mu_q) / (scale.mean_return_to_go - scale.mu_q))
+            if stable:                           # |Q - μ_Q| < half of |return-to-go - μ_Q|
+                over_reg = bool(abs(fit) < 0.5)
+    return Verdict(stable, checks, over_reg, fit)

@@ -315,11 +315,14 @@ def regret_markdown(result: Result, val: Validation) -> str:
         lines.append(f"| {r['method']} | {r['alpha']} | {per} | {mean} | {regret} |")
     lines += ["", (f"Cost of tuning: {val.tuning_updates:,} updates, {val.tuning_updates / one_run:.1f}× one run of "
                    f"{one_run:,} updates."), "", "Every fixed α (the ladder and the paper's):", "",
-              "| α | stable (every seed) | score per seed | mean |", "|---|---|---|---|"]
+              ("| α | stable (every seed) | value fit per seed: (mean Q − μ_Q) / (data's return-to-go − μ_Q) "
+               "| score per seed | mean |"), "|---|---|---|---|---|"]
     for a in sorted(val.fixed):
         trials = val.fixed[a]
         stable = ", ".join("yes" if t[1].stable else "no" for t in trials)
-        lines.append(f"| {a:g} | {stable} | {', '.join(f'{t[2]:.1f}' for t in trials)} | {val.mean(a):.1f} |")
+        fits = ", ".join("—" if t[1].value_fit is None else f"{t[1].value_fit:.2f}" for t in trials)
+        lines.append(f"| {a:g} | {stable} | {fits} | {', '.join(f'{t[2]:.1f}' for t in trials)} "
+                     f"| {val.mean(a):.1f} |")
     lines += ["", "Where the rule fails: " + rule_failures(result, val), ""]
     return "\n".join(lines)
 
@@ -348,17 +351,30 @@ def rule_failures(result: Result, val: Validation) -> str:
     if stable_worse:
         notes.append("smaller α than the chosen one are stable at the validation budget (the tuning's shorter or "
                      "fewer-seed rounds ruled them out): " + ", ".join(f"{a:g}" for a in stable_worse))
-    return ("; ".join(notes) + ".") if notes else "nowhere on this task: its α is the best fixed α in hindsight."
+    every = [t for trials in val.fixed.values() for t in trials]
+    if (all(t[1].stable for t in every) and result.chosen is not None and result.chosen != best
+            and result.chosen == min(val.fixed)):
+        notes.append(f"every α of the ladder is stable in every seed at {val.steps:,} updates, so the rule cannot "
+                     "separate them and answers with the ladder's smallest (App. H's instability had not arisen at "
+                     "this budget)")
+    text = ("; ".join(notes) + ".") if notes else "nowhere on this task: its α is the best fixed α in hindsight."
+    fits = [t[1].value_fit for t in every if t[1].value_fit is not None]
+    if fits and all(t[1].over_regularised for t in every):
+        text += (f" The over-regularised flag fires for every α, the smallest included (value fits "
+                 f"{min(fits):.2f}–{max(fits):.2f} of the data's return-to-go): at this budget the critics have not "
+                 "reached the data's values whatever α is, so the flag reads the budget, not the prior.")
+    return text
 
 
 def validation_json(result: Result, val: Validation) -> dict:
     return {"steps": val.steps, "seeds": val.seeds, "paper_alpha": val.paper_alpha,
             "adaptive_start": val.adaptive_start, "tuning_updates": val.tuning_updates,
             "best_alpha": val.best_alpha(), "rows": regret_rows(result, val),
-            "fixed": {f"{a:g}": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(), "score": t[2]}
+            "fixed": {f"{a:g}": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(),
+                                  "value_fit": t[1].value_fit, "score": t[2]}
                                  for t in val.fixed[a]] for a in sorted(val.fixed)},
-            "adaptive": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(), "score": t[2],
-                          "final_alpha": t[3]} for t in val.adaptive],
+            "adaptive": [{"seed": t[0], "stable": t[1].stable, "summary": t[1].summary(),
+                          "value_fit": t[1].value_fit, "score": t[2], "final_alpha": t[3]} for t in val.adaptive],
             "failures": rule_failures(result, val)}
 
 
@@ -403,7 +419,8 @@ def record_verdict(record: dict) -> stability.Verdict:
     v = stability.verdict(record["diagnostics"], stability.DataScale(**record["stability_scale"]))
     if record.get("diverged"):                 # the trainer stopped it: unstable whatever the stream shows
         v = stability.Verdict(False, [*v.checks, ("not stopped as diverged", False,
-                                                  f"stopped at {record['diverged'].get('step')}")], v.over_regularised)
+                                                  f"stopped at {record['diverged'].get('step')}")], None,
+                              v.value_fit)
     return v
 
 
