@@ -20,7 +20,7 @@ groups:
     tasks: [hopper-medium]
     algorithms: [cvp_sac, sac]
     sweep: {steps: [45000]}
-    seeds: [0]
+    seeds: [0, 1]          # ours: seed 1 added 2026-12-24 (seed 0: sac diverged at 27k, cvp_sac 37.1)
   fig10_seed1:            # ours: is Fig. 10's score order on its task (App. H: halfcheetah-medium) a one-seed
     tasks: [halfcheetah-medium] # accident? (1e-6's divergence is a mechanism outcome: one seed decides it)
     algorithms: [cvp_sac]
