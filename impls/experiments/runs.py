@@ -90,8 +90,8 @@ def select(planned: list, patterns: list[str], *, label: str, profile: str, hint
 
     selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in patterns)]
     if not selected:
-        raise NothingSelected(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids look like "
-                         f"{planned[0].run_id!r} ({hint})")
+        raise NothingSelected(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids "
+                              f"look like {planned[0].run_id!r} ({hint})")
     echo(f"[{label}] --only: {len(selected)} of {len(planned)} planned runs")
     return selected
 

@@ -95,6 +95,13 @@ def aggregate_metrics(score_matrices: dict[str, np.ndarray], reps: int = REPS,
     return out
 
 
+def _percentile_interval(boot: np.ndarray) -> tuple[float, float]:
+    """The CONFIDENCE percentile interval of bootstrap replicates (the percentile method)."""
+    alpha = 100 * (1 - CONFIDENCE) / 2
+    low, high = np.percentile(boot, [alpha, 100 - alpha])
+    return float(low), float(high)
+
+
 def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """P(X > Y) + P(X = Y) / 2 per task (the Mann-Whitney U over n m), averaged over tasks;
     x (..., n, tasks), y (..., m, tasks) -> (...)."""
@@ -118,9 +125,8 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray, reps:
     tasks = np.arange(scores_x.shape[1])
     boot = _poi(scores_x[rng.randint(0, scores_x.shape[0], (reps, *scores_x.shape)), tasks],
                 scores_y[rng.randint(0, scores_y.shape[0], (reps, *scores_y.shape)), tasks])
-    alpha = 100 * (1 - CONFIDENCE) / 2
-    low, high = np.percentile(boot, [alpha, 100 - alpha])
-    return point, float(low), float(high)
+    low, high = _percentile_interval(boot)
+    return point, low, high
 
 
 def _bootstrap_means(scores: np.ndarray, reps: int, rng: np.random.RandomState) -> np.ndarray:
@@ -142,9 +148,8 @@ def mean_ci(scores, reps: int = REPS, seed: int = SEED) -> tuple[float, float, f
     seeds the interval is coarse (two seeds: it spans them); it is reported, not hidden."""
     scores = _one_d("scores", scores)
     boot = _bootstrap_means(scores, reps, np.random.RandomState(seed))
-    alpha = 100 * (1 - CONFIDENCE) / 2
-    low, high = np.percentile(boot, [alpha, 100 - alpha])
-    return float(scores.mean()), float(low), float(high)
+    low, high = _percentile_interval(boot)
+    return float(scores.mean()), low, high
 
 
 def difference_of_means_ci(scores_x, scores_y, reps: int = REPS, seed: int = SEED) -> tuple[float, float, float]:
@@ -153,6 +158,5 @@ def difference_of_means_ci(scores_x, scores_y, reps: int = REPS, seed: int = SEE
     x, y = _one_d("scores_x", scores_x), _one_d("scores_y", scores_y)
     rng = np.random.RandomState(seed)
     boot = _bootstrap_means(x, reps, rng) - _bootstrap_means(y, reps, rng)
-    alpha = 100 * (1 - CONFIDENCE) / 2
-    low, high = np.percentile(boot, [alpha, 100 - alpha])
-    return float(x.mean() - y.mean()), float(low), float(high)
+    low, high = _percentile_interval(boot)
+    return float(x.mean() - y.mean()), low, high

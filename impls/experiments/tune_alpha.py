@@ -42,7 +42,7 @@ import json
 import math
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from impls.common import stability
@@ -418,9 +418,9 @@ def record_verdict(record: dict) -> stability.Verdict:
                          "stability verdict existed); delete the run file to redo it")
     v = stability.verdict(record["diagnostics"], stability.DataScale(**record["stability_scale"]))
     if record.get("diverged"):                 # the trainer stopped it: unstable whatever the stream shows
-        v = stability.Verdict(False, [*v.checks, ("not stopped as diverged", False,
-                                                  f"stopped at {record['diverged'].get('step')}")], None,
-                              v.value_fit)
+        v = replace(v, stable=False, over_regularised=None,
+                    checks=[*v.checks, ("not stopped as diverged", False,
+                                        f"stopped at {record['diverged'].get('step')}")])
     return v
 
 
