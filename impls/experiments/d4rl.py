@@ -492,7 +492,8 @@ def _print_plan(planned: list[D4RLRun], summary: list[dict], echo) -> None:
 def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor: str = "local",
         workers: int = 2, address: str | None = None, max_runs: int | None = None,
         plan_only: bool = False, framework: str | None = None, vmap_seeds: bool = False, echo=None,
-        logger: str | None = None, report_only: bool = False, only: list[str] | None = None) -> None:
+        logger: str | None = None, report_only: bool = False, only: list[str] | None = None,
+        pin_cores: bool = False) -> None:
     """Plan, run (or resume) and report one profile of the D4RL reproduction. ``framework="jax"``
     trains the algorithms the jax trainer implements (CVP-SAC, naive SAC) with it; ``vmap_seeds``
     then trains each such run's seeds together in one process (vmap: the GPU path). ``logger``
@@ -500,7 +501,8 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     ``<out_dir>/tensorboard/`` (``tensorboard --logdir <out_dir>/tensorboard``) or ``<out_dir>/wandb/``.
     ``report_only``: write the plan and the report from the run files present, train nothing.
     ``only``: shell patterns of run ids; the planned runs to do that match none of them are not run
-    this time (they stay to do; the plan and the report still cover the whole profile)."""
+    this time (they stay to do; the plan and the report still cover the whole profile).
+    ``pin_cores``: each local worker on a core of its own (:class:`impls.experiments.runs.LocalExecutor`)."""
     from impls.experiments import d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
@@ -540,7 +542,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
         echo(f"[d4rl] --plan-only: wrote {plan_file}")
         return
     failures = [] if report_only else runs.execute_plan(
-        work, runs_dir, runs.make_executor(executor, workers=workers, address=address),
+        work, runs_dir, runs.make_executor(executor, workers=workers, address=address, pin_cores=pin_cores),
         label="d4rl", max_runs=max_runs, echo=echo)
     summary = plan_summary(planned, runs_dir)
     failed = dict(failures)

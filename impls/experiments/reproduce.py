@@ -45,6 +45,9 @@ def main(argv=None) -> int:
                         help="local worker processes (default), a Ray instance/cluster, or this process")
     parser.add_argument("--address", help="Ray cluster address (with --executor ray; default: start a local Ray)")
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
+    parser.add_argument("--pin-cores", action="store_true",
+                        help="d4rl, local executor: worker k runs on core k alone (taskset-like; Linux), so that "
+                             "the workers' rates are one core's each and compare")
     parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
     parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
     parser.add_argument("--report-only", action="store_true",
@@ -80,6 +83,8 @@ def main(argv=None) -> int:
                      f"(got {names or 'none'})")
     if args.address and args.executor != "ray":
         parser.error("--address needs --executor ray")
+    if args.pin_cores and (args.executor != "local" or names != ["d4rl"]):
+        parser.error("--pin-cores pins the local executor's d4rl workers: use it with d4rl and --executor local")
     if args.vmap_seeds and args.framework != "jax":
         parser.error("--vmap-seeds needs --framework jax (vmap over seeds is the jax trainer's)")
     for name in names:
@@ -94,7 +99,8 @@ def main(argv=None) -> int:
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
         extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
-                  "vmap_seeds": args.vmap_seeds, "logger": args.logger} if name == "d4rl" else {})
+                  "vmap_seeds": args.vmap_seeds, "logger": args.logger, "pin_cores": args.pin_cores}
+                 if name == "d4rl" else {})
         extra.update(only=args.only, report_only=args.report_only)
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,

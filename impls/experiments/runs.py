@@ -114,7 +114,7 @@ def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
     out = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
     wall = time.perf_counter() - start
     stamp = {"commit": commit, "versions": package_versions(), "machine": machine(),
-             "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+             "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "worker": worker_layout()}
     if (at_finish := git_commit()) != commit:    # commits landed while it ran (its worker imported the first)
         stamp["commit_at_finish"] = at_finish
     if run.members:                              # one result per member run, in the members' order
@@ -125,6 +125,14 @@ def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
                 for (rid, fp), (rec, arrays) in zip(run.members, out)]
     record, arrays = out
     return _stamped(record, run.run_id, run.fingerprint, wall, stamp), _npz(arrays)
+
+
+def worker_layout() -> dict:
+    """How the worker ran: the cores it was allowed (one: pinned) and how many workers its pool had
+    (the local executor's; None elsewhere) -- a rate means little without them."""
+    pool = os.environ.get("CVP_POOL_WORKERS")
+    return {"affinity": usable_cores(), "pinned": "CVP_PINNED_CORE" in os.environ,
+            "pool_workers": int(pool) if pool else None}
 
 
 def _stamped(record: dict, run_id: str, fingerprint: str, wall: float, stamp: dict) -> dict:
@@ -206,20 +214,57 @@ def die_with_parent() -> None:
         pass
 
 
+def pin_to_core(cores) -> None:
+    """In a worker: take the next core id from the queue ``cores`` and run on that core alone
+    (``sched_setaffinity``). Unpinned, the OS moves busy workers between cores and XLA spreads one
+    worker over ~1.5 cores whatever its flags say; pinned, each run has one core and rates compare."""
+    core = cores.get()
+    os.sched_setaffinity(0, {core})
+    os.environ["CVP_PINNED_CORE"] = str(core)      # recorded in the run's machine stamp
+
+
+def _init_local_worker(cores, n_workers: int) -> None:
+    die_with_parent()
+    os.environ["CVP_POOL_WORKERS"] = str(n_workers)     # worker_layout() records it
+    if cores is not None:
+        pin_to_core(cores)
+
+
+def usable_cores() -> list[int]:
+    """The cores this process may run on, in order (where sched_getaffinity exists; else 0..n-1)."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except AttributeError:                       # not Linux
+        return list(range(os.cpu_count() or 1))
+
+
 class LocalExecutor:
-    """``workers`` spawned processes on this machine (one thread each), which end with the driver."""
+    """``workers`` spawned processes on this machine (one thread each), which end with the driver.
+    ``pin_cores``: worker k runs on the k-th core this process may use, alone (:func:`pin_to_core`);
+    Linux only."""
 
     name = "local"
 
-    def __init__(self, workers: int = 2):
+    def __init__(self, workers: int = 2, pin_cores: bool = False):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self.workers = workers
+        if pin_cores and not hasattr(os, "sched_setaffinity"):
+            raise ValueError("--pin-cores needs os.sched_setaffinity (Linux); run without it here")
+        if pin_cores and workers > len(usable_cores()):
+            raise ValueError(f"--pin-cores with {workers} workers needs {workers} cores; this process may use "
+                             f"{len(usable_cores())} ({usable_cores()}): use --workers {len(usable_cores())}")
+        self.workers, self.pin_cores = workers, pin_cores
 
     def map(self, runs, work_dir):
         ctx = multiprocessing.get_context("spawn")
+        cores = None
+        if self.pin_cores:
+            cores = ctx.Queue()
+            for core in usable_cores()[:self.workers]:
+                cores.put(core)
         with worker_environment(), cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                                           initializer=die_with_parent) as pool:
+                                                           initializer=_init_local_worker,
+                                                           initargs=(cores, self.workers)) as pool:
             futures = {pool.submit(execute, run, str(work_dir)): run for run in runs}
             try:
                 for fut in cf.as_completed(futures):
@@ -284,9 +329,12 @@ def ray_worker_env() -> dict[str, str]:
 EXECUTORS = ("local", "ray", "inline")
 
 
-def make_executor(name: str = "local", *, workers: int = 2, address: str | None = None):
+def make_executor(name: str = "local", *, workers: int = 2, address: str | None = None,
+                  pin_cores: bool = False):
+    if pin_cores and name != "local":
+        raise ValueError(f"--pin-cores pins the local executor's workers; the {name} executor has none to pin")
     if name == "local":
-        return LocalExecutor(workers)
+        return LocalExecutor(workers, pin_cores=pin_cores)
     if name == "ray":
         return RayExecutor(address, num_cpus=None if address else workers)
     if name == "inline":
