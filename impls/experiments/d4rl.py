@@ -398,6 +398,9 @@ def execute_run(run: D4RLRun, logger=None, *, work_dir: Path) -> tuple[dict, Non
     data = loaders.load_or_forge(run.dataset)
     prepared = prepare(data, algo_cfg, divergence_q_factor=run_cfg.divergence_q_factor)   # once: training and record
     out = Path(work_dir) / f"{run.run_id}-{run.work_key}"
+    from impls.experiments import campaign
+
+    campaign.unpark_run(run, work_dir, echo=lambda m: print(m, file=sys.stderr))   # a checkpoint another machine parked
     t0 = time.perf_counter()
     diverged, result = None, None
     try:
@@ -503,7 +506,7 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
     ``only``: shell patterns of run ids; the planned runs to do that match none of them are not run
     this time (they stay to do; the plan and the report still cover the whole profile).
     ``pin_cores``: each local worker on a core of its own (:class:`impls.experiments.runs.LocalExecutor`)."""
-    from impls.experiments import d4rl_report
+    from impls.experiments import campaign, d4rl_report
 
     echo = echo or (lambda m: print(m, flush=True))
     name = "smoke" if smoke else (profile if profile not in (None, "default") else "quick")
@@ -543,7 +546,8 @@ def run(out_dir: Path, smoke: bool = False, profile: str | None = None, executor
         return
     failures = [] if report_only else runs.execute_plan(
         work, runs_dir, runs.make_executor(executor, workers=workers, address=address, pin_cores=pin_cores),
-        label="d4rl", max_runs=max_runs, echo=echo)
+        label="d4rl", max_runs=max_runs, echo=echo,
+        on_written=lambda record: campaign.prune(out_dir, planned, echo))   # a finished run's parked copy goes
     summary = plan_summary(planned, runs_dir)
     failed = dict(failures)
     for s in summary:

@@ -352,11 +352,12 @@ def _fmt_s(seconds: float) -> str:
 
 
 def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str = "runs",
-                 max_runs: int | None = None, echo=print) -> list[tuple[str, str]]:
+                 max_runs: int | None = None, echo=print, on_written=None) -> list[tuple[str, str]]:
     """Run every run of ``runs`` that is not done, write each result as it arrives, and print
     progress (runs done / total, ETA weighted by each run's cost). ``max_runs`` stops after that
     many new runs (the rest stay to do). Returns the failures [(run_id, error)]: a failed run
-    does not stop the others, and a rerun retries it."""
+    does not stop the others, and a rerun retries it. ``on_written(record)`` is called after each run
+    file is written (the d4rl driver deletes the run's parked checkpoint there)."""
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     ids = [m[0] for r in runs for m in (r.members or [(r.run_id, r.fingerprint)])]
@@ -386,6 +387,8 @@ def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str =
             continue
         for record, blob in (result if run.members else [result]):
             write_result(runs_dir, record, blob)
+            if on_written is not None:
+                on_written(record)
         echo(f"[{label}] {k}/{len(todo)} {run.run_id} done ({_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)})")
     return failures
 
