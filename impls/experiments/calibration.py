@@ -44,8 +44,14 @@ def shape_of(run) -> str:
 
 
 def _width_factor(run) -> float:
-    hidden = run.settings.get("critic_hidden") or run.settings.get("hidden") or (256,)
-    return (max(hidden) / 128.0) ** 2
+    """An SAC-family update's cost relative to 3 x 128 (~ width squared); other families are timed at
+    their own widths by d4rl._relative_cost already. Clamped, so tiny test networks stay short."""
+    from impls.common.deep_configs import family_of
+
+    if family_of(run.algorithm) != "sac":
+        return 1.0
+    hidden = run.settings.get("critic_hidden") or (128,)
+    return min(16.0, max(0.25, (max(hidden) / 128.0) ** 2))
 
 
 def shapes(planned: list) -> dict[str, object]:
@@ -59,7 +65,7 @@ def shapes(planned: list) -> dict[str, object]:
 def updates_for(run, base: int = BASE_UPDATES) -> int:
     from impls.experiments.d4rl import _relative_cost
 
-    return max(100, int(round(base / (_relative_cost(run.algorithm) * _width_factor(run)), -1)))
+    return min(25 * base, max(100, int(round(base / (_relative_cost(run.algorithm) * _width_factor(run)), -1))))
 
 
 def _measure(run_pickle: str, updates: int, out: str) -> None:
@@ -69,11 +75,16 @@ def _measure(run_pickle: str, updates: int, out: str) -> None:
     from impls.data import loaders
 
     run = pickle.loads(Path(run_pickle).read_bytes())
-    settings = {**run.settings, "steps": updates, "eval_episodes": 0, "checkpoint_every": updates,
-                "progress": False, "num_threads": 1}
-    algo_cfg, run_cfg = build_configs(run.algorithm, settings, {})
     data = loaders.load_or_forge(run.dataset)
-    result = train(run.algorithm, algo_cfg, run_cfg, data, Path(out), echo=lambda m: None)
+
+    def timed(steps: int, where: Path):
+        settings = {**run.settings, "steps": steps, "eval_every": steps, "eval_episodes": 0,
+                    "checkpoint_every": steps, "progress": False, "num_threads": 1}
+        algo_cfg, run_cfg = build_configs(run.algorithm, settings, {})
+        return train(run.algorithm, algo_cfg, run_cfg, data, where, echo=lambda m: None)
+
+    timed(max(10, updates // 10), Path(out) / "warm-up")   # first-call costs (allocator, kernels) out of the rate
+    result = timed(updates, Path(out) / "timed")
     print(json.dumps({"updates_per_s": result.updates_per_s,
                       "in_updates_s": (result.time_s or {}).get("updates")}), flush=True)
 
