@@ -245,8 +245,10 @@ def _metric_step(path: Path) -> int | None:
     return last
 
 
-def status_rows(out_dir: Path, planned: list) -> list[dict]:
-    """One row per planned run: done (its run file), parked (step), in progress (its work dir's step), to do."""
+def status_rows(out_dir: Path, planned: list, work_dirs: bool = True) -> list[dict]:
+    """One row per planned run: done (its run file), parked (step), in progress (its work dir's step), to do.
+    ``work_dirs=False``: from tracked files only (run files and parked checkpoints: what a report may read,
+    so that a fresh clone regenerates it byte for byte)."""
     from impls.experiments.d4rl import execution_order
 
     runs_dir = Path(out_dir) / "runs"
@@ -262,7 +264,7 @@ def status_rows(out_dir: Path, planned: list) -> list[dict]:
             row.update(state="diverged" if rec.get("diverged") else "done", at=int(rec.get("updates") or steps),
                        score=rec.get("final_score"), rate=rec.get("updates_per_s"))
         else:
-            here = _metric_step(runs_dir / "_work" / name / "metrics.jsonl")
+            here = _metric_step(runs_dir / "_work" / name / "metrics.jsonl") if work_dirs else None
             there = store.get(name, {}).get("step")
             if there is not None and (here is None or there >= here):
                 row.update(state="parked", at=int(there))

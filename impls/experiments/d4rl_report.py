@@ -1102,6 +1102,13 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
         if c["details"]:
             lines += ["", f"`{c['id']}`:", ""] + c["details"]
 
+    campaign = bool(profile.get("campaign"))     # the long profile: a verdict at a fraction of the budget
+    if campaign:
+        from impls.experiments import d4rl_decisions
+
+        lines += ["", "## Where the claims stand at this budget", ""]
+        lines += d4rl_decisions.decisions_section(profile, lambda a, t: table1_runs(runs, a, t), reps=reps)
+
     lines += sensitivity_section(profile, runs, plan)
 
     lines += ["", "## Table 1", "",
@@ -1141,7 +1148,12 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
         else:
             lines.append(f"\nFig. 10 (`{claim['group']}`): not run.")
 
-    lines += ["", "## Projected wall time of the full profile", ""] + projection_section(runs, full_plan, gpu_bench)
+    if campaign:
+        lines += ["", "## Width check", ""] + d4rl_decisions.width_check_section(runs, out_dir, prefix)
+        lines += ["", "## Projected wall time of this campaign", ""]
+        lines += d4rl_decisions.projection_section(out_dir, profile, plan, runs)
+    else:
+        lines += ["", "## Projected wall time of the full profile", ""] + projection_section(runs, full_plan, gpu_bench)
 
     lines += ["", "## Every run", "",
               ("updates/s: the training call's updates over its wall time; without evaluation: over its wall time "

@@ -25,6 +25,8 @@
 # still going at a stop is parked (its checkpoint committed under reports/d4rl_long/checkpoints/) and
 # resumes bit-identically on the next machine.
 profile: long
+campaign: true            # ours: the report adds the trends, the last-five statistic, the width check, App. H's
+                          # rule at this budget and the calibrated projection (impls/experiments/d4rl_decisions.py)
 seed_major: true          # ours: all seed-0 runs first, then seed 1, then seed 2
 framework: torch          # paper: CORL's PyTorch backbone
 steps: 100000             # ours (paper: 1M): 10% of the paper's budget
