@@ -185,21 +185,32 @@ def test_a_setting_added_later_leaves_recorded_fingerprints_alone_at_its_old_val
     assert replace(run, settings={**run.settings, "full_batch": True}).fingerprint != run.fingerprint
 
 
-def test_long_profile_is_table_1s_hopper_row_and_fig_10_on_halfcheetah():
-    """The long profile: the six Table 1 algorithms on hopper-medium, 3 seeds x 100k updates at the
-    paper's widths (3 x 256), and Fig. 10's three alphas on halfcheetah-medium, 2 seeds x 50k."""
+def test_long_profile_is_table_1s_hopper_row_the_replay_pair_fig_10_and_a_width_check():
+    """The long profile (issue 34): the six Table 1 algorithms on hopper-medium, 3 seeds x 100k updates,
+    the SAC family at 3 x 128 (the quick profile's width; TD3+BC, IQL and BC at CORL's 2 x 256); CVP-SAC
+    and SAC on hopper-medium-replay (3 x 100k); Fig. 10's three alphas on halfcheetah-medium, 2 seeds x
+    100k; CVP-SAC and CQL at the paper's 3 x 256 over 20k updates, seed 0."""
     planned = d4rl.plan(d4rl.load_profile("long"), resolve_data=False)
     table1 = [r for r in planned if "table1" in r.groups]
     assert {(r.algorithm, r.seed) for r in table1} == {(a, s) for a in ("bc", "sac", "cql", "td3_bc", "iql", "cvp_sac")
                                                         for s in (0, 1, 2)}
     assert {r.task for r in table1} == {"hopper-medium"} and {r.settings["steps"] for r in table1} == {100_000}
-    assert all(r.settings["actor_hidden"] == [256, 256, 256] and r.settings["critic_hidden"] == [256, 256, 256]
+    assert all(list(r.settings["actor_hidden"]) == [128] * 3 and list(r.settings["critic_hidden"]) == [128] * 3
                for r in table1 if r.algorithm in ("cvp_sac", "sac", "cql"))
+    assert all(list(r.settings.get("critic_hidden", r.settings.get("hidden"))) == [256, 256]
+               for r in table1 if r.algorithm in ("td3_bc", "iql", "bc"))
+    replay = [r for r in planned if "table1_replay" in r.groups]
+    assert {(r.algorithm, r.seed, r.task) for r in replay} == {(a, s, "hopper-medium-replay") for a in ("sac", "cvp_sac")
+                                                                for s in (0, 1, 2)}
     assert all(r.dataset["id"].startswith("forged/") for r in planned)
     fig10 = [r for r in planned if "fig10" in r.groups]
     assert sorted((r.settings["alpha"], r.seed) for r in fig10) == [(a, s) for a in (1e-6, 1e-4, 1e-2) for s in (0, 1)]
-    assert {r.task for r in fig10} == {"halfcheetah-medium"} and {r.settings["steps"] for r in fig10} == {50_000}
+    assert {r.task for r in fig10} == {"halfcheetah-medium"} and {r.settings["steps"] for r in fig10} == {100_000}
+    width = [r for r in planned if "width_check" in r.groups]
+    assert sorted((r.algorithm, r.seed, r.settings["steps"], tuple(r.settings["critic_hidden"])) for r in width) == [
+        ("cql", 0, 20_000, (256,) * 3), ("cvp_sac", 0, 20_000, (256,) * 3)]
     assert {(r.settings["eval_every"], r.settings["eval_episodes"]) for r in planned} == {(5000, 10)}   # App. G
+    assert len(planned) == 32
 
 
 def test_seed_major_profiles_start_every_seed_0_run_before_any_seed_1_run():
