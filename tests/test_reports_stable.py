@@ -11,15 +11,23 @@ from pathlib import Path
 
 import pytest
 
-from impls.experiments import d4rl, d4rl_report, gp, gp_report, stats
+from impls.experiments import campaign, d4rl, d4rl_report, gp, gp_report, stats
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
 pytestmark = pytest.mark.filterwarnings("ignore::FutureWarning")
 
 
+def _report_dir(name: str) -> Path:
+    return REPORTS / campaign.report_dir(name).name          # quick and sensitivity: d4rl; long: d4rl_long
+
+
 def _d4rl_report(out: Path, name: str) -> Path:
-    (out / "runs").symlink_to(REPORTS / "d4rl" / "runs", target_is_directory=True)
+    where = _report_dir(name)
+    (out / "runs").symlink_to(where / "runs", target_is_directory=True)
+    for tracked in ("checkpoints", "calibration.json"):       # the campaign's tracked state (parked runs, rates)
+        if (where / tracked).exists():
+            (out / tracked).symlink_to(where / tracked)
     prof = d4rl.load_profile(name)
     summary = d4rl.plan_summary(d4rl.plan(prof), out / "runs")
     full = d4rl.plan(d4rl.load_profile("full"), resolve_data=False)
@@ -28,12 +36,12 @@ def _d4rl_report(out: Path, name: str) -> Path:
                              gpu_bench=d4rl_report.GPU_BENCH)
 
 
-@pytest.mark.parametrize("name", ["quick", "sensitivity"])
+@pytest.mark.parametrize("name", ["quick", "sensitivity", "long"])
 def test_d4rl_profile_report_regenerates_byte_identical(name, tmp_path, monkeypatch):
     monkeypatch.setenv("CVP_DATASETS_DIR", str(tmp_path / "no_datasets"))   # what a fresh clone has
     first, second = _d4rl_report(_dir(tmp_path / "a"), name), _d4rl_report(_dir(tmp_path / "b"), name)
     assert first.read_bytes() == second.read_bytes()
-    committed = REPORTS / "d4rl" / first.name
+    committed = _report_dir(name) / first.name
     assert committed.exists(), f"{committed} is not committed: regenerate it (nox -s reproduce -- d4rl --profile {name})"
     assert first.read_text() == committed.read_text(), (
         f"{committed} differs from what its run files give: regenerate it (nox -s reproduce -- d4rl --profile {name})")
