@@ -29,6 +29,7 @@ from impls.experiments import claims, plotting, stats
 REPO = Path(__file__).resolve().parents[2]
 PAPER_DIR = resources.paper_dir()   # impls/paper/ (shipped in the wheel; reports/paper/ links to it)
 GPU_BENCH = REPO / "reports" / "bench" / "gpu.json"
+TUNE_ALPHA_DIR = REPO / "reports" / "tune_alpha"    # cvp-tune-alpha's committed validations (App. H's rule at 4k)
 
 # Table 1's rows in the paper's order, with the paper's abbreviations.
 TABLE1_TASKS = [f"{env}-{kind}" for kind in ("random", "medium", "medium-replay", "medium-expert", "expert")
@@ -1147,6 +1148,14 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
                          f"alpha):\n\n![Fig. 10]({figure.name})\n\n{BOUND_TEXT}")
         else:
             lines.append(f"\nFig. 10 (`{claim['group']}`): not run.")
+        if campaign:                 # App. H's rule on this budget's ladder, beside cvp-tune-alpha's 4k-update one
+            from impls.experiments import alpha_rule, d4rl
+
+            planned = [(float(r.settings["alpha"]), r.seed) for r in d4rl.plan(profile, resolve_data=False)
+                       if claim["group"] in r.groups]
+            section = (alpha_rule.rule_section(rs, tune_alpha_dir=TUNE_ALPHA_DIR, planned=planned) if rs else
+                       ["## App. H's rule at this budget", "", f"Not run: 0 of {len(planned)} runs."])
+            lines += [""] + [_portable(x) for x in section]
 
     if campaign:
         lines += ["", "## Width check", ""] + d4rl_decisions.width_check_section(runs, out_dir, prefix)
