@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from impls.experiments import claims, d4rl_report, gp_report
+from impls.experiments import claims, d4rl_report, gp_report_claims, gp_report_runs
 
 
 def test_both_experiments_register_their_rules_in_one_registry():
@@ -17,8 +17,8 @@ def test_both_experiments_register_their_rules_in_one_registry():
 
 
 def test_every_gp_check_names_a_known_rule_and_a_paper_claim():
-    paper_ids = {c["id"] for c in __import__("json").loads(gp_report.PAPER_CLAIMS.read_text())["claims"]}
-    checks = gp_report.load_checks()
+    paper_ids = {c["id"] for c in __import__("json").loads(gp_report_runs.PAPER_CLAIMS.read_text())["claims"]}
+    checks = gp_report_claims.load_checks()
     assert len({c["id"] for c in checks}) == len(checks)                   # ids are unique
     for c in checks:
         assert c["rule"] in claims.RULES and c["paper"] in paper_ids, c["id"]

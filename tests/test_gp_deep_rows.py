@@ -1,4 +1,4 @@
-"""The App. F deep maze rows (impls/experiments/gp.py, gp_report.py): the evaluation every eval_every
+"""The App. F deep maze rows (impls/experiments/gp.py, gp_report_*.py): the evaluation every eval_every
 updates through the trainer's evaluator, the dataset they read, and the report's rows, entropy table and
 stale-run filter on hand-made records."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from impls.envs import maze
-from impls.experiments import gp, gp_report
+from impls.experiments import gp, gp_report_claims, gp_report_figures, gp_report_runs, gp_report_tables
 
 
 class _Policy:
@@ -130,10 +130,10 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
                  *[_record("sac", s, 70, 0.02, (0.1, -0.4)) for s in range(3)],
                  *[_record("cvp_td3", s, 75, 1.0, (0.05, -0.55)) for s in range(3)],
                  *[_record("td3", s, 25, 0.02, (1.0, -1.0)) for s in range(3)])
-    rows = {r["claim"]: r["reproduced"] for r in gp_report.deep_maze_rows(runs, maze_cfg)}
+    rows = {r["claim"]: r["reproduced"] for r in gp_report_claims.deep_maze_rows(runs, maze_cfg)}
     cvp_sac = [(c, v) for c, v in rows.items() if c.startswith("Maze (Fig. 7e)")]
     assert [v for _, v in cvp_sac] == ["no", "yes"]          # stated settings fail, our configuration reproduces
-    assert f"our configuration ({gp_report._variant_text(maze_cfg, 'cvp_sac_' + ours)})" in cvp_sac[1][0]
+    assert f"our configuration ({gp_report_runs.variant_text(maze_cfg, 'cvp_sac_' + ours)})" in cvp_sac[1][0]
     assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 7g)")] == ["yes"]
     assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 7h)")] == ["yes"]   # naive TD3 fails: as the paper
     assert [v for c, v in rows.items() if c.startswith("Maze (Fig. 8b)")] == ["no", "yes"]   # (0, -0.05) is not near
@@ -144,12 +144,12 @@ def test_rows_paper_settings_and_our_configuration(maze_cfg):
 def test_entropy_table_and_statements(maze_cfg):
     runs = _runs(*[_record("cvp_sac", s, 40, 0.1, (0.0, -0.05), coef=0.95) for s in range(3)],
                  *[_record("cvp_sac", s, 75, 1.0, (0.0, -0.6), variant="cvp_sac_ent_fixed_0.1") for s in range(2)])
-    table = gp_report.entropy_table(runs, maze_cfg)
+    table = gp_report_tables.entropy_table(runs, maze_cfg)
     fixed = next(line for line in table if line.startswith("| the entropy coefficient is fixed at 0.1 |"))
     assert "2 seeds, FEWER THAN 3" in fixed and "75/75" in fixed
     assert any("coefficient at the end 0.95" in line for line in table)
     assert all(line.count("|") == table[0].count("|") for line in table)     # no stray column separators
-    text = "\n".join(gp_report.deep_sensitivity_statements(runs, maze_cfg))
+    text = "\n".join(gp_report_tables.deep_sensitivity_statements(runs, maze_cfg))
     assert "With the paper's stated settings we get 40/75" in text
     assert "when the entropy coefficient is fixed at 0.1" in text
 
@@ -160,13 +160,13 @@ def test_stale_runs_are_left_out():
     good = {"run_id": spec.run_id, "fingerprint": spec.fingerprint(cfg)}
     old = {"run_id": "x", "fingerprint": "0"}
     full_plan = gp.plan(mc, mz, "full")
-    runs, stale = gp_report.current_runs({spec.run_id: good, "x": old}, full_plan)
+    runs, stale = gp_report_runs.current_runs({spec.run_id: good, "x": old}, full_plan)
     assert stale == [] and set(runs) == {spec.run_id, "x"}      # a file the plan does not make is kept
-    runs, stale = gp_report.current_runs({spec.run_id: {**good, "fingerprint": "0"}}, full_plan)
+    runs, stale = gp_report_runs.current_runs({spec.run_id: {**good, "fingerprint": "0"}}, full_plan)
     assert stale == [spec.run_id] and not runs
 
 
 def test_curves_figure(tmp_path, maze_cfg):
-    runs = _runs(*[_record(alg, s, 75, 1.0, (0.0, -0.6)) for alg in gp_report.DEEP_LABELS for s in range(3)])
-    path = gp_report.figure_maze_deep_curves(runs, tmp_path, maze_cfg)
+    runs = _runs(*[_record(alg, s, 75, 1.0, (0.0, -0.6)) for alg in gp_report_runs.DEEP_LABELS for s in range(3)])
+    path = gp_report_figures.figure_maze_deep_curves(runs, tmp_path, maze_cfg)
     assert path is not None and path.exists()

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
-from impls.experiments import runs
+from impls.experiments import gp_report, runs
 
 CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (importlib.resources)
 
@@ -623,8 +623,6 @@ def run(out_dir: Path, smoke: bool = False, workers: int = 2, profile: str = "de
     ``only``: shell patterns of run ids; the planned runs matching none of them are not run
     (the report still reads every run file there is). ``report_only``: run nothing, write the
     report from the run files present."""
-    from impls.experiments import gp_report
-
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     mc, maze = load_config("mountain_car", smoke), load_config("maze", smoke)

@@ -1,7 +1,7 @@
 # The GP experiments' claims table (reports/gp/README.md), one check per entry, in table order.
 # Each check decides one paper claim (paper: its id in impls/paper/gp_claims.json, which holds
 # the paper's number and quote) with a named rule of the claims engine (impls/experiments/claims.py;
-# the GP rules are in impls/experiments/gp_report.py). Everything here is ours: which runs a
+# the GP rules are in impls/experiments/gp_report_claims.py). Everything here is ours: which runs a
 # check reads, and the thresholds. "{expert}" / "{actor_input}" stand for the mountain-car
 # config's values (gp_mountain_car.yaml).
 checks:
