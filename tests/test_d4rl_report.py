@@ -233,9 +233,9 @@ def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=(), st
 def test_mean_interval_of_two_seeds_is_their_range():
     """Bootstrap means of 2 values are a, (a+b)/2, b with probabilities 1/4, 1/2, 1/4: the 2.5% and
     97.5% percentiles are the two values; one value has no interval."""
-    assert d4rl_report.mean_interval([3.0, 7.0], reps=4000) == (3.0, 7.0)
-    assert d4rl_report.mean_interval([3.0]) is None
-    lo, hi = d4rl_report.difference_interval([10.0, 12.0], [1.0, 3.0], reps=4000)
+    assert stats.mean_interval([3.0, 7.0], reps=4000) == (3.0, 7.0)
+    assert stats.mean_interval([3.0]) is None
+    lo, hi = stats.difference_interval([10.0, 12.0], [1.0, 3.0], reps=4000)
     assert (lo, hi) == (7.0, 11.0)                   # (10 - 3, 12 - 1): the extremes of each side's range
 
 

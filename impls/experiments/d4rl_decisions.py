@@ -67,12 +67,10 @@ def statistic(rs: list[dict], which: str) -> list[float]:
 
 # ----------------------------------------------------------------------------- verdicts
 
-def interval(x: list[float], y: list[float] | None, reps: int, seed: int = 0):
-    """95% bootstrap interval of mean(x) (y None) or of mean(x) - mean(y), seeds resampled (the claims'
-    own: d4rl_report.mean_interval / difference_interval); None when a side has < 2 seeds."""
-    from impls.experiments.d4rl_report import difference_interval, mean_interval
-
-    return mean_interval(x, reps, seed) if y is None else difference_interval(x, y, reps, seed)
+def interval(x: list[float], y: list[float] | None, reps: int, seed: int = stats.SEED):
+    """95% bootstrap interval of mean(x) (y None) or of mean(x) - mean(y), seeds resampled (stats.py: the
+    one statistics door, as the claims use); None when a side has < 2 seeds."""
+    return stats.mean_interval(x, reps, seed) if y is None else stats.difference_interval(x, y, reps, seed)
 
 
 def verdict(lo_hi, threshold: float, higher_is_yes: bool, difference: bool) -> str:

@@ -216,25 +216,6 @@ DECIDE_FRACTION = 0.10
 NOT_DECIDED = claims.NOT_DECIDED
 
 
-def mean_interval(values, reps: int = stats.REPS, seed: int = 0) -> tuple[float, float] | None:
-    """95% percentile-bootstrap interval of the mean over seeds (seeded); None for fewer than 2."""
-    values = np.asarray(values, dtype=float)
-    if values.size < 2:
-        return None
-    means = np.random.default_rng(seed).choice(values, (reps, values.size)).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
-
-
-def difference_interval(x, y, reps: int = stats.REPS, seed: int = 0) -> tuple[float, float] | None:
-    """95% bootstrap interval of mean(x) - mean(y), seeds resampled within each; None for fewer than 2 each."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    if x.size < 2 or y.size < 2:
-        return None
-    rng = np.random.default_rng(seed)
-    diffs = rng.choice(x, (reps, x.size)).mean(axis=1) - rng.choice(y, (reps, y.size)).mean(axis=1)
-    return float(np.percentile(diffs, 2.5)), float(np.percentile(diffs, 97.5))
-
-
 def budget_reason(rs: list[dict]) -> str | None:
     """Why runs ``rs`` are too short for a score claim (under DECIDE_FRACTION of the paper's updates), or None."""
     if not rs:
@@ -253,7 +234,7 @@ def score_outcome(rs: list[dict], threshold: float, below: bool) -> tuple[str, s
     if why:
         return NOT_DECIDED, why
     scores = _scores(rs)
-    interval = mean_interval(scores)
+    interval = stats.mean_interval(scores)
     if interval is None:
         return NOT_DECIDED, f"{len(scores)} scored seed{'s' if len(scores) != 1 else ''}: no interval"
     lo, hi = interval
@@ -268,7 +249,7 @@ def comparison_outcome(ours: list[dict], other: list[dict]) -> tuple[str, str]:
     why = budget_reason(ours + other)
     if why:
         return NOT_DECIDED, why
-    interval = difference_interval(_scores(ours), _scores(other))
+    interval = stats.difference_interval(_scores(ours), _scores(other))
     if interval is None:
         return NOT_DECIDED, "fewer than 2 scored seeds on a side: no interval"
     lo, hi = interval

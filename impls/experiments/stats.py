@@ -160,3 +160,16 @@ def difference_of_means_ci(scores_x, scores_y, reps: int = REPS, seed: int = SEE
     boot = _bootstrap_means(x, reps, rng) - _bootstrap_means(y, reps, rng)
     low, high = _percentile_interval(boot)
     return float(x.mean() - y.mean()), low, high
+
+
+def mean_interval(scores, reps: int = REPS, seed: int = SEED) -> tuple[float, float] | None:
+    """:func:`mean_ci`'s 95% interval alone, or None for fewer than 2 seeds (one seed gives no
+    interval): what a report's verdict rules read."""
+    return None if len(scores) < 2 else mean_ci(scores, reps, seed)[1:]
+
+
+def difference_interval(scores_x, scores_y, reps: int = REPS, seed: int = SEED) -> tuple[float, float] | None:
+    """:func:`difference_of_means_ci`'s 95% interval alone, or None when a side has fewer than 2 seeds."""
+    if len(scores_x) < 2 or len(scores_y) < 2:
+        return None
+    return difference_of_means_ci(scores_x, scores_y, reps, seed)[1:]
