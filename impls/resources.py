@@ -71,17 +71,49 @@ def behaviour_policies_dir() -> Path:
     return package_path(DATA_PACKAGE, POLICY_DIR)
 
 
+def shipped_configs() -> list[str]:
+    """Every shipped config file, relative to :func:`config_dir` (``deep/cvp_sac/hopper-medium.yaml``,
+    ``d4rl/quick.yaml``, ``gp_maze.yaml``, ...), sorted."""
+    root = config_dir()
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*.yaml"))
+
+
+def _deep_config_names() -> list[str]:
+    """The names :func:`resolve_config` accepts for the per-task files (cvp-train's settings), without
+    ``.yaml``: ``deep/cvp_sac/hopper-medium`` and ``cvp_sac/hopper-medium``."""
+    stems = [r[: -len(".yaml")] for r in shipped_configs() if r.startswith("deep/")]
+    return [*stems, *(s[len("deep/"):] for s in stems)]
+
+
+def shipped_configs_summary() -> str:
+    """cvp-train's shipped configs (the per-task files ``deep/ALGORITHM/TASK.yaml``) in a sentence."""
+    deep = [r[len("deep/"):-len(".yaml")].split("/", 1) for r in shipped_configs() if r.startswith("deep/")]
+    return (f"The shipped configs are ALGORITHM/TASK (the files {config_dir('deep')}/ALGORITHM/TASK.yaml) with "
+            f"ALGORITHM in {', '.join(sorted({a for a, _ in deep}))} and TASK in "
+            f"{', '.join(sorted({t for _, t in deep}))}")
+
+
+def _shipped_relative(text: str) -> str:
+    """A ``--config`` value as a path inside the config directory: what follows its last ``configs``
+    directory (``impls/experiments/configs/deep/x.yaml``, ``configs/deep/x.yaml`` -> ``deep/x.yaml``),
+    else the value itself."""
+    parts = Path(text).parts
+    if "configs" in parts[:-1]:
+        last = len(parts) - 1 - parts[::-1].index("configs")
+        return Path(*parts[last + 1:]).as_posix()
+    return Path(text).as_posix()
+
+
 def resolve_config(name: str | Path) -> Path:
     """A ``--config`` argument as a file: the path itself when it exists; else the shipped file it
     names -- ``impls/experiments/configs/deep/cvp_sac/hopper-medium.yaml`` (the checkout path, so the
-    README's commands work from an installed wheel too), ``deep/cvp_sac/hopper-medium.yaml`` or
-    ``cvp_sac/hopper-medium`` (an algorithm's per-task file). Raises FileNotFoundError naming what
-    was tried."""
+    README's commands work from an installed wheel too; any path ending in ``configs/<file>``),
+    ``deep/cvp_sac/hopper-medium.yaml`` or ``cvp_sac/hopper-medium`` (an algorithm's per-task file).
+    Raises FileNotFoundError naming what was tried, the nearest shipped name and the shipped ones."""
     path = Path(name)
     if path.is_file():
         return path
-    text = path.as_posix()
-    rel = text.split(CONFIG_PREFIX, 1)[1] if CONFIG_PREFIX in text else text
+    rel = _shipped_relative(path.as_posix())
     if not rel.endswith((".yaml", ".yml")):
         rel += ".yaml"
     tried = [config_dir(*Path(rel).parts)]
@@ -90,5 +122,12 @@ def resolve_config(name: str | Path) -> Path:
     for candidate in tried:
         if candidate.is_file():
             return candidate
+    from impls.common.cli_text import closest
+
+    asked = Path(_shipped_relative(path.as_posix()))
+    ext = asked.suffix if asked.suffix in (".yaml", ".yml") else ""
+    near = closest(asked.with_suffix("").as_posix() if ext else asked.as_posix(), _deep_config_names())
     raise FileNotFoundError(f"config file {name} does not exist (nor does the shipped "
-                            + " or ".join(str(c) for c in tried) + ")")
+                            + " or ".join(str(c) for c in tried) + ")."
+                            + (f" Did you mean --config {near[0]}{ext}?" if near else "")
+                            + f" {shipped_configs_summary()}")

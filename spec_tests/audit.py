@@ -246,27 +246,32 @@ def _parser() -> argparse.ArgumentParser:
         epilog="Exit status: 0 conforms on every clause that ran, 1 breaks a clause, 2 usage or import error "
                "or nothing to audit. Profiles: ci (40 examples, derandomised, shrinks each counter-example: "
                "the reports in reports/audit), quick (15 examples, derandomised, no shrinking: several times "
-               "faster, counter-examples not minimal), dev (15 random examples), thorough (1000 examples).")
-    parser.add_argument("target", nargs="?", help="the variant: package.module:ATTRIBUTE, or reference / torch / jax")
+               "faster, counter-examples not minimal), dev (15 random examples), thorough (1000 examples). "
+               "Cost: a tabular audit takes seconds to a minute at the ci profile (more at thorough); --agent trains "
+               "draws x steps updates (default 4 x 4000).")
+    parser.add_argument("target", nargs="?", help="the variant: package.module:ATTRIBUTE, or reference / torch / jax "
+                        "(default: none; give TARGET, --critic-loss or --agent)")
     parser.add_argument("--critic-loss", metavar="PKG.MOD:FN",
                         help="audit a deep critic loss instead: a torch or jax function with the signature of "
                              "regularisers.cvp_critic_loss, wrapped into alg2_critic_loss and fit_tabular_q through "
-                             "a tabular critic (spec_tests/deep_variants.py)")
+                             "a tabular critic (spec_tests/deep_variants.py); default: none, audit TARGET")
     parser.add_argument("--agent", metavar="PKG.MOD:FACTORY",
                         help="audit a deep agent's whole update rule instead: FACTORY(dataset, policy, settings) "
                              "builds it on a tabular critic with a fixed policy; it is trained on random tabular "
-                             "MDPs and compared with the semi-gradient fixed point (spec_tests/agent_audit.py)")
+                             "MDPs and compared with the semi-gradient fixed point (spec_tests/agent_audit.py); "
+                             "default: none, audit TARGET")
     parser.add_argument("--draws", type=int, default=4, help="--agent: random MDPs to train on (default 4)")
     parser.add_argument("--steps", type=int, default=4000, help="--agent: updates per MDP (default 4000)")
     parser.add_argument("--seed", type=int, default=0, help="--agent: seed of the drawn MDPs (default 0)")
     parser.add_argument("--name", help="report file name (default: the variant's `name`)")
     parser.add_argument("--out-dir", type=Path, default=DEFAULT_OUT_DIR,
-                        help="default: reports/audit (--agent: reports/audit/agents)")
+                        help="where the report is written (default: reports/audit; --agent: reports/audit/agents)")
     parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="run only the tests whose names match "
-                        "(pytest -k); the report says the run is partial")
+                        "(pytest -k); the report says the run is partial (default: every test)")
     parser.add_argument("--clause", action="append", default=[], metavar="ID",
-                        help="run only the tests of these clauses (repeat or comma-separate); partial run")
+                        help="run only the tests of these clauses (repeat or comma-separate); partial run "
+                             "(default: every clause)")
     return parser
 
 

@@ -9,8 +9,8 @@ A run directory holds
 
     config.json      algorithm, both configs, dataset name/fingerprint/provenance, framework, commit
     metrics.jsonl    one JSON object per line: {"step", "kind": "train"|"eval", "train/<name>" ...}
-                     (flat, namespaced keys; Appendix H diagnostics every ``log_every`` updates,
-                     evaluation every ``eval_every`` updates)
+                     (flat, namespaced keys; Appendix H diagnostics every ``log_every`` updates and
+                     after the last one, evaluation every ``eval_every`` updates and at the end)
     checkpoint.pt    the full training state (networks, targets, optimisers, RNG, step) with a
                      SHA-256 digest of it, written every ``checkpoint_every`` updates and at the end:
                      to a temporary file in the same directory, fsynced, then renamed over the old one
@@ -489,6 +489,17 @@ def _next_stop(step: int, run_cfg) -> int:
                                 for every in (run_cfg.log_every, run_cfg.eval_every, run_cfg.checkpoint_every)))
 
 
+def _log_interval(stop: int, run_cfg) -> int:
+    """The logging interval of the updates that end at ``stop``: ``log_every``, except in a run's last
+    window when ``steps`` is no multiple of it, where it is ``steps`` so that the final update is logged
+    too. That window holds no multiple of ``log_every`` (every one is a stop, :func:`_next_stop`), and
+    ``steps`` is the only multiple of ``steps`` in it; the updates themselves are the same either way.
+    A run whose ``steps`` is a multiple of ``log_every`` logs exactly what it logged before."""
+    if stop == run_cfg.steps and run_cfg.steps % run_cfg.log_every:
+        return run_cfg.steps
+    return run_cfg.log_every
+
+
 def _checkpoint_due(step: int, run_cfg) -> bool:
     return step % run_cfg.checkpoint_every == 0 or step == run_cfg.steps
 
@@ -539,7 +550,8 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
     """The loop: train (or resume) the seeds ``run_cfgs[i]`` into ``outs[i]`` together, with the
     trainer ``make_trainer(prepared_data)`` (``agent(i)``, ``load(states)``, ``train_logged``).
 
-    Every ``log_every`` updates each seed's diagnostics go to its metrics.jsonl (and live logger);
+    Every ``log_every`` updates, and after the last one, each seed's diagnostics go to its metrics.jsonl
+    (and live logger; :func:`_log_interval`);
     at each stop (:func:`_next_stop`) the divergence check, the evaluation and the checkpoint, seed
     by seed. A seed that diverges is recorded (divergence.json); then ``stop_on_divergence`` raises
     :class:`TrainingDiverged`, else the seed is checkpointed and leaves the batch while the others
@@ -592,7 +604,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
 
             while step < rc0.steps and active:
                 nxt = _next_stop(step, rc0)
-                for mark, diags in clock.timed("updates", trainer.train_logged(nxt - step, rc0.log_every)):
+                for mark, diags in clock.timed("updates", trainer.train_logged(nxt - step, _log_interval(nxt, rc0))):
                     for i in active:
                         last_diag[i] = {"step": mark, **diags[i]}
                         log(i, {"step": mark, "kind": "train", **{f"train/{k}": v for k, v in diags[i].items()}})

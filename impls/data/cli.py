@@ -16,20 +16,38 @@ import sys
 from impls.data.tasks import D4RL_KINDS, TASK_ENVS
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    from impls.data.forge import DEFAULT_REF_EPISODES, DEFAULT_SIZE
+
     p = argparse.ArgumentParser(prog="cvp-datasets", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("task", nargs="?", choices=[*TASK_ENVS, "all"], help="locomotion task, or all")
-    p.add_argument("kinds", nargs="*", metavar="KIND", help=f"dataset kinds: {', '.join(D4RL_KINDS)}")
-    p.add_argument("--size", type=int, default=None, help="transitions per dataset (default 1000000, D4RL's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("task", nargs="?", choices=[*TASK_ENVS, "all"],
+                   help="locomotion task, or all (every task); default: none (with --info or --report)")
+    p.add_argument("kinds", nargs="*", metavar="KIND", help=f"dataset kinds: {', '.join(D4RL_KINDS)}; default: none")
+    p.add_argument("--size", type=int, default=None,
+                   help=f"transitions per dataset (default {DEFAULT_SIZE}, D4RL's); each is one environment step "
+                        "and one policy evaluation, so the time grows with it (medium-replay: the whole replay "
+                        "buffer, no size)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes (and of the random policy); "
+                                                       "default: %(default)s")
     p.add_argument("--policy", default=None, help="behaviour policy .npz (medium/expert; default: the shipped one)")
-    p.add_argument("--ref-episodes", type=int, default=None, help="episodes for the random reference return (100)")
-    p.add_argument("--no-minari", action="store_true", help="write only the flat cache, not the Minari copy")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--info", metavar="DATASET_ID", help="load a dataset and print its summary as JSON")
+    p.add_argument("--ref-episodes", type=int, default=None,
+                   help=f"episodes of uniformly random actions for the random reference return (default "
+                        f"{DEFAULT_REF_EPISODES}, D4RL's)")
+    p.add_argument("--no-minari", action="store_true",
+                   help="write only the flat cache, not the Minari copy (default: both)")
+    p.add_argument("--quiet", action="store_true", help="no progress output (default: a progress line)")
+    p.add_argument("--info", metavar="DATASET_ID",
+                   help="load a dataset and print its summary as JSON (forged ids: with --size, --seed, --policy, "
+                        "--ref-episodes); default: none")
     p.add_argument("--report", nargs="?", const="reports/data/README.md", metavar="PATH",
-                   help="write the report of every forged dataset and shipped policy (default reports/data/README.md)")
+                   help="write the report of every forged dataset and shipped policy (PATH default "
+                        "reports/data/README.md)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     from impls.data import forge
 

@@ -65,8 +65,11 @@ def forge_root() -> Path:
 def parse_forged_id(dataset_id: str) -> tuple[str, str]:
     m = FORGED_ID_RE.fullmatch(dataset_id)
     if m is None:
+        from impls.common.cli_text import did_you_mean
+
+        near = did_you_mean(dataset_id, [f"forged/{t}-{k}-v0" for t in TASK_ENVS for k in D4RL_KINDS])
         raise ValueError(f"{dataset_id!r} is not a forged dataset id; expected forged/TASK-KIND-v0 with TASK in "
-                         f"{sorted(TASK_ENVS)} and KIND in {list(D4RL_KINDS)}, e.g. 'forged/hopper-medium-v0'")
+                         f"{sorted(TASK_ENVS)} and KIND in {list(D4RL_KINDS)}, e.g. 'forged/hopper-medium-v0'.{near}")
     return m["task"], m["kind"]
 
 

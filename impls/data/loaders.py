@@ -39,7 +39,7 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     ``policy_path``, ``ref_episodes`` (defaults: D4RL's 1M transitions, seed 0, the shipped policy).
     """
     from impls.data import builtin, d4rl, forge, minari_io
-    from impls.data.sources import dataset_kind
+    from impls.data.sources import dataset_kind, suggest
 
     s = os.fspath(dataset_id)
     kind = dataset_kind(s)                 # the one dispatch on ids (ValueError for none of the kinds)
@@ -49,13 +49,20 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
         return builtin.npz_offline(s)
     if kind == "maze":
         if s not in builtin.MAZE_IDS:
-            raise ValueError(f"unknown maze dataset {s!r}: use one of {list(builtin.MAZE_IDS)}")
+            raise ValueError(f"unknown maze dataset {s!r}: use one of {list(builtin.MAZE_IDS)}."
+                             + suggest(s, builtin.MAZE_IDS))
         return builtin.maze_offline(s.split("/", 1)[1])
     if kind == "forged":
         return forge.load_forged(s, **options)
     if kind == "d4rl":
         return d4rl.load_d4rl(s, **options)
-    return minari_io.load_minari(s, **options)
+    try:
+        return minari_io.load_minari(s, **options)
+    except FileNotFoundError as err:
+        near = suggest(s, cutoff=0.8)      # a misspelt id of another kind reads as a Minari id ('forge/...')
+        if not near:
+            raise
+        raise FileNotFoundError(f"{err}\n{s!r} is no Minari dataset on this machine.{near}") from None
 
 
 @contextlib.contextmanager

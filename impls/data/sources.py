@@ -26,6 +26,26 @@ KINDS = {
 }
 
 
+def known_ids() -> list[str]:
+    """The dataset ids the suite names itself: the maze datasets (built in), the forge's
+    (``forged/TASK-KIND-v0``) and D4RL's (``TASK-KIND-v2``): what a misspelt id is matched against."""
+    from impls.data.builtin import MAZE_IDS
+    from impls.data.tasks import D4RL_KINDS, TASK_ENVS
+
+    return [*MAZE_IDS, *(f"forged/{t}-{k}-v0" for t in TASK_ENVS for k in D4RL_KINDS),
+            *(f"{t}-{k}-v2" for t in TASK_ENVS for k in D4RL_KINDS)]
+
+
+def suggest(dataset_id: str | os.PathLike, ids=None, cutoff: float = 0.6) -> str:
+    """``" Did you mean X?"`` for the known id (:func:`known_ids`, or ``ids``) nearest to
+    ``dataset_id``; ``""`` when none is near, or when the id is itself one of them."""
+    from impls.common.cli_text import did_you_mean
+
+    s = os.fspath(dataset_id)
+    ids = known_ids() if ids is None else list(ids)
+    return "" if s in ids else did_you_mean(s, ids, cutoff=cutoff)
+
+
 def dataset_kind(dataset_id: str | os.PathLike) -> str:
     """The kind of ``dataset_id`` (a key of :data:`KINDS`); ValueError if it is none of them."""
     from impls.data import d4rl
@@ -45,7 +65,7 @@ def dataset_kind(dataset_id: str | os.PathLike) -> str:
 
     raise ValueError(f"cannot tell what kind of dataset {s!r} is: expected a D4RL id ('hopper-medium-v2'), an "
                      "hdf5 path, a Minari id ('mujoco/hopper/medium-v0'), a forged id ('forged/hopper-medium-v0'), "
-                     f"a maze id ({', '.join(MAZE_IDS)}) or an .npz path")
+                     f"a maze id ({', '.join(MAZE_IDS)}) or an .npz path.{suggest(s)}")
 
 
 def candidates(entry) -> list[dict]:

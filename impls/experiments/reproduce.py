@@ -39,8 +39,13 @@ def main(argv=None) -> int:
     parser.add_argument("what", nargs="*", default=["all"],
                         help=f"experiments to run: all, spec (handled by nox), or any of {sorted(EXPERIMENTS)}")
     parser.add_argument("--smoke", action="store_true", help="a short version of each experiment (CI)")
+    d4rl_profiles = [p for p in EXPERIMENTS["d4rl"][1] if p != "default"]
     parser.add_argument("--profile", default="default",
-                        help="gp: default | full; d4rl: quick (default) | full | smoke")
+                        help=f"gp: {' | '.join(EXPERIMENTS['gp'][1])}; d4rl: quick (default) | "
+                             f"{' | '.join(p for p in d4rl_profiles if p != 'quick')} (smoke: minutes, CI's; quick: "
+                             "<= 90 min here; sensitivity: quick plus its seeded sensitivity study; long: 100k-update "
+                             "runs in reports/d4rl_long; full: the paper's protocol; see the profiles in "
+                             "impls/experiments/configs/d4rl/)")
     parser.add_argument("--executor", choices=["local", "ray", "inline"], default="local",
                         help="local worker processes (default), a Ray instance/cluster, or this process")
     parser.add_argument("--address", help="Ray cluster address (with --executor ray; default: start a local Ray)")

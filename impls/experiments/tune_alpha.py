@@ -108,6 +108,36 @@ def successive_halving(alphas, evaluate: Callable[..., dict], *, rounds: int = 3
     return Result(chosen, done, note)
 
 
+def plan_cost(n_alphas: int, *, rounds: int = 3, eta: int = 2, first_steps: int = 5000, seeds=(1, 2, 2),
+              validate_seeds: int = 0) -> dict:
+    """What :func:`successive_halving` (and :func:`validate`) can train at most, before any verdict is
+    known: per round the most α it can keep (round 1: the ladder; then ⌈round-before / eta⌉ when some α
+    is stable, or up to ⌈(ladder - 1) / eta⌉ from above the tried ones when none is), times the round's
+    seeds, at ``first_steps · eta^r`` updates each. Validation adds every α of the ladder, the paper's
+    and the adaptive one with ``validate_seeds`` seeds at the last round's budget. Returns
+    {"rounds": [(α, seeds, updates per run)], "runs", "updates"} (upper bounds)."""
+    seeds = list(seeds) + [list(seeds)[-1]] * max(0, rounds - len(seeds))
+    per_round, alive = [], int(n_alphas)
+    for r in range(rounds):
+        per_round.append((alive, int(seeds[r]), int(first_steps * eta ** r)))
+        alive = math.ceil(alive / eta) if r == 0 else max(math.ceil(alive / eta), math.ceil((n_alphas - 1) / eta))
+        alive = max(alive, 1)
+    runs = sum(a * k for a, k, _ in per_round)
+    updates = sum(a * k * n for a, k, n in per_round)
+    if validate_seeds and per_round:
+        extra = (int(n_alphas) + 2) * int(validate_seeds)      # the ladder, the paper's α, the adaptive α
+        runs += extra
+        updates += extra * per_round[-1][2]
+    return {"rounds": per_round, "runs": runs, "updates": updates}
+
+
+def cost_text(cost: dict) -> str:
+    """:func:`plan_cost` in a sentence."""
+    rounds = "; ".join(f"round {r + 1}: {a} α × {k} seed{'s' * (k != 1)} × {n:,} updates"
+                       for r, (a, k, n) in enumerate(cost["rounds"]))
+    return f"at most {cost['runs']} runs, {cost['updates']:,} updates ({rounds})"
+
+
 # ----------------------------------------------------------------------------- the D4RL runner
 
 def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data: str | None = None,
@@ -445,36 +475,64 @@ def markdown(task: str, result: Result, command: str) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="cvp-tune-alpha", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    import textwrap
+
+    from impls.common.cli_text import plain
+    from impls.data.forge import DEFAULT_SIZE
+
+    default_cost = cost_text(plan_cost(len(DEFAULT_ALPHAS)))
+    epilog = textwrap.fill(f"Cost with the defaults: {default_cost}; --eval-episodes adds that many episodes at each "
+                           "run's end, --validate-seeds N adds at most (ladder + 2) × N runs at the last round's "
+                           "budget. The tool prints its plan's cost before it trains; finished runs are read, not "
+                           "retrained.", width=100)
+    p = argparse.ArgumentParser(prog="cvp-tune-alpha", description=plain(__doc__),
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     p.add_argument("task", help="a D4RL task, e.g. hopper-medium (its data: the full profile's sources), or "
                    "maze/goal_directed, maze/all_directions (App. F's deep maze)")
     p.add_argument("--algorithm", default="cvp_sac", choices=["cvp_sac", "cvp_td3"],
-                   help="the CVP agent (cvp_td3: the maze only)")
-    p.add_argument("--alphas", type=float, nargs="+", default=list(DEFAULT_ALPHAS))
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--eta", type=int, default=2)
-    p.add_argument("--first-steps", type=int, default=5000, help="updates in round 1 (x eta each round)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 2], help="seeds per round")
+                   help="the CVP agent (cvp_td3: the maze only); default: %(default)s")
+    p.add_argument("--alphas", type=float, nargs="+", default=list(DEFAULT_ALPHAS), metavar="ALPHA",
+                   help="the ladder of α to choose from (default: " + " ".join(f"{a:g}" for a in DEFAULT_ALPHAS)
+                   + ", Table 4's span and one decade below)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="rounds of successive halving (default: %(default)s)")
+    p.add_argument("--eta", type=int, default=2,
+                   help="each round keeps 1/eta of the stable α and trains eta times longer (default: %(default)s)")
+    p.add_argument("--first-steps", type=int, default=5000,
+                   help="updates per run in round 1 (x eta each round; default: %(default)s)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 2], metavar="N",
+                   help="seeds per round (the last repeats; default: 1 2 2)")
     p.add_argument("--data", help="a data source id (e.g. forged/hopper-medium-v0; default: the full profile's)")
-    p.add_argument("--data-size", type=int, help="transitions of a forged --data source (default: the forge's)")
-    p.add_argument("--eval-episodes", type=int, default=0, help="score each run too (validation; 0: no simulator)")
+    p.add_argument("--data-size", type=int, metavar="N",
+                   help=f"transitions of a forged --data source (default: the forge's, {DEFAULT_SIZE})")
+    p.add_argument("--eval-episodes", type=int, default=0,
+                   help="score each run too (validation; 0: no simulator); default: %(default)s")
     p.add_argument("--width", type=int, help="hidden width of actor and critics (default: the paper's 256; "
                    "on the maze the deep rows' default)")
     p.add_argument("--validate-seeds", type=int, default=0,
                    help="validation: train every α of the ladder, the paper's α and the adaptive α with this many "
                    "seeds at the last round's budget and write the regret table (needs the ground truth: on D4RL "
-                   "tasks --eval-episodes > 0)")
+                   "tasks --eval-episodes > 0); default: %(default)s, no validation")
     p.add_argument("--adaptive-start", type=float,
                    help="validation: the adaptive α's starting value (default: the geometric mean of the ladder's "
                    "ends, so that it knows nothing the tool does not)")
     p.add_argument("--adaptive-lr", type=float, help="validation: the adaptive α's dual step (adaptive_alpha_lr; "
                    "default: the agents' 1e-3)")
-    p.add_argument("--executor", choices=["local", "ray", "inline"], default="local")
-    p.add_argument("--address")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", type=Path, default=Path("reports/tune_alpha"))
+    p.add_argument("--executor", choices=["local", "ray", "inline"], default="local",
+                   help="where the runs train: local worker processes, a Ray instance or cluster, or this process "
+                        "(default: %(default)s)")
+    p.add_argument("--address", help="with --executor ray: the Ray cluster's address (default: start a local Ray)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="local worker processes, runs trained at once (default: %(default)s)")
+    p.add_argument("--out", type=Path, default=Path("reports/tune_alpha"),
+                   help="report root: OUT/<task>/README.md, result.json and the run files in OUT/<task>/runs "
+                        "(default: %(default)s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     overrides = ({"actor_hidden": [args.width] * 3, "critic_hidden": [args.width] * 3} if args.width else {})
     out_dir = args.out / args.task.replace("/", "_")
@@ -497,6 +555,10 @@ def main(argv: list[str] | None = None) -> int:
                                       eval_episodes=args.eval_episodes, overrides=overrides,
                                       executor=args.executor, workers=args.workers, address=args.address,
                                       adaptive_lr=args.adaptive_lr)
+        cost = plan_cost(len(args.alphas), rounds=args.rounds, eta=args.eta, first_steps=args.first_steps,
+                         seeds=args.seeds, validate_seeds=args.validate_seeds)
+        print(f"cvp-tune-alpha: {args.task}: the plan trains {cost_text(cost)}; runs already in "
+              f"{out_dir / 'runs'} are read, not retrained", file=sys.stderr, flush=True)
         result = successive_halving(args.alphas, evaluate, rounds=args.rounds, eta=args.eta,
                                     first_steps=args.first_steps, seeds=args.seeds)
         if args.validate_seeds:
