@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from impls.experiments import claims, d4rl_report, gp_report_claims, gp_report_runs
+from impls.experiments import claims, d4rl_report_claims, gp_report_claims, gp_report_runs
 
 
 def test_both_experiments_register_their_rules_in_one_registry():
@@ -13,7 +13,7 @@ def test_both_experiments_register_their_rules_in_one_registry():
                  "reach_all", "fail_to_reach", "td3_diverges", "sweep_counts", "in_support",  # GP checks
                  "hanging_std_ratio", "probe_action", "deep_reach", "deep_probe"):
         assert name in claims.RULES, name
-    assert d4rl_report.evaluate_claim.__module__ == "impls.experiments.d4rl_report"
+    assert d4rl_report_claims.evaluate_claim.__module__ == "impls.experiments.d4rl_report_claims"
 
 
 def test_every_gp_check_names_a_known_rule_and_a_paper_claim():

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from impls.common import stability
 from impls.data import sources
-from impls.experiments import d4rl
+from impls.experiments import d4rl, d4rl_profiles
 
 PAPER = Path(__file__).resolve().parents[1] / "reports" / "paper"
 
@@ -127,8 +128,8 @@ def test_supportable_q_is_the_best_discounted_suffix_return():
             j, k = j + 1, k + 1
         best = max(best, g)
         suffixes.append(g)
-    assert d4rl.supportable_q(r, terminals, timeouts, gamma) == pytest.approx(best)
-    np.testing.assert_allclose(d4rl.returns_to_go(r, terminals, timeouts, gamma), suffixes)   # each transition's
+    assert stability.supportable_q(r, terminals, timeouts, gamma) == pytest.approx(best)
+    np.testing.assert_allclose(stability.returns_to_go(r, terminals, timeouts, gamma), suffixes)   # each transition's
 
 
 def test_an_extending_profile_adds_runs_and_keeps_every_base_run(tmp_path, monkeypatch):
@@ -146,7 +147,7 @@ def test_an_extending_profile_adds_runs_and_keeps_every_base_run(tmp_path, monke
     assert [c["id"] for c in prof["claims"]] == [c["id"] for c in d4rl.load_profile("quick")["claims"]]
 
     # an extension may not redefine a base group, nor change a setting every base run reads
-    monkeypatch.setattr(d4rl, "PROFILE_DIR", tmp_path)
+    monkeypatch.setattr(d4rl_profiles, "PROFILE_DIR", tmp_path)
     (tmp_path / "base.yaml").write_text("steps: 10\nseeds: [0]\ndatasets: {hopper-medium: {id: forged/hopper-medium-v0}}\n"
                                         "groups: {g: {tasks: [hopper-medium], algorithms: [sac]}}\n")
     (tmp_path / "clash.yaml").write_text("extends: base\ngroups: {g: {tasks: [hopper-medium], algorithms: [cql]}}\n")

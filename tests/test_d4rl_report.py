@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from impls.experiments import d4rl_report, stats
+from impls.experiments import d4rl_report, d4rl_report_claims, d4rl_report_runs, d4rl_report_tables, stats
 
 pytestmark = pytest.mark.suite
 
@@ -152,7 +152,7 @@ def _our_part(cell: str) -> str:
 def test_table1_cells_are_numpy_means_and_sample_stds(report):
     _, text, _ = report
     row = _row(text, "hopper-m")
-    columns = list(d4rl_report.TABLE1_COLUMNS)
+    columns = list(d4rl_report_runs.TABLE1_COLUMNS)
     for alg in ("cvp_sac", "sac", "cql"):
         scores = np.array(SCORES[(alg, "hopper-medium")])
         expected = f"{scores.mean():.1f}±{scores.std(ddof=1):.1f}"
@@ -170,7 +170,7 @@ def test_table1_cells_are_numpy_means_and_sample_stds(report):
 
 def test_table1_bolding_of_ours(report):
     _, text, _ = report
-    columns = list(d4rl_report.TABLE1_COLUMNS)
+    columns = list(d4rl_report_runs.TABLE1_COLUMNS)
     # hopper-m: best is CVP-SAC (mean 65, std 5) -> bound 60: CQL (mean 56.33) is not bold, SAC not.
     row = _row(text, "hopper-m")
     assert _our_part(row[1 + columns.index("cvp_sac")]).startswith("**")
@@ -186,19 +186,19 @@ def test_bold_rule_by_hand():
     means = {"a": 10.0, "b": 9.5, "c": 9.0, "d": 8.0, "e": float("nan")}
     stds = {"a": 1.0, "b": 3.0, "c": 0.1, "d": 5.0, "e": None}
     # Best a: bound 10 - 1 = 9; b (9.5) above it, c exactly at it (the paper leaves ties plain), d below.
-    assert d4rl_report.bold_mask(means, stds) == {"a": True, "b": True, "c": False, "d": False, "e": False}
+    assert d4rl_report_tables.bold_mask(means, stds) == {"a": True, "b": True, "c": False, "d": False, "e": False}
     # The paper's own hopper-m row: best CVP-SAC 72.2±20.0, bound 52.2 -> BC, CQL, TD3+BC, IQL bold, SAC not.
-    paper = d4rl_report.paper_table1(PAPER)["hopper-m"]
-    mask = d4rl_report.bold_mask({k: v[0] for k, v in paper.items()}, {k: v[1] for k, v in paper.items()})
+    paper = d4rl_report_runs.paper_table1(PAPER)["hopper-m"]
+    mask = d4rl_report_tables.bold_mask({k: v[0] for k, v in paper.items()}, {k: v[1] for k, v in paper.items()})
     assert mask == {"bc": True, "sac": False, "cql": True, "td3_bc": True, "iql": True, "cvp_sac": True}
 
 
 def test_task_names_map_to_the_papers():
-    assert d4rl_report.paper_task_name("hopper-medium-replay") == "hopper-m-r"
-    assert d4rl_report.paper_task_name("walker2d-medium-expert") == "walker2d-m-e"
-    assert d4rl_report.paper_task_name("halfcheetah-random") == "halfcheetah-r"
+    assert d4rl_report_runs.paper_task_name("hopper-medium-replay") == "hopper-m-r"
+    assert d4rl_report_runs.paper_task_name("walker2d-medium-expert") == "walker2d-m-e"
+    assert d4rl_report_runs.paper_task_name("halfcheetah-random") == "halfcheetah-r"
     with pytest.raises(ValueError, match="hopper-foo"):
-        d4rl_report.paper_task_name("hopper-foo")
+        d4rl_report_runs.paper_task_name("hopper-foo")
 
 
 def test_claims_rows_and_missing_run(report):
@@ -227,7 +227,7 @@ def _collapse(naive_scores, ours_scores, naive_diverged=(), ours_diverged=(), st
     records += [run_record("cvp_sac", "hopper-medium", s, sc, diverged={"step": 1} if s in ours_diverged else None,
                            steps=steps) for s, sc in enumerate(ours_scores)]
     claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
-    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)["reproduced"]
+    return d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)["reproduced"]
 
 
 def test_mean_interval_of_two_seeds_is_their_range():
@@ -259,7 +259,7 @@ def test_collapse_reports_q_over_supportable():
     records = [run_record("sac", "hopper-medium", 0, 1.0, q1_max=(10.0, 450.0, 300.0), supportable_q=150.0),
                run_record("cvp_sac", "hopper-medium", 0, 50.0, q1_max=(10.0, 75.0), supportable_q=150.0)]
     claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
-    row = d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    row = d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
     assert "max Q/supportable 3.00" in row["we_get"] and "max Q/supportable 0.50" in row["we_get"]
 
 
@@ -267,7 +267,7 @@ def _at_least(ours_scores, baseline_scores, steps=200_000):
     records = [run_record("cvp_sac", "hopper-medium", s, sc, steps=steps) for s, sc in enumerate(ours_scores)]
     records += [run_record("cql", "hopper-medium", s, sc, steps=steps) for s, sc in enumerate(baseline_scores)]
     claim = {"id": "c", "rule": "at_least", "tasks": ["hopper-medium"], "ours": "cvp_sac", "baseline": "cql"}
-    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    return d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
 
 
 def test_at_least_rule_three_verdicts():
@@ -290,18 +290,18 @@ def test_at_least_over_the_average_of_tasks():
         records += [run_record("cql", task, s, sc) for s, sc in enumerate(base)]
     records = [{**r, "run": {**r["run"], "steps": 200_000}} for r in records]
     claim = {"id": "c", "rule": "at_least", "tasks": list(scores), "ours": "cvp_sac", "baseline": "cql"}
-    every = d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
-    average = d4rl_report.evaluate_claim({**claim, "over": "average"}, as_runs(*records), plan_of(records), reps=REPS)
+    every = d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    average = d4rl_report_claims.evaluate_claim({**claim, "over": "average"}, as_runs(*records), plan_of(records), reps=REPS)
     assert every["reproduced"] == "no" and average["reproduced"] == "yes"     # 15 < 45 on one task; 55 >= 45 on average
     assert "average over the 2 tasks: cvp_sac 55.0 vs cql 45.0 (higher on 1 of 2 tasks)" in average["we_get"]
     with pytest.raises(ValueError, match="'over' must be"):
-        d4rl_report.evaluate_claim({**claim, "over": "median"}, as_runs(*records), plan_of(records), reps=REPS)
+        d4rl_report_claims.evaluate_claim({**claim, "over": "median"}, as_runs(*records), plan_of(records), reps=REPS)
 
 
 def _fig10(**kwargs):
     records = fig10_records(**{"seeds": (0, 1), "steps": 200_000, **kwargs})
     claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}
-    return d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+    return d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
 
 
 def test_alpha_diagnostics_rule():
@@ -335,12 +335,12 @@ def test_alpha_diagnostics_needs_three_alphas():
     records = fig10_records()[:2]
     claim = {"id": "f", "rule": "alpha_diagnostics", "task": "hopper-medium", "group": "fig10"}
     with pytest.raises(ValueError, match="exactly 3 alpha values"):
-        d4rl_report.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
+        d4rl_report_claims.evaluate_claim(claim, as_runs(*records), plan_of(records), reps=REPS)
 
 
 def test_unknown_rule_raises_naming_it():
     with pytest.raises(ValueError, match="'beats_everything'"):
-        d4rl_report.evaluate_claim({"id": "x", "rule": "beats_everything"}, {}, [], reps=REPS)
+        d4rl_report_claims.evaluate_claim({"id": "x", "rule": "beats_everything"}, {}, [], reps=REPS)
 
 
 def test_claim_with_no_runs_says_not_run():
@@ -349,7 +349,7 @@ def test_claim_with_no_runs_says_not_run():
             {"run_id": "sac__hopper-medium__default__seed0", "algorithm": "sac", "task": "hopper-medium",
              "groups": ["table1"], "seed": 0, "steps": 10, "label": "default", "status": "blocked", "reason": "no data"}]
     claim = {"id": "c", "rule": "collapse", "tasks": ["hopper-medium"], "naive": "sac", "ours": "cvp_sac"}
-    assert d4rl_report.evaluate_claim(claim, {}, plan, reps=REPS)["reproduced"] == "not run (0 of 2 runs)"
+    assert d4rl_report_claims.evaluate_claim(claim, {}, plan, reps=REPS)["reproduced"] == "not run (0 of 2 runs)"
 
 
 def test_table5_percentages_from_the_csv(report):
@@ -541,20 +541,20 @@ def test_sensitivity_section_pairs_each_study_with_its_baseline_runs():
     runs = as_runs(*base, *study, other_task)
     entry = {"id": "actor_lr", "claims": ["sac_collapses"], "task": "hopper-medium", "group": "sens",
              "baseline": "table1", "key": "actor_lr", "question": "faster actor?"}
-    rows = d4rl_report.sensitivity_rows(entry, runs)
+    rows = d4rl_report_tables.sensitivity_rows(entry, runs)
     # the study's algorithms only (no sac study runs, so no sac rows), baseline first
     assert [(r["algorithm"], r["baseline"]) for r in rows] == [("cvp_sac", True), ("cvp_sac", False)]
     assert rows[0]["scores"] == [4.0, 10.0] and rows[1]["scores"] == [30.0, 50.0]
     assert rows[1]["mean"] == pytest.approx(40.0) and rows[1]["std"] == pytest.approx(np.std([30, 50], ddof=1))
     assert rows[1]["q_ratio"] == [pytest.approx(250.0 / 200.0)] * 2
-    lines = d4rl_report.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study]))
+    lines = d4rl_report_tables.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study]))
     text = "\n".join(lines)
     assert "| cvp_sac | 3e-05 * | 0: 4.0, 1: 10.0 |" in text and "| cvp_sac | 0.0003 | 0: 30.0, 1: 50.0 | 40.0 ± 14.1 | 1.25, 1.25 |" in text
     # a study whose runs are not all done says so instead of a table
     missing = {"run_id": "x", "task": "hopper-medium", "groups": ["sens"], "status": "todo"}
-    lines = d4rl_report.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study], [missing]))
+    lines = d4rl_report_tables.sensitivity_section({"sensitivity": [entry]}, runs, plan_of([*base, *study], [missing]))
     assert "Not run (2 of 3 runs)." in lines
-    assert d4rl_report.sensitivity_section({}, runs, []) == []
+    assert d4rl_report_tables.sensitivity_section({}, runs, []) == []
 
 
 def test_every_run_shows_the_loops_rate_without_evaluation_and_its_share_in_updates(tmp_path):
@@ -580,10 +580,10 @@ def test_projection_names_the_calibration_machines_and_warns_when_they_differ():
     def calib(alg, m):
         return {"algorithm": alg, "groups": ["calibration"], "updates_per_s": 5.0, **({"machine": m} if m else {})}
 
-    same = "\n".join(d4rl_report.projection_section({"a": calib("cql", avx2), "b": calib("sac", avx2)}, plan,
+    same = "\n".join(d4rl_report_tables.projection_section({"a": calib("cql", avx2), "b": calib("sac", avx2)}, plan,
                                                     Path("/nonexistent")))
     assert "Measured on: AMD EPYC (2 logical cores, avx2): cql, sac." in same and "different machines" not in same
-    mixed = "\n".join(d4rl_report.projection_section({"a": calib("cql", amx), "b": calib("sac", avx2),
+    mixed = "\n".join(d4rl_report_tables.projection_section({"a": calib("cql", amx), "b": calib("sac", avx2),
                                                       "c": calib("iql", None)}, plan, Path("/nonexistent")))
     assert "Intel Xeon (4 logical cores, amx): cql" in mixed and "not recorded: iql" in mixed
     assert "different machines" in mixed

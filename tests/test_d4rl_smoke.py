@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from impls.experiments import d4rl
+from impls.experiments import d4rl, d4rl_profiles
 
 
 def _records(runs_dir: Path) -> dict[str, dict]:
@@ -95,7 +95,7 @@ def test_jax_seed_batches_train_each_seed_as_its_own_run(data_dir, tmp_path, mon
     pytest.importorskip("jax")
     monkeypatch.setenv("CVP_DATASETS_DIR", str(data_dir))
     (tmp_path / "full.yaml").write_text((d4rl.PROFILE_DIR / "full.yaml").read_text())   # the report's projection
-    monkeypatch.setattr(d4rl, "PROFILE_DIR", tmp_path)
+    monkeypatch.setattr(d4rl_profiles, "PROFILE_DIR", tmp_path)
     (tmp_path / "vmap.yaml").write_text(VMAP_PROFILE)
     planned = d4rl.plan(d4rl.load_profile("vmap") | {"jax_where_supported": True})
     work = d4rl.as_runs(planned, vmap_seeds=True)

@@ -2,7 +2,7 @@
 ``q_policy_max`` (the largest min-Q at the actor's sampled actions over the batch) and
 ``q_pseudo_max`` (the largest Q1 over Alg. 2's 2|B|n pseudo pairs), recomputed here from the
 agent's networks at the update's starting parameters, on the faithful and the fused update; and
-the data's returns-to-go (impls.experiments.d4rl.returns_to_go) by brute force in test_d4rl_plan."""
+the data's returns-to-go (impls.common.stability.returns_to_go) by brute force in test_d4rl_plan."""
 
 from __future__ import annotations
 

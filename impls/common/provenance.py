@@ -6,6 +6,10 @@ import importlib.metadata
 import os
 import platform
 import subprocess
+from pathlib import Path
+
+#: the repository's root (the folder above ``impls/``)
+REPO = Path(__file__).resolve().parents[2]
 
 #: the packages whose versions every results file records (nox installs them from constraints.txt)
 VERSIONED_PACKAGES = ("hypothesis", "numpy", "scipy", "jax", "jaxlib", "torch", "pytest")
@@ -65,3 +69,9 @@ def versions_line(versions: dict[str, str] | None) -> str:
     if not versions:
         return "not recorded"
     return ", ".join(f"{name} {version}" for name, version in versions.items())
+
+
+def portable(text: str) -> str:
+    """``text`` with this checkout's and this user's paths written as the repository-relative path and
+    ``~`` (a report must not depend on where the repository or the home directory lie)."""
+    return text.replace(str(REPO) + "/", "").replace(str(Path.home()), "~")

@@ -54,6 +54,13 @@ def returns_to_go(rewards, terminals, timeouts, gamma: float) -> np.ndarray:
     return out
 
 
+def supportable_q(rewards, terminals, timeouts, gamma: float) -> float:
+    """The largest discounted return of any trajectory suffix in the data: what a critic of the
+    data's own behaviour can support. Its limits: a policy that stitches pieces of trajectories
+    can be worth more, and the trainer's q1_max is the largest Q over one batch of data pairs."""
+    return float(returns_to_go(rewards, terminals, timeouts, gamma).max())
+
+
 @dataclass(frozen=True)
 class DataScale:
     """What the thresholds are made of: the reward range the critic trains on, γ, μ_Q and the
@@ -79,6 +86,13 @@ class DataScale:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
         rtg = returns_to_go(rewards, np.asarray(terminals), np.asarray(timeouts), gamma)
         return cls(float(rewards.min()), float(rewards.max()), float(gamma), float(mu_q), float(rtg.mean()))
+
+
+def stability_scale(prepared, gamma: float) -> dict:
+    """A run file's ``stability_scale`` (:class:`DataScale`'s fields) for the prepared data
+    (:func:`impls.common.preprocess.prepare`: its mean return-to-go is the one it computed)."""
+    return {"r_min": float(prepared.rewards.min()), "r_max": float(prepared.rewards.max()), "gamma": float(gamma),
+            "mu_q": float(prepared.mu_q), "mean_return_to_go": float(prepared.mean_return_to_go)}
 
 
 @dataclass

@@ -30,6 +30,12 @@ import tempfile
 import time
 from pathlib import Path
 
+# Nothing imported at the top loads numpy or a framework: the measuring child (``__main__`` below)
+# pins itself to its core before any of them starts threads. The modules that do (the trainer, the
+# data loaders, the runner, the plan, the report's run files) are imported where they are used.
+from impls.common.deep_configs import build_configs, family_of
+from impls.common.provenance import git_commit, machine, machine_line
+
 CALIBRATION_FILE = "calibration.json"
 #: seconds one measurement aims at (the expected cost sets the number of updates)
 TARGET_S = 20.0
@@ -45,9 +51,7 @@ def shape_of(run) -> str:
 
 def _width_factor(run) -> float:
     """An SAC-family update's cost relative to 3 x 128 (~ width squared); other families are timed at
-    their own widths by d4rl._relative_cost already. Clamped, so tiny test networks stay short."""
-    from impls.common.deep_configs import family_of
-
+    their own widths by d4rl_plan.relative_cost already. Clamped, so tiny test networks stay short."""
     if family_of(run.algorithm) != "sac":
         return 1.0
     hidden = run.settings.get("critic_hidden") or (128,)
@@ -63,15 +67,14 @@ def shapes(planned: list) -> dict[str, object]:
 
 
 def updates_for(run, base: int = BASE_UPDATES) -> int:
-    from impls.experiments.d4rl import _relative_cost
+    from impls.experiments.d4rl_plan import relative_cost  # loads numpy: see the imports above
 
-    return min(25 * base, max(100, int(round(base / (_relative_cost(run.algorithm) * _width_factor(run)), -1))))
+    return min(25 * base, max(100, int(round(base / (relative_cost(run.algorithm) * _width_factor(run)), -1))))
 
 
 def _measure(run_pickle: str, updates: int, out: str) -> None:
     """Child process: train ``updates`` updates of the pickled run (no evaluation) and print the rate."""
-    from impls.common.deep_configs import build_configs
-    from impls.common.training import train
+    from impls.common.training import train  # here, after the pinning: see the imports above
     from impls.data import loaders
 
     run = pickle.loads(Path(run_pickle).read_bytes())
@@ -90,7 +93,7 @@ def _measure(run_pickle: str, updates: int, out: str) -> None:
 
 
 def _spawn(run_pickle: Path, updates: int, core: int, out: Path) -> subprocess.Popen:
-    from impls.experiments.runs import WORKER_ENV
+    from impls.experiments.runs import WORKER_ENV  # loads numpy: see the imports above
 
     env = {**os.environ, **WORKER_ENV, "CVP_PINNED_CORE": str(core)}
     return subprocess.Popen([sys.executable, "-m", "impls.experiments.calibration", str(run_pickle), str(updates),
@@ -106,8 +109,7 @@ def _collect(proc: subprocess.Popen, what: str) -> float:
 
 def calibrate(out_dir: Path, profile: dict, planned: list, updates: int | None = None, echo=print) -> Path:
     """Measure every shape of the plan (alone and two at once, pinned) and write calibration.json."""
-    from impls.common.provenance import git_commit, machine
-    from impls.experiments.runs import usable_cores
+    from impls.experiments.runs import usable_cores  # loads numpy: see the imports above
 
     cores = usable_cores()
     if len(cores) < 2:
@@ -233,8 +235,7 @@ def remaining_updates(planned: list, status: list[dict]) -> dict[str, int]:
 
 
 def projection_text(out_dir: Path, profile: dict, planned: list, status: list[dict]) -> str:
-    from impls.common.provenance import machine_line
-    from impls.experiments.d4rl_report import load_runs
+    from impls.experiments.d4rl_report_runs import load_runs  # loads numpy: see the imports above
 
     files = list(load_runs(Path(out_dir) / "runs").values())
     return "\n".join(projection_lines(load(out_dir), planned, remaining_updates(planned, status),

@@ -40,6 +40,13 @@ import sys
 import time
 from pathlib import Path
 
+from impls.common.provenance import machine
+from impls.common.training import framework as load_framework
+from impls.common.training import read_checkpoint
+from impls.experiments import calibration, runs
+from impls.experiments.d4rl_plan import execution_order, plan
+from impls.experiments.d4rl_profiles import load_profile
+
 #: what a parked run holds: what :func:`impls.common.training.train` resumes from
 PARKED_FILES = ("checkpoint.pt", "metrics.jsonl", "config.json")
 PARKED_META = "parked.json"
@@ -66,9 +73,6 @@ def _sha256(path: Path) -> str:
 def _checkpoint_step(path: Path, framework: str) -> int | None:
     """The step of the readable, digest-checked checkpoint at ``path``; None when there is none
     (a damaged one falls back to checkpoint.prev.pt exactly as a resume would)."""
-    from impls.common.training import framework as load_framework
-    from impls.common.training import read_checkpoint
-
     if not path.exists() and not path.with_name("checkpoint.prev.pt").exists():
         return None
     ck = read_checkpoint(path, required=("step",), echo=lambda m: print(m, file=sys.stderr),
@@ -97,16 +101,12 @@ def parked(out_dir: Path) -> dict[str, dict]:
 
 
 def _done(run, runs_dir: Path) -> bool:
-    from impls.experiments import runs
-
     return runs.is_done(runs.Run(run.run_id, run.fingerprint, "", arrays=False), runs_dir)
 
 
 def park_run(run, out_dir: Path) -> dict | None:
     """Copy run ``run``'s latest checkpoint (with the metrics and config it resumes with) from its work
     dir to the tracked store; the parked.json written, or None when there is nothing newer to park."""
-    from impls.common.provenance import machine
-
     name = f"{run.run_id}-{run.work_key}"
     work = Path(out_dir) / "runs" / "_work" / name
     step = _checkpoint_step(work / "checkpoint.pt", run.settings.get("framework", "torch"))
@@ -249,8 +249,6 @@ def status_rows(out_dir: Path, planned: list, work_dirs: bool = True) -> list[di
     """One row per planned run: done (its run file), parked (step), in progress (its work dir's step), to do.
     ``work_dirs=False``: from tracked files only (run files and parked checkpoints: what a report may read,
     so that a fresh clone regenerates it byte for byte)."""
-    from impls.experiments.d4rl import execution_order
-
     runs_dir = Path(out_dir) / "runs"
     store = parked(out_dir)
     rows = []
@@ -276,10 +274,8 @@ def status_rows(out_dir: Path, planned: list, work_dirs: bool = True) -> list[di
 
 
 def _load(profile: str):
-    from impls.experiments import d4rl
-
-    prof = d4rl.load_profile(profile)
-    return prof, d4rl.plan(prof, resolve_data=False)
+    prof = load_profile(profile)
+    return prof, plan(prof, resolve_data=False)
 
 
 def main(argv=None) -> int:
@@ -309,12 +305,8 @@ def main(argv=None) -> int:
         left = sum(r["steps"] - r["at"] for r in rows if r["state"] not in ("done", "diverged"))
         done = sum(1 for r in rows if r["state"] in ("done", "diverged"))
         print(f"[campaign] {done}/{len(rows)} runs done; {left:,} updates left")
-        from impls.experiments import calibration
-
         print(calibration.projection_text(out_dir, prof, planned, rows))
     elif args.command == "calibrate":
-        from impls.experiments import calibration
-
         calibration.calibrate(out_dir, prof, planned, updates=args.updates)
     return 0
 

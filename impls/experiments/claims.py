@@ -5,7 +5,7 @@ it and the rule's parameters (which runs, which threshold). The GP experiment's 
 ``impls/paper/gp_claims.json`` (``checks``), the D4RL profiles' in ``configs/d4rl/*.yaml``
 (``claims``). A **rule** is a function ``rule(claim, evidence) -> [row, ...]`` registered under
 its name with :func:`rule`; the GP rules are in :mod:`impls.experiments.gp_report_claims`, the D4RL
-rules in :mod:`impls.experiments.d4rl_report`. Every rule returns rows of one shape
+rules in :mod:`impls.experiments.d4rl_report_claims`. Every rule returns rows of one shape
 (:data:`ROW_KEYS`): what is claimed, the paper's number, ours, the runs it comes from (seeds x
 steps) and the verdict.
 

@@ -29,7 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.experiments import stats
+from impls.common.provenance import machine_line
+from impls.experiments import calibration, campaign, d4rl_plan, plotting, stats
+from impls.experiments.d4rl_report_figures import color, save
+from impls.experiments.d4rl_report_runs import critic_widths, table1_runs
 
 #: the trend is fitted over the last TREND_SHARE of the planned updates
 TREND_SHARE = 0.30
@@ -74,7 +77,7 @@ def interval(x: list[float], y: list[float] | None, reps: int, seed: int = stats
 
 
 def verdict(lo_hi, threshold: float, higher_is_yes: bool, difference: bool) -> str:
-    """yes / no / not decided, by the claims' rules (d4rl_report.score_outcome, comparison_outcome):
+    """yes / no / not decided, by the claims' rules (d4rl_report_claims.score_outcome, comparison_outcome):
     a difference holds when its interval is at or above 0; a threshold rule when the interval is at
     or above it (``higher_is_yes``) or strictly below it; an interval across it decides nothing."""
     if lo_hi is None:
@@ -263,19 +266,17 @@ def _shift(iv, row):
 def width_check_rows(runs: dict, group: str = "width_check") -> list[dict]:
     """For each algorithm of the width-check group: its 3 x 256 run(s) and the 3 x 128 Table 1 runs of
     the same algorithm, task and seeds, their scores at the width-check's evaluation steps."""
-    from impls.experiments.d4rl_report import _widths, table1_runs
-
     wide = [r for r in runs.values() if group in r.get("groups", [])]
     out = []
     for r in sorted(wide, key=lambda r: (r["algorithm"], r["seed"])):
         narrow = [n for n in table1_runs(runs, r["algorithm"], r["task"]) if n["seed"] == r["seed"]]
         s_w, v_w = curve(r)
-        row = {"algorithm": r["algorithm"], "task": r["task"], "seed": r["seed"], "wide": _widths(r),
+        row = {"algorithm": r["algorithm"], "task": r["task"], "seed": r["seed"], "wide": critic_widths(r),
                "steps": [int(s) for s in s_w], "wide_scores": [float(v) for v in v_w], "narrow": None}
         if narrow:
             s_n, v_n = curve(narrow[0])
             at = {int(s): float(v) for s, v in zip(s_n, v_n)}
-            row["narrow"] = _widths(narrow[0])
+            row["narrow"] = critic_widths(narrow[0])
             row["narrow_scores"] = [at.get(int(s)) for s in s_w]
         out.append(row)
     return out
@@ -313,13 +314,7 @@ def width_check_section(runs: dict, out_dir: Path, prefix: str) -> list[str]:
 
 
 def _width_figure(runs: dict, rows: list[dict], path: Path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from impls.experiments.d4rl_report import _color, _save, table1_runs
-
+    plt = plotting.pyplot()
     algs = sorted({r["algorithm"] for r in rows})
     fig, axes = plt.subplots(1, len(algs), figsize=(5 * len(algs), 3.5), squeeze=False)
     wide = {(r["algorithm"], r["seed"]): r for r in runs.values() if "width_check" in r.get("groups", [])}
@@ -328,26 +323,23 @@ def _width_figure(runs: dict, rows: list[dict], path: Path):
         for n in table1_runs(runs, alg, rows[0]["task"]):
             s, v = curve(n)
             keep = s <= horizon
-            ax.plot(s[keep], v[keep], color=_color(alg), alpha=0.35, lw=1, label=f"3×128 seed {n['seed']}")
+            ax.plot(s[keep], v[keep], color=color(alg), alpha=0.35, lw=1, label=f"3×128 seed {n['seed']}")
         for (a, seed), r in sorted(wide.items()):
             if a == alg:
                 s, v = curve(r)
-                ax.plot(s, v, color=_color(alg), lw=2.2, ls="--", label=f"3×256 seed {seed}")
+                ax.plot(s, v, color=color(alg), lw=2.2, ls="--", label=f"3×256 seed {seed}")
         ax.set_title(f"{alg}: width check")
         ax.set_xlabel("updates")
         ax.set_ylabel("normalised score")
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 # ----------------------------------------------------------------------------- the projection
 
 def projection_section(out_dir: Path, profile: dict, plan: list[dict], runs: dict) -> list[str]:
     """Wall time left at the calibrated rates, with the campaign's state (done / parked / in progress)."""
-    from impls.common.provenance import machine_line
-    from impls.experiments import calibration, campaign, d4rl
-
-    planned = d4rl.plan(profile, resolve_data=False)
+    planned = d4rl_plan.plan(profile, resolve_data=False)
     status = campaign.status_rows(out_dir, planned, work_dirs=False)     # tracked state only: a stable report
     counts = defaultdict(int)
     for s in status:

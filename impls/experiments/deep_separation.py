@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from impls.common.stability import supportable_q
 from impls.experiments import runs
-from impls.experiments.d4rl import supportable_q
 
 ENV_ID = "Hopper-v5"
 ALGORITHMS = {"sac": {}, "cvp_sac": {"alpha": 1e-4, "mu_q": "rp"}}     # Table 4: hopper-random

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
+from impls.common.stability import stability_scale
 from impls.experiments import gp_report, runs
 
 CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (importlib.resources)
@@ -500,7 +501,6 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
     from impls.data.loaders import load_dataset
     from impls.envs import maze
-    from impls.experiments.d4rl import stability_scale
 
     algorithm = spec.params["algorithm"]
     settings = {**maze_deep_settings(spec, cfg), "seed": spec.seed, "progress": False, "num_threads": 1,

@@ -46,7 +46,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from impls.common import stability
-from impls.experiments import stats
+from impls.common.deep_configs import SACConfig
+from impls.experiments import d4rl_plan, stats
+from impls.experiments.d4rl_profiles import load_profile
+from impls.experiments.runs import execute_plan, make_executor
 
 #: the default ladder: Table 4's α span (1e-5 ... 1e-1) and one decade below
 DEFAULT_ALPHAS = (1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
@@ -146,9 +149,7 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
     """``evaluate`` for :func:`successive_halving` on a D4RL task: the reproduction's planner and
     executors; run files in ``out_dir/runs``. ``evaluate(..., adaptive=True)`` trains the adaptive α
     (``adaptive_alpha``) from each given α instead."""
-    from impls.experiments import d4rl, runs
-
-    full = d4rl.load_profile("full")
+    full = load_profile("full")
     if task not in full["datasets"]:
         raise ValueError(f"unknown D4RL task {task!r}; choose from {', '.join(sorted(full['datasets']))}")
     dataset = ({"id": data, **({"size": int(data_size)} if data_size else {})} if data is not None
@@ -167,13 +168,13 @@ def d4rl_evaluator(task: str, out_dir: Path, *, algorithm: str = "cvp_sac", data
                    "groups": {group: {"tasks": [task], "algorithms": [algorithm], "steps": steps,
                                       "overrides": {algorithm: adaptive_settings},
                                       "sweep": {"alpha": list(alphas)}}}}
-        planned = d4rl.plan(profile)
+        planned = d4rl_plan.plan(profile)
         blocked = [r for r in planned if r.blocked]
         if blocked:
             raise RuntimeError(f"no data for {task}: {blocked[0].data_note}")
-        failures = runs.execute_plan(d4rl.as_runs(planned), runs_dir,
-                                     runs.make_executor(executor, workers=workers, address=address),
-                                     label="tune-alpha", echo=echo)
+        failures = execute_plan(d4rl_plan.as_runs(planned), runs_dir,
+                                make_executor(executor, workers=workers, address=address),
+                                label="tune-alpha", echo=echo)
         if failures:
             raise RuntimeError(f"{len(failures)} run(s) failed (rerun to resume): {failures}")
         out = {}
@@ -202,7 +203,7 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
     share of the 75 starts that reach the goal times the share of steps in the data's support.
     ``evaluate(..., adaptive=True)`` trains the adaptive α (``adaptive_alpha``) from each given α."""
     from impls.data.gp_datasets import MAZE_DATASETS
-    from impls.experiments import gp, runs
+    from impls.experiments import gp
 
     if dataset not in MAZE_DATASETS:
         raise ValueError(f"unknown maze dataset {dataset!r}; choose from {sorted(MAZE_DATASETS)}")
@@ -221,9 +222,9 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
         specs = [(a, gp.RunSpec("maze_deep", "torch", seed, {"algorithm": algorithm, "dataset": dataset,
                                                              "variant": name}))
                  for a, name in zip(alphas, variants) for seed in seeds]
-        failures = runs.execute_plan([gp.as_run(spec, cfg) for _, spec in specs], runs_dir,
-                                     runs.make_executor(executor, workers=workers, address=address),
-                                     label="tune-alpha", echo=echo)
+        failures = execute_plan([gp.as_run(spec, cfg) for _, spec in specs], runs_dir,
+                                make_executor(executor, workers=workers, address=address),
+                                label="tune-alpha", echo=echo)
         if failures:
             raise RuntimeError(f"{len(failures)} run(s) failed (rerun to resume): {failures}")
         out = {}
@@ -252,10 +253,7 @@ def paper_alpha(task: str, algorithm: str = "cvp_sac") -> float:
         from impls.experiments import gp
 
         return float(gp.load_config("maze", False)["deep"]["per_algorithm"][algorithm]["alpha"])
-    from impls.common.deep_configs import SACConfig
-    from impls.experiments import d4rl
-
-    return float(d4rl._task_defaults(algorithm, task).get("alpha", SACConfig().alpha))
+    return float(d4rl_plan.task_defaults(algorithm, task).get("alpha", SACConfig().alpha))
 
 
 # ----------------------------------------------------------------------------- validation: the regret
