@@ -210,6 +210,10 @@ ALGORITHMS: dict[str, tuple[str, dict]] = {
     "bc": ("bc", {}),
 }
 
+#: the algorithms the jax trainer implements (the rest train with --framework torch); here, not in
+#: impls.jax_impl, so that a planner can ask without importing jax (impls.jax_impl turns on x64 globally)
+JAX_ALGORITHMS = ("cvp_sac", "sac")
+
 _CHOICES = {
     "regulariser": {"sac": ("cvp", "none", "cql"), "td3": ("cvp", "none")},
     "alpha_optimizer": ("adam", "sgd"),
@@ -453,6 +457,7 @@ __all__ = [
     "ALGORITHMS",
     "FAMILIES",
     "INIT_SCHEMES",
+    "JAX_ALGORITHMS",
     "BCConfig",
     "IQLConfig",
     "RunConfig",

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from impls.common import deep_configs as dc
-from impls.common.deep_configs import ALGORITHMS, build_configs, family_of, fingerprint_dict
+from impls.common.deep_configs import ALGORITHMS, JAX_ALGORITHMS, build_configs, family_of, fingerprint_dict
 from impls.common.live_log import LoggerSpec
 from impls.data import sources
 from impls.experiments import runs
@@ -105,7 +105,6 @@ def _overrides_for(layer: dict | None, algorithm: str) -> dict:
 def _framework_for(profile: dict, algorithm: str) -> dict:
     """``jax_where_supported: true`` (``--framework jax``): the algorithms the jax trainer implements
     train with it, the rest with torch."""
-    from impls.jax_impl.deep.agents import JAX_ALGORITHMS  # here, not at the top: impls.jax_impl imports jax
 
     return {"framework": "jax"} if profile.get("jax_where_supported") and algorithm in JAX_ALGORITHMS else {}
 
@@ -192,7 +191,6 @@ def plan(profile: dict, resolve_data: bool = True) -> list[D4RLRun]:
 
 
 def _batchable(r: D4RLRun) -> bool:
-    from impls.jax_impl.deep.agents import JAX_ALGORITHMS  # here, not at the top: impls.jax_impl imports jax
 
     return r.settings.get("framework") == "jax" and r.algorithm in JAX_ALGORITHMS and not r.blocked
 

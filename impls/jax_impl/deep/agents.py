@@ -23,7 +23,7 @@ import sys
 
 import numpy as np
 
-from impls.common.deep_configs import family_of
+from impls.common.deep_configs import JAX_ALGORITHMS, family_of
 
 
 @contextlib.contextmanager
@@ -53,8 +53,7 @@ def digest_leaf(obj) -> bytes | None:
     return f"J{a.dtype.str}{a.shape}".encode() + a.tobytes()
 
 
-#: the algorithms the jax trainer implements (the rest train with --framework torch)
-JAX_ALGORITHMS = ("cvp_sac", "sac")
+# JAX_ALGORITHMS, the algorithms this trainer implements, lives in deep_configs (a planner asks without jax)
 
 
 def check_supported(algorithm: str, cfg) -> None:
