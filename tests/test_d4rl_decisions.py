@@ -105,3 +105,11 @@ def test_width_check_order_compares_the_last_common_evaluation(tmp_path):
     text = "\n".join(dd.width_check_section(runs, tmp_path, "t_"))
     assert "3×256 cql > cvp_sac; 3×128 cvp_sac > cql" in text and "changes" in text
     assert (tmp_path / "t_width_check.png").exists()
+
+
+def test_one_seed_gives_a_slope_but_no_interval_and_no_verdict_on_the_trend():
+    ours = [run("cvp_sac", 0, STEPS, 10 + 2 * STEPS / 1e4)]
+    t = dd.trend(ours, None, threshold=20.0, reps=50)
+    assert t["slope"] == pytest.approx(2.0) and t["interval"] is None
+    words = dd.trend_words(t, 10.0)
+    assert "no interval" in words and "closing" not in words and "widening" not in words

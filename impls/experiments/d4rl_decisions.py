@@ -143,6 +143,9 @@ def trend(ours: list[dict], other: list[dict] | None, threshold: float = 0.0, re
         return g - _mean_curve(b, steps) if b is not None else g
 
     point = gap(ours, other)
+    if len(ours) < 2 or (other is not None and len(other) < 2):   # resampling one seed gives it back: no interval
+        return {"slope": _slope(steps, point) * TREND_PER, "interval": None, "from": int(steps[0]),
+                "to": int(steps[-1]), "n_evals": len(steps), "gap_at_end": float(point[-1])}
     rng = np.random.default_rng(seed)
     boot = []
     for _ in range(reps):
@@ -159,6 +162,9 @@ def trend_words(t: dict | None, gap_now: float) -> str:
     ours - threshold) that is ``gap_now`` at the end."""
     if t is None:
         return "no trend (fewer than 3 evaluations in the last 30% of updates on both sides)"
+    if t["interval"] is None:
+        return (f"the gap moves by {t['slope']:+.1f} per {TREND_PER // 1000}k updates over updates "
+                f"{t['from']:,}–{t['to']:,} (one seed on a side: no interval, no verdict on the trend)")
     lo, hi = t["interval"]
     rate = f"{abs(t['slope']):.1f} per {TREND_PER // 1000}k updates [{lo:.1f}, {hi:.1f}] over updates {t['from']:,}–{t['to']:,}"
     if lo <= 0 <= hi:
