@@ -191,8 +191,7 @@ def projection(calib: dict, planned: list, remaining: dict[str, int], evals_s: d
             "two_workers_wall_h": two_worker_h / 2, "two_workers_worker_h": two_worker_h}
 
 
-def projection_lines(calib: dict | None, planned: list, remaining: dict[str, int], evals_s: dict[str, float],
-                     machine_line) -> list[str]:
+def projection_lines(calib: dict | None, planned: list, remaining: dict[str, int], evals_s: dict[str, float]) -> list[str]:
     """The report's "Projected wall time" section (markdown lines)."""
     if calib is None:
         return [(f"No `{CALIBRATION_FILE}`: run `python -m impls.experiments.campaign calibrate --profile "
@@ -239,7 +238,7 @@ def projection_text(out_dir: Path, profile: dict, planned: list, status: list[di
 
     files = list(load_runs(Path(out_dir) / "runs").values())
     return "\n".join(projection_lines(load(out_dir), planned, remaining_updates(planned, status),
-                                      eval_seconds(files), machine_line))
+                                      eval_seconds(files)))
 
 
 if __name__ == "__main__":      # the child process of a measurement: RUN_PICKLE UPDATES OUT_DIR CORE

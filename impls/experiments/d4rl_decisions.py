@@ -29,10 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.common.provenance import machine_line
 from impls.experiments import calibration, campaign, d4rl_plan, plotting, stats
-from impls.experiments.d4rl_report_figures import color, save
-from impls.experiments.d4rl_report_runs import critic_widths, table1_runs
+from impls.experiments.d4rl_report_claims import NAIVE_BELOW, OURS_ABOVE
+from impls.experiments.d4rl_report_figures import color, curve, save
+from impls.experiments.d4rl_report_runs import critic_widths, fmt, table1_runs
 
 #: the trend is fitted over the last TREND_SHARE of the planned updates
 TREND_SHARE = 0.30
@@ -43,14 +43,6 @@ LAST_K = 5
 
 
 # ----------------------------------------------------------------------------- per-seed statistics
-
-def curve(run: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, normalised scores) of a run's evaluations."""
-    ev = run.get("eval") or {}
-    steps = np.asarray(ev.get("step", []), dtype=float)
-    scores = np.asarray(ev.get("normalized_score", []), dtype=float)
-    return steps[: len(scores)], scores[: len(steps)]
-
 
 def final_score(run: dict) -> float | None:
     value = run.get("final_score")
@@ -179,10 +171,6 @@ def trend_words(t: dict | None, gap_now: float) -> str:
 
 # ----------------------------------------------------------------------------- the decisions table
 
-def _fmt(x, d=1) -> str:
-    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{d}f}"
-
-
 def _iv(lo_hi) -> str:
     return "no interval" if lo_hi is None else f"[{lo_hi[0]:.1f}, {lo_hi[1]:.1f}]"
 
@@ -198,7 +186,7 @@ def comparisons(profile: dict, runs_of) -> list[dict]:
                              "ours": runs_of(c["ours"], task), "other": runs_of(c["baseline"], task),
                              "threshold": 0.0, "higher_is_yes": True})
         elif c.get("rule") == "collapse":
-            below, above = float(c.get("naive_below", 10.0)), float(c.get("ours_above", 20.0))
+            below, above = float(c.get("naive_below", NAIVE_BELOW)), float(c.get("ours_above", OURS_ABOVE))
             for task in c["tasks"]:
                 rows.append({"claim": c["id"], "task": task, "what": f"{c['naive']} < {below:g}",
                              "ours": runs_of(c["naive"], task), "other": None, "threshold": below,
@@ -249,8 +237,8 @@ def decisions_section(profile: dict, runs_of, reps: int = stats.REPS) -> list[st
         flag = " (disagrees)" if r["disagree"] else ""
         gap_f = f["gap"] - (r["threshold"] if r["other"] is None else 0.0)
         gap_5 = l5["gap"] - (r["threshold"] if r["other"] is None else 0.0)
-        lines.append(f"| {r['claim']} | {r['task']} | {r['what']} | {n} | {_fmt(gap_f)} {_iv(_shift(f['interval'], r))} | "
-                     f"{f['verdict']} | {_fmt(gap_5)} {_iv(_shift(l5['interval'], r))} | {l5['verdict']}{flag} | "
+        lines.append(f"| {r['claim']} | {r['task']} | {r['what']} | {n} | {fmt(gap_f)} {_iv(_shift(f['interval'], r))} | "
+                     f"{f['verdict']} | {fmt(gap_5)} {_iv(_shift(l5['interval'], r))} | {l5['verdict']}{flag} | "
                      f"{trend_words(r['trend'], gap_f)} | {need} |")
     disagree = [r for r in rows if r["disagree"]]
     lines += ["", (f"The two statistics disagree on {len(disagree)} of {len(rows)} comparisons"
@@ -298,7 +286,7 @@ def width_check_section(runs: dict, out_dir: Path, prefix: str) -> list[str]:
     for r in rows:
         for k, s in enumerate(r["steps"]):
             narrow = r.get("narrow_scores", [None] * len(r["steps"]))[k]
-            lines.append(f"| {r['algorithm']} | {r['seed']} | {s:,} | {r['wide_scores'][k]:.1f} | {_fmt(narrow)} |")
+            lines.append(f"| {r['algorithm']} | {r['seed']} | {s:,} | {r['wide_scores'][k]:.1f} | {fmt(narrow)} |")
     by_width: dict[str, dict[str, float]] = defaultdict(dict)
     for r in rows:
         if r["wide_scores"]:
@@ -355,5 +343,5 @@ def projection_section(out_dir: Path, profile: dict, plan: list[dict], runs: dic
               f"{profile.get('profile')}`)."), ""]
     lines += calibration.projection_lines(calibration.load(out_dir), planned,
                                           calibration.remaining_updates(planned, status),
-                                          calibration.eval_seconds(list(runs.values())), machine_line)
+                                          calibration.eval_seconds(list(runs.values())))
     return lines

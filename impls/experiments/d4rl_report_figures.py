@@ -57,7 +57,8 @@ def interval_plot(estimates, path: Path) -> Path:
     return save(fig, path)
 
 
-def _curve(run: dict) -> tuple[np.ndarray, np.ndarray]:
+def curve(run: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, normalised scores) of a run's evaluations, those without a score left out."""
     ev = run.get("eval", {})
     steps, scores = ev.get("step", []), ev.get("normalized_score", [])
     pairs = [(s, v) for s, v in zip(steps, scores) if v is not None]
@@ -90,7 +91,7 @@ def learning_curves_figure(runs: dict, path: Path, paper_dir: Path = PAPER_DIR) 
     fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
     for ax, task in zip(axes.flat, tasks):
         for a, rs in ours[task].items():
-            curves = [c for c in (_curve(r) for r in rs) if c[0].size]
+            curves = [c for c in (curve(r) for r in rs) if c[0].size]
             if not curves:
                 continue
             for x, y in curves:
@@ -174,7 +175,7 @@ def fig10_figure(rs: list[dict], path: Path) -> Path:
             q = np.concatenate([series(k) for k in q_keys] or [np.zeros(1)])
             if np.isfinite(q).any() and np.nanmax(np.abs(q)) > 10 * abs(float(run["supportable_q"])):
                 axes[2, j].set_yscale("symlog")  # a diverging Q would flatten the supportable line
-        sx, sy = _curve(run)
+        sx, sy = curve(run)
         axes[3, j].plot(sx, sy, marker="o", color="C5", label="normalised score")
         for i, name in enumerate(rows):
             ax = axes[i, j]
