@@ -37,6 +37,7 @@ import numpy as np
 
 from reference import losses
 from reference.mdp import TabularDataset
+from spec_tests import deep_variants
 
 #: the settings every audited agent trains with (small problems, so a faster step and target than CORL's)
 SETTINGS = {"gamma": 0.8, "alpha": 0.05, "mu_q": 0.0, "critic_lr": 1e-3, "tau": 0.05, "n_samples": 2,
@@ -84,8 +85,7 @@ def alg2_prior(data: TabularDataset, policy, settings: dict) -> tuple[np.ndarray
     for s in (*data.states, *data.next_states):           # S_B = {s, s'}, a_p = π(s_p)
         counts[s, policy[s]] += 1
     n = len(data)
-    scale = 2.0 * n if settings["bellman_reduction"] == "mean" else 2.0
-    return counts / (2 * n), scale * float(settings["alpha"])
+    return counts / (2 * n), deep_variants.eq8_alpha(settings["alpha"], settings["bellman_reduction"], n)
 
 
 def one_hot_dataset(data: TabularDataset):

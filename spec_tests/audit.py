@@ -117,7 +117,14 @@ def _test_name(test: dict) -> str:
 
 
 def _failure_summary(tests: list[dict]) -> str:
-    """Why a clause failed, in a few words: the exceptions raised, the worst ratio to tolerance."""
+    """Why a clause failed, in a few words: the exceptions raised, the worst ratio to tolerance (for a
+    critic loss, per reading: 'bellman_reduction "mean": ...')."""
+    labels = list(dict.fromkeys(t.get("reading", "") for t in tests))
+    if labels != [""]:
+        parts = [(f"{label}: " if label else "") + _failure_summary([{**t, "reading": ""} for t in tests
+                                                                     if t.get("reading", "") == label])
+                 for label in labels]
+        return "; ".join(p for p in parts if not p.endswith(": "))
     records = [r for t in tests for r in t.get("counterexamples", [])]
     raised = sorted({r["error"] for r in records if r["kind"] == "raised"})
     ratios = [r["ratio"] for r in records if r["kind"] == "wrong value" and r.get("ratio") is not None]
@@ -164,22 +171,76 @@ def _input_validation_section(tests: list[dict], cells, name: str) -> list[str]:
     return out
 
 
-def audit_markdown(target: str, impl, results: dict, *, problems: list[str], selection: list[str]) -> tuple[str, int]:
-    """The report text and the exit status (0 conforms on what ran, 1 breaks a clause, 2 nothing ran)."""
+#: what a detached TD target means, said once in a critic-loss report
+DETACHED = ("gradient equals the semi-gradient: the TD target is detached; under target-network training this is "
+            "the same update")
+#: the clauses a detached target makes fail under the full-gradient reading (the gradient and Eq. 8's fit)
+_SEMI_GRADIENT_CLAUSES = {"alg:2", "eq:8", "claim:5"}
+
+
+def _only_the_semi_gradient(failed: list[dict], tests: list[dict]) -> bool:
+    """Whether these full-gradient failures are exactly those of a loss whose gradient is the semi-gradient:
+    each is Alg. 2's gradient or Eq. 8's fit (never a loss value, nor the twin stack), and the target-network
+    reading (alg:2-target) ran and passed."""
+    target = [t for t in tests if "alg:2-target" in t["clauses"] and t["outcome"] in ("passed", "failed")]
+    if not target or any(t["outcome"] == "failed" for t in target):
+        return False
+    for t in failed:
+        if not set(t["clauses"]) <= _SEMI_GRADIENT_CLAUSES or "deep_critic_loss" in t["nodeid"]:
+            return False
+        if t["clauses"] == ["alg:2"] and not all(r.get("message", "").startswith("Alg. 2 gradient")
+                                                 for r in t.get("counterexamples", [{}])):
+            return False
+    return True
+
+
+def _readings_lines(readings: dict) -> list[str]:
+    """The readings a critic loss was audited under (the report's second paragraph)."""
+    mean = next((label for _, label in readings.values() if label), None)
+    return [("Readings: **full gradient** -- the loss as a function of one table, its TD target r + γ_i Q(s', a') "
+             "included (`eq:4`, `alg:2`, `eq:8`, `claim:5`), with `bellman_reduction` \"sum\""
+             + (f" and {mean.split(' ', 1)[1]} (the \"mean\" loss at α is 1/|B| times the \"sum\" loss at |B|α, "
+                "so Eq. 8 at 2|B|α -- the agent audit's α_ref; called at α/|B| and scaled by |B|)" if mean else "")
+             + "; the **twin stack** -- the loss on a (2, |B|) stack of both critics against each row's 1-D call "
+             "(`alg:2`); **target network** -- the TD target held fixed, as target-network training uses the loss: "
+             "its gradient the semi-gradient and where it vanishes `reference.losses.semi_gradient_fixed_point` "
+             "(`alg:2-target`)."), ""]
+
+
+def audit_markdown(target: str, impl, results: dict, *, problems: list[str], selection: list[str],
+                   readings: dict | None = None) -> tuple[str, int]:
+    """The report text and the exit status (0 conforms on what ran, 1 breaks a clause, 2 nothing ran).
+
+    ``readings``: implementation name -> (target, label) of each object the suite ran on for this variant
+    (a critic loss: the "sum" and the "mean" reduction); their tests are reported as one variant's, each
+    failure labelled with its reading and its counter-example importing that object."""
     name = impl.name
-    tests = [t for t in results["tests"] if t["impl"] == name]
-    cells = clause_status(tests)
+    readings = readings or {name: (target, "")}
+    tests = [{**t, "impl": name, "target": readings[t["impl"]][0], "reading": readings[t["impl"]][1]}
+             for t in results["tests"] if t["impl"] in readings]
+    critic_loss = deep_variants.is_critic_loss_target(target)
+    detached = critic_loss and impl.target_is_detached()
+    failed = [t for t in tests if t["outcome"] == "failed" and set(t["clauses"]) & set(CLAUSES)]
+    semi_gradient = detached and bool(failed) and _only_the_semi_gradient(failed, tests)
+    cells = clause_status([{**t, "outcome": "semi-gradient"} if semi_gradient and t in failed else t for t in tests])
     # the verdict is on the paper's clauses; input validation is its own section below
     failing = sorted({cid for (cid, _), cell in cells.items() if cell["failed"] and cid in CLAUSES},
                      key=list(CLAUSES).index)
-    passing = sorted({cid for (cid, _), cell in cells.items() if cell["passed"] and not cell["failed"]
-                      and cid in CLAUSES}, key=list(CLAUSES).index)
+    passing = sorted({cid for (cid, _), cell in cells.items() if (cell["passed"] or cell["semi-gradient"])
+                      and not cell["failed"] and cid in CLAUSES}, key=list(CLAUSES).index)
     not_run = _not_run(results["meta"], tests, impl)
     partial = bool(not_run) or bool(results["meta"].get("deselected"))
     status = 1 if failing else 0 if passing else 2
     meta = results["meta"]
 
-    if failing:
+    if semi_gradient:
+        differ = sorted({c for t in failed for c in t["clauses"]}, key=list(CLAUSES).index)
+        verdict = (f"**Verdict: conforms under the target-network reading** -- {DETACHED}. Under the full-gradient "
+                   f"reading (the loss as a function of one table, target included) {', '.join(f'`{c}`' for c in differ)} "
+                   "differ: trained without target networks it would not fit Eq. 8's minimiser.")
+        if partial:
+            verdict += " This was a partial run."
+    elif failing:
         verdict = (f"**Verdict: does not conform** -- fails {len(failing)} clause(s): "
                    f"{', '.join(f'`{c}`' for c in failing)}.")
     elif passing:
@@ -191,6 +252,10 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
            (f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
            f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`)."), "",
            f"Finished {meta['finished']}.", "", f"Versions: {versions_line(meta)}.", "", verdict, ""]
+    if detached and not semi_gradient:
+        out += [f"Note: {DETACHED}.", ""]
+    if critic_loss:
+        out += _readings_lines(readings)
     if partial:
         out += [f"**Partial run** (selection: `{' '.join(selection) or 'pytest arguments'}`). "
                 + (f"Clauses not run: {', '.join(f'`{c}`' for c in not_run)}." if not_run
@@ -207,6 +272,9 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
         if cell is None:
             continue
         result = render_cell(cell)
+        if cell["semi-gradient"]:
+            result = (f"semi-gradient ({cell['semi-gradient']}/{cell['semi-gradient'] + cell['passed']} tests differ "
+                      "under the full-gradient reading: the TD target is detached)")
         if cell["failed"]:
             why = _failure_summary([t for t in tests if cid in t["clauses"] and t["outcome"] == "failed"])
             result += f": {why}" if why else ""
@@ -215,15 +283,22 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     out += _input_validation_section(tests, cells, name)
     failures = [t for t in tests if t["outcome"] == "failed" and t["clauses"] and t["clauses"][0] in CLAUSES]
     if failures:
+        replace = (f"replace the line `{variant_import(target)}` with `{REFERENCE_IMPORT}`" if not critic_loss else
+                   f"replace the two lines that make `impl` with `{REFERENCE_IMPORT}` (the checks of "
+                   "`test_deep_critic_loss.py` take a critic loss: use the trainers' "
+                   "`critic_loss_variant(\"impls.torch_impl.deep.regularisers:cvp_critic_loss\")` there)")
         out += ["", "## Counter-examples", "",
                 ("Each failure below says what went wrong and gives the minimal inputs Hypothesis found as a "
                 "snippet that runs as pasted from the repository root (`python -` or a REPL) and raises the "
-                "failure on the variant. To run the reference on the same inputs, replace the line "
-                f"`{variant_import(target)}` with `{REFERENCE_IMPORT}`."), ""]
+                f"failure on the variant. To run the reference on the same inputs, {replace}."), ""]
+        if semi_gradient:
+            out += [f"Under the full-gradient reading ({DETACHED}):", ""]
         for t in failures:
             clauses = ", ".join(f"`{c}`" for c in t["clauses"])
             records = t.get("counterexamples", [])
-            out += [f"### {clauses}: `{_test_name(t)}`", "", f"Clause: {CLAUSES[t['clauses'][0]].statement}", ""]
+            reading = f" ({t['reading']})" if t.get("reading") else ""
+            out += [f"### {clauses}: `{_test_name(t)}`{reading}", "", f"Clause: {CLAUSES[t['clauses'][0]].statement}",
+                    ""]
             if not records:
                 out += [("The failure happened outside a check function, so there is no runnable snippet; "
                         "pytest's report:"), "", "```text", t.get("failure", "")[-3000:].strip(), "```", ""]
@@ -231,7 +306,7 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
                 label = f"Counter-example {i} of {len(records)}" if len(records) > 1 else "Counter-example"
                 out += [f"**{label}: {record['kind']}.** {record['message']}", ""]
                 if "arguments" in record:
-                    out += ["```python", snippet(target, record), "```", ""]
+                    out += ["```python", snippet(t["target"], record), "```", ""]
                 else:
                     out += [f"(The inputs cannot be printed as Python: {record.get('error')}.)", ""]
     return "\n".join(out).rstrip("\n") + "\n", status
@@ -254,7 +329,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--critic-loss", metavar="PKG.MOD:FN",
                         help="audit a deep critic loss instead: a torch or jax function with the signature of "
                              "regularisers.cvp_critic_loss, wrapped into alg2_critic_loss and fit_tabular_q through "
-                             "a tabular critic (spec_tests/deep_variants.py); default: none, audit TARGET")
+                             "a tabular critic, under bellman_reduction sum and mean, on the twin-critic stack and "
+                             "with its TD target held fixed (spec_tests/deep_variants.py); default: none, audit "
+                             "TARGET")
     parser.add_argument("--agent", metavar="PKG.MOD:FACTORY",
                         help="audit a deep agent's whole update rule instead: FACTORY(dataset, policy, settings) "
                              "builds it on a tabular critic with a fixed policy; it is trained on random tabular "
@@ -311,7 +388,7 @@ def load_variant(target: str):
         sys.path.insert(0, cwd)
     try:
         if deep_variants.is_critic_loss_target(target):
-            return deep_variants.critic_loss_variant(target[len(deep_variants.PREFIX):])
+            return deep_variants.variant_for_target(target)
         return load_implementation(target)
     except Exception as err:  # noqa: BLE001 -- ImplementationNotFound, or whatever the variant's module raised on import
         if type(err).__name__ == "ImplementationNotFound":
@@ -320,6 +397,36 @@ def load_variant(target: str):
         raise UsageError(f"importing {target!r} raised {type(err).__name__}: {err} "
                          f"({os.path.relpath(where.filename)}:{where.lineno}); fix the module so that it "
                          "imports") from None
+
+
+def readings_of(target: str, impl) -> dict:
+    """implementation name -> (target, label) of each object the suite runs on for ``target``: the variant
+    itself; for a critic loss also the loss under bellman_reduction "mean" (spec_tests/deep_variants.py)."""
+    readings = {impl.name: (target, "")}
+    if deep_variants.is_critic_loss_target(target):
+        for extra in deep_variants.audit_targets(deep_variants.parse_target(target)[0])[1:]:
+            readings[load_variant(extra).name] = (extra, f"bellman_reduction \"{deep_variants.parse_target(extra)[1]}\"")
+    return readings
+
+
+def run_suite(targets: list[str], *, profile: str = "ci", keyword: str | None = None, clauses=(),
+              pytest_args=()) -> dict:
+    """The spec suite on these targets (one pytest process; its results file, loaded)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        results_path = Path(tmp) / "results.json"
+        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).parent), "-q", "-p", "no:warnings",
+               f"--impl={','.join(BUILTIN.get(t, t) for t in targets)}", "--impl-only",
+               f"--hypothesis-profile={profile}", f"--spec-results={results_path}"]
+        cmd += (["-k", keyword] if keyword else []) + [f"--clause={c}" for c in clauses] + list(pytest_args)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), env.get("PYTHONPATH")]))
+        # Hypothesis's shrinker iterates hash-ordered sets: a fixed hash seed makes a `ci` rerun repeat exactly
+        env["PYTHONHASHSEED"] = "0"
+        print("cvp-audit: running", " ".join(cmd[2:]), flush=True)
+        proc = subprocess.run(cmd, env=env, check=False)        # the exit status is read below
+        if proc.returncode not in (0, 1, 5) or not results_path.exists():
+            raise UsageError(f"the spec suite did not run (pytest exit status {proc.returncode}); see its output above")
+        return load_results(results_path)
 
 
 def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
@@ -332,26 +439,14 @@ def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
         raise UsageError(f"{args.target} provides no contract method ({', '.join(METHODS)}): nothing to audit")
     selection = ([f"-k {args.keyword}"] if args.keyword else []) + [f"--clause {c}" for c in args.clause] \
         + pytest_args
-    target = BUILTIN.get(args.target, args.target)
-    with tempfile.TemporaryDirectory() as tmp:
-        results_path = Path(tmp) / "results.json"
-        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).parent), "-q", "-p", "no:warnings",
-               f"--impl={target}", "--impl-only", f"--hypothesis-profile={args.profile}",
-               f"--spec-results={results_path}"]
-        cmd += (["-k", args.keyword] if args.keyword else []) + [f"--clause={c}" for c in args.clause] + pytest_args
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), env.get("PYTHONPATH")]))
-        # Hypothesis's shrinker iterates hash-ordered sets: a fixed hash seed makes a `ci` rerun repeat exactly
-        env["PYTHONHASHSEED"] = "0"
-        print("cvp-audit: running", " ".join(cmd[2:]), flush=True)
-        proc = subprocess.run(cmd, env=env, check=False)        # the exit status is read below
-        if proc.returncode not in (0, 1, 5) or not results_path.exists():
-            raise UsageError(f"the spec suite did not run (pytest exit status {proc.returncode}); see its output above")
-        results = load_results(results_path)
+    readings = readings_of(args.target, impl)
+    results = run_suite([t for t, _ in readings.values()], profile=args.profile, keyword=args.keyword,
+                        clauses=args.clause, pytest_args=pytest_args)
     if not any(t["outcome"] in ("passed", "failed") for t in results["tests"]):
         raise UsageError(f"nothing to audit: the selection {' '.join(selection) or ''} ran no test of a method "
                          f"{impl.name!r} provides")
-    text, status = audit_markdown(args.target, impl, results, problems=problems, selection=selection)
+    text, status = audit_markdown(args.target, impl, results, problems=problems, selection=selection,
+                                  readings=readings)
     _write_report(args.out_dir / f"{_slug(args.name or impl.name)}.md", text)
     return status
 

@@ -5,6 +5,7 @@
     pytest spec_tests --impl my_pkg.mod:IMPL   # a third-party variant
     pytest spec_tests --hypothesis-profile ci  # ci (derandomised), dev (quick), thorough
     pytest spec_tests --spec-results out.json  # per-test clause / outcome / example counts
+    pytest spec_tests --min-lambda 1e-6        # audit λ = σ_r²/σ_Q² ∈ [1e-6, 1e3] only (default [1e-300, 1e3])
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from hypothesis import HealthCheck, Phase, settings
 
 from impls.common.provenance import git_commit, package_versions
 from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
-from reference.clauses import get_clause
-from spec_tests import checks, deep_variants, domain, marks
+from reference.clauses import VALIDATION_CLAUSES, get_clause
+from spec_tests import checks, deep_variants, domain, marks, tolerances
 
 _COMMON = dict(deadline=None, print_blob=True,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much,
@@ -55,6 +56,27 @@ def pytest_addoption(parser):
                     help="run only the tests of these clauses (repeat, or comma-separate: --clause eq:3,eq:6)")
     group.addoption("--spec-results", default=None,
                     help="write per-test results (clause, implementation, outcome, examples) to this JSON file")
+    group.addoption("--min-lambda", default=None, metavar="LAMBDA",
+                    help="audit λ = σ_r²/σ_Q² from LAMBDA to 1e3 only, for a variant meant for that range: the tests "
+                         "that draw λ draw it there, the tests at a fixed smaller λ are skipped as outside the "
+                         f"audited range (default: ${tolerances.MIN_LAMBDA_ENV}, else the contract's "
+                         f"{tolerances.CONTRACT_MIN_LAMBDA:g})")
+
+
+def pytest_configure(config):
+    # the strategies and the skips read the minimum from the environment (tolerances.min_lambda)
+    value = config.getoption("--min-lambda")
+    if value is not None:
+        try:
+            tolerances.parse_min_lambda(value)
+        except ValueError as err:
+            raise pytest.UsageError(str(err)) from None
+        os.environ[tolerances.MIN_LAMBDA_ENV] = str(value)
+    else:
+        try:
+            tolerances.min_lambda()
+        except ValueError as err:
+            raise pytest.UsageError(f"${tolerances.MIN_LAMBDA_ENV}: {err}") from None
 
 
 def _selected(config):
@@ -72,7 +94,7 @@ def _selected(config):
     else:
         for name in (s.strip() for s in spec.split(",") if s.strip()):
             try:
-                impls.append((name, deep_variants.critic_loss_variant(name[len(deep_variants.PREFIX):])
+                impls.append((name, deep_variants.variant_for_target(name)
                               if deep_variants.is_critic_loss_target(name) else load_implementation(name)))
             except ImplementationNotFound as err:
                 raise pytest.UsageError(str(err)) from None
@@ -86,35 +108,66 @@ def pytest_report_header(config):
     for name, why in config._cvp_unavailable.items():
         lines.append(f"cvp implementation {name} skipped: {why}")
     lines.append(f"hypothesis profile: {_profile_name()}")
+    lines.append(f"audited range: λ = σ_r²/σ_Q² ∈ [{tolerances.min_lambda():g}, {tolerances.MAX_LAMBDA:g}]"
+                 + (" (restricted by --min-lambda)" if tolerances.range_is_restricted() else " (the contract's)"))
     return lines
+
+
+def _second_reading(name: str) -> bool:
+    """A critic loss under its "mean" Bellman reduction (``critic-loss=PATH#mean``)."""
+    return deep_variants.is_critic_loss_target(name) and deep_variants.parse_target(name)[1] != "sum"
 
 
 def pytest_generate_tests(metafunc):
     if "impl" in metafunc.fixturenames:
         impls = _selected(metafunc.config)
+        mark = metafunc.definition.get_closest_marker("clause")
+        if mark is not None and set(mark.args) & set(VALIDATION_CLAUSES):
+            # input validation is the wrapping's, the same under either reduction: checked once
+            impls = [(n, i) for n, i in impls if not _second_reading(n)]
         metafunc.parametrize("impl", [i for _, i in impls], ids=[n for n, _ in impls])
+    if "critic_loss" in metafunc.fixturenames:
+        # tests of a deep critic loss itself (spec_tests/test_deep_critic_loss.py): the loss once, each
+        # check runs both reductions; none for the tabular implementations (one skipped test, of no variant)
+        losses = [(n, i) for n, i in _selected(metafunc.config)
+                  if deep_variants.is_critic_loss_target(n) and not _second_reading(n)]
+        params = [pytest.param(i, id=n) for n, i in losses] or [
+            pytest.param(None, id="no-critic-loss", marks=pytest.mark.skip(reason="no critic loss under audit"))]
+        metafunc.parametrize("critic_loss", params)
+
+
+def _variant_of(item):
+    """The implementation a test exercises (``impl``, or a deep critic loss's ``critic_loss``), or None."""
+    callspec = getattr(item, "callspec", None)
+    for key in ("impl", "critic_loss"):
+        value = callspec.params.get(key) if callspec is not None else None
+        if value is not None:
+            return value
+    return None
 
 
 def _impl_name(item) -> str:
-    callspec = getattr(item, "callspec", None)
-    if callspec is not None and "impl" in callspec.params:
-        return callspec.params["impl"].name
-    return "reference"  # tests of the reference's own constructions
+    impl = _variant_of(item)
+    return impl.name if impl is not None else "reference"  # tests of the reference's own constructions
 
 
 def pytest_runtest_setup(item):
     marks.CURRENT_NODEID[0] = item.nodeid
     mark = item.get_closest_marker("clause")
-    impl = getattr(item, "callspec", None) and item.callspec.params.get("impl")
+    impl = _variant_of(item)
     if mark is not None and impl is not None:
         missing = [m for m in mark.kwargs.get("needs", ()) if not callable(getattr(impl, m, None))]
         if missing:
             pytest.skip(f"{marks.NOT_PROVIDED}: {', '.join(missing)}")
+    smallest = mark.kwargs.get("smallest_lambda") if mark is not None else None
+    if smallest is not None and smallest < tolerances.min_lambda():
+        pytest.skip(f"{marks.OUTSIDE_RANGE}: the test calls the implementation at λ = {smallest:g}, below "
+                    f"--min-lambda {tolerances.min_lambda():g}")
 
 
 def pytest_collection_modifyitems(config, items):
     if config.getoption("--impl-only"):
-        keep = [i for i in items if "impl" in getattr(getattr(i, "callspec", None), "params", {})]
+        keep = [i for i in items if _variant_of(i) is not None]
         config.hook.pytest_deselected(items=[i for i in items if i not in keep])
         items[:] = keep
     wanted = {c.strip() for arg in config.getoption("--clause") for c in arg.split(",") if c.strip()}
@@ -142,7 +195,7 @@ _DESELECTED: list[dict] = []
 def pytest_deselected(items):
     for item in items:
         mark = item.get_closest_marker("clause")
-        if mark is not None and "impl" in getattr(getattr(item, "callspec", None), "params", {}):
+        if mark is not None and _variant_of(item) is not None:
             _DESELECTED.append({"nodeid": item.nodeid, "clauses": list(mark.args), "impl": _impl_name(item),
                                 "needs": list(mark.kwargs.get("needs", ()))})
 COUNTEREXAMPLE_MARKERS = ("Falsifying example:", "Failing test case:")
@@ -181,6 +234,7 @@ def pytest_collection_finish(session):
             "nodeid": item.nodeid,
             "clauses": list(mark.args) if mark else [],
             "needs": list(mark.kwargs.get("needs", ())) if mark else [],
+            **({"smallest_lambda": mark.kwargs["smallest_lambda"]} if mark and "smallest_lambda" in mark.kwargs else {}),
             "impl": _impl_name(item),
             "outcome": "not run",
         }
@@ -205,6 +259,9 @@ def pytest_sessionfinish(session, exitstatus):
         "implementations": {n: type(i).__module__ for n, i in _selected(session.config)},
         "unavailable": getattr(session.config, "_cvp_unavailable", {}),
         "exitstatus": int(exitstatus),
+        # the range of λ = σ_r²/σ_Q² audited (a restricted audit: --min-lambda)
+        "min_lambda": tolerances.min_lambda(),
+        "max_lambda": tolerances.MAX_LAMBDA,
         "deselected": _DESELECTED,
     }
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

@@ -2,8 +2,15 @@
 
     cvp-audit --critic-loss impls.torch_impl.deep.regularisers:cvp_critic_loss            conforms
     cvp-audit --critic-loss impls.jax_impl.deep.regularisers:cvp_critic_loss              conforms
-    cvp-audit --critic-loss examples.deep_variants.critic_losses:half_normaliser          eq:4, alg:2, eq:8, claim:5 fail
-    cvp-audit --critic-loss examples.deep_variants.critic_losses:prior_at_batch_actions   eq:4, alg:2, eq:8, claim:5 fail
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:half_normaliser          eq:4, alg:2, eq:8, claim:5,
+                                                                                          alg:2-target fail
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:prior_at_batch_actions   the same five fail
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:mean_rescales_prior      the same five fail, under
+                                                                                          bellman_reduction "mean" only
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:batch_from_leading_axis  alg:2 fails (the twin stack)
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:prior_by_vector_norm     conforms
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:detached_target          conforms under the
+                                                                                          target-network reading
 
 Each is what a deep-variant author would write: network outputs in, loss terms out.
 """
@@ -32,4 +39,50 @@ def prior_at_batch_actions(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseu
     bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
     dev = q_pred - mu_q
     prior = alpha / q_pred.shape[-1] * 2.0 * (dev * dev).sum(-1)     # 2|B|n terms' weight, at the batch pairs
+    return bellman, prior
+
+
+def mean_rescales_prior(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *, alpha: float,
+                        mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """Right with ``bellman_reduction="sum"``; the ``"mean"`` branch (the trainers' default) averages
+    the prior term too, α · mean over the 2|B|n pseudo pairs = α/(2|B|n) Σ: half the paper's prior
+    weight, and only under the reduction the "sum"-only clauses never called."""
+    td = q_pred - td_target
+    dev = q_pseudo - mu_q
+    if bellman_reduction == "sum":
+        return (td * td).sum(-1), alpha / (q_pred.shape[-1] * n_samples) * (dev * dev).sum(-1)
+    return (td * td).mean(-1), alpha * (dev * dev).mean(-1)
+
+
+def batch_from_leading_axis(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *, alpha: float,
+                            mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """|B| read as ``len(q_pred)``, the leading axis: right for one critic's (|B|,) vector, wrong for
+    the trainers' (2, |B|) stack of twin critics, where it is 2."""
+    td = q_pred - td_target
+    bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
+    dev = q_pseudo - mu_q
+    prior = alpha / (len(q_pred) * n_samples) * (dev * dev).sum(-1)
+    return bellman, prior
+
+
+def prior_by_vector_norm(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *, alpha: float,
+                         mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """Correct: the prior term as a squared Euclidean norm, ‖Q(s_p, a_p) - μ_Q‖². Its second derivative
+    is NaN where every Q(s_p, a_p) = μ_Q (the norm is not differentiable twice at 0); training never
+    takes second derivatives, and the audit does not need them either."""
+    td = q_pred - td_target
+    bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
+    prior = alpha / (q_pred.shape[-1] * n_samples) * torch.linalg.vector_norm(q_pseudo - mu_q, dim=-1) ** 2
+    return bellman, prior
+
+
+def detached_target(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *, alpha: float,
+                    mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """Correct for target-network training: the TD target detached, as deep RL code usually writes it.
+    In the trainers the target comes from the target critics under no_grad, so the detach changes
+    nothing there; as a function of one table its gradient is the semi-gradient."""
+    td = q_pred - td_target.detach()
+    bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
+    dev = q_pseudo - mu_q
+    prior = (alpha / (q_pred.shape[-1] * n_samples)) * (dev * dev).sum(-1)
     return bellman, prior
