@@ -40,6 +40,9 @@ KNOWN_BAD = {
     "examples.variants.empty_data_zeros:IMPL": ("empty-data-zeros", ["eq:8"]),
 }
 CORRECT = "examples.variants.reparametrised:IMPL"
+#: correct but fragile at small λ: exit 1 under the contract's range, 0 under --min-lambda 1e-6
+#: (tests/test_audit_fragile.py)
+FRAGILE = {"examples.variants.eq6_normal_equations:IMPL", "examples.variants.eq3_cholesky:IMPL"}
 
 
 def _run_audit(args, tmp_path, capsys=None) -> tuple[int, str]:
@@ -128,7 +131,7 @@ def test_correct_variant_conforms(tmp_path):
 # ------------------------------------------------------------ README commands
 
 def _readme_audit_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "auditing.md").read_text()
     section = text[text.index("## Auditing a variant"):]
     section = section[:section.index("\n## ", 3)]
     block = re.search(r"```bash\n(.*?)```", section, flags=re.DOTALL).group(1)
@@ -175,7 +178,7 @@ def test_readme_audit_command_works_as_written(command, tmp_path, monkeypatch):
         assert words[0] == "cvp-audit"
         status = audit.main(words[1:])
     target = next(w for w in words if ":" in w)
-    expected = 0 if target == CORRECT else 1
+    expected = 0 if target == CORRECT or (target in FRAGILE and "--min-lambda" in words) else 1
     assert status == expected
     out_dir = Path(words[words.index("--out-dir") + 1]) if "--out-dir" in words else Path("reports/audit")
     assert list(out_dir.glob("*.md")), f"{command}: no report in {out_dir}"
