@@ -6,7 +6,8 @@
     nox -s reproduce [-- WHAT]   the paper's experiments -> reports/ (WHAT: spec, gp; default: all)
     nox -s audit -- pkg.mod:IMPL conformance report for a CVP variant -> reports/audit/<name>.md
                                  (cvp-audit options after the target, pytest arguments after a second --)
-    nox -s bench                 pytest-benchmark timings -> reports/gp/bench.md, reports/bench/README.md (slow)
+    nox -s bench [-- --smoke]    timings, every path pinned to one core -> reports/gp/bench.md, reports/bench/ (slow;
+                                 --smoke: the whole pipeline on tiny shapes into a temporary directory)
     nox -s lint                  ruff check . (version pinned in constraints.txt, rules in pyproject.toml)
     nox -s datasets -- TASK KIND [KIND ...] [--size N] [--seed S]
                                  forge D4RL-style datasets (impls/data/forge.py); TASK: hopper,
@@ -100,6 +101,7 @@ def reproduce(session: nox.Session) -> None:
     if "spec" in what or "all" in what:
         _run_spec(session, [])
     session.run("python", "-m", "impls.experiments.reproduce", *what, env={"MPLBACKEND": "Agg"})
+    session.run("python", "docs/generate.py")    # the README's timing table and docs' generated blocks, if stale
 
 
 @nox.session(python=PYTHON)
@@ -109,39 +111,75 @@ def audit(session: nox.Session) -> None:
     importable); exit status 1 if the variant breaks a clause, 2 on a usage or import error."""
     if not session.posargs:
         session.error("usage: nox -s audit -- package.module:ATTRIBUTE [--profile quick] [-k EXPR] [--clause ID] "
-                      "[-- pytest arguments]")
+                      "[--min-lambda LAMBDA] [-- pytest arguments]")
     _install(session)
     session.run("cvp-audit", *session.posargs)
 
 
+def bench_plan(posargs: list[str], mask: list[int], tmp_root: str | None = None) -> dict:
+    """Where `nox -s bench [-- ARGS]` writes, and what it passes on: ``--smoke`` (the whole pipeline on
+    tiny shapes, into a temporary directory unless ``--out-dir DIR``), ``--out-dir DIR`` (default: the
+    repository's reports/), ``--core C`` (default: the first core of ``mask``); every other argument
+    goes to ``python -m benchmarks.bench``."""
+    import tempfile
+
+    args = list(posargs)
+    smoke = "--smoke" in args
+    out_dir = None
+    if "--out-dir" in args:
+        i = args.index("--out-dir")
+        out_dir = args[i + 1]
+        del args[i:i + 2]
+    if "--core" in args:
+        core = int(args[args.index("--core") + 1])
+    else:
+        core = mask[0]
+        args += ["--core", str(core)]
+    if out_dir is None:
+        out_dir = tempfile.mkdtemp(prefix="cvp-bench-smoke-", dir=tmp_root) if smoke else "reports"
+    return {"smoke": smoke, "core": core, "bench_args": args, "out_dir": out_dir,
+            "gp_json": os.path.join(out_dir if smoke else ".benchmarks", "alg1_step.json"),
+            "gp_report": os.path.join(out_dir, "gp", "bench.md"),
+            "results": os.path.join(out_dir, "bench", "results.json"),
+            "memory": os.path.join(out_dir, "bench", "memory.json"),
+            "report": os.path.join(out_dir, "bench", "README.md")}
+
+
 @nox.session(python=PYTHON)
 def bench(session: nox.Session) -> None:
-    """Benchmarks (pytest-benchmark, one thread per path, ratios measured side by side in one run):
-    one Alg. 1 step for N = 100 ... 6400 -> reports/gp/bench.md; one CVP-SAC update on every path
-    (CORL-style yardsticks, faithful / fused / bf16 torch, jax, jax vmap), FLOPs, GEMM roofline and
-    peak memory with 2M transitions -> reports/bench/README.md (with the bf16 training check when
-    reports/bench/precision_check*.json exist: python -m benchmarks.precision_check)."""
-    _install(session)
-    os.makedirs(".benchmarks", exist_ok=True)
-    # jaxlib's CPU Cholesky calls OpenBLAS, whose threads otherwise fight XLA's thread pool
-    session.env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    session.env.setdefault("OMP_NUM_THREADS", "1")
-    session.env.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
-    columns = "--benchmark-columns=min,mean,stddev,rounds"
-    session.run("pytest", "benchmarks/test_alg1_step.py", "--benchmark-only", columns,
-                "--benchmark-json=.benchmarks/alg1_step.json", *session.posargs)
-    session.run("python", "-m", "benchmarks.report", ".benchmarks/alg1_step.json", "--out", "reports/gp/bench.md")
-    # the results files stay next to the report generated from them (python -m benchmarks.sac_report
-    # regenerates it from the committed files)
-    session.run("pytest", "benchmarks/test_sac_update.py", "--benchmark-only", columns,
-                "--benchmark-json=reports/bench/sac_update.json", *session.posargs)
-    session.run("python", "-m", "benchmarks.memory", "--out", "reports/bench/memory.json")
+    """Benchmarks, every measured path pinned to one core (benchmarks/pinned.py): one Alg. 1 step for
+    N = 100 ... 6400 -> reports/gp/bench.md; one CVP-SAC and one CQL update on every path, each in its
+    own pinned process, interleaved with the core's own matrix-product limit (torch's BLAS, numpy's,
+    XLA) on every product the updates run, the machine and its load, CPU time beside wall time (rows
+    above 1.1 x refused), parallel efficiency on two cores, train()'s loop, peak memory with 2M
+    transitions -> reports/bench/results.json and README.md (with the bf16 training checks of
+    reports/bench/precision_check*.json: python -m benchmarks.precision_check). Run it with nothing else
+    on the machine: a loaded run says so and gives no verdict.
+
+        nox -s bench                       the real bench (about 15 min on a quiet 2-core AVX2 machine)
+        nox -s bench -- --smoke            the whole pipeline on tiny shapes, into a temporary directory
+        nox -s bench -- --out-dir DIR      write DIR/gp/bench.md, DIR/bench/{results.json,memory.json,README.md}
+        nox -s bench -- --core 1 --rounds 9 --paths fused cql_fused   (options of python -m benchmarks.bench)
+    """
     import glob
 
-    session.run("python", "-m", "benchmarks.sac_report", "reports/bench/sac_update.json",
-                "--memory", "reports/bench/memory.json",
-                "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")),
-                "--out", "reports/bench/README.md")
+    _install(session)
+    plan = bench_plan(session.posargs, sorted(os.sched_getaffinity(0)))
+    os.makedirs(os.path.dirname(plan["gp_json"]), exist_ok=True)
+    session.env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    session.env.setdefault("OMP_NUM_THREADS", "1")
+    session.log(f"bench: writing under {plan['out_dir']} ({'smoke' if plan['smoke'] else 'full'} run, core {plan['core']})")
+    env = {"CVP_BENCH_ALG1_SIZES": "100,400"} if plan["smoke"] else {}
+    session.run("python", "-m", "benchmarks.pinned", "--core", str(plan["core"]), "--",
+                "pytest", "benchmarks/test_alg1_step.py", "--benchmark-only", "--benchmark-columns=min,mean,stddev,rounds",
+                f"--benchmark-json={plan['gp_json']}", "-q", "-p", "no:cacheprovider", env=env)
+    session.run("python", "-m", "benchmarks.report", plan["gp_json"], "--out", plan["gp_report"])
+    session.run("python", "-m", "benchmarks.bench", "--out", plan["results"], *plan["bench_args"])
+    session.run("python", "-m", "benchmarks.memory", "--out", plan["memory"],
+                *(["--transitions", "20000"] if plan["smoke"] else []))
+    session.run("python", "-m", "benchmarks.sac_report", plan["results"], "--memory", plan["memory"],
+                "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")), "--out", plan["report"])
+    session.log(f"bench: wrote {plan['report']} and {plan['gp_report']}")
 
 
 @nox.session(python=PYTHON)
