@@ -80,14 +80,15 @@ class CorlActor(nn.Module):
 
 
 class CorlStyleSAC:
-    """One CORL-style update per ``train(batch)``; ``regulariser`` "cql" (CORL) or "cvp" (Alg. 2)."""
+    """One CORL-style update per ``train(batch)``; ``regulariser`` "cql" (CORL) or "cvp" (Alg. 2);
+    ``hidden`` x ``layers``: the networks (CORL's 3 x 256 by default; the bench's smoke run shrinks them)."""
 
     def __init__(self, obs_dim, action_dim, *, regulariser="cql", n_actions=10, alpha=1e-4, mu_q=0.0,
-                 cql_alpha=10.0, gamma=0.99, tau=5e-3, seed=0):
+                 cql_alpha=10.0, gamma=0.99, tau=5e-3, seed=0, hidden=256, layers=3):
         torch.manual_seed(seed)
-        self.qf1, self.qf2 = CorlQ(obs_dim, action_dim), CorlQ(obs_dim, action_dim)
+        self.qf1, self.qf2 = CorlQ(obs_dim, action_dim, hidden, layers), CorlQ(obs_dim, action_dim, hidden, layers)
         self.target_qf1, self.target_qf2 = copy.deepcopy(self.qf1), copy.deepcopy(self.qf2)
-        self.actor = CorlActor(obs_dim, action_dim)
+        self.actor = CorlActor(obs_dim, action_dim, hidden, layers)
         self.log_alpha = nn.Parameter(torch.zeros(()))
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), 3e-5)
         self.critic_opt = torch.optim.Adam(list(self.qf1.parameters()) + list(self.qf2.parameters()), 3e-4)

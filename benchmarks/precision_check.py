@@ -1,7 +1,7 @@
 """Training-unchanged evidence for the bfloat16 paths of CVP-SAC and CQL.
 
     python -m benchmarks.precision_check [--algorithm cvp_sac|cql] [--path fused_bf16|bf16] [--steps 1000]
-                                         [--seeds 3] [--alpha A] [--out reports/bench/precision_check.json]
+                                         [--seeds 3] [--alpha A] [--core C] [--out reports/bench/precision_check.json]
 
 On a HalfCheetah-v5 dataset made on the fly (random-policy episodes in MuJoCo; halfcheetah
 shapes, observation 17, action 6), the paper's CVP-SAC config (3 x 256 networks, batch 256,
@@ -117,6 +117,8 @@ def main(argv=None) -> int:
     parser.add_argument("--transitions", type=int, default=20_000)
     parser.add_argument("--alpha", type=float, help="cvp_sac: the prior weight α (default: the config's)")
     parser.add_argument("--out", type=Path, default=Path("reports/bench/precision_check.json"))
+    parser.add_argument("--core", type=int, help="the core to pin to (default: the affinity mask's first), so "
+                        "that the seconds per update are one core's")
     args = parser.parse_args(argv)
     if args.steps % args.log_every or args.steps < 2 * args.log_every:
         parser.error("--steps must be a multiple of --log-every and at least two logs long")
@@ -125,6 +127,8 @@ def main(argv=None) -> int:
     if args.alpha is not None and args.algorithm != "cvp_sac":
         parser.error("--alpha is CVP-SAC's prior weight; CQL's weight is its config's cql_alpha")
     keys = KEYS_BY_ALGORITHM[args.algorithm]
+    core = args.core if args.core is not None else min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})              # before torch starts any thread
     import torch
 
     from impls.common import deep_configs as dc
@@ -162,7 +166,7 @@ def main(argv=None) -> int:
               "alpha": cfg.alpha if args.algorithm == "cvp_sac" else cfg.cql_alpha,
               "steps": args.steps,
               "log_every": args.log_every, "seeds": args.seeds, "seconds_per_update": timing,
-              "load_average": os.getloadavg(), "runs": {p: {str(s): r for s, r in v.items()} for p, v in runs.items()},
+              "load_average": os.getloadavg(), "core": core, "runs": {p: {str(s): r for s, r in v.items()} for p, v in runs.items()},
               "comparison": compare(runs)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))

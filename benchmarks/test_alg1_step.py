@@ -3,6 +3,10 @@
 
     nox -s bench        (or: pytest benchmarks --benchmark-only --benchmark-json=FILE)
 
+nox runs it pinned to one core (``python -m benchmarks.pinned --core C -- pytest ...``): one thread
+per framework is then one core, XLA's included. ``CVP_BENCH_ALG1_SIZES`` (e.g. "100,400", the
+smoke run's) picks the N.
+
 Data: N mountain-car transitions from uniformly drawn states and actions (the step costs
 depend on N only). Speed is reported as ratios measured in this process: the scaling
 exponent d log t / d log N between consecutive N (benchmarks/report.py), never as timed
@@ -11,12 +15,14 @@ assertions.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from impls.common.actors import mlp_init
 
-SIZES = [100, 400, 1600, 6400]
+SIZES = [int(n) for n in os.environ.get("CVP_BENCH_ALG1_SIZES", "100,400,1600,6400").split(",")]
 LENGTHSCALES = (0.02, 0.008, 0.5)
 
 
@@ -31,7 +37,7 @@ def mountain_car_transitions(n: int, seed: int = 0):
 
 
 def _rounds(n: int) -> int:
-    return {100: 20, 400: 10, 1600: 3, 6400: 1}[n]
+    return {100: 20, 400: 10, 1600: 3, 6400: 1}.get(n, 1)
 
 
 @pytest.mark.parametrize("n", SIZES)

@@ -1,57 +1,208 @@
-"""benchmarks/sac_report.py computes the bench table from the JSON (ratios, FLOP rates, roofline,
-projected wall time), checked on a synthetic benchmark file against hand computations."""
+"""benchmarks/sac_report.py computes every figure of reports/bench/README.md from the bench's results
+JSON: checked on a small fixture file (written here from hand-chosen rounds) against hand computations.
+
+The fixture: one product P = 1000 x 1000 x 1000 (2 GFLOP). The libraries' rates on it per round: torch
+20, 10, 20 GFLOP/s; numpy 10, 20, 8; XLA 200 but refused (CPU = 2 x wall on one core), so the core's
+limit on P is 20 GFLOP/s in every round: 0.1 s per P. An update of `fused` runs P once, `corl_cql`
+twice, `cql_fused` once.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+import pytest
+import yaml
+
 from benchmarks import sac_report
 
-
-def _bench(path, min_s, steps, **info):
-    return {"stats": {"min": min_s, "median": min_s, "rounds": 3},
-            "extra_info": {"bench": "sac_update", "path": path, "steps_per_round": steps,
-                           "load_average": [2.0, 2.0, 2.0], **info}}
+P = ["float32", 1, 1000, 1000, 1000, "N", "N"]
+HZ = 100
+REPO = Path(__file__).resolve().parents[1]
 
 
-def test_report_numbers_are_computed_from_the_json(tmp_path):
-    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
-        _bench("corl_cql", 2.0, 4, flops=10e9),                 # 2 steps/s
-        _bench("corl_cvp", 1.0, 3, flops=8e9),                  # 3 steps/s
-        _bench("fused_bf16", 0.5, 6, flops=10e9, flops_bf16=8e9, gemm_time_share=0.25),   # 12 steps/s
-        _bench("gemm_float32", 1.0, 1, flops=100e9),            # 100 GFLOP/s
-        _bench("gemm_bfloat16", 1.0, 1, flops=800e9),           # 800 GFLOP/s
-        {"stats": {"min": 1.0, "median": 1.0, "rounds": 1}, "extra_info": {"framework": "torch", "n": 100}},
-    ]}
-    src = tmp_path / "b.json"
-    src.write_text(json.dumps(data))
+def _w(wall, cpu=None, cores=(0,), steps=1, **extra):
+    """One worker's round: ``cpu`` defaults to the wall time (a path that had its core)."""
+    return {"name": "x", "cores": list(cores), "threads": len(cores), "wall": wall,
+            "cpu": wall if cpu is None else cpu, "affinity": list(cores), "thread_cores": list(cores),
+            "n_threads": 1, "extra": {"steps": steps, **extra}}
+
+
+def _entry(workers, others_core1=0.0):
+    """An entry's round with /proc/stat ticks: core 0 busy with our CPU, core 1 with ``others_core1`` of other work."""
+    elapsed = max(w["wall"] for w in workers)
+    total = round(elapsed * HZ)
+    on = {c: sum(w["cpu"] / len(w["cores"]) for w in workers if c in w["cores"]) for c in (0, 1)}
+    return {"workers": workers, "elapsed": elapsed,
+            "ticks": {"0": [round(on[0] * HZ), total], "1": [round((on[1] + others_core1 * elapsed) * HZ), total]}}
+
+
+def _spec(label, role, algorithm, info):
+    return {"label": label, "role": role, "algorithm": algorithm, "factory": "f", "kwargs": {},
+            "workers": [{"name": label, "cores": [0], "threads": 1, "ready": {"info": info}}]}
+
+
+def fixture(others_core1=0.0, bf16_units=False, bf16_path=False) -> dict:
+    upd = lambda count, algorithm, dtype="float32": {"products": [[dtype, *P[1:], count]], "products_steps": 1,  # noqa: E731
+                                                      "gemm_time_share": 0.5, "algorithm": algorithm}
+    entries = {
+        "corl_cql": _spec("CORL-style CQL (eager, yardstick)", "yardstick", "cql", upd(2, "cql")),
+        "faithful": _spec("faithful PyTorch CVP-SAC", "float32", "cvp_sac", upd(1, "cvp_sac")),
+        "fused": _spec("fused PyTorch, float32", "float32", "cvp_sac", upd(1, "cvp_sac")),
+        "jax_scan": _spec("JAX jit + compiled loop", "float32", "cvp_sac", upd(1, "cvp_sac")),
+        "cql_fused": _spec("fused PyTorch CQL, float32", "float32", "cql", upd(1, "cql")),
+        "loop_fused": _spec("train() on the fused CVP-SAC path", "loop", "cvp_sac", {"steps_per_round": 10}),
+    }
+    for lib in ("torch", "numpy", "jax"):
+        entries[f"gemm_{lib}_float32"] = _spec(f"{lib}, float32", "gemm", None,
+                                               {"library": lib, "dtype": "float32", "products": [P], "reps": [1],
+                                                "blas": f"{lib} BLAS"})
+    gemm_s = {"torch": [0.1, 0.2, 0.1], "numpy": [0.2, 0.1, 0.25], "jax": [0.01, 0.01, 0.01]}
+    fused_wall = [1.0, 0.8, 8 / 8.5]                        # 8, 10 and 8.5 steps/s
+    corl_wall = [2.0, 1.6, 2.0]                             # 2, 2.5 and 2 steps/s
+    phases = {"n_updates": 10, "updates": 1.0, "log": 0.1, "eval": 0.0, "checkpoint": 0.5, "other": 0.1, "total": 1.7}
+    if bf16_path:
+        entries["fused_bf16"] = _spec("fused PyTorch, bf16 pseudo pass", "bf16", "cvp_sac", upd(1, "cvp_sac", "bfloat16"))
+        entries["gemm_torch_bfloat16"] = _spec("torch, bfloat16", "gemm", None,
+                                               {"library": "torch", "dtype": "bfloat16", "products": [["bfloat16", *P[1:]]],
+                                                "reps": [1], "blas": "torch BLAS"})
+    rounds = []
+    for r in range(3):
+        e = {"corl_cql": [_w(corl_wall[r], steps=4)],
+             "faithful": [_w(1.0, cpu=1.5, steps=20)],           # fastest, but 1.5 cores' CPU on one core: refused
+             "fused": [_w(fused_wall[r], steps=8)],
+             "jax_scan": [_w(1.0, steps=5)],
+             "cql_fused": [_w(1.0, steps=6)],
+             "loop_fused": [_w(1.7, steps=10, phases=phases)]}
+        for lib, secs in gemm_s.items():
+            e[f"gemm_{lib}_float32"] = [_w(secs[r], cpu=2 * secs[r] if lib == "jax" else None, seconds=[secs[r]])]
+        if bf16_path:
+            e["fused_bf16"] = [_w(1.0, steps=50)]               # 50 steps/s
+            e["gemm_torch_bfloat16"] = [_w(0.01, seconds=[0.01])]   # 200 GFLOP/s
+        rounds.append({"order": list(e), "loadavg": [1.0, 1.0, 1.0],
+                       "entries": {k: _entry(v, others_core1) for k, v in e.items()}})
+    par_rounds = []
+    for _ in range(3):
+        e = {"fused:one": [_w(1.0, steps=8)],
+             "fused:two_pinned": [_w(1.2, steps=8), _w(1.25, cores=(1,), steps=8)],       # 16 steps in 1.25 s
+             "fused:two_threads": [_w(0.8, cpu=1.5, cores=(0, 1), steps=8)]}              # 10 steps/s
+        par_rounds.append({"order": list(e), "loadavg": [1.0, 1.0, 1.0],
+                           "entries": {k: _entry(v, others_core1) for k, v in e.items()}})
+    return {"schema": sac_report.SCHEMA, "created": "today", "mode": "full", "command": [],
+            "shapes": {"obs": 17, "act": 6, "batch": 256, "n": 10, "hidden": 256, "layers": 3, "data": 1000},
+            "settings": {"rounds": 3, "warmup": 1, "round_seconds": 1.0, "product_seconds": 0.1,
+                         "cpu_over_wall_limit": 1.1, "quiet_others": 0.05},
+            "machine": {"cpu": "Test CPU", "logical_cores": 2, "physical_cores": 2,
+                        "flags": ["avx2", *(["amx_bf16"] if bf16_units else [])], "bf16_units": bf16_units,
+                        "versions": {"python": "3"}},
+            "cores": {"mask": [0, 1], "measure": 0, "second": 1},
+            "load": {"loadavg_before": [0.5, 0.5, 0.5], "loadavg_after": [1.0, 1.0, 1.0], "clock_ticks_per_s": HZ},
+            "entries": entries, "left_out": {"bf16": "no bfloat16 units"}, "rounds": rounds,
+            "parallel": {"cores": [0, 1], "paths": ["fused"], "entries": {}, "rounds": par_rounds}}
+
+
+def _report(tmp_path, res, *precision) -> str:
+    src = tmp_path / "results.json"
+    src.write_text(json.dumps(res))
+    files = []
+    for i, pc in enumerate(precision):
+        files.append(tmp_path / f"precision_{i}.json")
+        files[-1].write_text(json.dumps(pc))
     out = tmp_path / "README.md"
-    precision = tmp_path / "precision_check.json"
-    precision.write_text(json.dumps(_precision("fused_bf16", "unchanged")))
-    assert sac_report.main([str(src), "--precision", str(precision), "--out", str(out)]) == 0
-    text = out.read_text()
-    row = next(line for line in text.splitlines() if line.startswith("| fused PyTorch, bf16"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1] == "12" and cells[3] == "6" and cells[5] == "4"          # steps/s, x CQL, x CVP
-    assert cells[6] == "10" and cells[7] == "120"                          # GFLOP/update, achieved GFLOP/s
-    # roofline: 2 GFLOP at 100 GFLOP/s + 8 GFLOP at 800 GFLOP/s = 0.03 s -> 33.3 steps/s; 12 / 33.3 = 36%
-    assert cells[8] == "33.3" and cells[9] == "36" and cells[10] == "25"
-    assert "at 6.00× the CORL-style CQL yardstick (target ≥ 6×: **met**" in text
-    assert "36% of its roofline (target ≥ 40%: **not met**)" in text
-    assert "4.00× the CORL-style CVP update." in text
-    assert "each path timed on its own one after another" in text          # no interleaved rounds in this file
-    proj = next(line for line in text.splitlines() if line.startswith("| fused PyTorch, bf16") and "|" in line
-                and line.count("|") == 5)
-    run_h = 1e6 / 12 / 3600
-    assert proj.split("|")[2].strip() == f"{run_h:.1f}"
-    assert "float32 **100.0 GFLOP/s**, bfloat16 **800.0 GFLOP/s**" in text
+    assert sac_report.main([str(src), "--out", str(out), *(["--precision", *map(str, files)] if files else [])]) == 0
+    return out.read_text()
 
 
-def _precision(path, verdict):
+def _cells(text, start):
+    row = next(line for line in text.splitlines() if line.startswith(start))
+    return [c.strip() for c in row.strip("|").split("|")]
+
+
+def test_rates_shares_and_limits_come_from_the_rounds(tmp_path):
+    text = _report(tmp_path, fixture())
+    c = _cells(text, "| fused PyTorch, float32")
+    # 8, 10, 8.5 steps/s: median 8.5, best 10; within-round ratios to CORL CQL 4, 4, 4.25: median 4
+    assert c[1] == "8.5" and c[2] == "10" and c[3] == "4"
+    # 2 GFLOP per update, 17 GFLOP/s achieved; the limit 20 GFLOP/s (torch's and numpy's best per round,
+    # XLA's refused 200 left out): 10 steps/s, so 85% of it
+    assert c[5] == "2" and c[6] == "17" and c[7] == "20" and c[8] == "85%" and c[9] == "50%"
+    corl = _cells(text, "| CORL-style CQL")
+    assert corl[1] == "2" and corl[3] == "1" and corl[8] == "40%"          # 4 GFLOP at 2 steps/s over 20 GFLOP/s
+    product = _cells(text, "| float32 | 1 × 1000 × 1000 × 1000")
+    assert product[4] == "20" and product[5] == "10" and product[6] == "200 (refused)" and product[7] == "20"
+
+
+def test_rows_over_their_core_are_refused_and_left_out(tmp_path):
+    text = _report(tmp_path, fixture())
+    faithful = _cells(text, "| `faithful`")
+    assert faithful[4:6] == ["3", "4.5"]                                   # 3 rounds of 1 s wall, 1.5 s CPU
+    assert faithful[8].startswith("**refused**: CPU/wall up to 1.50 in 3 of 3 rounds, above the limit 1.1 x 1 core")
+    jax_gemm = _cells(text, "| `gemm_jax_float32`")
+    assert jax_gemm[6] == "2" and "**refused**" in jax_gemm[8]
+    assert _cells(text, "| `fused`")[8] == "accepted"
+    assert "| faithful PyTorch CVP-SAC (**refused**)" in text
+    # the refused faithful path (20 steps/s) is not CVP-SAC's fastest: fused is
+    assert "CVP-SAC's fastest faithful float32 path, **fused PyTorch, float32** (`fused`): 85%" in text
+    assert "Refused rows, left out of every verdict: `faithful`, `gemm_jax_float32`." in text
+
+
+def test_the_targets_on_a_quiet_cpu_without_bf16_units(tmp_path):
+    text = _report(tmp_path, fixture())
+    assert "Quiet: no other work showed on any core" in text and "no acceptance verdict" not in text.lower()
+    accept = text.split("## Acceptance")[1].split("## The training loop")[0]
+    assert "(`fused`): 85% of the core's float32 limit on its products (target ≥ 80%, moonshot ≥ 90%): **met**" in accept
+    assert "(`cql_fused`): 60% of the core's float32 limit" in accept and "**not met**; 3× the CORL" in accept
+    # no bf16 units: no bf16 target; the FLOP ratio bounds the speed-up: 4 GFLOP / 2 GFLOP
+    assert "**not targets on this CPU**" in accept and "= 2×." in accept
+    # train(): 10 updates per 1.7 s; at the quick profile's cadence from the phases, over the bare 8.5 steps/s
+    cad = yaml.safe_load((REPO / "impls/experiments/configs/d4rl/quick.yaml").read_text())
+    per_update = 1.0 / 10 + (0.1 + 0.1) / cad["log_every"] + 0.5 / cad["checkpoint_every"]
+    assert f"train() on `fused`: {100 / per_update / 8.5:.0f}% of the bare update's rate" in accept
+    assert 100 / per_update / 8.5 >= 90 and accept.rstrip().endswith("**met**.")
+    loop = _cells(text, "| `fused` | 10 |")
+    assert loop[2] == "8.5" and loop[3] == f"{10 / 1.7:.3g}" and loop[-2] == f"{1 / per_update:.3g}"
+
+
+def test_parallel_efficiency_and_the_projection_use_the_pair(tmp_path):
+    text = _report(tmp_path, fixture())
+    par = _cells(text, "| `fused` | 8 |")
+    # two pinned: 16 steps / 1.25 s = 12.8 steps/s = 1.6 x one (80%); two threads 8 / 0.8 s = 10 = 1.25 x (62%)
+    assert par[2:5] == ["12.8", "1.6", "80%"] and par[5:8] == ["10", "1.25", "62%"] and par[8] == "accepted"
+    days = 75e6 / 8.5 / 86400
+    projection = text.split("## Projected wall time")[1]
+    proj = _cells(projection, "| fused PyTorch, float32 | ")
+    assert proj[1] == f"{1e6 / 8.5 / 3600:.1f}" and proj[2] == f"{days:.0f}" and proj[3] == f"{days / 1.6:.0f}"
+    assert _cells(projection, "| JAX jit + compiled loop | ")[3] == "–"          # no pair measured for it
+
+
+def test_other_work_withholds_every_verdict(tmp_path):
+    text = _report(tmp_path, fixture(others_core1=0.5))
+    assert "**Warning: the load shows other work, so this report gives no acceptance verdict.**" in text
+    assert "other work took up to 50% of a core during the rounds" in text
+    load = _cells(text, "| paths | 1 |")
+    assert load[2:] == ["50%", "0%", "50%"]
+    accept = text.split("## Acceptance")[1].split("## The training loop")[0]
+    assert "**met**" not in accept and "**not met**" not in accept
+    assert "**no verdict** (loaded; measured: met)" in accept
+
+
+def test_a_starved_row_is_load_too(tmp_path):
+    """Other work on the measured core itself: the path's CPU/wall falls below 0.9."""
+    res = fixture()
+    for rnd in res["rounds"]:
+        w = rnd["entries"]["fused"]["workers"][0]
+        w["cpu"] = 0.5 * w["wall"]
+        rnd["entries"]["fused"]["ticks"]["0"][0] = rnd["entries"]["fused"]["ticks"]["0"][1]   # the core was busy
+    text = _report(tmp_path, res)
+    assert "1 rows got less than 90% of their core (CPU/wall, median over rounds): `fused`" in text
+    assert "no acceptance verdict" in text
+
+
+def _precision(path, verdict, algorithm="cvp_sac"):
     diag = {"qf1_loss": [1.0, 1.0], "reg1_loss": [0.5, 0.25]}
-    return {"paths": ["fused", path], "config": "cvp_sac defaults (3x256) with α = 0.001", "seeds": 3, "steps": 200,
-            "log_every": 100, "dataset": {"name": "hc", "n_transitions": 1000, "env_id": "HalfCheetah-v5"},
+    return {"algorithm": algorithm, "paths": ["fused", path], "config": "cvp_sac defaults with α = 0.001", "seeds": 3,
+            "steps": 200, "log_every": 100, "dataset": {"name": "hc", "n_transitions": 1000, "env_id": "HalfCheetah-v5"},
             "runs": {"fused": {"0": {"diagnostics": diag}}, path: {"0": {"diagnostics": diag}}},
             "load_average": [1.0, 1.0, 1.0], "seconds_per_update": {"fused": 0.2, path: 0.1},
             "comparison": {"verdict": verdict, "final_returns": {"fused": [1.0], path: [1.0]},
@@ -60,166 +211,27 @@ def _precision(path, verdict):
                                                            "scale": 1.0}}}}
 
 
-def test_a_reduced_precision_path_counts_only_with_unchanged_evidence(tmp_path):
-    """The acceptance line picks the fastest path among faithful, fused, jax and those bf16 paths
-    whose every precision check says unchanged: a faster bf16 path without it is left out."""
-    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
-        _bench("corl_cql", 1.0, 2, flops=10e9),                 # 2 steps/s
-        _bench("corl_cvp", 1.0, 3, flops=8e9),                  # 3 steps/s
-        _bench("fused", 1.0, 4, flops=10e9),                    # 4 steps/s
-        _bench("fused_bf16", 1.0, 8, flops=10e9, flops_bf16=8e9),   # 8 steps/s
-        _bench("bf16", 1.0, 12, flops=10e9, flops_bf16=9.9e9),      # 12 steps/s
-        _bench("gemm_float32", 1.0, 1, flops=100e9),
-        _bench("gemm_bfloat16", 1.0, 1, flops=800e9),
-    ]}
-    src = tmp_path / "b.json"
-    src.write_text(json.dumps(data))
-    checks = {"fused_bf16": "unchanged", "bf16": "changed"}
-    files = []
-    for path, verdict in checks.items():
-        files.append(tmp_path / f"precision_{path}.json")
-        files[-1].write_text(json.dumps(_precision(path, verdict)))
-    out = tmp_path / "README.md"
-    assert sac_report.main([str(src), "--precision", *map(str, files), "--out", str(out)]) == 0
-    text = out.read_text()
-    assert "Fastest faithful CVP-SAC path in this run: **fused PyTorch, bf16 pseudo pass" in text
-    assert "4.00× the CORL" in text
-    assert "left out for want of that evidence: `bf16`" in text
-    assert "## bfloat16: is training unchanged? (`bf16`" in text and "every hidden layer" in text
-    # with no precision file at all, only the float32 paths compete
-    assert sac_report.main([str(src), "--out", str(out)]) == 0
-    assert "**fused PyTorch, float32 (`update_path=fused`)** at 2.00×" in out.read_text()
+def test_bf16_targets_where_the_cpu_has_the_units(tmp_path):
+    """fused_bf16 runs P in bfloat16 at 200 GFLOP/s (0.01 s): a limit of 100 steps/s; at 50 steps/s, 50%.
+    It counts only with an unchanged precision check; then it is 25x the yardstick (50 / 2)."""
+    res = fixture(bf16_units=True, bf16_path=True)
+    text = _report(tmp_path, res, _precision("fused_bf16", "unchanged"))
+    row = _cells(text, "| fused PyTorch, bf16 pseudo pass")
+    assert row[1] == "50" and row[7] == "200" and row[8] == "50%"
+    accept = text.split("## Acceptance")[1].split("## The training loop")[0]
+    assert "`fused_bf16`: 50% of the core's limit on its products" in accept and "target ≥ 40%): **met**" in accept
+    assert "`fused_bf16`: 25× the CORL-style CQL yardstick (target ≥ 6×): **met**" in accept
+    assert "CQL, bfloat16: no accepted bf16 path with an *unchanged* precision check" in accept
+    assert "## bfloat16: is training unchanged? (`fused_bf16`" in text
+    # a changed check, or a CQL check, is no evidence for CVP-SAC's path
+    for check in (_precision("fused_bf16", "changed"), _precision("fused_bf16", "unchanged", algorithm="cql")):
+        accept = _report(tmp_path, res, check).split("## Acceptance")[1].split("## The training loop")[0]
+        assert "CVP-SAC, bfloat16: no accepted bf16 path with an *unchanged* precision check" in accept
+        assert "`fused`: 4× the CORL-style CQL yardstick (target ≥ 6×): **not met**" in accept
 
 
-def _precision_for(algorithm, path, verdict):
-    return {**_precision(path, verdict), "algorithm": algorithm}
-
-
-def test_cql_reduced_paths_need_cql_evidence(tmp_path):
-    """A CVP-SAC precision check is no evidence for CQL's reduced path of the same name."""
-    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
-        _bench("corl_cql", 1.0, 2, flops=10e9),                 # 2 steps/s
-        _bench("fused", 1.0, 4, flops=10e9),
-        _bench("cql_faithful", 1.0, 3, flops=10e9),             # 3 steps/s: 1.5x
-        _bench("cql_fused", 1.0, 4, flops=10e9),                # 4 steps/s: 2x
-        _bench("cql_bf16", 1.0, 8, flops=10e9, flops_bf16=9e9),   # 8 steps/s: 4x
-        _bench("gemm_float32", 1.0, 1, flops=100e9),
-        _bench("gemm_bfloat16", 1.0, 1, flops=800e9),
-    ]}
-    src = tmp_path / "b.json"
-    src.write_text(json.dumps(data))
-    out = tmp_path / "README.md"
-    sac_check = tmp_path / "p_sac.json"
-    sac_check.write_text(json.dumps(_precision_for("cvp_sac", "bf16", "unchanged")))
-    assert sac_report.main([str(src), "--precision", str(sac_check), "--out", str(out)]) == 0
-    text = out.read_text()
-    assert ("Fastest faithful CQL path: **fused PyTorch CQL, float32 (`update_path=fused`)** at 2.00× the yardstick "
-            "(target ≥ 3×: **not met**)") in text
-    assert "`cql_bf16`" in text.split("left out for want of that evidence:")[1].splitlines()[0]
-    cql_check = tmp_path / "p_cql.json"
-    cql_check.write_text(json.dumps(_precision_for("cql", "bf16", "unchanged")))
-    assert sac_report.main([str(src), "--precision", str(sac_check), str(cql_check), "--out", str(out)]) == 0
-    assert ("**fused PyTorch CQL, every hidden layer in bf16 (`update_path=bf16`)** at 4.00× the yardstick "
-            "(target ≥ 3×: **met**)") in out.read_text()
-
-
-def test_interleave_rotates_the_order_and_times_every_entry():
-    from benchmarks.interleaved import interleave
-
-    now = [0.0]
-    cost = {"a": 1.0, "b": 2.0, "c": 4.0}
-    calls = []
-
-    def entry(name):
-        def run():
-            calls.append(name)
-            now[0] += cost[name]
-        return run
-
-    loads = iter([1.5, 2.5, 3.5])
-    times = interleave({k: entry(k) for k in cost}, rounds=3, warmup_rounds=1, clock=lambda: now[0],
-                       load=lambda: (next(loads), 0.0, 0.0))
-    assert calls[:3] == ["a", "b", "c"]                             # the warm-up round, untimed
-    assert times["order"] == [["a", "b", "c"], ["b", "c", "a"], ["c", "a", "b"]]
-    assert calls[3:] == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]
-    assert times["seconds"] == {"a": [1.0] * 3, "b": [2.0] * 3, "c": [4.0] * 3}
-    assert times["load_average"] == [1.5, 2.5, 3.5]
-
-
-def test_summarise_takes_ratios_within_a_round():
-    """Round 2 runs at half speed for everyone (load): the within-round ratio is 2 in both rounds,
-    though the path's median rate over the yardstick's median rate would say otherwise."""
-    from benchmarks.interleaved import summarise
-
-    times = {"seconds": {"yard": [1.0, 2.0, 2.0], "fast": [0.5, 1.0, 1.0]}}
-    table = summarise(times, {"yard": 2, "fast": 2}, "yard")
-    assert table["yard"]["ratio_median"] == 1.0
-    assert table["fast"]["median_rate"] == 2.0 and table["fast"]["best_rate"] == 4.0
-    assert table["fast"]["ratio_median"] == 2.0 and table["fast"]["ratio_best"] == 2.0
-    import pytest
-
-    with pytest.raises(ValueError, match="yardstick 'cql' was not timed"):
-        summarise(times, {"yard": 2, "fast": 2}, "cql")
-
-
-def test_report_leads_with_the_interleaved_rounds_and_the_loop(tmp_path):
-    import yaml
-
-    rounds = {"corl_cql": [1.0, 2.0, 1.0], "corl_cvp": [1.0, 2.0, 1.0], "fused": [0.5, 1.0, 0.25],
-              "cql_fused": [1.0, 2.0, 1.0], "gemm_float32": [1.0, 1.0, 1.0], "gemm_bfloat16": [0.5, 0.5, 0.5],
-              "loop_fused": [9.0, 9.0, 9.0]}
-    # the loop's phase seconds per round (time_s), the update phase 2, 3, 4 s: median total 6 s
-    loop = [{"n_updates": 10, "updates": u, "log": 0.5, "eval": 0.0, "checkpoint": 2.0, "other": 0.5,
-             "total": 3.0 + u} for u in (2.0, 3.0, 4.0)]
-    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
-        _bench("corl_cql", 9.0, 2, flops=10e9),
-        _bench("fused", 9.0, 2, flops=10e9, gemm_time_share=0.5),
-        _bench("gemm_float32", 9.0, 1, flops=100e9),
-        _bench("gemm_bfloat16", 9.0, 1, flops=800e9),
-        {"stats": {"min": 1.0, "median": 1.0, "rounds": 1},
-         "extra_info": {"bench": "sac_update_interleaved", "rounds": 3, "seconds": rounds,
-                        "load_average": [1.0, 4.0, 2.0], "order": [], "gemm_flops": {"gemm_float32": 100e9,
-                                                                                    "gemm_bfloat16": 400e9},
-                        "steps_per_round": {k: (1 if k.startswith("gemm") else 2) for k in rounds},
-                        "loop_phases": {"loop_fused": loop}}}]}
-    src = tmp_path / "b.json"
-    src.write_text(json.dumps(data))
-    out = tmp_path / "README.md"
-    assert sac_report.main([str(src), "--out", str(out)]) == 0
-    text = out.read_text()
-    assert "load average during the run 1.0–4.0" in text and "the median of 3 rounds" in text
-    row = next(line for line in text.splitlines() if line.startswith("| fused PyTorch, float32"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    # fused rates 4, 2, 8 steps/s: median 4, best 8; within-round ratios 2, 2, 4: median 2; best 8 / best 2 = 4
-    assert cells[1] == "4" and cells[2] == "8" and cells[3] == "2" and cells[4] == "4"
-    # roofline from the rounds' GEMM rate (100 GFLOP / 1 s): 10 GFLOP -> 10 steps/s; 4 / 10 = 40%
-    assert cells[8] == "10" and cells[9] == "40"
-    assert "40% of its roofline (target ≥ 40%: **met**)" in text
-    loop_row = next(line for line in text.splitlines() if line.startswith("| CVP-SAC, `fused`"))
-    lc = [c.strip() for c in loop_row.strip("|").split("|")]
-    # train(): median total 6 s for 10 updates -> 1.67 steps/s; / bare 4 -> 0.417
-    assert lc[1] == "10" and lc[2] == "4" and lc[3] == "1.67" and lc[4] == "0.417"
-    cad = yaml.safe_load((Path(__file__).resolve().parents[1] / "impls/experiments/configs/d4rl/quick.yaml").read_text())
-    per_update = 3.0 / 10 + (0.5 + 0.5) / cad["log_every"] + 2.0 / cad["checkpoint_every"]
-    assert lc[-2] == f"{1 / per_update:.3g}" and lc[-1] == f"{1 / per_update / 4:.3g}"
-
-
-def test_a_path_above_its_roofline_is_called_out(tmp_path):
-    """A bf16 product slower than the path that uses it (no bfloat16 units) puts the path above 100%."""
-    data = {"datetime": "today", "machine_info": {"cpu": {"brand_raw": "CPU", "count": 2}}, "benchmarks": [
-        _bench("corl_cql", 1.0, 1, flops=10e9),
-        _bench("fused", 1.0, 2, flops=10e9),
-        _bench("bf16", 1.0, 1, flops=10e9, flops_bf16=9e9),     # 9 GFLOP at 1 GFLOP/s: roofline 1/9.01 steps/s
-        _bench("gemm_float32", 1.0, 1, flops=1000e9),
-        _bench("gemm_bfloat16", 1.0, 1, flops=1e9),
-    ]}
-    src = tmp_path / "b.json"
-    src.write_text(json.dumps(data))
-    out = tmp_path / "README.md"
-    assert sac_report.main([str(src), "--out", str(out)]) == 0
-    text = out.read_text()
-    assert "Above 100% of the roofline (`bf16`)" in text
-    data["benchmarks"][-1] = _bench("gemm_bfloat16", 1.0, 1, flops=1000e9)
-    src.write_text(json.dumps(data))
-    assert sac_report.main([str(src), "--out", str(out)]) == 0
-    assert "Above 100% of the roofline" not in out.read_text()
+def test_a_file_of_the_old_format_is_refused(tmp_path):
+    src = tmp_path / "old.json"
+    src.write_text(json.dumps({"benchmarks": []}))
+    with pytest.raises(SystemExit, match=r"not a results file of benchmarks/bench\.py"):
+        sac_report.main([str(src), "--out", str(tmp_path / "x.md")])
