@@ -11,6 +11,12 @@
     cvp-audit --critic-loss examples.deep_variants.critic_losses:prior_by_vector_norm     conforms
     cvp-audit --critic-loss examples.deep_variants.critic_losses:detached_target          conforms under the
                                                                                           target-network reading
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:in_float32               right up to float32
+                                                                                          rounding (not yet told
+                                                                                          apart: fails at float64
+                                                                                          tolerances today)
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:half_normaliser_in_float32
+                                                                                          wrong in any precision
 
 Each is what a deep-variant author would write: network outputs in, loss terms out.
 """
@@ -86,3 +92,24 @@ def detached_target(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: tor
     dev = q_pseudo - mu_q
     prior = (alpha / (q_pred.shape[-1] * n_samples)) * (dev * dev).sum(-1)
     return bellman, prior
+
+
+def in_float32(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *, alpha: float,
+               mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """Correct, computed in float32 as the trainers run it: its inputs cast to float32 first. Right up to
+    float32 rounding (a relative error of ~1e-7, amplified by the fit's conditioning), which the audit's
+    float64 tolerances (1e-8) would call wrong."""
+    q_pred, td_target, q_pseudo = (x.to(torch.float32) for x in (q_pred, td_target, q_pseudo))
+    td = q_pred - td_target
+    bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
+    dev = q_pseudo - mu_q
+    prior = (alpha / (q_pred.shape[-1] * n_samples)) * (dev * dev).sum(-1)
+    return bellman, prior
+
+
+def half_normaliser_in_float32(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *,
+                               alpha: float, mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
+    """``half_normaliser`` computed in float32: still wrong (an O(1) difference in the prior weight), and
+    float32 tolerances do not hide it."""
+    return half_normaliser(*(x.to(torch.float32) for x in (q_pred, td_target, q_pseudo)), alpha=alpha, mu_q=mu_q,
+                           n_samples=n_samples, bellman_reduction=bellman_reduction)
