@@ -378,6 +378,37 @@ class _CriticLossVariant:
                                  mu_q=float(mu_q), n_samples=int(n_samples), bellman_reduction=bellman_reduction)
         return self._numpy(bellman), self._numpy(prior)
 
+    def precision(self) -> str:
+        """"float32" where the loss computes in float32 -- its result is float32, or it gives exactly the
+        same result on its float64 inputs as on those inputs rounded to float32 (it rounds them first) --,
+        else "float64". Probed once, on random inputs that float32 cannot represent."""
+        cached = getattr(self, "_precision", None)
+        if cached is None:
+            rng = np.random.default_rng(1)
+            args = rng.normal(size=4), rng.normal(size=4), rng.normal(size=8)
+            kw = dict(alpha=0.7, mu_q=0.3, n_samples=1, bellman_reduction=self.bellman_reduction)
+            try:
+                xp = self._namespace()
+                raw = self.fn(*(xp.asarray(x) for x in args), **kw)
+                low = any("float32" in str(getattr(term, "dtype", "")) for term in raw)
+                exact = self.loss_terms(*args, **kw)
+                rounded = self.loss_terms(*(x.astype(np.float32).astype(np.float64) for x in args), **kw)
+                low = low or all(np.array_equal(a, b) for a, b in zip(exact, rounded))
+            except Exception:  # noqa: BLE001 -- a loss that cannot run here fails its clauses instead
+                low = False
+            cached = self._precision = "float32" if low else "float64"
+        return cached
+
+    def float32_calibration(self) -> _CriticLossVariant:
+        """The project's own loss of this framework, computed in float32 (its inputs rounded to float32,
+        its results taken back to float64): what float32 rounding alone does to a correct loss, on the
+        inputs of each check: the yardstick for judging a float32 loss at float32 tolerances (the float32
+        verdict is not built yet: today a float32 loss is judged at the float64 tolerances)."""
+        own = {"torch": "impls.torch_impl.deep.regularisers:cvp_critic_loss",
+               "jax": "impls.jax_impl.deep.regularisers:cvp_critic_loss"}[_framework_of(self.fn)]
+        fn = _in_float32(_load_function(own), self._namespace())
+        return type(self)(fn, own + " (float32)", self.bellman_reduction)
+
     def target_is_detached(self) -> bool:
         """Whether the loss's value depends on its TD target while no gradient flows into the target (a
         ``.detach()`` or ``stop_gradient`` on it), probed on one small random batch."""
@@ -395,6 +426,16 @@ class _CriticLossVariant:
         except Exception:  # noqa: BLE001 -- a loss that cannot run here fails its clauses instead
             return False
         return bool(np.isfinite(value) and moved != value and not np.any(grad))
+
+
+def _in_float32(fn, xp):
+    """``fn`` computed in float32: its array arguments rounded to float32 (gradients flow through the
+    casts), its two terms returned as float64."""
+    def lowered(q_pred, td_target, q_pseudo, **kw):
+        terms = fn(*(xp.to_float32(x) for x in (q_pred, td_target, q_pseudo)), **kw)
+        return tuple(xp.to_float64(term) for term in terms)
+
+    return lowered
 
 
 class _TorchCriticLoss(_CriticLossVariant):
@@ -442,6 +483,18 @@ class _TorchNamespace:
     def stop(x):
         return x.detach()
 
+    @staticmethod
+    def to_float32(x):
+        import torch
+
+        return torch.as_tensor(x).to(torch.float32)
+
+    @staticmethod
+    def to_float64(x):
+        import torch
+
+        return torch.as_tensor(x).to(torch.float64)
+
 
 class _JaxNamespace:
     """The same for jax (float64: impls.jax_impl turns it on)."""
@@ -463,6 +516,18 @@ class _JaxNamespace:
         import jax
 
         return jax.lax.stop_gradient(x)
+
+    @staticmethod
+    def to_float32(x):
+        import jax.numpy as jnp
+
+        return jnp.asarray(x).astype(jnp.float32)
+
+    @staticmethod
+    def to_float64(x):
+        import jax.numpy as jnp
+
+        return jnp.asarray(x).astype(jnp.float64)
 
 
 class _JaxCriticLoss(_CriticLossVariant):
