@@ -22,6 +22,8 @@ import contextlib
 from importlib import resources
 from pathlib import Path
 
+from impls.common.cli_text import closest
+
 PAPER_PACKAGE = "impls.paper"
 CONFIG_PACKAGE = "impls.experiments.configs"
 DATA_PACKAGE = "impls.data"
@@ -122,8 +124,6 @@ def resolve_config(name: str | Path) -> Path:
     for candidate in tried:
         if candidate.is_file():
             return candidate
-    from impls.common.cli_text import closest
-
     asked = Path(_shipped_relative(path.as_posix()))
     ext = asked.suffix if asked.suffix in (".yaml", ".yml") else ""
     near = closest(asked.with_suffix("").as_posix() if ext else asked.as_posix(), _deep_config_names())

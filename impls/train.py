@@ -34,6 +34,7 @@ start over), 3 the run diverged (see divergence.json).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -42,8 +43,17 @@ from pathlib import Path
 # machine. Only effective before torch loads.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from impls.common import deep_configs as dc
+from impls.common import live_log
+from impls.common.checkpoints import CheckpointDamaged
+from impls.common.cli_text import did_you_mean
+
 # build_configs lives with the configs; the experiments that import it from here still find it
 from impls.common.deep_configs import build_configs
+from impls.common.run_files import RunDirectoryMismatch
+from impls.common.training import TrainingDiverged, train
+from impls.data import forge, loaders, sources
+from impls.resources import resolve_config
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -58,9 +68,6 @@ def parse_sets(items: list[str]) -> dict:
 
 def _algorithm(name: str) -> str:
     """argparse type of ALGORITHM: an unknown name gets the nearest one and the list."""
-    from impls.common import deep_configs as dc
-    from impls.common.cli_text import did_you_mean
-
     if name in dc.ALGORITHMS:
         return name
     raise argparse.ArgumentTypeError(f"unknown algorithm {name!r}; the algorithms are "
@@ -78,8 +85,6 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from impls.common import deep_configs as dc
-
     parser = argparse.ArgumentParser(prog="cvp-train", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     parser.add_argument("algorithm", type=_algorithm, choices=sorted(dc.ALGORITHMS),
@@ -116,20 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _forge_default_size() -> int:
-    from impls.data.forge import DEFAULT_SIZE
-
-    return DEFAULT_SIZE
+    return forge.DEFAULT_SIZE
 
 
 def _load(dataset_id: str, data_size: int | None, env: str | None):
     """The dataset of ``--dataset`` / ``--data-size`` / ``--env`` (ValueError for a combination that
     does not apply; FileNotFoundError, from the loaders, saying how to get missing data)."""
-    import dataclasses
-
-    from impls.data.loaders import load_dataset
-    from impls.data.sources import dataset_kind
-
-    kind = dataset_kind(dataset_id)
+    kind = sources.dataset_kind(dataset_id)
     options = {}
     if data_size is not None:
         if kind != "forged":
@@ -139,7 +137,7 @@ def _load(dataset_id: str, data_size: int | None, env: str | None):
     if env is not None and kind in ("d4rl", "minari"):
         options["env_id"] = env
     try:
-        dataset = load_dataset(dataset_id, **options)
+        dataset = loaders.load_dataset(dataset_id, **options)
     except FileNotFoundError as err:
         if kind == "forged" and data_size is None and "Forged with other settings" in str(err):
             raise FileNotFoundError(f"{err}\n(cvp-train --data-size N trains on the one of N transitions)") from None
@@ -188,15 +186,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
 
     try:
-        import yaml
-
-        from impls.common import live_log
+        import yaml  # here, not at the top: pyyaml is the optional `reports` extra (a missing one is exit 2)
 
         live_log.check_available(args.logger)   # a missing backend fails before anything is loaded
         settings = {}
         if args.config is not None:
-            from impls.resources import resolve_config
-
             args.config = resolve_config(args.config)   # a file, else the shipped config it names
             settings = yaml.safe_load(args.config.read_text()) or {}
             if not isinstance(settings, dict):
@@ -210,8 +204,6 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError, ImportError) as err:
         print(f"cvp-train: error: {err}", file=sys.stderr)
         return 2
-
-    from impls.common.training import CheckpointDamaged, RunDirectoryMismatch, TrainingDiverged, train
 
     reason = no_evaluation_reason(args.dataset, dataset, run_cfg)
     if reason is not None:

@@ -28,6 +28,7 @@ version of it.
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -252,8 +253,6 @@ def run_case(case: dict, *, root: str | os.PathLike | None = None, python: str =
 
 
 def main(argv=None) -> int:
-    import argparse
-
     parser = argparse.ArgumentParser(description="cvp-train's bad inputs: before (b6d73ab) and now")
     parser.add_argument("--root", help="run against this checkout (default: this one)")
     parser.add_argument("-k", help="only cases whose name contains this")

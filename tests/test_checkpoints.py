@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 import torch
 
+from impls.common import checkpoints
 from impls.common import deep_configs as dc
-from impls.common import training
-from impls.common.training import CheckpointDamaged, RunDirectoryMismatch, train
+from impls.common.checkpoints import CheckpointDamaged
+from impls.common.run_files import RunDirectoryMismatch
+from impls.common.training import train
 from impls.data.offline import OfflineDataset
 from impls.train_bad_inputs import tiny_maze_transitions
 
@@ -186,7 +188,7 @@ def test_a_checkpoint_of_another_run_is_refused_not_replaced_by_the_previous(tmp
     run(tmp_path, 30)
     ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     ck["fingerprint"] = "0" * 16
-    ck["digest"] = training._state_digest({k: v for k, v in ck.items() if k != "digest"})
+    ck["digest"] = checkpoints.state_digest({k: v for k, v in ck.items() if k != "digest"})
     torch.save(ck, tmp_path / "checkpoint.pt")
     with pytest.raises(RunDirectoryMismatch, match="written by another run"):
         run(tmp_path, 40)

@@ -54,6 +54,18 @@ def test_a_threshold_trend_is_the_mean_curve_minus_the_threshold():
     assert "no clear trend" not in dd.trend_words(t, 0.0 - 1e-9)
 
 
+def test_the_trend_interval_comes_from_the_statistics_module(monkeypatch):
+    # one bootstrap convention for every interval of every report: stats.py's
+    seen = []
+    monkeypatch.setattr(dd.stats, "resampled_interval",
+                        lambda statistic, groups, reps, seed: seen.append((len(groups), reps, seed)) or (-1.0, 1.0))
+    ours = [run("cvp_sac", s, STEPS, 10 + 3 * STEPS / 1e4 + s) for s in range(3)]
+    other = [run("cql", s, STEPS, 40 + 1 * STEPS / 1e4 - s) for s in range(2)]
+    assert dd.trend(ours, other, reps=7)["interval"] == (-1.0, 1.0)
+    assert dd.trend(ours, None, threshold=5.0, reps=7)["interval"] == (-1.0, 1.0)
+    assert seen == [(2, 7, dd.stats.SEED), (1, 7, dd.stats.SEED)]
+
+
 def test_no_trend_without_three_evaluations_in_the_window():
     ours = [run("cvp_sac", 0, [5_000, 10_000, 80_000, 100_000], [1, 2, 3, 4])]
     assert dd.trend(ours, None, reps=10) is None

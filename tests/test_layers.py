@@ -1,6 +1,7 @@
-"""The layers of DESIGN.md, lowest first: the contract and its validation; ``reference/``; the
-framework-free deep core; the torch and jax implementations; experiments and reports. A lower
-layer imports nothing of a higher one: checked here by what importing it loads."""
+"""The code's layers, lowest first: the contract and its validation; ``reference/``; the
+framework-free deep core (``impls/common/``); the torch and jax implementations; experiments and
+reports. A lower layer imports nothing of a higher one: checked here by what importing it loads
+(tests/test_structure.py checks the import graph itself: no cycle, no module over 700 lines)."""
 
 from __future__ import annotations
 

@@ -45,3 +45,22 @@ def test_seeded_and_bad_input_refused():
         stats.mean_ci([1.0, float("nan")])
     with pytest.raises(ValueError, match="non-empty 1-D"):
         stats.difference_of_means_ci([], [1.0])
+
+
+def test_resampled_interval_is_the_mean_intervals_for_the_mean():
+    """stats.resampled_interval (any statistic of resampled groups: the trend's slope) draws as mean_ci and
+    difference_of_means_ci do, so for the mean (the difference of means) it gives their intervals."""
+    rng = np.random.default_rng(3)
+    x, y = list(rng.normal(10.0, 2.0, 5)), list(rng.normal(7.0, 3.0, 4))
+    assert stats.resampled_interval(np.mean, [x], reps=500, seed=4) == pytest.approx(
+        stats.mean_ci(x, reps=500, seed=4)[1:], rel=1e-12)
+    assert stats.resampled_interval(lambda a, b: np.mean(a) - np.mean(b), [x, y], reps=500) == pytest.approx(
+        stats.difference_of_means_ci(x, y, reps=500)[1:], rel=1e-12)
+
+
+def test_resampled_interval_of_one_member_is_none():
+    assert stats.resampled_interval(len, [[1.0]]) is None
+    assert stats.resampled_interval(lambda a, b: 0.0, [[1.0, 2.0], [3.0]]) is None
+    runs = [{"score": 1.0}, {"score": 5.0}]               # members may be anything the statistic reads
+    lo, hi = stats.resampled_interval(lambda rs: np.mean([r["score"] for r in rs]), [runs], reps=400)
+    assert (lo, hi) == (1.0, 5.0)

@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.common.deep_configs import TD3Config
+from impls.common.deep_configs import RunConfig, TD3Config, to_dict
+from impls.common.training import train
+from impls.data.offline import OfflineDataset
 
 
 @dataclass
@@ -82,7 +84,7 @@ def app_d_config(gamma: float, **overrides) -> NaiveTD3Config:
 
 def _q1_statistics(agent) -> dict:
     """Q_1 at the dataset's (s, a) and at (s, π(s)) (no update; the agent's own tensors)."""
-    import torch
+    import torch  # here, not at the top: torch is an optional extra, loaded once an agent exists
 
     with torch.no_grad():
         obs = (agent.tensors["observations"] - agent.state_mean) / agent.state_std
@@ -97,10 +99,6 @@ def train_td3_naive(states, actions, rewards, next_states, terminals, gamma: flo
                     num_threads: int = 1, **overrides) -> TD3Result:
     """Train App. D's naive TD3 on the given transitions (every step uses all N of them) with the deep
     trainer, into ``out_dir`` (config, metrics, checkpoints: rerunning resumes). Returns a TD3Result."""
-    from impls.common.deep_configs import RunConfig, to_dict
-    from impls.common.training import train
-    from impls.data.offline import OfflineDataset
-
     s = np.asarray(states, dtype=np.float64)
     a = np.asarray(actions, dtype=np.float64)
     if a.size and np.max(np.abs(a)) > 1.0:

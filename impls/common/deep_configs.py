@@ -24,6 +24,8 @@ layers defaults, a task file and overrides into the two configs of one run.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -246,7 +248,7 @@ def family_of(algorithm: str) -> str:
 def _coerce(name: str, value: Any, default: Any, annotation: str):
     """Parse/check one override against the field's type (from its annotation and default)."""
     if isinstance(value, str) and not isinstance(default, str) and "str" not in annotation:
-        import yaml
+        import yaml  # here, not at the top: pyyaml is the optional `reports` extra; it parses a --set value
 
         parsed = yaml.safe_load(value)
         value = parsed if parsed is not None else value
@@ -343,15 +345,10 @@ _HIDDEN = ("actor_hidden", "critic_hidden", "hidden")
 
 
 def _is_real(v) -> bool:
-    import numbers
-
     return isinstance(v, numbers.Real) and not isinstance(v, bool)
 
 
 def _rule_holds(rule: str, v) -> bool:
-    import math
-    import numbers
-
     if rule == "finite|none" and v is None:
         return True
     if rule == "finite|rp" and isinstance(v, str):
@@ -392,8 +389,6 @@ def validate(cfg, family: str | None = None) -> None:
             if not _rule_holds(rule, value):
                 raise ValueError(f"{name} must be {_RULE_TEXT[rule]}, got {value!r}")
         elif name in _HIDDEN:
-            import numbers
-
             if not (isinstance(value, (tuple, list)) and len(value) > 0
                     and all(isinstance(w, numbers.Integral) and not isinstance(w, bool) and w > 0 for w in value)):
                 raise ValueError(f"{name} must be a non-empty list of positive integers (layer widths), got {value!r}")

@@ -24,6 +24,7 @@ to ``offline`` (no network; ``wandb sync`` uploads later) and ``WANDB_PROJECT`` 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import re
 import time
@@ -73,6 +74,7 @@ class TensorBoardLogger:
     """Scalars as TensorBoard events, written with tensorboard's ``EventFileWriter``."""
 
     def __init__(self, logdir: Path, run_name: str, start_step: int = 0):
+        # here, not at the top: tensorboard is the optional `logging` extra, loaded by --logger tensorboard
         try:
             from tensorboard.compat.proto.event_pb2 import Event, SessionLog
             from tensorboard.compat.proto.summary_pb2 import Summary
@@ -105,7 +107,7 @@ class WandbLogger:
 
     def __init__(self, directory: Path, run_name: str, run_dir: Path, config: dict | None):
         try:
-            import wandb
+            import wandb  # here, not at the top: wandb is the optional `wandb` extra, loaded by --logger wandb
         except ImportError as err:
             raise ImportError("--logger wandb needs the wandb package: pip install wandb "
                               "(or pip install 'cvp-suite[wandb]')") from err
@@ -152,8 +154,6 @@ def open_logger(spec: str | LoggerSpec | None, run_dir: str | Path, run_name: st
 
 def check_available(kind: str | None) -> None:
     """Fail early (before any data is loaded) when the chosen backend is not installed."""
-    import importlib.util
-
     module = {"tensorboard": "tensorboard", "wandb": "wandb"}.get(kind or "none")
     if module and importlib.util.find_spec(module) is None:
         extra = "logging" if kind == "tensorboard" else "wandb"

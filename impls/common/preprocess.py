@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from impls.common.stability import returns_to_go
+
 
 @dataclass(frozen=True)
 class Prepared:
@@ -81,8 +83,6 @@ def prepare(dataset, cfg, *, divergence_q_factor: float = 100.0) -> Prepared:
     gamma = getattr(cfg, "gamma", 0.99)
     r_abs = max(float(np.abs(r).max()), 1e-6)
     q_bound = divergence_q_factor * r_abs / (1.0 - gamma) + abs(float(mu))
-    from impls.common.stability import returns_to_go
-
     rtg = returns_to_go(r, dataset.terminals, dataset.timeouts, gamma)
     return Prepared(observations=(obs - mean) / std, actions=dataset.actions.astype(np.float32),
                     rewards=r.astype(np.float32), next_observations=(nxt - mean) / std,

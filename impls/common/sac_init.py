@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from impls.common.deep_configs import INIT_SCHEMES
+
 
 def linear_default(rng: np.random.Generator, fan_in: int, fan_out: int):
     """nn.Linear's init: kaiming_uniform(a=√5) = U(±1/√fan_in) weights, U(±1/√fan_in) biases."""
@@ -53,8 +55,6 @@ def xavier_uniform(rng: np.random.Generator, fan_in: int, fan_out: int, gain: fl
 
 
 def _check_scheme(init_scheme: str) -> None:
-    from impls.common.deep_configs import INIT_SCHEMES
-
     if init_scheme not in INIT_SCHEMES:
         raise ValueError(f"init_scheme must be one of {list(INIT_SCHEMES)}, got {init_scheme!r}")
 

@@ -38,21 +38,24 @@ vmapped by a framework that can), and the divergence policy is a flag of it (one
 :class:`TrainingDiverged`; a batch records the seed and goes on with the others).
 
 No framework is imported here. A framework plugs in through its entry point, a module named in
-``FRAMEWORKS`` (``register_framework`` adds one): ``make_agent`` (an agent with ``train_steps``,
-``act``, ``state_dict``/``load_state_dict``), ``num_threads`` and the checkpoint container
-(``save_checkpoint``/``load_checkpoint``/``digest_leaf``); ``read_checkpoint`` and
-``write_checkpoint`` serve a trainer with a loop of its own too (the behaviour policy's, online).
+``impls.common.frameworks.FRAMEWORKS`` (``register_framework`` adds one): ``make_agent`` (an agent
+with ``train_steps``, ``act``, ``state_dict``/``load_state_dict``), ``num_threads`` and the
+checkpoint container (``save_checkpoint``/``load_checkpoint``/``digest_leaf``).
+
+This module is the loop; what it writes and reads lives beside it:
+
+    impls/common/run_files.py    the run directory's files, the run fingerprint, RunDirectoryMismatch
+    impls/common/checkpoints.py  crash-safe checkpoint files (read_checkpoint, write_checkpoint,
+                                 CheckpointDamaged; a trainer with a loop of its own uses them too)
+    impls/common/progress.py     the progress line and the phase clock (PHASES, PhaseClock)
+    impls/common/frameworks.py   the framework registry (FRAMEWORKS, framework, register_framework)
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import importlib
 import json
 import math
-import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,22 +63,29 @@ from pathlib import Path
 import numpy as np
 
 from impls.common import deep_configs, live_log
+from impls.common.checkpoints import CheckpointDamaged, read_checkpoint, write_checkpoint  # noqa: F401  (handed on)
+from impls.common.frameworks import FRAMEWORKS, framework, register_framework  # noqa: F401  (handed on)
 from impls.common.preprocess import prepare
+from impls.common.progress import PHASES, PhaseClock, ProgressLine  # noqa: F401  (PHASES handed on)
 from impls.common.provenance import git_commit
+from impls.common.run_files import (
+    RunDirectoryMismatch,
+    atomic_write_text,
+    read_run_checkpoint,
+    run_fingerprint,
+    save_run_checkpoint,
+    write_config,
+    write_result,
+)
 
-CHECKPOINT_FORMAT = 1
+# Handed on by their old import path (``impls.common.training.X``), for the tests, benchmarks and outside
+# code that name them there: CheckpointDamaged, read_checkpoint, write_checkpoint, FRAMEWORKS, framework,
+# register_framework, PHASES, PhaseClock, RunDirectoryMismatch, run_fingerprint. The project's own
+# modules import them from where they live.
 
 
 class TrainingDiverged(RuntimeError):
     """A run's critic values became non-finite or exceeded the |Q| bound."""
-
-
-class RunDirectoryMismatch(ValueError):
-    """The run directory holds a run with other settings."""
-
-
-class CheckpointDamaged(ValueError):
-    """A checkpoint file cannot be read, or its contents do not match its digest."""
 
 
 @dataclass
@@ -93,157 +103,11 @@ class TrainResult:
     updates_per_s_excluding_eval: float = float("nan")   # updates / (wall - evaluation), this call
 
 
-# ------------------------------------------------------------------------------- helpers
-
-#: framework -> the module of its entry point, imported when a run names the framework. An entry
-#: provides ``make_agent(algorithm, cfg, data, seed, total_steps)``, ``num_threads(n)`` (a context
-#: manager) and the checkpoint container ``save_checkpoint(record, fh)``, ``load_checkpoint(path)``,
-#: ``digest_leaf(obj)``; one that vmaps seeds also ``make_seed_batch(algorithm, cfg, data, seeds)``
-#: and ``check_supported(algorithm, cfg)``. The loop names no framework: it asks this table.
-FRAMEWORKS: dict[str, str] = {
-    "torch": "impls.torch_impl.deep.agents",
-    "jax": "impls.jax_impl.deep.agents",
-}
-
-#: the framework whose container reads and writes checkpoints when none is named (a run's own
-#: checkpoints use its framework's container: torch files for torch runs, pickle for jax runs)
-DEFAULT_CONTAINER = "torch"
-
-
-def register_framework(name: str, module: str) -> None:
-    """Make ``framework=name`` train with the entry point in ``module`` (an import path); the run
-    setting ``framework`` then accepts ``name``."""
-    FRAMEWORKS[name] = module
-    choices = deep_configs._CHOICES["framework"]
-    if name not in choices:
-        deep_configs._CHOICES["framework"] = (*choices, name)
-
-
-def framework(name: str):
-    """The entry-point module of framework ``name`` (see ``FRAMEWORKS``)."""
-    if name not in FRAMEWORKS:
-        raise ValueError(f"unknown framework {name!r}; use one of {sorted(FRAMEWORKS)}")
-    try:
-        return importlib.import_module(FRAMEWORKS[name])
-    except ModuleNotFoundError as err:
-        raise ValueError(f"framework {name!r} cannot be loaded ({err}); use --framework torch") from err
-
-
-def run_fingerprint(algorithm: str, algo_cfg, run_cfg, dataset) -> str:
-    """What a run's results depend on (not how often it logs, prints or checkpoints)."""
-    # The step count does not change what happens up to any step (except for IQL, whose cosine actor
-    # schedule spans the whole run), so a finished run can be extended by rerunning it with more steps.
-    ignored = ("progress", "checkpoint_every", "log_every") + (("steps",) if deep_configs.family_of(algorithm) != "iql"
-                                                              else ())
-    run = {k: v for k, v in deep_configs.to_dict(run_cfg).items() if k not in ignored}
-    blob = json.dumps({"algorithm": algorithm, "cfg": deep_configs.fingerprint_dict(deep_configs.to_dict(algo_cfg)),
-                       "run": run,
-                       "data": dataset.fingerprint()}, sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _truncate_metrics(path: Path, step: int) -> None:
-    """Keep only metric lines with step <= ``step`` (a crash may have left later ones)."""
-    if not path.exists():
-        return
-    keep = []
-    for line in path.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            break                                   # a torn last line: drop it and what follows
-        if rec.get("step", 0) <= step:
-            keep.append(line)
-    _atomic_write_text(path, "".join(f"{line}\n" for line in keep))
-
-
-class _Progress:
-    """A one-line progress bar on stderr: steps, updates/s, ETA, latest score. With
-    ``$CVP_PROGRESS_LINES=N`` (set by the experiment runners, whose workers share one terminal)
-    it prints a whole line every N seconds instead of redrawing one."""
-
-    def __init__(self, total: int, start: int, enabled: bool, label: str):
-        self.total, self.start, self.enabled, self.label = total, start, enabled, label
-        self.t0 = time.perf_counter()
-        self.last_print = 0.0
-        self.score = None
-        lines = os.environ.get("CVP_PROGRESS_LINES")
-        self.line_every = float(lines) if lines else None
-
-    def update(self, step: int, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last_print < (self.line_every or 2.0):
-            return
-        self.last_print = now
-        rate = (step - self.start) / max(now - self.t0, 1e-9)
-        eta = (self.total - step) / rate if rate > 0 else float("inf")
-        frac = step / self.total
-        bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
-        score = "" if self.score is None else f" score {self.score:.1f}"
-        eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "?"
-        if self.line_every:
-            print(f"[{self.label}] {step}/{self.total} {rate:.1f} upd/s ETA {eta_s}{score}", file=sys.stderr,
-                  flush=True)
-            return
-        print(f"\r[{self.label}] |{bar}| {step}/{self.total} {rate:.1f} upd/s ETA {eta_s}{score}   ",
-              end="", file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self.enabled and not self.line_every:
-            print(file=sys.stderr, flush=True)
-
-
-#: the loop's phases, in the order result.json lists them; ``other`` is the rest of the wall time
-#: (divergence checks, progress lines, Python between the phases)
-PHASES = ("updates", "log", "eval", "checkpoint", "other")
-
-
-class PhaseClock:
-    """Seconds a training call spends per phase (``PHASES``): what says where the time goes when the
-    loop's rate falls short of the bare update's (``nox -s bench``). ``with clock("eval"): ...``"""
-
-    def __init__(self):
-        self.seconds = dict.fromkeys(PHASES, 0.0)
-
-    @contextlib.contextmanager
-    def __call__(self, phase: str):
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[phase] += time.perf_counter() - t
-
-    def timed(self, phase: str, iterable):
-        """Iterate ``iterable``, counting the time spent producing each item to ``phase``."""
-        it = iter(iterable)
-        while True:
-            with self(phase):
-                item = next(it, _END)
-            if item is _END:
-                return
-            yield item
-
-    def summary(self, wall: float) -> dict:
-        """The phases' seconds with ``other`` = wall minus the timed phases, and ``total`` = wall."""
-        timed = sum(v for k, v in self.seconds.items() if k != "other")
-        return {**{k: v for k, v in self.seconds.items() if k != "other"}, "other": max(wall - timed, 0.0),
-                "total": wall}
-
-
-_END = object()
-
-
 def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
     """Deterministic-policy episodes in the dataset's environment (CORL eval_actor): returns and,
     where the dataset has reference returns, D4RL-normalised scores."""
+    # here, not at the top: gymnasium is the optional `envs` extra, and impls.envs (which registers the
+    # cvp/ environments) imports it; a run without evaluation needs neither
     import gymnasium as gym
 
     import impls.envs  # noqa: F401  (registers the cvp/ environments)
@@ -297,190 +161,8 @@ def _open_run(algorithm: str, algo_cfg, run_cfg, dataset, out: Path, data=None):
                                  "n_transitions": len(dataset), "env_id": dataset.env_id,
                                  "ref_source": dataset.ref_source, "provenance": dataset.provenance},
                      "preprocessing": data.info()}
-    config_path = out / "config.json"
-    if config_path.exists():
-        old = json.loads(config_path.read_text())
-        if old.get("fingerprint") != fingerprint:
-            raise RunDirectoryMismatch(
-                f"{out} holds a run with other settings (fingerprint {old.get('fingerprint')} vs {fingerprint}: "
-                "a different algorithm, config, seed, step count or dataset); use another --out or delete it")
-    _atomic_write_text(config_path, json.dumps(config_record, indent=1, default=str))
+    write_config(out, config_record)
     return fingerprint, data
-
-
-CHECKPOINT, DAMAGED_SUFFIX = "checkpoint.pt", ".damaged"
-_CHECKPOINT_KEYS = ("format", "fingerprint", "step", "agent", "evals")
-
-
-def _state_digest(obj, container=None) -> str:
-    """SHA-256 of a checkpoint's contents (nested dicts/lists of tensors, arrays and scalars): what
-    the container's loader cannot tell, a flipped byte inside a tensor's data, changes it. A leaf
-    the container knows (a tensor: its ``digest_leaf``) enters by the bytes it gives."""
-    import pickle
-
-    leaf = (container or framework(DEFAULT_CONTAINER)).digest_leaf
-    h = hashlib.sha256()
-
-    def feed(o) -> None:
-        if isinstance(o, dict):
-            h.update(b"{%d" % len(o))
-            for k, v in o.items():
-                feed(k)
-                feed(v)
-        elif isinstance(o, (list, tuple)):
-            h.update(b"%s%d" % (b"[" if isinstance(o, list) else b"(", len(o)))
-            for v in o:
-                feed(v)
-        elif (tensor := leaf(o)) is not None:
-            h.update(tensor)
-        elif isinstance(o, (np.ndarray, np.generic)):
-            a = np.ascontiguousarray(o)
-            h.update(f"A{a.dtype.str}{a.dtype.name}{a.shape}".encode())
-            h.update(a.tobytes())
-        elif o is None or isinstance(o, (bool, int, float, str, bytes)):
-            h.update(f"{type(o).__name__}:{o!r};".encode())
-        else:
-            h.update(f"{type(o).__module__}.{type(o).__qualname__}:".encode())
-            h.update(pickle.dumps(o, protocol=4))
-
-    feed(obj)
-    return h.hexdigest()
-
-
-def previous_checkpoint_path(path: Path) -> Path:
-    """``checkpoint.pt`` -> ``checkpoint.prev.pt``: where :func:`write_checkpoint` keeps the one before."""
-    return path.with_name(f"{path.stem}.prev{path.suffix}")
-
-
-def _load_checkpoint_file(path: Path, required: tuple[str, ...], container) -> dict:
-    """A checkpoint file's contents, checked; CheckpointDamaged naming the file otherwise."""
-    try:
-        ck = container.load_checkpoint(path)
-    except Exception as exc:  # torch.load raises OSError, EOFError, UnpicklingError, RuntimeError, ...
-        first = str(exc).splitlines()[0][:200] if str(exc) else "no message"
-        raise CheckpointDamaged(f"{path} is damaged: it cannot be read ({type(exc).__name__}: {first})") from exc
-    if not isinstance(ck, dict) or any(k not in ck for k in required):
-        raise CheckpointDamaged(f"{path} is damaged: it is not a checkpoint of this kind (expected a dict with "
-                                f"{list(required)}, got {type(ck).__name__}"
-                                + (f" with {sorted(map(str, ck))[:8]})" if isinstance(ck, dict) else ")"))
-    digest = ck.get("digest")
-    if digest is not None and digest != _state_digest({k: v for k, v in ck.items() if k != "digest"}, container):
-        raise CheckpointDamaged(f"{path} is damaged: its contents do not match the digest written with it")
-    return ck                                  # checkpoints written before the digest existed load unchecked
-
-
-def read_checkpoint(path: str | os.PathLike, *, required: tuple[str, ...], accept=None, echo=print,
-                    container=None) -> dict | None:
-    """The checkpoint at ``path`` (None when neither it nor its previous one exists), checked:
-    readable, a dict with the ``required`` keys, contents matching its digest.
-
-    A damaged (or missing) ``path`` falls back to :func:`previous_checkpoint_path` with a warning
-    through ``echo``; once the previous one is accepted, the damaged file is moved aside to
-    ``<name>.damaged``. ``accept(ck, path)`` is the caller's own check of a readable checkpoint (it
-    raises to refuse one, e.g. of another run; a refusal is not damage and does not fall back).
-    Both unusable raises CheckpointDamaged saying what is wrong with each and changes nothing.
-    ``container``: a framework entry (:func:`framework`) whose file format the checkpoint has
-    (default: ``DEFAULT_CONTAINER``'s)."""
-    container = container or framework(DEFAULT_CONTAINER)
-    path = Path(path)
-    prev = previous_checkpoint_path(path)
-    if not path.exists() and not prev.exists():
-        return None
-    problems, ck, used = [], None, None
-    for p in (path, prev):
-        if not p.exists():
-            problems.append(f"{p} does not exist")
-            continue
-        try:
-            ck, used = _load_checkpoint_file(p, required, container), p
-            break
-        except CheckpointDamaged as err:
-            problems.append(str(err))
-    if ck is None:
-        raise CheckpointDamaged(
-            f"cannot resume the run in {path.parent}: {'; '.join(problems)}. Nothing was changed. To start the run "
-            f"over, delete the directory {path.parent} (or train into another one) and rerun: the training state cannot "
-            "be recovered from these files")
-    if accept is not None:
-        accept(ck, used)
-    if used == prev:
-        kept = ""
-        if path.exists():
-            aside = path.with_name(path.name + DAMAGED_SUFFIX)
-            os.replace(path, aside)
-            kept = f"; the damaged file is kept as {aside.name}"
-        echo(f"[train] warning: {problems[0]}; resuming from the previous checkpoint {prev.name} at step "
-             f"{ck.get('step', '?')} instead{kept}")
-    return ck
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return                                       # not possible on this platform (Windows)
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def write_checkpoint(path: str | os.PathLike, record: dict, container=None) -> None:
-    """Write ``record`` (plus a ``digest`` of it) to ``path`` so that a crash at any moment leaves a
-    readable checkpoint: the new state goes to a temporary file in the same directory (fsynced), the
-    current ``path`` becomes :func:`previous_checkpoint_path` (by a hard link, so ``path`` never goes
-    missing), then the temporary file is renamed over ``path`` and the directory fsynced.
-    ``container``: as for :func:`read_checkpoint`."""
-    container = container or framework(DEFAULT_CONTAINER)
-    path = Path(path)
-    record = {**{k: v for k, v in record.items() if k != "digest"}}
-    record["digest"] = _state_digest(record, container)
-    prev = previous_checkpoint_path(path)
-    tmp, prev_tmp = path.with_name(f".{path.name}.tmp"), path.with_name(f".{prev.name}.tmp")
-    with open(tmp, "wb") as fh:
-        container.save_checkpoint(record, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    if path.exists():
-        if prev_tmp.exists():
-            prev_tmp.unlink()
-        try:
-            os.link(path, prev_tmp)
-        except OSError:                              # no hard links on this file system
-            import shutil
-
-            shutil.copyfile(path, prev_tmp)
-        os.replace(prev_tmp, prev)
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def _read_checkpoint(out: Path, fingerprint: str, steps: int, echo=print, container=None) -> dict | None:
-    """The run's checkpoint (None: none, and stale metrics are removed), checked against the run;
-    a damaged checkpoint.pt falls back to checkpoint.prev.pt (:func:`read_checkpoint`)."""
-    metrics_path = out / "metrics.jsonl"
-
-    def accept(ck: dict, used: Path) -> None:
-        if ck.get("format") != CHECKPOINT_FORMAT or ck.get("fingerprint") != fingerprint:
-            raise RunDirectoryMismatch(f"{used} was written by another run or format; delete it")
-        if int(ck["step"]) > steps:
-            raise RunDirectoryMismatch(f"{used} is at step {ck['step']}, beyond steps={steps}; "
-                                       "use another --out or more steps")
-
-    ck = read_checkpoint(out / CHECKPOINT, required=_CHECKPOINT_KEYS, accept=accept, echo=echo, container=container)
-    if ck is None:
-        if metrics_path.exists():
-            metrics_path.unlink()                    # no checkpoint: start over
-        return None
-    _truncate_metrics(metrics_path, int(ck["step"]))
-    return ck
-
-
-def _save_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list, container=None) -> None:
-    write_checkpoint(out / CHECKPOINT, {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
-                                        "agent": agent_state, "evals": evals}, container)
 
 
 def _next_stop(step: int, run_cfg) -> int:
@@ -507,24 +189,6 @@ def _checkpoint_due(step: int, run_cfg) -> bool:
 def _eval_due(step: int, run_cfg, dataset) -> bool:
     return ((step % run_cfg.eval_every == 0 or step == run_cfg.steps) and run_cfg.eval_episodes > 0
             and dataset.env_id is not None)
-
-
-def _write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, end: int, wall: float,
-                  last_diag: dict, evals: list, diverged: str | None = None,
-                  time_s: dict | None = None) -> tuple[float, float, dict]:
-    """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds
-    (``time_s``: :meth:`PhaseClock.summary`). Returns updates/s, updates/s without the evaluation,
-    and the final diagnostics and evaluation."""
-    rate = (end - start) / wall if wall > 0 else float("nan")
-    no_eval = wall - (time_s or {}).get("eval", 0.0)
-    rate_no_eval = (end - start) / no_eval if no_eval > 0 else float("nan")
-    final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
-    result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
-              "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate,
-              "updates_per_s_excluding_eval": rate_no_eval, **({"time_s": time_s} if time_s else {}), **final,
-              "evals": evals, **({"diverged": diverged} if diverged else {})}
-    _atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
-    return rate, rate_no_eval, final
 
 
 class _OneAgent:
@@ -566,7 +230,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
     seeds = [int(rc.seed) for rc in run_cfgs]
     with fw.num_threads(rc0.num_threads):
         trainer = make_trainer(data)
-        checkpoints = [_read_checkpoint(out, fp, rc0.steps, echo, fw) for out, fp in zip(outs, fingerprints)]
+        checkpoints = [read_run_checkpoint(out, fp, rc0.steps, echo, fw) for out, fp in zip(outs, fingerprints)]
         evals: list[list[dict]] = [[] for _ in seeds]
         start = 0
         if any(ck is not None for ck in checkpoints):
@@ -580,7 +244,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
             start = int(checkpoints[0]["step"])
             echo(resumed(start))
 
-        progress = _Progress(rc0.steps, start, rc0.progress, progress_label)
+        progress = ProgressLine(rc0.steps, start, rc0.progress, progress_label)
         active = list(range(len(seeds)))
         diverged: dict[int, str] = {}
         last_diag: list[dict] = [{} for _ in seeds]
@@ -621,7 +285,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                             diverged[i] = why
                             active.remove(i)
                             with clock("checkpoint"):
-                                _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(),
+                                save_run_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(),
                                                  evals[i], fw)
                             continue
                     ev = None
@@ -636,7 +300,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                         log(i, {"step": step, "kind": "eval", **{f"eval/{k}": v for k, v in ev.items() if k != "step"}})
                     if _checkpoint_due(step, rc0):
                         with clock("checkpoint"):
-                            _save_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
+                            save_run_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
                                              fw)
                 progress.update(step, force=step == rc0.steps)
         progress.close()
@@ -645,7 +309,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
         results = []
         for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
             end = int(last_diag[i]["step"]) if i in diverged else step
-            rate, rate_no_eval, final = _write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
+            rate, rate_no_eval, final = write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
                                                       last_diag[i], evals[i], diverged.get(i), time_s)
             results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
                                        agent=trainer.agent(i), time_s=time_s,
@@ -719,7 +383,7 @@ def _divergence_reason(diag: dict, q_bound: float) -> str | None:
 def _record_divergence(diag: dict, why: str, q_bound: float, out: Path, algorithm: str, log) -> None:
     record = {"step": diag["step"], "algorithm": algorithm, "reason": why, "q_bound": q_bound,
               "last_diagnostics": diag}
-    _atomic_write_text(out / "divergence.json", json.dumps(record, indent=1, default=str))
+    atomic_write_text(out / "divergence.json", json.dumps(record, indent=1, default=str))
     log({"step": diag["step"], "kind": "divergence", "reason": why})
 
 

@@ -12,8 +12,6 @@
 """
 
 
-def load_dataset(dataset_id, **options):
-    """See :func:`impls.data.loaders.load_dataset`."""
-    from impls.data.loaders import load_dataset as _load
+from impls.data.loaders import load_dataset
 
-    return _load(dataset_id, **options)
+__all__ = ["load_dataset"]

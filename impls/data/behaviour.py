@@ -21,7 +21,7 @@ D4RL's expert reference / 3 (1078, the shipped policy's setting; its dataset cam
 
 Resume: a checkpoint (agent, optimisers, replay buffer, generators, evaluation log) is written
 every ``checkpoint_every`` steps to ``$CVP_DATASETS_DIR/behaviour/<task>-medium/`` (safely: the
-training loop's ``write_checkpoint``, the previous one kept; a damaged one falls back to it); rerunning
+``impls.common.checkpoints.write_checkpoint``, the previous one kept; a damaged one falls back to it); rerunning
 the same command continues from it (a resumed run restarts the episode it was in, so it is not
 bit-identical to an uninterrupted one). Changing a setting refuses to resume.
 """
@@ -39,6 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from impls.common import frameworks, provenance
+from impls.common.checkpoints import read_checkpoint, write_checkpoint  # digest, temp file, previous kept
+from impls.common.deep_configs import SACConfig
 from impls.data.forge import (  # noqa: F401 -- where the behaviour run writes; the replay buffer's helpers
     replay_checksum,
     replay_episodes,
@@ -101,8 +104,6 @@ FRAMEWORKS = ("torch", "jax")
 def sac_config(s: OnlineSACSettings):
     """The backbone's config with online-SAC settings: no regulariser, α = 0, no state normalisation,
     entropy in the target."""
-    from impls.common.deep_configs import SACConfig
-
     return SACConfig(regulariser="none", alpha=0.0, batch_size=s.batch_size, gamma=s.gamma, tau=s.tau,
                     actor_lr=s.lr, critic_lr=s.lr, alpha_lr=s.lr, backup_entropy=True, actor_hidden=tuple(s.hidden),
                     critic_hidden=tuple(s.hidden), normalize_states=False, reward_normalization="none",
@@ -111,7 +112,7 @@ def sac_config(s: OnlineSACSettings):
 
 def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
     """The project's SAC agent of ``s.framework`` with :func:`sac_config`'s settings: the torch trainer's
-    (the training loop's framework entry, ``impls.common.training``) or the jax trainer's
+    (the training loop's framework entry, ``impls.common.frameworks``) or the jax trainer's
     ``JaxSACAgent`` (one thread: XLA_FLAGS is set here when jax has not started yet)."""
     if s.framework not in FRAMEWORKS:
         raise ValueError(f"framework must be one of {FRAMEWORKS}, got {s.framework!r}")
@@ -119,15 +120,14 @@ def make_sac_agent(obs_dim: int, action_dim: int, s: OnlineSACSettings):
     if s.framework == "jax":
         if "jax" not in sys.modules:            # XLA's thread pool is fixed when jax starts
             os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+        # here, not at the top: jax and torch are optional extras, and jax must start after XLA_FLAGS is set
         from impls.jax_impl.deep.sac import JaxSACAgent
         from impls.torch_impl.deep.base import online_data
 
         return JaxSACAgent(cfg, online_data(obs_dim, action_dim, cfg), s.seed)
-    import torch
+    import torch  # here, not at the top: torch is an optional extra (the jax agent does without it)
 
-    from impls.common.training import framework
-
-    agent = framework("torch").make_online_agent("sac", cfg, obs_dim, action_dim, s.seed, s.max_steps)
+    agent = frameworks.framework("torch").make_online_agent("sac", cfg, obs_dim, action_dim, s.seed, s.max_steps)
     torch.set_num_threads(1)
     return agent
 
@@ -141,7 +141,7 @@ def _update(agent, framework: str, batch: dict, rng: np.random.Generator) -> Non
         agent.update(batch, {"pi": rng.standard_normal((B, d_a), np.float32),
                              "next": rng.standard_normal((B, d_a), np.float32)})
         return
-    import torch
+    import torch  # here, not at the top: torch is an optional extra (the jax agent does without it)
 
     agent.step += 1
     agent.update({k: torch.from_numpy(v) for k, v in batch.items()})
@@ -186,6 +186,7 @@ class ReplayBuffer:
 
 def _sample_action(agent, framework: str, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     if framework == "jax":                     # JaxSACAgent: its compiled sampler, on the same draws
+        # here, not at the top: jax is an optional extra, started only for a jax run (after XLA_FLAGS)
         import jax.numpy as jnp
 
         from impls.jax_impl.deep.sac import _act_sample
@@ -194,7 +195,7 @@ def _sample_action(agent, framework: str, obs: np.ndarray, rng: np.random.Genera
         a = _act_sample(agent.state["actor"], jnp.asarray(obs[None], jnp.float32), jnp.asarray(eps), agent.hp,
                         agent.networks)
         return np.asarray(a[0], np.float32)
-    import torch
+    import torch  # here, not at the top: torch is an optional extra (the jax agent does without it)
 
     with torch.no_grad():
         eps = torch.from_numpy(rng.standard_normal((1, agent.action_dim)).astype(np.float32))
@@ -204,7 +205,7 @@ def _sample_action(agent, framework: str, obs: np.ndarray, rng: np.random.Genera
 
 def evaluate(policy, env_id: str, episodes: int, seed: int, sampled: bool) -> list[float]:
     """Returns of ``policy`` (a policies.TanhGaussianPolicy) over fresh episodes, own seeds."""
-    import gymnasium as gym
+    import gymnasium as gym  # here, not at the top: gymnasium is the optional `envs` extra
 
     env = gym.make(env_id)
     out = []
@@ -225,10 +226,9 @@ def evaluate(policy, env_id: str, episodes: int, seed: int, sampled: bool) -> li
 def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool = True,
           command: str | None = None) -> dict:
     """Train until the sampled-action evaluation return reaches the target; returns the run summary."""
+    # here, not at the top: gymnasium and torch are optional extras, needed only to train
     import gymnasium as gym
     import torch
-
-    from impls.common.training import read_checkpoint, write_checkpoint  # digest, temp file, previous kept
 
     check_task(s.task)
     env_id = TASK_ENVS[s.task]
@@ -323,14 +323,12 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
                "final_eval": state["evals"][-1] if state["evals"] else None, "evals": state["evals"],
                "command": command or f"cvp-train-behaviour {s.task} --seed {s.seed}",
                "replay_file": str(work / "replay.npz"), "replay_transitions": int(buf.n)}
-    import mujoco
+    import mujoco  # here, not at the top: mujoco is the optional `mujoco` extra
 
-    from impls.common.provenance import git_commit
-
-    summary.update({"mujoco": mujoco.__version__, "torch": torch.__version__, "git_commit": git_commit(),
+    summary.update({"mujoco": mujoco.__version__, "torch": torch.__version__, "git_commit": provenance.git_commit(),
                     "torch_threads": torch.get_num_threads(), "framework": s.framework})
     if s.framework == "jax":
-        import jax
+        import jax  # here, not at the top: jax is an optional extra, loaded by a jax run only
 
         summary.update({"jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", "")})
     policy = export_policy(agent, s, info={"kind": "medium", "trained_by": "impls/data/behaviour.py",

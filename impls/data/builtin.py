@@ -14,24 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
+from impls.data.gp_datasets import MAZE_DATASETS, maze_dataset
 from impls.data.offline import FIELDS, OfflineDataset
+from impls.envs import maze
 
-
-def _maze_ids() -> tuple[str, ...]:
-    from impls.data.gp_datasets import MAZE_DATASETS
-
-    return tuple(f"maze/{name}" for name in MAZE_DATASETS)
-
-
-MAZE_IDS = _maze_ids()
+#: the maze datasets' ids (importing this module loads impls.envs, and with it gymnasium where installed)
+MAZE_IDS = tuple(f"maze/{name}" for name in MAZE_DATASETS)
 
 
 def maze_offline(name: str) -> OfflineDataset:
     """The App. F maze dataset ``name`` (impls.data.gp_datasets.MAZE_DATASETS) as an OfflineDataset:
     the very arrays :func:`impls.data.gp_datasets.maze_dataset` gives the GP rows."""
-    from impls.data.gp_datasets import MAZE_DATASETS, maze_dataset
-    from impls.envs import maze
-
     data = maze_dataset(name)
     n = len(data)
     return OfflineDataset(observations=data.states, actions=data.actions, rewards=data.rewards,

@@ -13,19 +13,19 @@ import argparse
 import json
 import sys
 
+from impls.data import forge, loaders
+from impls.data.report import write_report
 from impls.data.tasks import D4RL_KINDS, TASK_ENVS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from impls.data.forge import DEFAULT_REF_EPISODES, DEFAULT_SIZE
-
     p = argparse.ArgumentParser(prog="cvp-datasets", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("task", nargs="?", choices=[*TASK_ENVS, "all"],
                    help="locomotion task, or all (every task); default: none (with --info or --report)")
     p.add_argument("kinds", nargs="*", metavar="KIND", help=f"dataset kinds: {', '.join(D4RL_KINDS)}; default: none")
     p.add_argument("--size", type=int, default=None,
-                   help=f"transitions per dataset (default {DEFAULT_SIZE}, D4RL's); each is one environment step "
+                   help=f"transitions per dataset (default {forge.DEFAULT_SIZE}, D4RL's); each is one environment step "
                         "and one policy evaluation, so the time grows with it (medium-replay: the whole replay "
                         "buffer, no size)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes (and of the random policy); "
@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default=None, help="behaviour policy .npz (medium/expert; default: the shipped one)")
     p.add_argument("--ref-episodes", type=int, default=None,
                    help=f"episodes of uniformly random actions for the random reference return (default "
-                        f"{DEFAULT_REF_EPISODES}, D4RL's)")
+                        f"{forge.DEFAULT_REF_EPISODES}, D4RL's)")
     p.add_argument("--no-minari", action="store_true",
                    help="write only the flat cache, not the Minari copy (default: both)")
     p.add_argument("--quiet", action="store_true", help="no progress output (default: a progress line)")
@@ -49,23 +49,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
-    from impls.data import forge
-
     size = args.size or forge.DEFAULT_SIZE
     ref_episodes = args.ref_episodes or forge.DEFAULT_REF_EPISODES
     try:
         if args.report:
-            from impls.data.report import write_report
-
             print(f"wrote {write_report(args.report)}")
             return 0
         if args.info:
-            from impls.data.loaders import load_dataset
-
             opts = {}
             if args.info.startswith("forged/"):
                 opts = dict(size=size, seed=args.seed, policy_path=args.policy, ref_episodes=ref_episodes)
-            ds = load_dataset(args.info, **opts)
+            ds = loaders.load_dataset(args.info, **opts)
             print(json.dumps({"name": ds.name, "transitions": len(ds), "env_id": ds.env_id,
                               "ref_min_score": ds.ref_min_score, "ref_max_score": ds.ref_max_score,
                               "ref_source": ds.ref_source,

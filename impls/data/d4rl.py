@@ -90,7 +90,7 @@ def resolve_d4rl_path(dataset_id_or_path: str | os.PathLike) -> tuple[Path, str 
 
 def read_d4rl_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """The raw arrays of D4RL_KEYS from a D4RL hdf5 file (nothing else is read)."""
-    import h5py
+    import h5py  # here, not at the top: h5py is the optional `mujoco` extra, needed for D4RL files only
 
     path = Path(path)
     try:

@@ -44,7 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from impls.data.minari_io import FORGE_METADATA_KEY
+from impls.common import provenance
+from impls.common.cli_text import did_you_mean
+from impls.data.minari_io import FORGE_METADATA_KEY, minari_root
 from impls.data.offline import D4RL_REF_RETURNS, OfflineDataset, validate_arrays
 from impls.data.policies import TanhGaussianPolicy, random_policy, shipped_policy_path
 from impls.data.tasks import D4RL_KINDS, TASK_ENVS, check_task, env_spaces
@@ -65,8 +67,6 @@ def forge_root() -> Path:
 def parse_forged_id(dataset_id: str) -> tuple[str, str]:
     m = FORGED_ID_RE.fullmatch(dataset_id)
     if m is None:
-        from impls.common.cli_text import did_you_mean
-
         near = did_you_mean(dataset_id, [f"forged/{t}-{k}-v0" for t in TASK_ENVS for k in D4RL_KINDS])
         raise ValueError(f"{dataset_id!r} is not a forged dataset id; expected forged/TASK-KIND-v0 with TASK in "
                          f"{sorted(TASK_ENVS)} and KIND in {list(D4RL_KINDS)}, e.g. 'forged/hopper-medium-v0'.{near}")
@@ -84,6 +84,7 @@ def forge_command(task: str, kind: str, size: int, seed: int, policy: str | None
 
 
 def _versions() -> dict:
+    # here, not at the top: gymnasium and mujoco are the optional `mujoco` extra (forging needs them)
     import gymnasium
     import mujoco
 
@@ -203,7 +204,7 @@ def rollout_episode(env, act, env_seed: int, max_steps: int | None = None) -> di
 
 def uniform_random_return(env_id: str, episodes: int, seed: int) -> float:
     """Mean return of uniformly random actions (the random reference of normalised scores)."""
-    import gymnasium as gym
+    import gymnasium as gym  # here, not at the top: gymnasium is the optional `envs` extra
 
     env = gym.make(env_id)
     low, high = env.action_space.low, env.action_space.high
@@ -240,7 +241,7 @@ def _load_chunk(path: Path) -> list[dict]:
 def collect_policy_episodes(settings: dict, policy: TanhGaussianPolicy, work: Path, *, progress: bool,
                             chunk_size: int = 100_000) -> list[dict]:
     """Roll out ``policy`` until ``settings['size']`` transitions, resuming from saved chunks."""
-    import gymnasium as gym
+    import gymnasium as gym  # here, not at the top: gymnasium is the optional `envs` extra
 
     chunks = work / "chunks"
     chunks.mkdir(parents=True, exist_ok=True)
@@ -296,12 +297,12 @@ def episodes_from_transitions(arrays: dict[str, np.ndarray]) -> list[dict]:
 
 def write_minari(settings: dict, episodes: list[dict], metadata: dict) -> str:
     """The episodes as a Minari dataset (create_dataset_from_buffers); returns its id."""
+    # here, not at the top: minari is the optional `envs` extra (the flat cache is written without it)
     import minari
     from minari.data_collector import EpisodeBuffer
+    from minari.dataset.minari_storage import MinariStorage
 
     dataset_id = minari_id(settings)
-    from impls.data.minari_io import minari_root
-
     if (minari_root() / dataset_id).exists():
         shutil.rmtree(minari_root() / dataset_id)  # an unfinished earlier write of these same settings
     buffers = [EpisodeBuffer(id=i, observations=e["observations"], actions=e["actions"], rewards=e["rewards"],
@@ -316,8 +317,6 @@ def write_minari(settings: dict, episodes: list[dict], metadata: dict) -> str:
         description=f"D4RL-style {settings['task']}-{settings['kind']} forged by the CVP suite "
                     f"({settings['size']} transitions, seed {settings['seed']}, MuJoCo {settings['mujoco']})",
         requirements=[f"mujoco=={settings['mujoco']}", f"gymnasium=={settings['gymnasium']}"])
-    from minari.dataset.minari_storage import MinariStorage
-
     MinariStorage.read(minari_root() / dataset_id / "data").update_metadata({FORGE_METADATA_KEY: metadata})
     return dataset_id
 
@@ -428,12 +427,10 @@ def forge(task: str, kind: str, *, size: int = DEFAULT_SIZE, seed: int = 0, poli
             "d4rl": list(D4RL_REF_RETURNS[task])}
     arrays = validate_arrays(flatten_episodes(episodes))
     np.savez(work / "transitions.npz", **arrays)
-    from impls.common.provenance import git_commit
-
     metadata = {"settings": settings, "cache_key": cache_key(settings), "mujoco_version": settings["mujoco"],
                 "seed": seed, "command": command or forge_command(task, kind, size, seed,
                                                                    None if policy_path is None else str(policy_path)),
-                "argv": sys.argv, "git_commit": git_commit(), "reference_returns": refs, "source": source,
+                "argv": sys.argv, "git_commit": provenance.git_commit(), "reference_returns": refs, "source": source,
                 "statistics": episode_statistics(episodes, settings, refs)}
     metadata["collect_s"] = time.perf_counter() - t0
     if write_minari_copy:

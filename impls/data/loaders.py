@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 
+from impls.data import d4rl, forge, minari_io, sources
 from impls.data.offline import OfflineDataset
 
 
@@ -38,11 +39,10 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     for D4RL's); for forged ids the settings that made the data: ``size``, ``seed``,
     ``policy_path``, ``ref_episodes`` (defaults: D4RL's 1M transitions, seed 0, the shipped policy).
     """
-    from impls.data import builtin, d4rl, forge, minari_io
-    from impls.data.sources import dataset_kind, suggest
+    from impls.data import builtin  # here, not at the top: its maze ids load gymnasium (the `envs` extra)
 
     s = os.fspath(dataset_id)
-    kind = dataset_kind(s)                 # the one dispatch on ids (ValueError for none of the kinds)
+    kind = sources.dataset_kind(s)                 # the one dispatch on ids (ValueError for none of the kinds)
     if kind in ("maze", "npz") and options:
         raise ValueError(f"{s}: maze and .npz datasets take no options, got {sorted(options)}")
     if kind == "npz":
@@ -50,7 +50,7 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     if kind == "maze":
         if s not in builtin.MAZE_IDS:
             raise ValueError(f"unknown maze dataset {s!r}: use one of {list(builtin.MAZE_IDS)}."
-                             + suggest(s, builtin.MAZE_IDS))
+                             + sources.suggest(s, builtin.MAZE_IDS))
         return builtin.maze_offline(s.split("/", 1)[1])
     if kind == "forged":
         return forge.load_forged(s, **options)
@@ -59,7 +59,7 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
     try:
         return minari_io.load_minari(s, **options)
     except FileNotFoundError as err:
-        near = suggest(s, cutoff=0.8)      # a misspelt id of another kind reads as a Minari id ('forge/...')
+        near = sources.suggest(s, cutoff=0.8)      # a misspelt id of another kind reads as a Minari id ('forge/...')
         if not near:
             raise
         raise FileNotFoundError(f"{err}\n{s!r} is no Minari dataset on this machine.{near}") from None
@@ -68,11 +68,9 @@ def load_dataset(dataset_id: str | os.PathLike, **options) -> OfflineDataset:
 @contextlib.contextmanager
 def _dataset_lock(key: str):
     """One process at a time makes a given dataset (the others wait, then load it)."""
-    import fcntl
+    import fcntl  # here, not at the top: fcntl is POSIX-only, and loading a dataset needs no lock
 
-    from impls.data.forge import forge_root
-
-    lock_dir = forge_root() / ".locks"
+    lock_dir = forge.forge_root() / ".locks"
     lock_dir.mkdir(parents=True, exist_ok=True)
     with open(lock_dir / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.lock", "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
@@ -88,13 +86,9 @@ FORGE_OPTIONS = ("size", "seed", "policy_path", "ref_episodes")
 
 def load_or_forge(candidate: dict):
     """Load a resolved candidate as an OfflineDataset; a forged one not made yet is forged first."""
-    from impls.data.sources import dataset_kind, options
-
-    opts = options(candidate)
-    if dataset_kind(candidate["id"]) != "forged":
+    opts = sources.options(candidate)
+    if sources.dataset_kind(candidate["id"]) != "forged":
         return load_dataset(candidate["id"], **opts)
-    from impls.data import forge
-
     with _dataset_lock(json.dumps(candidate, sort_keys=True)):
         try:
             return load_dataset(candidate["id"], **opts)

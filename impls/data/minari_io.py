@@ -144,7 +144,7 @@ def load_minari(dataset_id: str, *, env_id: str | None = None, refs: str = "data
     always uses D4RL's (to compare with D4RL-era numbers such as the paper's Table 1).
     """
     meta = read_metadata(dataset_id)  # fails fast, before minari is imported
-    import minari
+    import minari  # here, not at the top: minari is the optional `envs` extra
 
     ds = minari.load_dataset(dataset_id, download=False)
     env_id = env_id or _env_id_from_metadata(meta)

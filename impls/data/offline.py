@@ -21,9 +21,12 @@ first bad index, and no dataset object is made.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from impls.data.tasks import env_spaces
 
 #: the transition arrays, in the order trainers read them
 FIELDS = ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
@@ -140,8 +143,9 @@ def check_env_compatible(dataset: OfflineDataset, *, max_action: float | None = 
     index and value. The training loop calls it before a run starts (as ``dataset.check_env_compatible``)."""
     if dataset.env_id is None:
         return
-    import impls.envs  # noqa: F401  (registers the cvp/ environments)
-    from impls.data.tasks import env_spaces
+    # here, not at the top: impls.envs (which registers the cvp/ environments) loads gymnasium, the
+    # optional `envs` extra, needed only for a dataset with an environment
+    import impls.envs  # noqa: F401
 
     sp = env_spaces(dataset.env_id)
     pre = f"dataset {dataset.name!r} (evaluated in {dataset.env_id}): "
@@ -215,8 +219,6 @@ class OfflineDataset:
 
     def fingerprint(self) -> str:
         """A short hash of the transition arrays (for checkpoints and run files)."""
-        import hashlib
-
         h = hashlib.sha256()
         for k in FIELDS:
             a = np.ascontiguousarray(getattr(self, k))

@@ -129,7 +129,7 @@ def random_policy(obs_dim: int, action_dim: int, seed: int, hidden=(256, 256)) -
 
 def from_torch_actor(actor, info: dict | None = None) -> TanhGaussianPolicy:
     """Export a TanhGaussianActor (``.base`` nn.Sequential of Linear/ReLU, scalar log-std params)."""
-    import torch.nn as nn
+    import torch.nn as nn  # here, not at the top: torch is an optional extra (exporting a torch actor)
 
     linears = [m for m in actor.base if isinstance(m, nn.Linear)]
     return TanhGaussianPolicy(

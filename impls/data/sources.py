@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import os
 
+from impls.common.cli_text import did_you_mean
+from impls.data import d4rl, forge, minari_io
+from impls.data.tasks import D4RL_KINDS, TASK_ENVS
+
 #: the dataset kinds :func:`dataset_kind` returns, and what each is
 KINDS = {
     "maze": "an App. F maze dataset (maze/<name>, impls.data.gp_datasets.MAZE_DATASETS)",
@@ -29,8 +33,7 @@ KINDS = {
 def known_ids() -> list[str]:
     """The dataset ids the suite names itself: the maze datasets (built in), the forge's
     (``forged/TASK-KIND-v0``) and D4RL's (``TASK-KIND-v2``): what a misspelt id is matched against."""
-    from impls.data.builtin import MAZE_IDS
-    from impls.data.tasks import D4RL_KINDS, TASK_ENVS
+    from impls.data.builtin import MAZE_IDS  # here, not at the top: the maze ids load gymnasium (`envs` extra)
 
     return [*MAZE_IDS, *(f"forged/{t}-{k}-v0" for t in TASK_ENVS for k in D4RL_KINDS),
             *(f"{t}-{k}-v2" for t in TASK_ENVS for k in D4RL_KINDS)]
@@ -39,8 +42,6 @@ def known_ids() -> list[str]:
 def suggest(dataset_id: str | os.PathLike, ids=None, cutoff: float = 0.6) -> str:
     """``" Did you mean X?"`` for the known id (:func:`known_ids`, or ``ids``) nearest to
     ``dataset_id``; ``""`` when none is near, or when the id is itself one of them."""
-    from impls.common.cli_text import did_you_mean
-
     s = os.fspath(dataset_id)
     ids = known_ids() if ids is None else list(ids)
     return "" if s in ids else did_you_mean(s, ids, cutoff=cutoff)
@@ -48,8 +49,6 @@ def suggest(dataset_id: str | os.PathLike, ids=None, cutoff: float = 0.6) -> str
 
 def dataset_kind(dataset_id: str | os.PathLike) -> str:
     """The kind of ``dataset_id`` (a key of :data:`KINDS`); ValueError if it is none of them."""
-    from impls.data import d4rl
-
     s = os.fspath(dataset_id)
     if s.startswith("maze/"):
         return "maze"
@@ -61,7 +60,7 @@ def dataset_kind(dataset_id: str | os.PathLike) -> str:
         return "d4rl"
     if "/" in s and not os.path.exists(s):
         return "minari"
-    from impls.data.builtin import MAZE_IDS
+    from impls.data.builtin import MAZE_IDS  # here, not at the top: the maze ids load gymnasium (`envs` extra)
 
     raise ValueError(f"cannot tell what kind of dataset {s!r} is: expected a D4RL id ('hopper-medium-v2'), an "
                      "hdf5 path, a Minari id ('mujoco/hopper/medium-v0'), a forged id ('forged/hopper-medium-v0'), "
@@ -87,8 +86,6 @@ def options(candidate: dict) -> dict:
 
 def is_present(candidate: dict) -> bool:
     """Is this candidate's data on this machine? (Never downloads, never reads the data.)"""
-    from impls.data import d4rl, forge, minari_io
-
     kind = dataset_kind(candidate["id"])
     if kind == "forged":
         task, forged_kind = forge.parse_forged_id(candidate["id"])
@@ -113,8 +110,6 @@ def is_present(candidate: dict) -> bool:
 
 def forge_blocker(candidate: dict) -> str | None:
     """Why the forge cannot make this forged candidate (None: it can)."""
-    from impls.data import forge
-
     task, kind = forge.parse_forged_id(candidate["id"])
     try:
         forge.forge_settings(task, kind, **options(candidate))

@@ -52,7 +52,7 @@ class EnvSpaces:
 @functools.cache
 def env_spaces(env_id: str) -> EnvSpaces:
     """Observation / action dimensions and action bounds of a Gymnasium environment."""
-    import gymnasium as gym
+    import gymnasium as gym  # here, not at the top: gymnasium is the optional `envs` extra
 
     try:
         env = gym.make(env_id)

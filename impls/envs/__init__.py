@@ -20,7 +20,7 @@ __all__ = ["maze", "mountain_car", "register_envs"]
 def register_envs() -> None:
     """Register the two ids with Gymnasium (idempotent; a no-op without gymnasium)."""
     try:
-        import gymnasium
+        import gymnasium  # here, not at the top: gymnasium is the optional `envs` extra (NumPy rollouts need none)
     except ImportError:  # pragma: no cover - gymnasium is the `envs` extra
         return
     specs = (

@@ -75,7 +75,7 @@ def updates_for(run, base: int = BASE_UPDATES) -> int:
 def _measure(run_pickle: str, updates: int, out: str) -> None:
     """Child process: train ``updates`` updates of the pickled run (no evaluation) and print the rate."""
     from impls.common.training import train  # here, after the pinning: see the imports above
-    from impls.data import loaders
+    from impls.data import loaders  # (numpy too)
 
     run = pickle.loads(Path(run_pickle).read_bytes())
     data = loaders.load_or_forge(run.dataset)

@@ -40,9 +40,9 @@ import sys
 import time
 from pathlib import Path
 
+from impls.common.checkpoints import read_checkpoint
+from impls.common.frameworks import framework as load_framework
 from impls.common.provenance import machine
-from impls.common.training import framework as load_framework
-from impls.common.training import read_checkpoint
 from impls.experiments import calibration, runs
 from impls.experiments.d4rl_plan import execution_order, plan
 from impls.experiments.d4rl_profiles import load_profile

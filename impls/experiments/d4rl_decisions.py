@@ -84,17 +84,8 @@ def verdict(lo_hi, threshold: float, higher_is_yes: bool, difference: bool) -> s
 
 
 def seeds_needed(x: list[float], y: list[float] | None, threshold: float) -> int | None:
-    """Seeds per side that would make a 95% normal interval of today's spread exclude ``threshold`` at
-    today's mean (difference): the smallest n with 1.96 * sd * sqrt(k / n) < |gap| (k = 2 sides for a
-    difference, 1 for a threshold). None when the gap is 0 or a side has < 2 seeds."""
-    if len(x) < 2 or (y is not None and len(y) < 2):
-        return None
-    gap = (np.mean(x) - (np.mean(y) if y is not None else 0.0)) - threshold
-    sds = [np.std(x, ddof=1)] + ([np.std(y, ddof=1)] if y is not None else [])
-    spread = math.sqrt(sum(s * s for s in sds))             # sd of the difference of two means, times sqrt(n)
-    if gap == 0:
-        return None
-    return max(2, math.ceil((1.96 * spread / abs(gap)) ** 2))
+    """Seeds per side for a 95% interval of today's spread to exclude ``threshold`` (:func:`stats.seeds_needed`)."""
+    return stats.seeds_needed(x, y, threshold)
 
 
 # ----------------------------------------------------------------------------- trends
@@ -117,10 +108,11 @@ def _slope(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def trend(ours: list[dict], other: list[dict] | None, threshold: float = 0.0, reps: int = stats.REPS,
-          seed: int = 0) -> dict | None:
+          seed: int = stats.SEED) -> dict | None:
     """Slope per TREND_PER updates of (ours' mean curve - other's mean curve - threshold) over the last
     TREND_SHARE of the planned updates, with a 95% interval from resampling each side's seeds
-    (other None: of ours' mean curve - threshold). None with fewer than 3 evaluations in the window."""
+    (:func:`stats.resampled_interval`; other None: of ours' mean curve - threshold). None with fewer
+    than 3 evaluations in the window."""
     planned = max(int(r.get("run", {}).get("steps", r.get("updates", 0))) for r in ours + (other or []))
     start = (1 - TREND_SHARE) * planned
     grid = sorted({float(s) for r in ours for s in curve(r)[0] if s >= start})
@@ -134,18 +126,13 @@ def trend(ours: list[dict], other: list[dict] | None, threshold: float = 0.0, re
         g = _mean_curve(a, steps) - threshold
         return g - _mean_curve(b, steps) if b is not None else g
 
+    def slope(a, b=None) -> float:
+        return _slope(steps, gap(a, b)) * TREND_PER
+
     point = gap(ours, other)
-    if len(ours) < 2 or (other is not None and len(other) < 2):   # resampling one seed gives it back: no interval
-        return {"slope": _slope(steps, point) * TREND_PER, "interval": None, "from": int(steps[0]),
-                "to": int(steps[-1]), "n_evals": len(steps), "gap_at_end": float(point[-1])}
-    rng = np.random.default_rng(seed)
-    boot = []
-    for _ in range(reps):
-        a = [ours[i] for i in rng.integers(0, len(ours), len(ours))]
-        b = None if other is None else [other[i] for i in rng.integers(0, len(other), len(other))]
-        boot.append(_slope(steps, gap(a, b)) * TREND_PER)
-    lo, hi = (float(np.percentile(boot, q)) for q in (2.5, 97.5))
-    return {"slope": _slope(steps, point) * TREND_PER, "interval": (lo, hi), "from": int(steps[0]),
+    # one seed on a side: no interval (resampling one seed gives it back)
+    interval = stats.resampled_interval(slope, [ours] if other is None else [ours, other], reps, seed)
+    return {"slope": _slope(steps, point) * TREND_PER, "interval": interval, "from": int(steps[0]),
             "to": int(steps[-1]), "n_evals": len(steps), "gap_at_end": float(point[-1])}
 
 

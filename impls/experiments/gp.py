@@ -25,7 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
+from impls.baselines.td3_naive import train_td3_naive
+from impls.common.actors import mlp_actor_numpy, mlp_init
+from impls.common.deep_configs import build_configs
+from impls.common.preprocess import prepare
+from impls.common.run_files import RunDirectoryMismatch
 from impls.common.stability import stability_scale
+from impls.common.training import TrainingDiverged, train
+from impls.data import loaders
 from impls.experiments import gp_report, runs
 
 CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (importlib.resources)
@@ -33,7 +40,7 @@ CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (i
 
 def load_config(name: str, smoke: bool) -> dict:
     """A task's YAML config; ``smoke`` shrinks steps, seeds and grids to a minutes-long run."""
-    import yaml
+    import yaml  # here, not at the top: pyyaml is the optional `reports` extra
 
     cfg = yaml.safe_load((CONFIG_DIR / f"gp_{name}.yaml").read_text())
     if smoke:
@@ -77,7 +84,7 @@ class RunSpec:
         if self.kind == "mc_td3":                    # the TD3 update: the deep TD3 agent's
             used["td3_implementation"] = "deep_td3_agent"
         if self.kind in ("maze_cvp", "maze_deep"):   # the named dataset's definition (one place for it)
-            from impls.data.gp_datasets import MAZE_DATASETS
+            from impls.data.gp_datasets import MAZE_DATASETS  # here: gp_datasets loads gymnasium (`envs` extra)
 
             used["maze_dataset"] = MAZE_DATASETS[self.params["dataset"]]
         if self.kind == "maze_deep":              # the deep agents' settings (App. F deep rows)
@@ -243,12 +250,12 @@ def actor_input_transform(cfg: dict, actor_input: str):
 
 def _alg1_module(framework: str):
     if framework == "torch":
-        import torch
+        import torch  # here, not at the top: torch and jax are optional extras; a run loads the one it names
 
         torch.set_num_threads(1)
-        from impls.torch_impl import alg1
+        from impls.torch_impl import alg1  # here: loads torch (optional)
     elif framework == "jax":
-        from impls.jax_impl import alg1
+        from impls.jax_impl import alg1  # here: loads jax (optional)
     else:
         raise ValueError(f"unknown framework {framework!r}; use 'torch' or 'jax'")
     return alg1
@@ -256,8 +263,6 @@ def _alg1_module(framework: str):
 
 def _train_cvp(spec: RunSpec, cfg: dict, data, lengthscales, framework: str | None = None,
                init_perturbation: float = 0.0, init_params=None) -> tuple:
-    from impls.common.actors import mlp_init
-
     alg1 = _alg1_module(framework or spec.framework)
     S, A, R, S2, T = data.arrays()
     config = alg1.Alg1Config(lengthscales=tuple(lengthscales), gamma=cfg["gamma"], kernel_variance=cfg["kernel_variance"],
@@ -314,6 +319,7 @@ def _framework_agreement(spec: RunSpec, cfg: dict, data, lengthscales, result, p
 
 
 def _mc_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
+    # here, not at the top: gp_datasets and impls.envs load gymnasium (the optional `envs` extra)
     from impls.data.gp_datasets import TransitionDataset, mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
 
@@ -355,14 +361,12 @@ def _mc_actor_init(spec: RunSpec, cfg: dict, data, raw) -> tuple[list | None, di
     """The initial actor of a mountain-car run: None (Alg. 1's mlp_init from the seed) for
     actor_init "random"; for "bc", those same weights first fitted to the dataset's actions
     (impls.torch_impl.bc_warm_start). Returns (init_params, what to record of the warm start)."""
-    from impls.common.actors import mlp_actor_numpy, mlp_init
-
     actor_init = spec.params.get("actor_init", "random")
     if actor_init == "random":
         return None, {"actor_init": "random"}
     if actor_init != "bc" or spec.framework != "torch":
         raise ValueError(f"actor_init {actor_init!r} with framework {spec.framework!r}: use 'random', or 'bc' with torch")
-    from impls.torch_impl.bc_warm_start import fit_actor_to_actions
+    from impls.torch_impl.bc_warm_start import fit_actor_to_actions  # here, not at the top: torch (optional)
 
     start = mlp_init(np.random.default_rng(spec.seed), (data.states.shape[1], *cfg["hidden"], data.actions.shape[1]))
     params, mse = fit_actor_to_actions(start, data.states, data.actions, steps=spec.params["bc_steps"],
@@ -375,7 +379,7 @@ def _mc_actor_init(spec: RunSpec, cfg: dict, data, raw) -> tuple[list | None, di
 
 def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     """App. D's naive TD3: the deep TD3 agent in App. D's configuration (impls.baselines.td3_naive)."""
-    from impls.baselines.td3_naive import train_td3_naive
+    # here, not at the top: gp_datasets and impls.envs load gymnasium (the optional `envs` extra)
     from impls.data.gp_datasets import mountain_car_expert_dataset
     from impls.envs import mountain_car as mc
 
@@ -418,6 +422,7 @@ def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
 
 
 def _maze_cvp(spec: RunSpec, cfg: dict) -> tuple[dict, dict]:
+    # here, not at the top: gp_datasets and impls.envs load gymnasium (the optional `envs` extra)
     from impls.data.gp_datasets import maze_dataset, maze_grid_states
     from impls.envs import maze
 
@@ -482,7 +487,7 @@ def maze_deep_evaluation(agent, max_steps: int) -> dict:
     """What the deep rows report of an agent at one point of its training: its deterministic policy
     rolled out from the 75 data states above the goal (how many reach the goal, the mean share of
     steps that depart from the support) and its action at the probe state (2.5, 1.1)."""
-    from impls.envs import maze
+    from impls.envs import maze  # here, not at the top: impls.envs loads gymnasium (the optional `envs` extra)
 
     ro = maze.rollout(agent.act, maze_grid_states_above_goal(), max_steps=max_steps)
     support = maze.support_fraction(ro)
@@ -496,18 +501,14 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
     """App. F deep rows: an Alg. 2 agent (CVP-SAC / CVP-TD3) or its naive counterpart (α = 0) trained
     on the named maze dataset (the GP rows' arrays) with the deep trainer (impls.common.training);
     evaluated (rollouts from the 75 data states, action at (2.5, 1.1)) every ``eval_every`` updates."""
-    from impls.common.deep_configs import build_configs
-    from impls.common.preprocess import prepare
-    from impls.common.training import RunDirectoryMismatch, TrainingDiverged, train
-    from impls.data.loaders import load_dataset
-    from impls.envs import maze
+    from impls.envs import maze  # here, not at the top: impls.envs loads gymnasium (the optional `envs` extra)
 
     algorithm = spec.params["algorithm"]
     settings = {**maze_deep_settings(spec, cfg), "seed": spec.seed, "progress": False, "num_threads": 1,
                 "eval_episodes": 0}
     algo_cfg, run_cfg = build_configs(algorithm, {}, {k: (v if isinstance(v, str) else json.dumps(v))
                                                       for k, v in settings.items()})
-    data = load_dataset(f"maze/{spec.params['dataset']}")        # the GP rows' arrays (gp_datasets.MAZE_DATASETS)
+    data = loaders.load_dataset(f"maze/{spec.params['dataset']}")        # the GP rows' arrays (gp_datasets.MAZE_DATASETS)
     evaluator = lambda ag: maze_deep_evaluation(ag, cfg["max_episode_steps"])  # noqa: E731
     diverged, train_wall, evals = None, None, []
     try:
@@ -521,6 +522,7 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
         agent, train_wall, evals = result.agent, float(result.wall_s), list(result.evals)
     except TrainingDiverged as err:                     # a finding, not a failure: record it
         diverged = str(err)
+        # here, not at the top: torch is an optional extra (the maze's deep rows train with it)
         import torch
 
         from impls.torch_impl.deep.agents import make_agent
@@ -586,6 +588,7 @@ def _maze_deep(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
 
 def maze_grid_states_above_goal() -> np.ndarray:
     """The 75 data states of the strip above the goal: every maze row's start states."""
+    # here, not at the top: gp_datasets and impls.envs load gymnasium (the optional `envs` extra)
     from impls.data.gp_datasets import maze_grid_states
     from impls.envs import maze
 

@@ -7,10 +7,10 @@ from pathlib import Path
 
 def pyplot():
     """matplotlib.pyplot on the Agg backend (reports are written without a screen)."""
-    import matplotlib
+    import matplotlib  # here, not at the top: matplotlib is the optional `reports` extra, loaded by a figure
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after the backend is chosen
 
     return plt
 

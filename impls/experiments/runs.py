@@ -30,17 +30,22 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import ctypes
+import fnmatch
 import importlib
 import io
 import json
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from impls.common import provenance
 
 #: one thread per worker process; the workers share the machine's cores
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
@@ -86,8 +91,6 @@ class NothingSelected(ValueError):
 def select(planned: list, patterns: list[str], *, label: str, profile: str, hint: str, echo=print) -> list:
     """The planned runs whose id matches one of the shell ``patterns`` (``reproduce --only``), in their
     order; :class:`NothingSelected` naming ``hint`` (where the ids are listed) when none does."""
-    import fnmatch
-
     selected = [r for r in planned if any(fnmatch.fnmatchcase(r.run_id, pat) for pat in patterns)]
     if not selected:
         raise NothingSelected(f"--only {patterns}: no planned run of profile {profile!r} matches; planned ids "
@@ -107,15 +110,13 @@ def execute(run: Run, work_dir: str) -> tuple[dict, bytes | None]:
     """Worker side: run the worker and stamp the record (fingerprint, the commit at its start -- and at
     its finish where that differs --, versions, machine, wall time).
     Returns the record and the arrays as .npz bytes (so they travel back to the driver from any node)."""
-    from impls.common.provenance import git_commit, machine, package_versions
-
-    commit = git_commit()                        # the code that runs: HEAD when the run starts
+    commit = provenance.git_commit()                        # the code that runs: HEAD when the run starts
     start = time.perf_counter()
     out = _resolve(run.worker)(*run.args, work_dir=Path(work_dir))
     wall = time.perf_counter() - start
-    stamp = {"commit": commit, "versions": package_versions(), "machine": machine(),
+    stamp = {"commit": commit, "versions": provenance.package_versions(), "machine": provenance.machine(),
              "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "worker": worker_layout()}
-    if (at_finish := git_commit()) != commit:    # commits landed while it ran (its worker imported the first)
+    if (at_finish := provenance.git_commit()) != commit:    # commits landed while it ran (its worker imported the first)
         stamp["commit_at_finish"] = at_finish
     if run.members:                              # one result per member run, in the members' order
         if len(out) != len(run.members):
@@ -204,9 +205,6 @@ def die_with_parent() -> None:
     """In a worker: ask Linux to send SIGTERM when the driver dies (prctl PR_SET_PDEATHSIG), so that
     killing ``reproduce`` does not leave its workers training on, orphaned; the runs they had resume
     from their checkpoints. A no-op where prctl is not available."""
-    import ctypes
-    import signal
-
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)          # PR_SET_PDEATHSIG = 1
@@ -283,7 +281,7 @@ class RayExecutor:
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None):
         try:
-            import ray
+            import ray  # here, not at the top: Ray is the optional `ray` extra, needed by this executor only
         except ImportError:
             raise ImportError("the ray executor needs Ray: pip install 'ray' (or pip install -e '.[ray]')") from None
         self.ray, self.address, self.num_cpus = ray, address, num_cpus

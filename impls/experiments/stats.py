@@ -13,6 +13,7 @@ generator (``np.random.choice`` in ``StratifiedBootstrap.update_indices``), not 
 from __future__ import annotations
 
 import contextlib
+import math
 import warnings
 
 import numpy as np
@@ -26,7 +27,7 @@ METRICS = ("Median", "IQM", "Mean", "Optimality gap")  # rliable's order in its 
 def _rliable():
     """rliable's ``library`` and ``metrics`` modules, or ImportError saying how to install them."""
     try:
-        from rliable import library, metrics
+        from rliable import library, metrics  # here, not at the top: rliable is the optional `reports` extra
     except ModuleNotFoundError as error:
         raise ImportError(
             f"rliable is not installed ({error}); install it with `pip install rliable` "
@@ -173,3 +174,39 @@ def difference_interval(scores_x, scores_y, reps: int = REPS, seed: int = SEED) 
     if len(scores_x) < 2 or len(scores_y) < 2:
         return None
     return difference_of_means_ci(scores_x, scores_y, reps, seed)[1:]
+
+
+def resampled_interval(statistic, groups: list, reps: int = REPS, seed: int = SEED) -> tuple[float, float] | None:
+    """The 95% percentile-bootstrap interval of ``statistic(*groups)`` with each group's members (a side's
+    seeds: runs, curves, scores) resampled with replacement, the groups apart (stratified), by the draws
+    of :func:`mean_ci` and :func:`difference_of_means_ci`: ``np.random.RandomState(seed)``, each group's
+    ``reps`` resamples in turn. For ``statistic`` the mean (of two groups, the difference of means) it
+    gives their intervals. None when a group has fewer than 2 members (resampling one gives it back:
+    no interval). ``statistic`` takes one list per group; e.g. the slope of a gap between two sides'
+    mean learning curves (``d4rl_decisions.trend``)."""
+    groups = [list(g) for g in groups]
+    if not groups or any(len(g) < 2 for g in groups):
+        return None
+    rng = np.random.RandomState(seed)
+    draws = [rng.randint(0, len(g), (reps, len(g))) for g in groups]
+    boot = np.array([statistic(*([g[i] for i in d[r]] for g, d in zip(groups, draws))) for r in range(reps)])
+    return _percentile_interval(boot)
+
+
+#: the two-sided 95% quantile of the normal distribution, as :func:`seeds_needed` rounds it
+NORMAL_95 = 1.96
+
+
+def seeds_needed(x, y, threshold: float) -> int | None:
+    """Seeds per side that would make a 95% normal interval of today's spread exclude ``threshold`` at
+    today's mean (of mean(x) - mean(y) when ``y`` is given): the smallest n with
+    NORMAL_95 * sd * sqrt(k / n) < |gap| (k = 2 sides for a difference, 1 for a threshold). None when
+    the gap is 0 or a side has < 2 seeds."""
+    if len(x) < 2 or (y is not None and len(y) < 2):
+        return None
+    gap = (np.mean(x) - (np.mean(y) if y is not None else 0.0)) - threshold
+    sds = [np.std(x, ddof=1)] + ([np.std(y, ddof=1)] if y is not None else [])
+    spread = math.sqrt(sum(s * s for s in sds))             # sd of the difference of two means, times sqrt(n)
+    if gap == 0:
+        return None
+    return max(2, math.ceil((NORMAL_95 * spread / abs(gap)) ** 2))

@@ -41,13 +41,16 @@ import argparse
 import json
 import math
 import sys
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from impls.common import stability
+from impls.common.cli_text import plain
 from impls.common.deep_configs import SACConfig
-from impls.experiments import d4rl_plan, stats
+from impls.data.forge import DEFAULT_SIZE
+from impls.experiments import d4rl_plan, gp, stats
 from impls.experiments.d4rl_profiles import load_profile
 from impls.experiments.runs import execute_plan, make_executor
 
@@ -202,8 +205,7 @@ def maze_evaluator(dataset: str, out_dir: Path, *, algorithm: str = "cvp_sac", o
     settings) with α and the budget as a variant; the score (ground truth, reported only) is the
     share of the 75 starts that reach the goal times the share of steps in the data's support.
     ``evaluate(..., adaptive=True)`` trains the adaptive α (``adaptive_alpha``) from each given α."""
-    from impls.data.gp_datasets import MAZE_DATASETS
-    from impls.experiments import gp
+    from impls.data.gp_datasets import MAZE_DATASETS  # here, not at the top: gp_datasets loads gymnasium (`envs`)
 
     if dataset not in MAZE_DATASETS:
         raise ValueError(f"unknown maze dataset {dataset!r}; choose from {sorted(MAZE_DATASETS)}")
@@ -250,8 +252,6 @@ def paper_alpha(task: str, algorithm: str = "cvp_sac") -> float:
     """The paper's α for ``task``: Table 4's on a D4RL task (configs/deep/cvp_sac/<task>.yaml), App.
     F's on the maze (gp_maze.yaml, deep.per_algorithm)."""
     if task.startswith("maze/"):
-        from impls.experiments import gp
-
         return float(gp.load_config("maze", False)["deep"]["per_algorithm"][algorithm]["alpha"])
     return float(d4rl_plan.task_defaults(algorithm, task).get("alpha", SACConfig().alpha))
 
@@ -474,11 +474,6 @@ def markdown(task: str, result: Result, command: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import textwrap
-
-    from impls.common.cli_text import plain
-    from impls.data.forge import DEFAULT_SIZE
-
     default_cost = cost_text(plan_cost(len(DEFAULT_ALPHAS)))
     epilog = textwrap.fill(f"Cost with the defaults: {default_cost}; --eval-episodes adds that many episodes at each "
                            "run's end, --validate-seeds N adds at most (ladder + 2) × N runs at the last round's "

@@ -27,6 +27,8 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
+from impls.jax_impl.deep import regularisers  # called through the module: one source of truth (a test swaps it)
+
 
 def _all_valid(n: int, valid):
     return jnp.ones(n) if valid is None else valid
@@ -269,8 +271,6 @@ def alg2_critic_loss(q_flat, x, x_next_sampled, rewards, gammas, x_pseudo, *, sc
     zeros of the loss: a padded transition gets Q = target = 0, a padded pseudo pair Q = μ_Q;
     the normaliser is passed as ``alpha = scale`` with |B| n = 1.
     """
-    from impls.jax_impl.deep import regularisers  # module attribute: one source of truth
-
     q_pred = q_flat[x]
     td_target = rewards + gammas * q_flat[x_next_sampled]
     q_pseudo = q_flat[x_pseudo]

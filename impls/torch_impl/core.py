@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from impls import validation
+from impls.torch_impl.deep import regularisers  # called through the module: one source of truth (a test swaps it)
 
 F64 = torch.float64
 I64 = torch.int64
@@ -295,8 +296,6 @@ def alg2_loss(q: torch.Tensor, states, actions, rewards, next_states, gammas: to
     the deep CVP trainers (CVP-SAC, CVP-TD3) train with: here Q is the table, the Bellman term is
     Eq. 4's sum, and the target r + γ_i Q(s', a') keeps its gradient (Eq. 4 as a function of Q).
     """
-    from impls.torch_impl.deep import regularisers  # module attribute: one source of truth
-
     s, a, s2, a2 = (as_i64(v) for v in (states, actions, next_states, next_actions))
     sp, ap = as_i64(pseudo_states), as_i64(pseudo_actions)
     td_target = as_f64(rewards) + gammas * q[s2, a2]

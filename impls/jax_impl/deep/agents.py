@@ -1,5 +1,5 @@
 """The jax trainer's entry point, which ``impls.common.training`` loads by name for
-``framework="jax"`` (``training.FRAMEWORKS``):
+``framework="jax"`` (``impls.common.frameworks.FRAMEWORKS``):
 
     make_agent(algorithm, cfg, prepared_data, seed, total_steps)   one seed
     make_seed_batch(algorithm, cfg, prepared_data, seeds)           several seeds vmapped in one process
@@ -24,6 +24,7 @@ import sys
 import numpy as np
 
 from impls.common.deep_configs import JAX_ALGORITHMS, family_of
+from impls.jax_impl.deep.sac import JaxSACAgent, SeedBatch, stack_states
 
 
 @contextlib.contextmanager
@@ -65,8 +66,6 @@ def check_supported(algorithm: str, cfg) -> None:
 
 def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int, **kw):
     check_supported(algorithm, cfg)
-    from impls.jax_impl.deep.sac import JaxSACAgent
-
     agent = JaxSACAgent(cfg, data, seed, **kw)
     agent.algorithm = algorithm
     return agent
@@ -77,8 +76,6 @@ class _SeedBatchTrainer:
     ``load(states)`` (one state dict per seed) and ``train_logged`` giving each seed's diagnostics."""
 
     def __init__(self, cfg, data, seeds):
-        from impls.jax_impl.deep.sac import SeedBatch
-
         self.batch = SeedBatch(cfg, data, seeds)
         self.n = len(seeds)
 
@@ -86,8 +83,6 @@ class _SeedBatchTrainer:
         return self.batch.agent(i)
 
     def load(self, states: list) -> None:
-        from impls.jax_impl.deep.sac import stack_states
-
         agents = []
         for i, state in enumerate(states):
             agent = self.batch.agent(i)

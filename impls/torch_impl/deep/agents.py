@@ -1,5 +1,5 @@
 """The torch trainer's entry point, which ``impls.common.training`` loads by name for
-``framework="torch"`` (``training.FRAMEWORKS``):
+``framework="torch"`` (``impls.common.frameworks.FRAMEWORKS``):
 
     make_agent(algorithm, cfg, prepared_data, seed, total_steps)   an agent of the loop's interface
     make_online_agent(algorithm, cfg, obs_dim, action_dim, seed, total_steps)
@@ -16,9 +16,15 @@ other's runs; ``digest_leaf`` is how a tensor enters a checkpoint's SHA-256 dige
 from __future__ import annotations
 
 import contextlib
-import sys
+
+import torch
 
 from impls.common.deep_configs import family_of
+from impls.torch_impl.deep.base import online_data
+from impls.torch_impl.deep.bc import BCAgent
+from impls.torch_impl.deep.iql import IQLAgent
+from impls.torch_impl.deep.sac import FastSACAgent, SACAgent
+from impls.torch_impl.deep.td3 import TD3Agent
 
 
 def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
@@ -26,19 +32,14 @@ def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
     if family == "sac" and getattr(cfg, "update_path", "faithful") != "faithful":
         # the fused update: CVP-SAC (the reported path) and CQL fused; naive SAC (regulariser none)
         # runs SACAgent.update inside it
-        from impls.torch_impl.deep.sac import FastSACAgent
         agent = FastSACAgent(cfg, data, seed)
     elif family == "sac":
-        from impls.torch_impl.deep.sac import SACAgent
         agent = SACAgent(cfg, data, seed)
     elif family == "td3":
-        from impls.torch_impl.deep.td3 import TD3Agent
         agent = TD3Agent(cfg, data, seed)
     elif family == "iql":
-        from impls.torch_impl.deep.iql import IQLAgent
         agent = IQLAgent(cfg, data, seed, total_steps=total_steps)
     elif family == "bc":
-        from impls.torch_impl.deep.bc import BCAgent
         agent = BCAgent(cfg, data, seed)
     else:  # pragma: no cover - family_of only returns the four above
         raise ValueError(f"unknown family {family!r}")
@@ -49,16 +50,12 @@ def make_agent(algorithm: str, cfg, data, seed: int, total_steps: int):
 def make_online_agent(algorithm: str, cfg, obs_dim: int, action_dim: int, seed: int, total_steps: int):
     """An agent of ``algorithm`` with no dataset (identity state normalisation), trained with
     ``update(batch)`` on batches from an online replay buffer."""
-    from impls.torch_impl.deep.base import online_data
-
     return make_agent(algorithm, cfg, online_data(obs_dim, action_dim, cfg), seed, total_steps)
 
 
 @contextlib.contextmanager
 def num_threads(n: int):
     """torch's intra-op thread count set to ``n`` for the block, then restored."""
-    import torch
-
     old = torch.get_num_threads()
     torch.set_num_threads(n)
     try:
@@ -69,15 +66,11 @@ def num_threads(n: int):
 
 def save_checkpoint(record: dict, fh) -> None:
     """Write a checkpoint record to the open binary file ``fh``."""
-    import torch
-
     torch.save(record, fh)
 
 
 def load_checkpoint(path):
     """The object in a checkpoint file (any exception: the file cannot be read)."""
-    import torch
-
     # our own files; weights_only=False because the states hold NumPy RNG states and arrays
     return torch.load(path, map_location="cpu", weights_only=False)
 
@@ -85,8 +78,7 @@ def load_checkpoint(path):
 def digest_leaf(obj) -> bytes | None:
     """The bytes by which a tensor enters a checkpoint's digest (dtype, shape, data); None for
     anything else (NumPy arrays and Python values are the loop's to digest)."""
-    torch = sys.modules.get("torch")          # no tensor can exist before torch is imported
-    if torch is None or not isinstance(obj, torch.Tensor):
+    if not isinstance(obj, torch.Tensor):
         return None
     t = obj.detach().cpu().contiguous().reshape(-1)
     return f"T{t.dtype}{tuple(obj.shape)}".encode() + t.view(torch.uint8).numpy().tobytes()

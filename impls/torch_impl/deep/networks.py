@@ -35,6 +35,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from impls.common.deep_configs import INIT_SCHEMES
+
 
 def mlp(sizes: tuple[int, ...], output_activation: nn.Module | None = None) -> nn.Sequential:
     """Linear-ReLU-...-Linear (PyTorch default init)."""
@@ -49,8 +51,6 @@ def mlp(sizes: tuple[int, ...], output_activation: nn.Module | None = None) -> n
 
 
 def _check_scheme(init_scheme: str) -> None:
-    from impls.common.deep_configs import INIT_SCHEMES
-
     if init_scheme not in INIT_SCHEMES:
         raise ValueError(f"init_scheme must be one of {list(INIT_SCHEMES)}, got {init_scheme!r}")
 

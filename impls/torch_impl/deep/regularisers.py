@@ -1,4 +1,5 @@
-"""Critic regularisers added to the Bellman loss (DESIGN: CVP and CQL differ in exactly this).
+"""Critic regularisers added to the Bellman loss: CVP-SAC and CQL share the SAC backbone and differ in
+exactly this (``sac.py``, step 6 of its walk-through).
 
 :func:`cvp_critic_loss` is the single source of truth for Alg. 2's loss: the deep trainers call
 it with network outputs, and the contract's ``alg2_critic_loss`` (``impls.torch_impl``) calls it

@@ -7,8 +7,9 @@ Two computations of one update, chosen by ``update_path``:
     FastSACAgent.update   "fused" (float32), "fused_bf16", "bf16": the same update with fewer passes
                           and the regulariser's sampled-action pass (CVP's pseudo rows, CQL's
                           random / current / next-policy rows) forward and backward by hand; the
-                          D4RL reports ran "fused_bf16" (impls/experiments/configs/d4rl/quick.yaml
-                          and full.yaml)
+                          D4RL profiles run "fused" (impls/experiments/configs/d4rl/quick.yaml,
+                          long.yaml), full.yaml "fused_bf16", and the sensitivity profile's
+                          precision study "bf16"
 
 The reported path reads in three files: this one (the update, the noise, the optimiser steps), the
 networks it calls (``networks.py``: the tanh-Gaussian actor, the stacked critics, the pseudo pass
@@ -64,7 +65,7 @@ UPDATE_PATHS = ("faithful", "fused", "fused_bf16", "bf16")
 
 class SACAgent(TorchAgent):
     algorithm = "sac_family"
-    #: extra options of the actor's and critics' Adam (CORL's defaults here; fast_sac fuses them)
+    #: extra options of the actor's and critics' Adam (CORL's defaults here; FastSACAgent fuses them)
     adam_options: ClassVar[dict] = {}
 
     def build(self) -> None:
