@@ -277,6 +277,11 @@ AGENTS = {"examples.deep_variants.agents:cvp_sac": True, "examples.deep_variants
           "examples.deep_variants.agents:cvp_sac_pseudo_at_source": False,
           "examples.deep_variants.jax_agents:cvp_sac": True,
           "examples.deep_variants.jax_agents:cvp_sac_pseudo_at_source": False}
+#: the clauses the failing ones fail: the end point and the one-step clause of their bug (the one-step clauses'
+#: own tests and known-bad variants: tests/test_audit_agent_one_step.py)
+AGENT_FAILS = {"examples.deep_variants.agents:cvp_sac_prior_on_target": ["agent:prior-mu", "alg:2-target"],
+               "examples.deep_variants.agents:cvp_sac_pseudo_at_source": ["agent:pseudo-pairs", "alg:2-target"],
+               "examples.deep_variants.jax_agents:cvp_sac_pseudo_at_source": ["agent:pseudo-pairs", "alg:2-target"]}
 
 
 @pytest.mark.parametrize("path", list(AGENTS))
@@ -289,6 +294,7 @@ def test_agent_audit_verdicts(path, tmp_path):
     text = report.read_text()
     assert status == (0 if AGENTS[path] else 1)
     assert ("**Verdict: conforms" in text) == AGENTS[path]
+    assert _failing(text) == AGENT_FAILS.get(path, [])
     row = next(line for line in text.splitlines() if line.startswith("| 0 |"))
     dist_a, tol, within, _dist_b, bias = (c.strip() for c in row.split("|")[5:10])
     assert (float(dist_a) <= float(tol)) == AGENTS[path] and within == ("yes" if AGENTS[path] else "**no**")
