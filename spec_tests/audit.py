@@ -1,8 +1,9 @@
 """Audit a CVP variant against the paper: run the spec suite on it and write a report.
 
     cvp-audit TARGET [--profile ci|quick|dev|thorough] [-k EXPR] [--clause ID] [--name NAME]
-              [--out-dir reports/audit] [-- PYTEST ARGS]
+              [--min-lambda LAMBDA] [--out-dir reports/audit] [-- PYTEST ARGS]
     nox -s audit -- TARGET [options] [-- PYTEST ARGS]
+    cvp-audit --new tabular|critic-loss|agent FILE     (a starting file that conforms as written)
 
 TARGET is the variant's import path, ``package.module:ATTRIBUTE`` (the current directory is
 importable), or a built-in name (reference, torch, jax). Options and TARGET go in any order;
@@ -16,6 +17,16 @@ checked by ``nox -s spec``). The report lists every clause as pass / FAIL / not 
 not run, and for each failure what went wrong (the quantity, the values, the tolerance and
 their ratio, or the exception raised) and a counter-example that runs as pasted.
 
+Fragile is not wrong. The contract asks for Eq. 3 and Eq. 6 to be accurate for every λ = σ_r²/σ_Q²
+in [1e-300, 1e3] (the paper's σ_r → 0 limits need the small end). A variant that fails an
+accuracy-over-λ clause but passes the same check on the same inputs at well-conditioned λ has the
+right equation and a numerically fragile solve (the normal equations, a Cholesky factor): its
+verdict says so -- the λ below which accuracy is lost, found by bisection, the λ at which it raises,
+the likely cause -- and the exit status stays 1. ``--min-lambda LAMBDA`` audits the range such a
+variant is meant for, λ ∈ [LAMBDA, 1e3]: tests draw λ there and tests at a fixed smaller λ (the
+λ → 0 limits) are not run. The report's first lines state the range audited, so a restricted audit
+cannot pass for a full one.
+
 Exit status: 0 the variant conforms on every clause that ran; 1 it breaks a clause; 2 a usage
 error, an import error, or nothing to audit (no contract method, or a selection that ran no
 test).
@@ -26,6 +37,7 @@ from __future__ import annotations
 import argparse
 import difflib
 import inspect
+import math
 import os
 import re
 import subprocess
@@ -36,13 +48,15 @@ from pathlib import Path
 
 from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
 from reference.clauses import CLAUSES, VALIDATION_CLAUSES
-from spec_tests import deep_variants
+from spec_tests import deep_variants, skeletons, tolerances
 from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
+from spec_tests.marks import OUTSIDE_RANGE
 from spec_tests.report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
 DEFAULT_OUT_DIR = Path("reports/audit")
-USAGE = "cvp-audit TARGET | --critic-loss PKG.MOD:FN | --agent PKG.MOD:FACTORY [options] [-- PYTEST ARGS]"
+USAGE = ("cvp-audit TARGET | --critic-loss PKG.MOD:FN | --agent PKG.MOD:FACTORY [options] [-- PYTEST ARGS]; "
+         "cvp-audit --new tabular|critic-loss|agent FILE writes a starting file")
 
 
 class UsageError(Exception):
@@ -207,6 +221,134 @@ def _readings_lines(readings: dict) -> list[str]:
              "(`alg:2-target`)."), ""]
 
 
+# --------------------------------------------------------- fragile or wrong
+
+def _lam(value: float) -> str:
+    """A λ in two significant digits, exponent without padding: 2.5e-8, 1e-300, 1e3."""
+    return _lam_text(f"{float(value):.2g}")
+
+
+def _lams(*values: float) -> list[str]:
+    """Several λ, with as many digits as it takes to tell them apart (2 to 4)."""
+    for digits in (2, 3, 4):
+        texts = [f"{float(v):.{digits}g}" for v in values]
+        if len(set(texts)) == len(set(values)):
+            break
+    return [_lam_text(text) for text in texts]
+
+
+def _lam_text(text: str) -> str:
+    if "e" not in text:
+        return text
+    mantissa, exponent = text.split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _range(meta: dict) -> tuple[float, float]:
+    return (float(meta.get("min_lambda", tolerances.CONTRACT_MIN_LAMBDA)),
+            float(meta.get("max_lambda", tolerances.MAX_LAMBDA)))
+
+
+def _restricted(meta: dict) -> bool:
+    return _range(meta)[0] > tolerances.CONTRACT_MIN_LAMBDA
+
+
+def range_line(meta: dict) -> str:
+    """The report's statement of the range of λ audited (its first lines)."""
+    low, high = _range(meta)
+    if _restricted(meta):
+        return (f"**Range audited: λ = σ_r²/σ_Q² ∈ [{_lam(low)}, {_lam(high)}] only** (`--min-lambda {_lam(low)}`) -- "
+                f"a restricted audit, not the contract's full range [{_lam(tolerances.CONTRACT_MIN_LAMBDA)}, "
+                f"{_lam(high)}]: the tests drew λ from the restricted range, and the tests at a smaller fixed λ "
+                "(the λ → 0 limits) were not run.")
+    return (f"Range audited: λ = σ_r²/σ_Q² ∈ [{_lam(low)}, {_lam(high)}], the contract's full range "
+            "(`--min-lambda` restricts it).")
+
+
+def _outside_range(test: dict) -> bool:
+    """A test skipped because it needs a λ below a restricted audit's minimum."""
+    return test["outcome"] == "skipped" and OUTSIDE_RANGE in test.get("reason", "")
+
+
+def fragile_clauses(tests: list[dict]) -> dict[str, dict]:
+    """clause -> what makes it fragile, for each failing clause whose failures are all a matter of
+    conditioning: at least one accuracy-over-λ check whose every recorded failure passes on the same
+    inputs at well-conditioned λ (``spec_tests/checks.py:lambda_fragility``), and otherwise only tests at
+    a fixed λ below the λ where that check loses accuracy."""
+    out = {}
+    for cid in CLAUSES:
+        failed = [t for t in tests if t["outcome"] == "failed" and cid in t["clauses"]]
+        over = [t for t in failed if t.get("counterexamples")
+                and all(r.get("fragility", {}).get("fragile") for r in t["counterexamples"])]
+        if not over:
+            continue
+        records = [r for t in over for r in t["counterexamples"]]
+        worst = max(records, key=lambda r: r["fragility"]["threshold"])
+        threshold = worst["fragility"]["threshold"]
+        fixed = [t for t in failed if t not in over]
+        if any(t.get("smallest_lambda") is None or t["smallest_lambda"] >= threshold for t in fixed):
+            continue                           # a failure that small λ does not explain: wrong, not fragile
+        raising = [r["fragility"] for r in records if r["fragility"].get("raises_at") is not None]
+        out[cid] = {"fragility": worst["fragility"], "threshold": threshold,
+                    "raises": max(raising, key=lambda f: f["raises_at"]) if raising else None,
+                    "fixed": [(_test_name(t), t["smallest_lambda"]) for t in fixed]}
+    return out
+
+
+def suggested_min_lambda(threshold: float) -> float:
+    """A decade above the power of ten at or above the λ where accuracy was lost (other inputs may lose it
+    sooner), within the contract's range."""
+    return min(10.0 ** (math.ceil(math.log10(threshold) - 1e-9) + 1), tolerances.MAX_LAMBDA)
+
+
+def _how(lost: dict) -> str:
+    if lost["kind"] == "wrong value" and lost.get("ratio"):
+        return f"misses by {lost['ratio']:.3g}× the tolerance"
+    return f"raises {lost['error']}" if lost["kind"] == "raised" else "fails"
+
+
+def _fragility_sentence(cid: str, info: dict) -> str:
+    """One clause's "fragile, not wrong" statement for the verdict."""
+    f = info["fragility"]
+    symbol, r = f["symbol"], info["raises"]
+    threshold, lost_at = _lams(info["threshold"], f["lost_at"])
+    text = f"`{cid}` is **fragile, not wrong**: the equation holds where the problem is well-conditioned; "
+    if f["lost"]["kind"] == "raised":
+        text += (f"it raises {f['lost']['error']} at {symbol} = {lost_at} and below, and is accurate from {symbol} ≈ "
+                 f"{threshold} up (found by bisection on the counter-example)")
+    else:
+        text += (f"accuracy is lost below {symbol} ≈ {threshold} (found by bisection on the counter-example: at "
+                 f"{symbol} = {lost_at} it {_how(f['lost'])})")
+        if r is not None:
+            text += f" / it raises {r['raised_error']} at {symbol} = {_lam(r['raises_at'])} and below"
+    if info["fixed"]:
+        text += (f"; its other failures are checks at a fixed smaller {symbol} ("
+                 + ", ".join(f"`{n}` at {_lam(lam)}" for n, lam in info["fixed"]) + ")")
+    text += "."
+    if f.get("cause"):
+        text += f" Likely cause: {f['cause']}."
+    return text
+
+
+def _fragility_paragraph(f: dict) -> str:
+    """Under a counter-example of an accuracy-over-λ check: fragile (and where) or wrong."""
+    symbol = f.get("symbol", "λ")
+    if not f.get("fragile"):
+        return f"**Not a matter of conditioning:** {f.get('why_not', 'the analysis did not run')}."
+    threshold, lost_at = _lams(f["threshold"], f["lost_at"])
+    text = (f"**Fragile, not wrong.** On these inputs the check passes at the well-conditioned {symbol} = "
+            f"{', '.join(_lam(w) for w in f['well_conditioned'])} and, by bisection, for {symbol} ≥ "
+            f"{threshold}; at {symbol} = {lost_at} it {_how(f['lost'])}")
+    if f.get("raises_at") is not None and f["lost"]["kind"] != "raised":
+        text += f", and it raises {f['raised_error']} at {symbol} = {_lam(f['raises_at'])} and below"
+    text += "."
+    if f.get("conditioning"):
+        text += f" The inputs: {f['conditioning']}."
+    if f.get("cause"):
+        text += f" Likely cause: {f['cause']}."
+    return text
+
+
 def audit_markdown(target: str, impl, results: dict, *, problems: list[str], selection: list[str],
                    readings: dict | None = None) -> tuple[str, int]:
     """The report text and the exit status (0 conforms on what ran, 1 breaks a clause, 2 nothing ran).
@@ -232,6 +374,12 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     partial = bool(not_run) or bool(results["meta"].get("deselected"))
     status = 1 if failing else 0 if passing else 2
     meta = results["meta"]
+    restricted = _restricted(meta)
+    fragile = {} if semi_gradient else fragile_clauses(tests)
+    # clauses none of whose tests ran because each needs a λ below a restricted audit's minimum
+    below_range = sorted({c for t in tests if _outside_range(t) for c in t["clauses"] if c in CLAUSES}
+                         - {c for t in tests if t["outcome"] in ("passed", "failed") for c in t["clauses"]},
+                         key=list(CLAUSES).index)
 
     if semi_gradient:
         differ = sorted({c for t in failed for c in t["clauses"]}, key=list(CLAUSES).index)
@@ -243,13 +391,35 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
     elif failing:
         verdict = (f"**Verdict: does not conform** -- fails {len(failing)} clause(s): "
                    f"{', '.join(f'`{c}`' for c in failing)}.")
+        if fragile:
+            low = _range(meta)[0]
+            verdict += " " + " ".join(_fragility_sentence(c, fragile[c]) for c in failing if c in fragile)
+            suggested = max(suggested_min_lambda(max(i["threshold"] for i in fragile.values())), low)
+            verdict += (f" The audit covers λ down to {_lam(low)}"
+                        + (" (the contract's range: the paper's σ_r → 0 limits need it)" if not restricted else "")
+                        + f"; to audit the range the variant is meant for, rerun with, for example, `--min-lambda "
+                        f"{_lam(suggested)}` (other inputs may lose accuracy sooner than this counter-example).")
+            wrong = [c for c in failing if c not in fragile]
+            if wrong:
+                verdict += (f" The failures of {', '.join(f'`{c}`' for c in wrong)} are not explained by conditioning "
+                            "at small λ (see their counter-examples).")
+    elif passing and restricted:
+        low, high = (_lam(v) for v in _range(meta))
+        verdict = (f"**Verdict: conforms on the audited range λ ∈ [{low}, {high}]** -- every clause it provides "
+                   f"that ran passes there ({len(passing)} clause(s)). The range was restricted by `--min-lambda {low}`: "
+                   f"this is not an audit of the contract's full range (λ down to "
+                   f"{_lam(tolerances.CONTRACT_MIN_LAMBDA)})"
+                   + (f"; not audited, their tests need a smaller λ: {', '.join(f'`{c}`' for c in below_range)}"
+                      if below_range else "") + "." + (" This was also a partial run." if partial else ""))
     elif passing:
         verdict = (f"**Verdict: conforms on the {len(passing)} clause(s) that ran** -- this was a partial run."
                    if partial else f"**Verdict: conforms** -- every clause it provides passes ({len(passing)} clauses).")
     else:
         verdict = "**Verdict: nothing was checked** -- no test of a provided contract method ran."
-    out = [f"# Audit: `{name}`", "",
-           (f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
+    out = [f"# Audit: `{name}`", ""]
+    if restricted or not critic_loss:
+        out += [range_line(meta), ""]
+    out += [(f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "
            f"(Hypothesis {meta['hypothesis_version']}, profile `{meta['hypothesis_profile']}`)."), "",
            f"Finished {meta['finished']}.", "", f"Versions: {versions_line(meta)}.", "", verdict, ""]
     if detached and not semi_gradient:
@@ -271,6 +441,12 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
             continue
         if cell is None:
             continue
+        outside = [t for t in tests if cid in t["clauses"] and _outside_range(t)]
+        if cid in below_range:
+            smallest = min(t.get("smallest_lambda", 0.0) for t in outside)
+            out.append(f"| `{cid}` | {c.section} | not audited: outside the audited range (its tests need λ down to "
+                       f"{_lam(smallest)} < {_lam(_range(meta)[0])}) | {c.for_designers} |")
+            continue
         result = render_cell(cell)
         if cell["semi-gradient"]:
             result = (f"semi-gradient ({cell['semi-gradient']}/{cell['semi-gradient'] + cell['passed']} tests differ "
@@ -278,6 +454,11 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
         if cell["failed"]:
             why = _failure_summary([t for t in tests if cid in t["clauses"] and t["outcome"] == "failed"])
             result += f": {why}" if why else ""
+            if cid in fragile:
+                result += (f"; **fragile, not wrong**: accurate for {fragile[cid]['fragility']['symbol']} ≥ "
+                           f"{_lam(fragile[cid]['threshold'])} on the counter-example")
+        if outside:
+            result += f"; {len(outside)} test(s) outside the audited range not run"
         out.append(f"| `{cid}` | {c.section} | {result} | {c.for_designers} |")
 
     out += _input_validation_section(tests, cells, name)
@@ -305,6 +486,8 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
             for i, record in enumerate(records, 1):
                 label = f"Counter-example {i} of {len(records)}" if len(records) > 1 else "Counter-example"
                 out += [f"**{label}: {record['kind']}.** {record['message']}", ""]
+                if record.get("fragility"):
+                    out += [_fragility_paragraph(record["fragility"]), ""]
                 if "arguments" in record:
                     out += ["```python", snippet(t["target"], record), "```", ""]
                 else:
@@ -335,8 +518,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--agent", metavar="PKG.MOD:FACTORY",
                         help="audit a deep agent's whole update rule instead: FACTORY(dataset, policy, settings) "
                              "builds it on a tabular critic with a fixed policy; it is trained on random tabular "
-                             "MDPs and compared with the semi-gradient fixed point (spec_tests/agent_audit.py); "
-                             "default: none, audit TARGET")
+                             "MDPs and compared with the semi-gradient fixed point, and checked one update at a time "
+                             "through its audit_probe (spec_tests/agent_audit.py); default: none, audit TARGET")
+    parser.add_argument("--new", nargs=2, metavar=("KIND", "FILE"),
+                        help="write a starting file for a variant instead of auditing: KIND is tabular, critic-loss "
+                             "or agent; the file conforms as written, marks the places to change with # CHANGE "
+                             "and says how to audit it; never overwrites (spec_tests/skeletons.py); default: none, audit")
     parser.add_argument("--draws", type=int, default=4, help="--agent: random MDPs to train on (default 4)")
     parser.add_argument("--steps", type=int, default=4000, help="--agent: updates per MDP (default 4000)")
     parser.add_argument("--seed", type=int, default=0, help="--agent: seed of the drawn MDPs (default 0)")
@@ -346,6 +533,10 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--profile", default="ci", choices=PROFILES, help="Hypothesis profile (default: ci)")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="run only the tests whose names match "
                         "(pytest -k); the report says the run is partial (default: every test)")
+    parser.add_argument("--min-lambda", metavar="LAMBDA", default=None,
+                        help="audit λ = σ_r²/σ_Q² ∈ [LAMBDA, 1e3] only, the range a variant is meant for: tests draw "
+                             "λ there and the tests at a fixed smaller λ (the λ → 0 limits) are not run; the report's "
+                             "first lines state the restricted range (default: the contract's 1e-300)")
     parser.add_argument("--clause", action="append", default=[], metavar="ID",
                         help="run only the tests of these clauses (repeat or comma-separate); partial run "
                              "(default: every clause)")
@@ -359,8 +550,20 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser = _parser()
     args, unknown = parser.parse_known_args(ours)
     given = [x for x in (args.target, args.critic_loss, args.agent) if x]
+    if args.new:
+        if given or unknown:
+            raise UsageError(f"--new writes a starting file and audits nothing: give it alone "
+                             f"(cvp-audit --new {' '.join(args.new)}), then audit the file")
+        return args, pytest_args
     if len(given) > 1:
         raise UsageError(f"give one of TARGET, --critic-loss, --agent (got {', '.join(map(repr, given))}): not both")
+    if args.min_lambda is not None:
+        if args.agent:
+            raise UsageError("--min-lambda restricts the λ = σ_r²/σ_Q² of the tabular clauses; --agent has none")
+        try:
+            args.min_lambda = tolerances.parse_min_lambda(args.min_lambda)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
     if args.agent:
         if args.draws < 1 or args.steps < 1:
             raise UsageError("--draws and --steps must be at least 1")
@@ -410,7 +613,7 @@ def readings_of(target: str, impl) -> dict:
 
 
 def run_suite(targets: list[str], *, profile: str = "ci", keyword: str | None = None, clauses=(),
-              pytest_args=()) -> dict:
+              pytest_args=(), min_lambda: float | None = None) -> dict:
     """The spec suite on these targets (one pytest process; its results file, loaded)."""
     with tempfile.TemporaryDirectory() as tmp:
         results_path = Path(tmp) / "results.json"
@@ -418,7 +621,10 @@ def run_suite(targets: list[str], *, profile: str = "ci", keyword: str | None = 
                f"--impl={','.join(BUILTIN.get(t, t) for t in targets)}", "--impl-only",
                f"--hypothesis-profile={profile}", f"--spec-results={results_path}"]
         cmd += (["-k", keyword] if keyword else []) + [f"--clause={c}" for c in clauses] + list(pytest_args)
+        if min_lambda is not None:
+            cmd.append(f"--min-lambda={min_lambda!r}")
         env = dict(os.environ)
+        env.pop(tolerances.MIN_LAMBDA_ENV, None)   # the range audited is the command line's alone
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [os.getcwd(), env.get("PYTHONPATH")]))
         # Hypothesis's shrinker iterates hash-ordered sets: a fixed hash seed makes a `ci` rerun repeat exactly
         env["PYTHONHASHSEED"] = "0"
@@ -441,7 +647,7 @@ def run_audit(args: argparse.Namespace, pytest_args: list[str]) -> int:
         + pytest_args
     readings = readings_of(args.target, impl)
     results = run_suite([t for t, _ in readings.values()], profile=args.profile, keyword=args.keyword,
-                        clauses=args.clause, pytest_args=pytest_args)
+                        clauses=args.clause, pytest_args=pytest_args, min_lambda=args.min_lambda)
     if not any(t["outcome"] in ("passed", "failed") for t in results["tests"]):
         raise UsageError(f"nothing to audit: the selection {' '.join(selection) or ''} ran no test of a method "
                          f"{impl.name!r} provides")
@@ -474,10 +680,25 @@ def run_agent_audit(args: argparse.Namespace) -> int:
     return status
 
 
+def write_new(kind: str, path: str) -> int:
+    """``cvp-audit --new KIND FILE``: the skeleton written, and the command that audits it."""
+    try:
+        command = skeletons.write_skeleton(kind, Path(path))
+    except skeletons.SkeletonError as err:
+        raise UsageError(str(err)) from None
+    folder = Path(path).parent
+    where = "" if folder == Path(".") else f"cd {folder} && "
+    print(f"cvp-audit: wrote {path} ({kind} variant; conforms as written, change the lines marked # CHANGE)\n"
+          f"audit it with: {where}{command}")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         args, pytest_args = parse_args(argv)
+        if args.new:
+            return write_new(*args.new)
         if args.agent:
             return run_agent_audit(args)
         return run_audit(args, pytest_args)

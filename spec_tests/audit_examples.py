@@ -4,8 +4,10 @@
 
 Every module of ``examples/variants`` (except the shared helpers, ``_*.py``) exports a
 variant ``IMPL``; each is audited with :func:`spec_tests.audit.main` as a user would run
-``cvp-audit examples.variants.<module>:IMPL``. The known-bad variants exit 1 and the correct
-one 0; any other status (an import or usage error) fails this command.
+``cvp-audit examples.variants.<module>:IMPL``. The known-bad variants exit 1, and so do the correct
+but fragile ones (``eq6_normal_equations``, ``eq3_cholesky``: the contract's range of λ, their
+verdict naming the fragility); the correct one exits 0; any other status (an import or usage
+error) fails this command.
 """
 
 from __future__ import annotations

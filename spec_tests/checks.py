@@ -22,6 +22,16 @@ The assertion helpers raise :class:`CheckFailure`, whose message states the quan
 compared, the value obtained, the value expected, the tolerance and the ratio of the
 difference to the tolerance -- a 1e-6 perturbation and an O(1) formula error read
 differently.
+
+Fragile or wrong. A check of accuracy over the whole range of λ = σ_r²/σ_Q² names its λ
+argument, ``@check(over="lam", symbol="λ", causes=...)``. When such a check fails, the recorded
+call also says what the failure is: the same inputs are re-run at well-conditioned λ
+(``tolerances.WELL_CONDITIONED_LAMBDAS``); where the check passes at all of them the formula
+holds and the failure is one of conditioning -- *fragile*, not wrong -- and the λ below which
+accuracy is lost (and the largest λ at which the implementation raises, if it does) is found by
+bisection in log10 λ (:func:`lambda_fragility`). The record's ``fragility`` entry carries this,
+with the likely cause for the kind of failure seen (``causes``) and what makes the inputs
+ill-conditioned (:func:`tabular_conditioning`); ``cvp-audit`` turns it into its verdict.
 """
 
 from __future__ import annotations
@@ -29,10 +39,12 @@ from __future__ import annotations
 import collections
 import functools
 import inspect
+import math
 import os
 
 import numpy as np
 
+from spec_tests import tolerances
 from spec_tests.marks import CURRENT_NODEID
 
 #: failing check calls recorded during Hypothesis's final replays, per pytest node id
@@ -122,8 +134,133 @@ def describe_error(err: BaseException) -> dict:
             "message": f"raised {type(err).__name__}: {text} ({_where(err)})", "ratio": None}
 
 
-def check(fn):
-    """Mark ``fn`` as a plain check (see the module docstring); it is called unchanged."""
+# ---------------------------------------------------------------- fragile or wrong
+
+#: the likely cause of a loss of accuracy at small λ in Eq. 6, by the kind of failure seen
+NORMAL_EQUATIONS_CAUSES = {
+    "wrong value": ("solving the normal equations (forming ΦᵀΦ + λI, then a Cholesky factor, a plain solve or an "
+                    "inverse) squares Φ's condition number: where Φ has a null direction (an unobserved or "
+                    "unsupported state-action) the system's condition number is ‖Φ‖²/λ and float64 rounding, "
+                    "~1e-16 · ‖Φ‖²/λ, outgrows the 1e-8 tolerance as λ falls below ~1e-8. Solve the stacked least "
+                    "squares [Φ; √λ I] by QR or the SVD instead (the reference: reference.tabular.ridge_solution)"),
+    "raised": ("ΦᵀΦ is singular wherever the data leave a state-action unobserved or unsupported, so ΦᵀΦ + λI is "
+               "singular to rounding once λ ≲ 1e-16 · ‖ΦᵀΦ‖: a Cholesky factorisation or a plain solve of the normal "
+               "equations fails there. Solve the stacked least squares [Φ; √λ I] by QR or the SVD instead "
+               "(reference.tabular.ridge_solution)"),
+}
+#: the likely cause of a loss of accuracy at small σ_r² in Eq. 3 (delta kernel), by the kind of failure seen
+SINGULAR_KERNEL_CAUSES = {
+    "raised": ("K_R is exactly singular wherever the data repeat a transition (two equal rows) or leave a "
+               "delta-kernel tree unsupported, so K_R + σ_r²I is singular to rounding once σ_r² ≲ 1e-16 · ‖K_R‖: a "
+               "Cholesky factorisation fails there. K_QR annihilates K_R's exact null space: drop it instead of "
+               "dividing by σ_r² (the reference: reference.gp.noisy_inverse_factors)"),
+    "wrong value": ("K_R is singular wherever the data repeat a transition or leave a delta-kernel tree "
+                    "unsupported, so K_R + σ_r²I has condition number ‖K_R‖/σ_r²: a solve through it (Cholesky, an "
+                    "inverse) divides rounding noise by σ_r². K_QR annihilates K_R's exact null space: drop it "
+                    "instead (reference.gp.noisy_inverse_factors)"),
+}
+
+
+def tabular_conditioning(arguments: dict) -> str:
+    """What makes a tabular counter-example ill-conditioned, in a few words: the rank of its Φ against
+    |S||A| and its repeated transitions ("" when the inputs hold no TabularProblem)."""
+    problem = arguments.get("problem")
+    d = getattr(problem, "dataset", None)
+    if d is None:
+        return ""
+    n_x, n_a = d.n_states * d.n_actions, d.n_actions
+    Phi = np.zeros((len(d.states), n_x))
+    for i, (s, a, s2, done) in enumerate(zip(d.states, d.actions, d.next_states, d.terminals)):
+        Phi[i, s * n_a + a] += 1.0
+        if not done:
+            Phi[i, s2 * n_a + problem.policy[s2]] -= problem.gamma
+    rank = int(np.linalg.matrix_rank(Phi)) if len(d.states) else 0
+    rows = list(zip(d.states, d.actions, d.next_states, d.terminals))
+    repeats = len(rows) - len(set(rows))
+    text = f"its Φ ({len(rows)} transitions × {n_x} state-actions) has rank {rank}"
+    notes = []
+    if rank < n_x:
+        notes.append(f"{n_x - rank} direction(s) of Q the data leave free, so ΦᵀΦ is singular")
+    if rank < len(rows):
+        notes.append(f"{len(rows) - rank} dependent transition(s), so K_R = ΦΦᵀ (the delta kernel's) is singular"
+                     + (f" ({repeats} an exact repeat of another)" if repeats == 1 else
+                        f" ({repeats} exact repeats of others)" if repeats else ""))
+    return text + (": " + "; ".join(notes) if notes else "")
+
+
+def _failure_of(fn, arguments: dict, param: str, value: float) -> dict | None:
+    """The check on the same inputs at ``param = value``: None if it passes, else its describe_error."""
+    try:
+        fn(**{**arguments, param: value})
+    except Exception as err:  # noqa: BLE001 -- a CheckFailure or whatever the implementation raised
+        return describe_error(err)
+    return None
+
+
+def lambda_fragility(fn, arguments: dict, param: str, error: dict, *, symbol: str = "λ", causes=None,
+                     diagnose=tabular_conditioning) -> dict:
+    """Fragile or wrong, for a failing accuracy-over-λ check (see the module docstring).
+
+    ``fragile`` is True when the check passes on the same inputs at every well-conditioned λ above the
+    failing one; then ``threshold`` is the smallest λ found to pass and ``lost_at`` the largest found to
+    fail (bisection in log10 λ between the failing λ and the smallest well-conditioned one, to
+    ``tolerances.BISECTION_DECADES``), ``lost`` the failure there, and ``raises_at`` the largest λ
+    found to raise (None if no probe raised)."""
+    lam0 = float(arguments[param])
+    out = {"param": param, "symbol": symbol, "at": lam0, "fragile": False, "audited_min": tolerances.min_lambda()}
+    well = [w for w in tolerances.WELL_CONDITIONED_LAMBDAS if w > lam0]
+    if lam0 <= 0 or not math.isfinite(lam0) or len(well) < len(tolerances.WELL_CONDITIONED_LAMBDAS):
+        out["why_not"] = f"it fails at {symbol} = {lam0:g}, which is not small: the problem is well conditioned there"
+        return out
+    for w in well:
+        failure = _failure_of(fn, arguments, param, w)
+        if failure is not None:
+            out["why_not"] = (f"it fails on the same inputs at the well-conditioned {symbol} = {w:g} too "
+                              f"({failure['message'][:300]})")
+            return out
+    lo, hi, lost = math.log10(lam0), math.log10(min(well)), error
+    raised = {lam0: error["error"]} if error["kind"] == "raised" else {}     # λ -> the exception it raised
+    while hi - lo > tolerances.BISECTION_DECADES:
+        mid = 0.5 * (lo + hi)
+        failure = _failure_of(fn, arguments, param, 10.0 ** mid)
+        if failure is None:
+            hi = mid
+        else:
+            lo, lost = mid, failure
+            if failure["kind"] == "raised":
+                raised[10.0 ** mid] = failure["error"]
+    floor = tolerances.min_lambda()
+    if not raised and lam0 > floor:
+        failure = _failure_of(fn, arguments, param, floor)         # does it raise further down the audited range?
+        if failure is not None and failure["kind"] == "raised":
+            raised[floor] = failure["error"]
+    if raised and lost["kind"] != "raised":
+        # accuracy is lost before it raises: the largest λ that raises lies between the two
+        r_lo, r_hi = math.log10(max(raised)), lo
+        while r_hi - r_lo > tolerances.BISECTION_DECADES:
+            mid = 0.5 * (r_lo + r_hi)
+            failure = _failure_of(fn, arguments, param, 10.0 ** mid)
+            if failure is not None and failure["kind"] == "raised":
+                r_lo, raised[10.0 ** mid] = mid, failure["error"]
+            else:
+                r_hi = mid
+    raises_at = max(raised) if raised else None
+    out.update(fragile=True, well_conditioned=well, threshold=10.0 ** hi, lost_at=10.0 ** lo,
+               lost={k: lost.get(k) for k in ("kind", "error", "message", "ratio")},
+               raises_at=raises_at, raised_error=raised[raises_at] if raised else None,
+               cause=(causes or {}).get(lost["kind"], ""), conditioning=diagnose(arguments) if diagnose else "")
+    return out
+
+
+def check(fn=None, *, over: str | None = None, symbol: str = "λ", causes: dict | None = None,
+          diagnose=tabular_conditioning):
+    """Mark ``fn`` as a plain check (see the module docstring); it is called unchanged.
+
+    ``over`` names the argument of an accuracy-over-λ check (``symbol`` how the report writes it,
+    ``causes`` the likely cause of a loss of accuracy by kind of failure): its recorded failures carry
+    the fragile-or-wrong analysis of :func:`lambda_fragility`."""
+    if fn is None:
+        return functools.partial(check, over=over, symbol=symbol, causes=causes, diagnose=diagnose)
     signature = inspect.signature(fn)
 
     @functools.wraps(fn)
@@ -139,9 +276,16 @@ def check(fn):
         try:
             return fn(*args, **kwargs)
         except BaseException as err:
-            FAILED_CALLS[CURRENT_NODEID[0]].append(
-                {"check": f"{fn.__module__}:{fn.__name__}", **arguments, **describe_error(err)})
+            record = {"check": f"{fn.__module__}:{fn.__name__}", **arguments, **describe_error(err)}
+            if over is not None and isinstance(err, Exception):
+                try:
+                    record["fragility"] = lambda_fragility(fn, dict(bound.arguments), over, describe_error(err),
+                                                           symbol=symbol, causes=causes, diagnose=diagnose)
+                except Exception as why:  # noqa: BLE001 -- the analysis must never hide the failure itself
+                    record["fragility"] = {"fragile": False, "why_not": f"the analysis raised {why!r}"}
+            FAILED_CALLS[CURRENT_NODEID[0]].append(record)
             raise
 
     recorded.is_check = True
+    recorded.over = over
     return recorded

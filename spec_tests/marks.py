@@ -8,7 +8,11 @@
 * ``needs`` lists the contract methods the test calls: an implementation without one of
   them gets the test skipped as "not provided", never a crash;
 * each Hypothesis example the test runs is counted for the conformance report, and the
-  domain it was drawn from (γ, terminals, duplicates, |A|) noted (``spec_tests/domain.py``).
+  domain it was drawn from (γ, terminals, duplicates, |A|) noted (``spec_tests/domain.py``);
+* ``smallest_lambda`` is the smallest λ = σ_r²/σ_Q² a test calls the implementation at when that is a
+  fixed value (a λ → 0 limit probed at ``LIMIT_LAMBDA``, σ_r² = 1e-300): a restricted audit
+  (``--min-lambda``) skips the test as "outside the audited range" when it is below the minimum.
+  Tests that draw λ over the whole range use ``strategies.lambdas_any_scale()`` instead.
 """
 
 from __future__ import annotations
@@ -28,9 +32,11 @@ EXAMPLE_COUNTS: collections.Counter = collections.Counter()
 CURRENT_NODEID: list[str] = [""]
 
 NOT_PROVIDED = "not provided"
+#: the skip reason of a test that needs a λ below a restricted audit's minimum (``--min-lambda``)
+OUTSIDE_RANGE = "outside the audited range"
 
 
-def clause(*clause_ids: str, needs: tuple[str, ...] = ()):
+def clause(*clause_ids: str, needs: tuple[str, ...] = (), smallest_lambda: float | None = None):
     for cid in clause_ids:
         get_clause(cid)  # KeyError naming the registered clauses if unknown
 
@@ -53,7 +59,8 @@ def clause(*clause_ids: str, needs: tuple[str, ...] = ()):
                 return result
 
             handle.inner_test = counted
-        fn = pytest.mark.clause(*clause_ids, needs=tuple(needs))(fn)
+        extra = {} if smallest_lambda is None else {"smallest_lambda": float(smallest_lambda)}
+        fn = pytest.mark.clause(*clause_ids, needs=tuple(needs), **extra)(fn)
         return fn
 
     return decorate

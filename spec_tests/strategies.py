@@ -9,6 +9,8 @@
 * ``gp_problems``       small continuous datasets for the RBF kernel (Eq. 3, Alg. 1)
 * ``malformed_calls``   a valid contract call with one defect (``DEFECTS``), for the
                         input-validation section (``test_validation.py``)
+* ``lambdas_any_scale`` λ = σ_r²/σ_Q² over the audited range: the contract's [1e-300, 1e3], or
+                        [--min-lambda, 1e3] in a restricted audit (``spec_tests/tolerances.py``)
 
 Rewards are multiples of 1/4 in [-1, 1] and γ is rounded to two decimals so that
 counter-examples stay short and exactly reproducible. γ is drawn from {0} ∪ [0.3, 0.95]
@@ -18,17 +20,32 @@ wherever the paper states a clause for γ ∈ [0, 1); only Lemmas 3 and 4 (state
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from hypothesis import strategies as st
 
 from reference.mdp import TabularDataset, TabularMDP, dataset_from_pairs, rollout_pairs, sa_index
+from spec_tests import tolerances
 
 REWARDS = st.sampled_from([-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0])
 #: γ ∈ (0, 1): the Appendix B analysis (γ = 0 is its own clause, appB:gamma0).
 POSITIVE_GAMMAS = st.floats(0.3, 0.95).map(lambda g: round(g, 2))
 GAMMAS = st.one_of(st.just(0.0), POSITIVE_GAMMAS)
+
+
+def lambdas_any_scale():
+    """λ = 10^(u/2) for whole u, from the audited minimum (``tolerances.min_lambda()``: 1e-300 unless a
+    restricted audit raises it) to 1e3. Read when first drawn, so a ``--min-lambda`` given on the command
+    line applies however early the test module was imported."""
+    def build():
+        lowest = tolerances.min_lambda()
+        u_min = math.ceil(2 * math.log10(lowest) - 1e-9)
+        while 10.0 ** (u_min / 2) < lowest:
+            u_min += 1
+        return st.integers(u_min, int(2 * math.log10(tolerances.MAX_LAMBDA))).map(lambda u: 10.0 ** (u / 2))
+    return st.deferred(build)
 
 
 @dataclass(frozen=True)

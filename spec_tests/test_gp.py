@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 from reference import gp, tabular
 from reference.mdp import policy_evaluation
 from spec_tests import exact
-from spec_tests.checks import assert_close, assert_holds, check
+from spec_tests.checks import SINGULAR_KERNEL_CAUSES, assert_close, assert_holds, check
 from spec_tests.marks import clause
-from spec_tests.strategies import gp_problems, tabular_problems, tanh_actor_params
+from spec_tests.strategies import gp_problems, lambdas_any_scale, tabular_problems, tanh_actor_params
 from spec_tests.test_tabular import identified_by_rollout
 from spec_tests.tolerances import (
     EXACT_ATOL,
@@ -66,17 +66,19 @@ def call_gp(impl, problem_arrays, X_query, *, kernel, lengthscales, variance, ga
 # ------------------------------------------------------------------------ Eq. 3
 
 @clause("eq:3", needs=("gp_posterior",))
-@given(problem=tabular_problems(), mu_q=MU, lam=st.integers(-600, 6).map(lambda u: 10.0 ** (u / 2)))
+@given(problem=tabular_problems(), mu_q=MU, lam=lambdas_any_scale())
 def test_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam):
     check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam)
 
 
-@check
+@check(over="lam", symbol="σ_r²", causes=SINGULAR_KERNEL_CAUSES)
 def check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam):
     """Eq. 3 with the delta kernel (σ_Q² = 1) and σ_r² = λ from 1e-300 to 1e3: its mean equals
     Eq. 6 at that λ solved in exact rational arithmetic. K_R + σ_r²I is singular to rounding
     wherever the data leave a tree unsupported or repeat a transition; a Cholesky solve then
-    fails or returns garbage, although the answer is well defined."""
+    fails or returns garbage, although the answer is well defined. A variant that passes on the
+    same inputs at well-conditioned σ_r² is reported as fragile, not wrong, with the σ_r² below
+    which it fails (bisection); ``cvp-audit --min-lambda`` audits the range it is meant for."""
     x, x_next, x_query = problem.gp_inputs()
     d = problem.dataset
     mean, _ = call_gp(impl, (x, x_next, d.r, d.done), x_query, kernel="delta", lengthscales=(), variance=1.0,
@@ -178,7 +180,7 @@ def test_prior_moments_match_monte_carlo(problem, kernel, mu_q, seed):
 
 # ------------------------------------------------------------------------ Eq. 2
 
-@clause("eq:2", needs=("gp_posterior",))
+@clause("eq:2", needs=("gp_posterior",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(), mu_q=MU, seed=st.integers(0, 2**16))
 def test_posterior_mean_of_j(impl, problem, mu_q, seed):
     check_posterior_mean_of_j(impl, problem, mu_q, seed)
@@ -254,7 +256,7 @@ def check_alg1_objective_and_stop_gradient(impl, problem, params, mu_q, sigma_r2
                      atol=scale, expected_from="central finite differences with π_θ(s') frozen (App. D)")
 
 
-@clause("eq:3", needs=("gp_posterior",))
+@clause("eq:3", needs=("gp_posterior",), smallest_lambda=1e-300)
 @settings(max_examples=3)
 @given(shift=st.sampled_from([0.0, 0.25, 0.75]), sigma_r2=st.sampled_from([1e-300, 1e-200]))
 def test_repeated_transitions_with_vanishing_noise(impl, shift, sigma_r2):
@@ -287,7 +289,7 @@ def check_repeated_transitions_with_vanishing_noise(impl, shift, sigma_r2):
                  expected_from="the distinct transitions (Cholesky, σ_r² → 0)")
 
 
-@clause("eq:3", needs=("gp_posterior",))
+@clause("eq:3", needs=("gp_posterior",), smallest_lambda=1e-300)
 @settings(max_examples=2)
 @given(gap=st.sampled_from([1e-9, 1e-10]))
 def test_near_duplicate_inputs_with_vanishing_noise_name_sigma_r2(impl, gap):

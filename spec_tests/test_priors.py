@@ -40,7 +40,7 @@ def test_definition1_by_enumeration(problem, mu_q, starts):
     assert priors.is_conservative(problem.mdp, problem.policy, mu_q, starts) == expected
 
 
-@clause("def:1", needs=("tabular_posterior_mean",))
+@clause("def:1", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=MU, starts=st.lists(st.integers(0, 4), min_size=1))
 def test_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q, starts):
     check_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_q, starts)
@@ -62,7 +62,7 @@ def check_conservative_prior_keeps_greedy_selection_supported(impl, problem, mu_
                          f"observed actions {sorted(observed)}, although μ_Q = {mu_q:g} is conservative")
 
 
-@clause("def:1", needs=("tabular_posterior_mean",))
+@clause("def:1", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(mdp=mdps(gammas=st.just(0.0)), data=st.data(), mu_q=MU)
 def test_definition1_is_necessary(impl, mdp, data, mu_q):
     policy = data.draw(st.tuples(*[st.integers(0, mdp.n_actions - 1)] * mdp.n_states), label="policy")

@@ -13,9 +13,9 @@ from numpy.testing import assert_allclose
 from reference import model, tabular
 from reference.mdp import TabularDataset, TabularMDP, policy_evaluation
 from spec_tests import exact
-from spec_tests.checks import assert_close, assert_holds, check
+from spec_tests.checks import NORMAL_EQUATIONS_CAUSES, assert_close, assert_holds, check
 from spec_tests.marks import clause
-from spec_tests.strategies import GAMMAS, POSITIVE_GAMMAS, TabularProblem, tabular_problems
+from spec_tests.strategies import GAMMAS, POSITIVE_GAMMAS, TabularProblem, lambdas_any_scale, tabular_problems
 from spec_tests.test_model import independent_design_matrix
 from spec_tests.tolerances import EXACT_ATOL, EXACT_RTOL, FD_ATOL, FD_STEP, LIMIT_LAMBDA, LIMIT_RTOL, OPTIMISER_ATOL
 
@@ -92,8 +92,9 @@ def check_eq6_minimises_eq5(impl, problem, mu_q, lam):
                  expected_from="SciPy's least-squares minimiser of Eq. 5")
 
 
-#: λ = σ_r²/σ_Q² over its whole float64 range: 10^u, u ∈ [-300, 3] (whole numbers and halves)
-LAMBDAS_ANY_SCALE = st.integers(-600, 6).map(lambda u: 10.0 ** (u / 2))
+#: λ = σ_r²/σ_Q² over its whole float64 range: 10^u, u ∈ [-300, 3] (whole numbers and halves); a
+#: restricted audit (--min-lambda) starts it at its minimum
+LAMBDAS_ANY_SCALE = lambdas_any_scale()
 
 
 @clause("eq:6", needs=("tabular_posterior_mean",))
@@ -102,12 +103,20 @@ def test_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam):
     check_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam)
 
 
-@check
+@check(over="lam", symbol="λ", causes=NORMAL_EQUATIONS_CAUSES)
 def check_eq6_is_accurate_at_every_lambda(impl, problem, mu_q, lam):
     """Eq. 6 at λ from 1e-300 to 1e3 (σ_Q² = 1, σ_r² = λ) equals (ΦᵀΦ + λI)⁻¹(Φᵀr + λμ) solved
-    in exact rational arithmetic: an implementation that solves the normal equations in
-    floating point is wrong by up to O(1) once λ ≲ 1e-12, although the answer is well defined
-    and tends to the limit of Lemmas 3 and 4."""
+    in exact rational arithmetic, to 1e-8 (relative to 1 + |μ_Q|): the answer is well defined
+    at every λ > 0 and tends to the limit of Lemmas 3 and 4.
+
+    This clause is about accuracy, not only the formula. An implementation of the right
+    formula that solves the normal equations in floating point (ΦᵀΦ + λI, a Cholesky factor)
+    squares Φ's condition number: it misses by more than the tolerance once λ ≲ 1e-8 and may
+    raise below ~1e-16. Such a failure is reported as *fragile*, not wrong, when the same inputs
+    pass at well-conditioned λ: ``cvp-audit`` names the λ below which accuracy is lost (found by
+    bisection) and the likely cause, and still exits 1 under the contract's range. A variant meant
+    only for larger λ is audited on its own range with ``cvp-audit ... --min-lambda 1e-6`` (the
+    tests then draw λ ∈ [1e-6, 1e3]; the report's first lines say the range was restricted)."""
     d = problem.dataset
     q_hat = np.asarray(posterior(impl, problem, mu_q, lam), dtype=float)
     expected = np.reshape(exact.eq6_posterior_mean(d.s, d.a, d.r, d.s_next, d.done, problem.pi,
@@ -136,7 +145,7 @@ def test_supported_iff_identifiable(problem):
 
 # ---------------------------------------------------------------- Lemma 3 / 4
 
-@clause("lem:3", needs=("tabular_posterior_mean",))
+@clause("lem:3", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
 def test_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q):
     check_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q)
@@ -158,7 +167,7 @@ def check_lemma3_supported_limit_is_ground_truth(impl, problem, mu_q):
                  q_true[nodes], atol=LIMIT_RTOL * scale, expected_from="the true Q^π (Lemma 3's limit)")
 
 
-@clause("lem:4", needs=("tabular_posterior_mean",))
+@clause("lem:4", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(gammas=POSITIVE_GAMMAS), mu_q=MU)
 def test_lemma4_unsupported_limit(impl, problem, mu_q):
     check_lemma4_unsupported_limit(impl, problem, mu_q)
@@ -185,7 +194,7 @@ def check_lemma4_unsupported_limit(impl, problem, mu_q):
                  expected_from="Lemma 4's limit Φ⁺r + μ_Q C")
 
 
-@clause("cor:2", needs=("tabular_posterior_mean",))
+@clause("cor:2", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(), mu_q=st.floats(-100, 100).map(lambda v: round(v, 1)))
 def test_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
     check_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q)
@@ -206,7 +215,7 @@ def check_corollary2_wide_prior_recovers_identified_values(impl, problem, mu_q):
 
 # ------------------------------------------------------------ Theorem 1 and Eq. 7
 
-@clause("thm:1", needs=("tabular_posterior_mean",))
+@clause("thm:1", needs=("tabular_posterior_mean",), smallest_lambda=1e-12)
 @given(problem=tabular_problems(), delta=st.sampled_from([0.1, 1.0]),
        below=st.sampled_from([0.0, 0.5, 5.0]))
 def test_theorem1_unsupported_below_supported(impl, problem, delta, below):
@@ -237,7 +246,7 @@ def check_theorem1_unsupported_below_supported(impl, problem, delta, below):
                  f"by {q_hat[~mask].max() - q_hat[mask].min():.3g}")
 
 
-@clause("thm:1", needs=("tabular_posterior_mean",))
+@clause("thm:1", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 def test_theorem1_at_gamma0_two_states(impl):
     """γ = 0, S = 2, A = 1, D = {(0, 0, r = 1, s' = 1)}: X_sup = {(0, 0)} with Q0 = 1, X_unsup =
     {(1, 0)} which tends to μ_Q, so μ0(δ) = 1 - δ and Δ = 1 - μ_Q (one supported row, one
@@ -302,7 +311,7 @@ def check_gamma0_closed_form(impl, problem, mu_q, lam):
                  expected, rtol=EXACT_RTOL, atol=EXACT_ATOL, expected_from="(n r + λμ_Q)/(n + λ) (a check of the reference)")
 
 
-@clause("appB:gamma0", needs=("tabular_posterior_mean",))
+@clause("appB:gamma0", needs=("tabular_posterior_mean",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(gammas=st.just(0.0)), mu_q=st.sampled_from([-1.1, -0.6, -0.1, 0.1, 0.6, 1.1]))
 def test_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
     check_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q)
@@ -328,7 +337,7 @@ def check_gamma0_greedy_supported_iff_mu_below_best_reward(impl, problem, mu_q):
 
 # ------------------------------------------------------------ hanging (App. F)
 
-@clause("appF:hanging", needs=("gp_posterior",))
+@clause("appF:hanging", needs=("gp_posterior",), smallest_lambda=LIMIT_LAMBDA)
 @given(problem=tabular_problems(), sigma_q2=st.sampled_from([0.5, 1.0, 4.0]))
 def test_posterior_variance_limit(impl, problem, sigma_q2):
     check_posterior_variance_limit(impl, problem, sigma_q2)
@@ -348,7 +357,7 @@ def check_posterior_variance_limit(impl, problem, sigma_q2):
                  atol=LIMIT_RTOL * sigma_q2, expected_from="reference.tabular.posterior_variance_limit")
 
 
-@clause("appF:hanging", needs=("gp_posterior",))
+@clause("appF:hanging", needs=("gp_posterior",), smallest_lambda=1e-12 / 4.0)
 @given(gamma=GAMMAS, sigma_q2=st.sampled_from([0.5, 1.0, 4.0]), reward=st.sampled_from([0.0, 1.0]))
 def test_single_hanging_transition(impl, gamma, sigma_q2, reward):
     check_single_hanging_transition(impl, gamma, sigma_q2, reward)

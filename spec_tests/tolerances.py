@@ -1,4 +1,6 @@
-"""Named tolerances, each with its reason. All comparisons run in float64."""
+"""Named tolerances, each with its reason, and the range of λ the suite audits. All comparisons run in float64."""
+
+import os
 
 #: Direct float64 solves of small well-conditioned systems (Eq. 3, Eq. 6 with λ ≥ 1e-3):
 #: rounding error is ~1e-13; 1e-8 leaves room for different factorisation orders across
@@ -33,3 +35,43 @@ EQ8_FIT_ATOL = 1e-8
 #: has standard error σ/√n; we allow 5 standard errors (a false alarm once in ~3.5 million).
 MC_SAMPLES = 40_000
 MC_SIGMAS = 5.0
+
+# ------------------------------------------------------------------ the range of λ audited
+
+#: The contract's range of λ = σ_r²/σ_Q² (σ_r² itself where σ_Q² = 1): Eq. 3 and Eq. 6 must be accurate
+#: from 1e-300 -- the paper's σ_r → 0 limits (Lemmas 3 and 4, Corollary 2, App. F) live there -- to 1e3.
+CONTRACT_MIN_LAMBDA = 1e-300
+MAX_LAMBDA = 1e3
+#: How ``cvp-audit --min-lambda`` (``pytest spec_tests --min-lambda``) restricts the range for a
+#: variant meant only for larger λ: the suite reads the minimum from this environment variable.
+MIN_LAMBDA_ENV = "CVP_MIN_LAMBDA"
+
+
+def parse_min_lambda(text) -> float:
+    """The minimum λ given on a command line, or ValueError saying what is allowed."""
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"--min-lambda {text!r}: not a number") from None
+    if not CONTRACT_MIN_LAMBDA <= value <= MAX_LAMBDA:
+        raise ValueError(f"--min-lambda {text!r}: must lie in the contract's range [{CONTRACT_MIN_LAMBDA:g}, "
+                         f"{MAX_LAMBDA:g}]")
+    return value
+
+
+def min_lambda() -> float:
+    """The smallest λ this run audits: the contract's 1e-300 unless ``CVP_MIN_LAMBDA`` restricts it."""
+    text = os.environ.get(MIN_LAMBDA_ENV)
+    return parse_min_lambda(text) if text else CONTRACT_MIN_LAMBDA
+
+
+def range_is_restricted() -> bool:
+    return min_lambda() > CONTRACT_MIN_LAMBDA
+
+
+#: Telling fragile from wrong: an accuracy-over-λ check that fails at a small λ is re-run on the same
+#: inputs at these well-conditioned λ (where every correct float64 solve is accurate to ~1e-13). If it
+#: passes at all of them, the formula is right and the failure is one of conditioning; the λ where
+#: accuracy is lost is then found by bisection in log10 λ to this many decades (≈ 5 % in λ).
+WELL_CONDITIONED_LAMBDAS = (1e-2, 1.0, 1e2)
+BISECTION_DECADES = 0.02
