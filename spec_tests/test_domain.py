@@ -19,8 +19,11 @@ from hypothesis import Phase, settings
 
 from reference.clauses import CLAUSES
 from reference.impl import IMPLEMENTATION
-from spec_tests import domain
+from spec_tests import deep_variants, domain
 from spec_tests.test_registry import _cited, _spec_test_functions
+
+#: the deep critic loss the critic-loss tests draw their domain with (spec_tests/test_deep_critic_loss.py)
+TORCH_CRITIC_LOSS = "impls.torch_impl.deep.regularisers:cvp_critic_loss"
 
 
 @contextlib.contextmanager
@@ -48,9 +51,14 @@ def test_every_clause_is_drawn_on_the_gamma_range_the_paper_states():
         if not clauses or getattr(fn, "hypothesis", None) is None or module.endswith("test_domain"):
             continue
         key = f"static::{module}.{name}"
-        takes_impl = "impl" in inspect.signature(fn).parameters
+        parameters = inspect.signature(fn).parameters
         with _recording(fn, key):
-            fn(impl=IMPLEMENTATION) if takes_impl else fn()
+            if "critic_loss" in parameters:          # a deep critic loss's own tests: the trainers' torch loss
+                fn(critic_loss=deep_variants.critic_loss_variant(TORCH_CRITIC_LOSS))
+            elif "impl" in parameters:
+                fn(impl=IMPLEMENTATION)
+            else:
+                fn()
         for cid in clauses:
             drawn[cid].append({k: set(v) for k, v in domain.DRAWN.pop(key, {}).items()})
     gaps = {cid: domain.gamma_gaps(domain.merge(cells), CLAUSES[cid].gamma_domain)
