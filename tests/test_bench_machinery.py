@@ -87,13 +87,13 @@ def test_jax_products_count_the_gradient_too():
     def f(w, x):
         return jnp.sum(jnp.tanh(x @ w))
 
-    traced = jax.make_jaxpr(jax.value_and_grad(f))(jnp.ones((17, 32)), jnp.ones((8, 17)))
+    traced = jax.make_jaxpr(jax.value_and_grad(f))(jnp.ones((17, 32), jnp.float32), jnp.ones((8, 17), jnp.float32))
     got = jax_products(traced)
     assert ["float32", 1, 8, 17, 32, "N", "N", 1] in got
     assert sum(p[-1] for p in got) == 2
     assert sum(product_flops(p) * p[-1] for p in got) == 2 * (2 * 8 * 17 * 32)
     scanned = jax.make_jaxpr(lambda w, x: jax.lax.scan(lambda c, _: (c, x @ w), 0.0, None, length=3)[1])(
-        jnp.ones((17, 32)), jnp.ones((8, 17)))
+        jnp.ones((17, 32), jnp.float32), jnp.ones((8, 17), jnp.float32))
     assert jax_products(scanned) == [["float32", 1, 8, 17, 32, "N", "N", 3]]
 
 
