@@ -64,15 +64,18 @@ def constraints_text(freeze_output: str, source: str) -> str:
     return "\n".join(header + sorted(pins, key=str.lower)) + "\n"
 
 
-def _run_spec(session: nox.Session, pytest_args: list[str]) -> None:
-    """Run the spec suite, write the conformance report even when a test fails, then fail."""
+def _run_spec(session: nox.Session, pytest_args: list[str], out_dir: str | None = None) -> None:
+    """Run the spec suite, write the conformance report even when a test fails, then fail.
+    ``out_dir``: where the results and the report go (default: the committed reports/spec/)."""
     profile = [] if any(a.startswith("--hypothesis-profile") for a in pytest_args) else ["--hypothesis-profile=ci"]
-    ran = session.run("pytest", "spec_tests", *profile, f"--spec-results={SPEC_RESULTS}", *pytest_args,
+    results = SPEC_RESULTS if out_dir is None else os.path.join(out_dir, "results.json")
+    report = [] if out_dir is None else ["--out", os.path.join(out_dir, "conformance.md")]
+    ran = session.run("pytest", "spec_tests", *profile, f"--spec-results={results}", *pytest_args,
                       success_codes=[0, 1])
     if ran is None:  # nox --install-only: nothing ran, so there is no results file to read
         return
-    session.run("python", "-m", "spec_tests.report", "--results", SPEC_RESULTS)
-    with open(SPEC_RESULTS) as fh:
+    session.run("python", "-m", "spec_tests.report", "--results", results, *report)
+    with open(results) as fh:
         if json.load(fh)["meta"]["exitstatus"] != 0:
             session.error("the spec suite failed; see reports/spec/conformance.md")
 
@@ -88,7 +91,10 @@ def spec(session: nox.Session) -> None:
 def tests(session: nox.Session) -> None:
     """What CI runs: the spec suite (ci profile), the unit tests, and a smoke reproduction."""
     _install(session)
-    _run_spec(session, [])
+    # The report goes to the session's temporary folder: the committed reports/spec/conformance.md
+    # (its test times feed the README's generated timing table) is rewritten by `nox -s spec` only,
+    # so that tests/test_readme.py checks the README against what is committed.
+    _run_spec(session, [], out_dir=session.create_tmp())
     session.run("pytest", "tests", "-q", *session.posargs)
     session.run("python", "-m", "impls.experiments.reproduce", "--smoke", env={"MPLBACKEND": "Agg"})
 
