@@ -183,9 +183,10 @@ def bench(session: nox.Session) -> None:
     session.run("python", "-m", "benchmarks.bench", "--out", plan["results"], *plan["bench_args"])
     session.run("python", "-m", "benchmarks.memory", "--out", plan["memory"],
                 *(["--transitions", "20000"] if plan["smoke"] else []))
-    session.run("python", "-m", "benchmarks.sac_report", plan["results"], "--memory", plan["memory"],
-                "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")), "--out", plan["report"])
-    session.log(f"bench: wrote {plan['report']} and {plan['gp_report']}")
+    wrote = session.run("python", "-m", "benchmarks.sac_report", plan["results"], "--memory", plan["memory"],
+                        "--precision", *sorted(glob.glob("reports/bench/precision_check*.json")), "--out", plan["report"])
+    if wrote is not None:        # None: nox --install-only, nothing ran
+        session.log(f"bench: wrote {plan['report']} and {plan['gp_report']}")
 
 
 @nox.session(python=PYTHON)

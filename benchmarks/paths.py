@@ -212,7 +212,11 @@ def update_path(kind: str, shapes: dict, round_seconds: float, algorithm: str = 
             agent = sac.JaxSACAgent(cfg, data, 0)
 
             def step(k):
+                # XLA dispatches asynchronously, and train_steps transfers nothing back unless a window
+                # ends on a multiple of log_every: without the block a round would end before its updates
+                # (they then run in the next path's round, on the same core)
                 agent.train_steps(k, k)
+                jax.block_until_ready(agent.state)
 
             state, hp, per = agent.state, agent.hp, 1
             arrays = agent.data
@@ -220,7 +224,8 @@ def update_path(kind: str, shapes: dict, round_seconds: float, algorithm: str = 
             batch = sac.SeedBatch(cfg, data, seeds=range(seeds))
 
             def step(k):
-                np.asarray(batch.train_steps(k)["qf1_loss"])
+                jax.block_until_ready(batch.train_steps(k))     # asynchronous dispatch: see jax_scan
+                jax.block_until_ready(batch.states)
 
             state, hp, per = batch.states, batch.hp, seeds
             arrays = batch.data

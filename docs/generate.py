@@ -140,18 +140,23 @@ def _tune_rows() -> list[list[str]]:
 
 
 def _bench_rows() -> list[list[str]]:
-    rows = []
-    for path in (REPORTS / "bench" / "sac_update.json",):   # bench/amx/: an earlier, shorter run (docs/benchmarks.md)
-        if not path.exists():
-            continue
-        bench = json.loads(path.read_text())
-        cpu = bench["machine_info"]["cpu"]
-        rows.append(["`nox -s bench`: the CVP-SAC update benchmarks",
-                     (f"{_hours(sum(b['stats']['total'] for b in bench['benchmarks']))} in timed rounds "
-                      f"({len(bench['benchmarks'])} benchmarks; the Alg. 1 step and memory benchmarks come on top)"),
-                     (f"{cpu.get('brand_raw', 'unknown CPU')} ({cpu.get('count', '?')} logical cores), "
-                      f"{bench['datetime'][:10]}"), f"`{path.relative_to(ROOT)}`"])
-    return rows
+    """The update bench's whole run (``reports/bench/results.json``, written by ``nox -s bench``); a smoke
+    run's file is no measurement and gives no row."""
+    from impls.common.provenance import machine_line
+
+    path = REPORTS / "bench" / "results.json"
+    if not path.exists():
+        return []
+    bench = json.loads(path.read_text())
+    if bench.get("mode") != "full":
+        return []
+    parallel = bench.get("parallel", {})
+    return [["`nox -s bench`: the CVP-SAC and CQL update bench, every path pinned to one core",
+             (f"{_hours(bench['load']['whole_run_s'])} ({len(bench['entries'])} entries in "
+              f"{bench['settings']['rounds']} interleaved rounds"
+              f"{', then the two-core rounds' if 'rounds' in parallel else ''}; the Alg. 1 step and memory "
+              "benchmarks come on top)"),
+             f"{machine_line(bench['machine'])}, {bench['created'][:10]}", f"`{path.relative_to(ROOT)}`"]]
 
 
 def timing_lines() -> list[str]:
