@@ -3,7 +3,8 @@
 Unlike ``reference/errata.py`` (each erratum of Eq. 1-9 has a spec test that shows the printed
 form is wrong), these are places where the paper's description of its deep runs is
 inconsistent or silent; each names the setting that makes it a choice and what decides it.
-The README's "Choices" section lists them with CORL's choice beside ours.
+docs/errata.md ("The deep runs", generated from this module) lists them, and docs/deep-agents.md
+("Choices") sets each beside CORL's choice.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ run's file is written (:func:`prune`), so the commit that adds a finished run fi
 checkpoint. ``parked.json`` records the step, the checkpoint's SHA-256 (checked before it is used:
 a damaged copy is refused, never trained from), the run's fingerprint and the machine.
 
-A session's last minutes, in order (see the README's "The long campaign"):
+A session's last minutes, in order (see docs/d4rl.md, "The long campaign"):
 
     python -m impls.experiments.campaign park --profile long       # while the runs go on, or after
     kill the reproduce driver (its workers end with it)             # they lose at most checkpoint_every
