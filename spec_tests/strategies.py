@@ -6,7 +6,8 @@
                         states arise naturally
 * ``policies``          deterministic policies
 * ``tabular_problems``  (MDP, dataset, policy) bundles, printed as pasteable Python
-* ``gp_problems``       small continuous datasets for the RBF kernel (Eq. 3, Alg. 1)
+* ``gp_problems``       small continuous datasets for the RBF kernel (Eq. 3, Alg. 1), empty
+                        ones too where asked (``min_points=0``)
 * ``malformed_calls``   a valid contract call with one defect (``DEFECTS``), for the
                         input-validation section (``test_validation.py``)
 * ``lambdas_any_scale`` λ = σ_r²/σ_Q² over the audited range: the contract's [1e-300, 1e3], or
@@ -179,7 +180,11 @@ def pseudo_tables(draw, n_states: int, n_actions: int, zeros: bool = True) -> np
 
 @dataclass(frozen=True)
 class GPProblem:
-    """A small continuous dataset for Eq. 3 / Alg. 1 (states and actions in [-1, 1])."""
+    """A small continuous dataset for Eq. 3 / Alg. 1 (states and actions in [-1, 1]).
+
+    ``state_dim`` and ``action_dim`` (d_s, d_a) are only needed when the dataset is empty, where the
+    rows cannot tell them; when given they must agree with the rows.
+    """
 
     states: tuple[tuple[float, ...], ...]
     actions: tuple[tuple[float, ...], ...]
@@ -188,10 +193,29 @@ class GPProblem:
     terminals: tuple[bool, ...]
     lengthscales: tuple[float, ...]
     gamma: float
+    state_dim: int | None = None
+    action_dim: int | None = None
+
+    def dims(self) -> tuple[int, int]:
+        """(d_s, d_a)."""
+        if self.states:
+            d_s, d_a = len(self.states[0]), len(self.actions[0])
+            if (self.state_dim not in (None, d_s)) or (self.action_dim not in (None, d_a)):
+                raise ValueError(f"GPProblem: state_dim={self.state_dim}, action_dim={self.action_dim} disagree "
+                                 f"with the rows (d_s = {d_s}, d_a = {d_a}); drop them or make them agree")
+            return d_s, d_a
+        if self.state_dim is None or self.action_dim is None:
+            raise ValueError("GPProblem with an empty dataset: give state_dim and action_dim (d_s, d_a), "
+                             "which empty rows cannot tell")
+        return self.state_dim, self.action_dim
 
     def arrays(self):
-        return (np.asarray(self.states, float), np.asarray(self.actions, float), np.asarray(self.rewards, float),
-                np.asarray(self.next_states, float), np.asarray(self.terminals, bool))
+        """(S (n, d_s), A (n, d_a), r (n,), S' (n, d_s), terminals (n,)), 2-D also when n = 0."""
+        d_s, d_a = self.dims()
+        n = len(self.rewards)
+        return (np.asarray(self.states, float).reshape(n, d_s), np.asarray(self.actions, float).reshape(n, d_a),
+                np.asarray(self.rewards, float), np.asarray(self.next_states, float).reshape(n, d_s),
+                np.asarray(self.terminals, bool))
 
 
 def _coords(dim: int):
@@ -199,10 +223,18 @@ def _coords(dim: int):
 
 
 @st.composite
-def gp_problems(draw, max_points: int = 6) -> GPProblem:
+def gp_problems(draw, max_points: int = 6, min_points: int = 1) -> GPProblem:
+    """``min_points=0`` lets the dataset be empty (about one draw in eight, as ``datasets`` does) for
+    the clauses that are stated for it (Eq. 3 is then the prior); ``max_points=0`` draws only empty
+    ones. The default (at least one point) draws exactly what it drew before the option existed."""
+    if min_points < 0 or max_points < min_points:
+        raise ValueError(f"gp_problems: need 0 <= min_points <= max_points, got {min_points}, {max_points}")
     d_s = draw(st.integers(1, 2))
     d_a = draw(st.integers(1, 2))
-    n = draw(st.integers(1, max_points))
+    if min_points == 0 and (max_points == 0 or draw(st.integers(0, 7)) == 0):
+        n = 0
+    else:
+        n = draw(st.integers(max(min_points, 1), max_points))
     return GPProblem(
         states=tuple(draw(_coords(d_s)) for _ in range(n)),
         actions=tuple(draw(_coords(d_a)) for _ in range(n)),
@@ -211,6 +243,8 @@ def gp_problems(draw, max_points: int = 6) -> GPProblem:
         terminals=tuple(draw(st.booleans()) for _ in range(n)),
         lengthscales=tuple(draw(st.sampled_from([0.3, 0.5, 1.0, 2.0])) for _ in range(d_s + d_a)),
         gamma=draw(GAMMAS),
+        state_dim=d_s,
+        action_dim=d_a,
     )
 
 

@@ -66,7 +66,7 @@ def call_gp(impl, problem_arrays, X_query, *, kernel, lengthscales, variance, ga
 # ------------------------------------------------------------------------ Eq. 3
 
 @clause("eq:3", needs=("gp_posterior",))
-@given(problem=tabular_problems(), mu_q=MU, lam=lambdas_any_scale())
+@given(problem=tabular_problems(min_transitions=0), mu_q=MU, lam=lambdas_any_scale())
 def test_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam):
     check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q, lam)
 
@@ -78,7 +78,8 @@ def check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q
     wherever the data leave a tree unsupported or repeat a transition; a Cholesky solve then
     fails or returns garbage, although the answer is well defined. A variant that passes on the
     same inputs at well-conditioned σ_r² is reported as fragile, not wrong, with the σ_r² below
-    which it fails (bisection); ``cvp-audit --min-lambda`` audits the range it is meant for."""
+    which it fails (bisection); ``cvp-audit --min-lambda`` audits the range it is meant for. The
+    dataset may be empty: Eq. 3 and Eq. 6 are then the prior mean μ_Q."""
     x, x_next, x_query = problem.gp_inputs()
     d = problem.dataset
     mean, _ = call_gp(impl, (x, x_next, d.r, d.done), x_query, kernel="delta", lengthscales=(), variance=1.0,
@@ -90,7 +91,8 @@ def check_delta_kernel_mean_is_accurate_at_every_noise_level(impl, problem, mu_q
 
 
 @clause("eq:3", needs=("gp_posterior",))
-@given(problem=tabular_problems(), mu_q=MU, sigma_q2=st.sampled_from([0.5, 1.0, 2.0]), sigma_r2=SIGMA_R2)
+@given(problem=tabular_problems(min_transitions=0), mu_q=MU, sigma_q2=st.sampled_from([0.5, 1.0, 2.0]),
+       sigma_r2=SIGMA_R2)
 def test_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2):
     check_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2)
 
@@ -98,7 +100,8 @@ def test_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_
 @check
 def check_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma_r2):
     """Eq. 3 with the delta kernel equals the tabular posterior of Section 4 -- mean (Eq. 6)
-    and covariance σ_r²(ΦᵀΦ + λI)⁻¹ -- for any μ_Q and γ (not only μ_Q = 0)."""
+    and covariance σ_r²(ΦᵀΦ + λI)⁻¹ -- for any μ_Q and γ (not only μ_Q = 0), an empty dataset
+    included (Φ has no rows: the prior μ_Q 1, σ_Q² I)."""
     x, x_next, x_query = problem.gp_inputs()
     mean, cov = call_gp(impl, (x, x_next, problem.dataset.r, problem.dataset.done), x_query, kernel="delta",
                         lengthscales=(), variance=sigma_q2, gamma=problem.gamma, mu_q=mu_q, sigma_r2=sigma_r2)
@@ -112,7 +115,7 @@ def check_delta_kernel_is_tabular_posterior(impl, problem, mu_q, sigma_q2, sigma
 
 
 @clause("eq:3", needs=("gp_posterior",))
-@given(problem=gp_problems(), mu_q=MU, sigma_r2=SIGMA_R2, variance=st.sampled_from([0.5, 1.0, 2.0]),
+@given(problem=gp_problems(min_points=0), mu_q=MU, sigma_r2=SIGMA_R2, variance=st.sampled_from([0.5, 1.0, 2.0]),
        n_query=st.integers(1, 5), seed=st.integers(0, 2**16))
 def test_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed):
     check_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed)
@@ -121,7 +124,8 @@ def test_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma
 @check
 def check_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigma_r2, variance, n_query, seed):
     """Eq. 3 (RBF kernel k_s·k_a) equals conditioning the joint Gaussian of (Q, r) written
-    from Eq. 1 directly, at random query state-actions."""
+    from Eq. 1 directly, at random query state-actions. The dataset may be empty (then there is
+    nothing to condition on, and both sides are the prior)."""
     S, A, R, S2, T = problem.arrays()
     rng = np.random.default_rng(seed)
     pi_next = np.round(rng.uniform(-1, 1, A.shape), 2)       # any π(s'_i)
@@ -136,6 +140,42 @@ def check_rbf_posterior_is_joint_gaussian_conditioning(impl, problem, mu_q, sigm
                  expected_from="conditioning the joint Gaussian of Eq. 1")
     assert_close("Eq. 3 posterior covariance (RBF kernel)", cov, expected_cov, rtol=1e-7, atol=1e-7,
                  expected_from="conditioning the joint Gaussian of Eq. 1")
+
+
+@clause("eq:3", needs=("gp_posterior",))
+@given(problem=gp_problems(max_points=0, min_points=0), kernel=st.sampled_from(["rbf", "delta"]), mu_q=MU,
+       variance=st.sampled_from([0.5, 1.0, 2.0]), sigma_r2=SIGMA_R2, n_query=st.integers(1, 5),
+       seed=st.integers(0, 2**16))
+def test_empty_dataset_posterior_is_the_prior(impl, problem, kernel, mu_q, variance, sigma_r2, n_query, seed):
+    check_empty_dataset_posterior_is_the_prior(impl, problem, kernel, mu_q, variance, sigma_r2, n_query, seed)
+
+
+@check
+def check_empty_dataset_posterior_is_the_prior(impl, problem, kernel, mu_q, variance, sigma_r2, n_query, seed):
+    """Eq. 3 on an empty dataset (x and x_next of shape (0, d), no rewards) conditions on nothing, so
+    the posterior is the prior Q ~ GP(μ_Q, k) of Sec. 5.1: mean μ_Q at every query and covariance
+    K_Q = k(x_p, x_q), whose diagonal is the prior variance k(x*, x*) = σ_Q², for either kernel. The
+    first query is repeated, so the delta kernel's σ_Q² between equal inputs is checked too."""
+    S, A, R, S2, T = problem.arrays()
+    X, X_next = np.hstack([S, A]), np.hstack([S2, A])                  # (0, d_s + d_a)
+    rng = np.random.default_rng(seed)
+    queries = np.round(rng.uniform(-1, 1, (n_query, X.shape[1])), 2)
+    X_query = np.vstack([queries, queries[:1]])
+    lengthscales = problem.lengthscales if kernel == "rbf" else ()
+    mean, cov = call_gp(impl, (X, X_next, R, T), X_query, kernel=kernel, lengthscales=lengthscales,
+                        variance=variance, gamma=problem.gamma, mu_q=mu_q, sigma_r2=sigma_r2)
+    m = len(X_query)
+    prior_cov = (rbf(X_query, X_query, problem.lengthscales, variance) if kernel == "rbf"
+                 else delta(X_query, X_query, variance))
+    assert_close(f"Eq. 3 posterior mean on an empty dataset ({kernel} kernel)", mean, np.full(m, mu_q),
+                 rtol=EXACT_RTOL, atol=EXACT_ATOL * (1 + abs(mu_q)), expected_from="the prior mean μ_Q")
+    cov = np.asarray(cov, dtype=float)
+    if cov.shape == (m, m):                                # a wrong shape is reported by the last check
+        assert_close(f"Eq. 3 posterior variance on an empty dataset ({kernel} kernel)", np.diagonal(cov),
+                     np.full(m, variance), rtol=EXACT_RTOL, atol=EXACT_ATOL,
+                     expected_from="the prior variance k(x*, x*) = σ_Q²")
+    assert_close(f"Eq. 3 posterior covariance on an empty dataset ({kernel} kernel)", cov, prior_cov,
+                 rtol=EXACT_RTOL, atol=EXACT_ATOL, expected_from="the prior covariance K_Q = k(x_p, x_q)")
 
 
 @clause("eq:3", "eq:1")

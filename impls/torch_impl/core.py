@@ -235,7 +235,11 @@ def noisy_inverse_factors(K_R: torch.Tensor, K_QR: torch.Tensor, sigma_r2: float
     n = K_R.shape[0]
     w, V = torch.linalg.eigh(0.5 * (K_R + K_R.T))
     eps = torch.finfo(F64).eps
-    tol = n * eps * max(float(w.max()), 0.0)
+    # An empty dataset (n = 0) has no eigenvalue, and torch's max() of nothing raises; the largest is
+    # then taken as 0 (tol = 0, nothing kept), so the factors are empty and Eq. 3 gives the prior
+    # μ_Q 1, K_Q of Q ~ GP(μ_Q, k) (Sec. 5.1), as the reference does. For n ≥ 1 this is w.max().
+    w_max = float(w.max()) if n else 0.0
+    tol = n * eps * max(w_max, 0.0)
     near_null = w <= tol
     proj = K_QR.T @ V                                          # K_QRᵀ V, (M, n)
     influence = proj.abs().amax(dim=0) if proj.numel() else torch.zeros(n, dtype=F64)
