@@ -28,11 +28,20 @@ from __future__ import annotations
 from pathlib import Path
 
 from impls.common.provenance import REPO, portable, versions_line
-from impls.experiments import alpha_rule, d4rl_decisions, d4rl_plan, d4rl_profiles, stats
+from impls.experiments import alpha_rule, d4rl_decisions, d4rl_plan, d4rl_profiles, plotting, stats
 from impls.experiments.d4rl_report_claims import BOUND_TEXT, RULES_TEXT, evaluate_claim
-from impls.experiments.d4rl_report_figures import fig3_figure, fig10_figure, learning_curves_figure
+from impls.experiments.d4rl_report_figures import (
+    fig3_caption,
+    fig3_figure,
+    fig10_caption,
+    fig10_figure,
+    interval_caption,
+    learning_curves_caption,
+    learning_curves_figure,
+)
 from impls.experiments.d4rl_report_runs import PAPER_DIR, cell_text, fmt, group_runs, load_runs, table1_runs
 from impls.experiments.d4rl_report_tables import (
+    aggregate_inputs,
     aggregate_section,
     comparison_table,
     fig3_table,
@@ -111,26 +120,25 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     lines += comparison_table(runs, "table5_mcq.csv", "MCQ", paper_dir)
     lines += ["", "### Table 6: ATAC", ""] + comparison_table(runs, "table6_atac.csv", "ATAC", paper_dir)
 
-    lines += ["", "## Aggregate statistics (rliable)", ""] + aggregate_section(runs, out_dir, reps, prefix)
+    lines += ["", "## Aggregate statistics (rliable)", ""] + _with_interval_caption(
+        aggregate_section(runs, out_dir, reps, prefix), runs, reps)
 
+    # every figure: the image, then its caption (what is plotted, from which runs, paper vs ours)
     lines += ["", "## Figures", ""]
     figure = learning_curves_figure(runs, out_dir / f"{prefix}learning_curves.png", paper_dir)
-    lines.append(f"Learning curves (normalised score vs updates; mean ± std over seeds, each seed faint; dashed: the paper's final Table 1 score, after 1M updates):\n\n![learning curves]({figure.name})"
-                 if figure else "Learning curves: no Table 1 runs.")
+    lines += (plotting.markdown(figure, "learning curves", learning_curves_caption(runs, paper_dir)) if figure
+              else ["Learning curves: no Table 1 runs."])
     figure = fig3_figure(runs, out_dir / f"{prefix}fig3_alpha_mu.png")
-    lines.append("" if figure is None else f"\nFig. 3 (final score vs alpha and vs mu_Q; RP runs as the dashed line):\n\n![Fig. 3]({figure.name})")
     if figure is None:
-        lines.append("Fig. 3: the fig3 groups did not run in this profile.")
+        lines += ["", "Fig. 3: the fig3 groups did not run in this profile."]
     else:
-        lines += [""] + fig3_table(runs)
+        lines += [""] + plotting.markdown(figure, "Fig. 3", fig3_caption(runs)) + [""] + fig3_table(runs)
     fig10_claims = [c for c in profile.get("claims", []) if c.get("rule") == "alpha_diagnostics"]
     for claim in fig10_claims:
         rs = group_runs(runs, claim["group"], claim["task"])
         if rs:
             figure = fig10_figure(rs, out_dir / f"{prefix}fig10_{claim['group']}.png")
-            lines.append(f"\nFig. 10 (`{claim['group']}`, {claim['task']}: rows qf1/qf2 loss, CVP (ood) loss, Q "
-                         f"diagnostics with the data's mean return-to-go and supportable Q, normalised score; columns "
-                         f"alpha):\n\n![Fig. 10]({figure.name})\n\n{BOUND_TEXT}")
+            lines += [""] + plotting.markdown(figure, "Fig. 10", fig10_caption(rs, claim)) + ["", BOUND_TEXT]
         else:
             lines.append(f"\nFig. 10 (`{claim['group']}`): not run.")
         if campaign:                 # App. H's rule on this budget's ladder, beside cvp-tune-alpha's 4k-update one
@@ -167,6 +175,19 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
     report.write_text("\n".join(lines) + "\n")
     write_index(out_dir)
     return report
+
+
+def _with_interval_caption(lines: list[str], runs: dict, reps: int) -> list[str]:
+    """The aggregate section's lines with the interval plot's caption beside its image."""
+    out = []
+    for line in lines:
+        if line.startswith("![rliable interval estimates]("):
+            tasks, matrices = aggregate_inputs(runs)
+            out += plotting.markdown(Path(line.split("](", 1)[1].rstrip(")")), "rliable interval estimates",
+                                     interval_caption(tasks, matrices, reps))
+        else:
+            out.append(line)
+    return out
 
 
 def report_path(out_dir: Path, profile_name: str) -> Path:

@@ -15,11 +15,16 @@ hopper-medium row at 100k updates and Fig. 10 at 50k, in reports/d4rl_long), ``f
 protocol: a GPU or a cluster) or ``smoke``. Runs are planned and executed by :mod:`impls.experiments.runs`
 (local worker processes, or Ray with ``--executor ray``) and resume where they stopped.
 The spec suite's conformance report is written by ``nox -s spec`` / ``nox -s reproduce``.
+``--plan-only`` prints the plan (gp: each run done, stale or missing, and the estimated cost of
+the rest; d4rl: its groups and status, also written to plan_<profile>.json) and trains nothing.
+After each experiment every file it wrote in its report directory is listed, marked changed or
+unchanged (byte for byte), with a one-line count.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
 import sys
 import time
@@ -54,7 +59,10 @@ def main(argv=None) -> int:
                         help="d4rl, local executor: worker k runs on core k alone (taskset-like; Linux), so that "
                              "the workers' rates are one core's each and compare")
     parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
-    parser.add_argument("--plan-only", action="store_true", help="d4rl: print and write the plan, run nothing")
+    parser.add_argument("--plan-only", action="store_true",
+                        help="print the plan and train nothing: gp lists each planned run (done, stale or missing) "
+                             "and the estimated cost of the rest from the wall times of similar committed runs; "
+                             "d4rl prints its groups and status and writes plan_<profile>.json")
     parser.add_argument("--report-only", action="store_true",
                         help="write the reports from the run files present, train nothing (a run still to do "
                              "shows as not run)")
@@ -103,10 +111,11 @@ def main(argv=None) -> int:
         if name == "d4rl" and args.framework == "jax":    # other runs (other fingerprints): their own files
             out_dir = out_dir.with_name(out_dir.name + "_jax")
         print(f"[reproduce] {name}{' (smoke)' if args.smoke else ''} -> {out_dir}", flush=True)
-        extra = ({"max_runs": args.max_runs, "plan_only": args.plan_only, "framework": args.framework,
+        extra = ({"max_runs": args.max_runs, "framework": args.framework,
                   "vmap_seeds": args.vmap_seeds, "logger": args.logger, "pin_cores": args.pin_cores}
                  if name == "d4rl" else {})
-        extra.update(only=args.only, report_only=args.report_only)
+        extra.update(only=args.only, report_only=args.report_only, plan_only=args.plan_only)
+        before = snapshot(out_dir)
         try:
             importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
                                                               executor=args.executor, workers=args.workers,
@@ -119,8 +128,46 @@ def main(argv=None) -> int:
         except NothingSelected as err:              # a usage error: say it, no traceback, nothing was run
             print(f"[reproduce] {name}: {err}", file=sys.stderr, flush=True)
             return 2
+        print_written(name, out_dir, written_files(before, snapshot(out_dir)))
         print(f"[reproduce] {name} done in {time.perf_counter() - start:.0f} s", flush=True)
     return 0
+
+
+def snapshot(directory: Path) -> dict[str, tuple[int, str]]:
+    """The files directly in ``directory`` (a report directory: its reports, figures and plans; not the
+    run files under ``runs/``): name -> (modification time in ns, sha256 of the bytes)."""
+    out = {}
+    if Path(directory).is_dir():
+        for path in sorted(Path(directory).iterdir()):
+            if path.is_file() and not path.name.startswith("."):
+                out[path.name] = (path.stat().st_mtime_ns, hashlib.sha256(path.read_bytes()).hexdigest())
+    return out
+
+
+def written_files(before: dict, after: dict) -> list[tuple[str, str]]:
+    """(name, "changed" | "unchanged" | "new") of each file written between two :func:`snapshot` s: a
+    file is written when it is new or its modification time moved; it changed when its bytes differ (a
+    figure re-rendered byte-identical is unchanged). A file rewritten within the file system's
+    timestamp granularity of its previous write, with the same bytes, cannot be told from one left
+    alone: it is not listed."""
+    out = []
+    for name, (mtime, digest) in after.items():
+        old = before.get(name)
+        if old is None:
+            out.append((name, "new"))
+        elif old[0] != mtime or old[1] != digest:
+            out.append((name, "changed" if old[1] != digest else "unchanged"))
+    return out
+
+
+def print_written(label: str, out_dir: Path, written: list[tuple[str, str]]) -> None:
+    """Each file an experiment wrote in ``out_dir``, marked, and a one-line summary."""
+    for name, state in written:
+        print(f"[reproduce] {label} wrote {Path(out_dir) / name} ({state})", flush=True)
+    changed = sum(state != "unchanged" for _, state in written)
+    print(f"[reproduce] {label}: {len(written)} file{'s' if len(written) != 1 else ''} written in {out_dir}, "
+          f"{changed} changed" + (f" ({sum(state == 'new' for _, state in written)} new)"
+                                  if any(state == "new" for _, state in written) else ""), flush=True)
 
 
 if __name__ == "__main__":
