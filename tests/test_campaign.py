@@ -124,6 +124,24 @@ def test_a_work_dir_ahead_of_the_parked_copy_is_kept(tmp_path, data_dir):
     assert torch.load(_work(full, tmp_path) / "checkpoint.pt", weights_only=False)["step"] == 40
 
 
+def test_pruning_the_last_parked_run_keeps_a_linked_store(tmp_path):
+    # a campaign run from a worktree links checkpoints/ to the main checkout's: pruning its last
+    # parked run must delete the run's folder and leave the link (rmdir on a link raises)
+    target = tmp_path / "main_checkpoints"
+    (target / "some_run-key").mkdir(parents=True)
+    out = tmp_path / "worktree"
+    out.mkdir()
+    (out / campaign.STORE).symlink_to(target, target_is_directory=True)
+    assert campaign.prune(out, [], echo=lambda m: None) == []          # no planned run: nothing to prune
+    shutil.rmtree(target / "some_run-key")
+    assert campaign.prune(out, [], echo=lambda m: None) == []          # an empty linked store stays
+    assert (out / campaign.STORE).is_symlink() and target.is_dir()
+    plain = tmp_path / "plain"
+    (plain / campaign.STORE).mkdir(parents=True)
+    campaign.prune(plain, [], echo=lambda m: None)
+    assert not (plain / campaign.STORE).exists()                       # a plain empty store goes
+
+
 def test_git_tracks_parked_checkpoints_but_not_work_dirs():
     def ignored(path: str) -> bool:
         return subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT, check=False).returncode == 0

@@ -72,6 +72,23 @@ def test_a_failure_does_not_stop_the_others_and_a_rerun_retries_it(tmp_path):
     assert sorted(_calls(tmp_path)) == [1, 2, 2, 3]
 
 
+def test_an_error_after_a_run_file_is_written_does_not_stop_the_plan(tmp_path):
+    # the d4rl driver prunes parked checkpoints in on_written; an error there once left the loop, so
+    # the pool cancelled the queued runs and the finished ones' results were never written
+    lines, seen = [], []
+
+    def on_written(record):
+        seen.append(record["run_id"])
+        if record["run_id"] == "toy_1":
+            raise NotADirectoryError("rmdir on a link")
+
+    failures = runs.execute_plan(_runs([1, 2, 3]), tmp_path, runs.InlineExecutor(), echo=lines.append,
+                                 on_written=on_written)
+    assert failures == [] and seen == ["toy_1", "toy_2", "toy_3"]
+    assert all((tmp_path / f"toy_{n}.json").exists() for n in (1, 2, 3))
+    assert any("after writing toy_1: NotADirectoryError" in line for line in lines)
+
+
 def test_max_runs_leaves_the_rest_to_do(tmp_path):
     runs.execute_plan(_runs([1, 2, 3]), tmp_path, runs.InlineExecutor(), max_runs=1, echo=lambda m: None)
     assert _calls(tmp_path) == [1]

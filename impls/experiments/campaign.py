@@ -196,7 +196,9 @@ def prune(out_dir: Path, planned: list, echo=print) -> list[str]:
             gone.append(name)
             echo(f"[campaign] {run.run_id} is done: its parked checkpoint is deleted")
     store = store_dir(out_dir)
-    if store.is_dir() and not any(store.iterdir()):
+    # an empty store goes (a clean `git status`), unless it is a link: a campaign run from a worktree
+    # links it to the main checkout's, and rmdir on a link raises NotADirectoryError
+    if store.is_dir() and not store.is_symlink() and not any(store.iterdir()):
         store.rmdir()
     return gone
 

@@ -386,7 +386,13 @@ def execute_plan(runs: list[Run], runs_dir: Path, executor=None, *, label: str =
         for record, blob in (result if run.members else [result]):
             write_result(runs_dir, record, blob)
             if on_written is not None:
-                on_written(record)
+                try:
+                    on_written(record)
+                except Exception as exc:  # noqa: BLE001 -- housekeeping must not stop the plan
+                    # an error here used to leave the loop: the pool then cancelled every queued run,
+                    # waited for the running ones, and wrote none of their results
+                    echo(f"[{label}] after writing {record['run_id']}: {type(exc).__name__}: {exc} "
+                         "(the run file is written; the other runs go on)")
         echo(f"[{label}] {k}/{len(todo)} {run.run_id} done ({_fmt_s(elapsed)} elapsed, ETA {_fmt_s(eta)})")
     return failures
 
