@@ -11,7 +11,7 @@ else; tests/test_minimal_cvp_sac.py checks that the two agree to ~1e-10 in float
     5    L = L_B(θ) + α/(|B| n) Σ_{s_p ∈ S_B} Σ_{a_p} (Q_θ(s_p, a_p) - μ_Q)²            (Eq. 4's sample form)
 Steps 0-8 below are numbered as in impls/torch_impl/deep/sac.py's docstring. Two α's: Eq. 4's
 prior weight is ``prior_weight`` here (``SACConfig.alpha``); SAC's entropy coefficient is
-c = exp(log_ent_coef) (the agents' ``log_alpha``, learning rate ``SACConfig.alpha_lr``).
+c = exp(log_ent_coef) (the agents' ``log_ent_coef``, learning rate ``SACConfig.alpha_lr``).
 Parameters as the project lays them out (``impls.jax_impl.deep.sac.params_from_numpy``):
     actor   {"W": [(in, out), ...], "b": [(out,), ...], "log_std_multiplier": (), "log_std_offset": ()}
     critics {"W": [(2, in, out), ...], "b": [(2, 1, out), ...]}    (both critics stacked; targets alike)

@@ -1,4 +1,4 @@
-"""The adaptive α (``adaptive_alpha``; impls/torch_impl/deep/base.py AdaptiveAlpha) on a tabular
+"""The adaptive α (``adaptive_alpha``; impls/torch_impl/deep/regularisers.py PriorWeight) on a tabular
 critic with a fixed policy, against the closed form of its dual step computed here from the
 table and the transitions: log α' = log α + η ((mean Q(s_p, π(s_p)) - μ_Q) - (RTG - μ_Q)) / V,
 V = max|r| / (1 - γ), RTG the data's mean discounted return-to-go; each update's prior term uses
@@ -56,10 +56,10 @@ def test_the_dual_step_is_the_closed_form(factory, monkeypatch):
         assert float(diag["cvp_alpha"]) == pytest.approx(alpha, rel=1e-6)     # this update used the last α (float32 Q)
         g = _pseudo_mean(table, data, policy) - mu
         alpha = math.exp(math.log(alpha) + eta * (g - bound) / v_scale)
-        assert agent.cvp_alpha.value == pytest.approx(alpha, rel=1e-6)
+        assert agent.prior_weight.value == pytest.approx(alpha, rel=1e-6)
     restored = factory(dataset, policy, settings)
-    restored.cvp_alpha.load_state_dict(agent.modules()["cvp_alpha"].state_dict())
-    assert restored.cvp_alpha.value == agent.cvp_alpha.value
+    restored.prior_weight.load_state_dict(agent.modules()["cvp_alpha"].state_dict())
+    assert restored.prior_weight.value == agent.prior_weight.value
 
 
 def test_off_alpha_is_the_configs_exactly():
@@ -67,7 +67,7 @@ def test_off_alpha_is_the_configs_exactly():
     agent = factories.cvp_sac(dataset, policy, {**agent_audit.SETTINGS, "alpha": 1e-3})
     for _ in range(3):
         diag = agent.update(agent.sample_batch())
-    assert agent.cvp_alpha.value == 1e-3 and "cvp_alpha" not in diag and "cvp_alpha" not in agent.modules()
+    assert agent.prior_weight.value == 1e-3 and "cvp_alpha" not in diag and "cvp_alpha" not in agent.modules()
 
 
 def test_adaptive_alpha_needs_a_positive_start():

@@ -60,8 +60,8 @@ def test_fused_cql_update_is_the_faithful_update_in_float64(extra):
         assert set(d_ref) == set(d_new) and {"cql_std_q1", "q_rand_mean"} <= set(d_new)
         for k in d_ref:
             assert float(d_new[k]) == pytest.approx(float(d_ref[k]), rel=1e-9, abs=1e-12), k
-    assert float(fused.log_alpha.detach()) == pytest.approx(float(faithful.log_alpha.detach()), rel=1e-9, abs=1e-15)
-    assert float(faithful.log_alpha.detach()) != 0.0                               # log α did move
+    assert float(fused.log_ent_coef.detach()) == pytest.approx(float(faithful.log_ent_coef.detach()), rel=1e-9, abs=1e-15)
+    assert float(faithful.log_ent_coef.detach()) != 0.0                               # log c did move
     ref, new = faithful.parameters_numpy(), fused.parameters_numpy()
     assert ref.keys() == new.keys() and {k.split(".")[0] for k in ref} == {"actor", "critics", "target_critics"}
     start = agent_f64("faithful", data, **extra).parameters_numpy()

@@ -36,7 +36,7 @@ def in_float64(agent):
     """A SAC-family agent with its networks and log α in float64 (for the equivalence tests)."""
     for m in (agent.actor, agent.critics, agent.target_critics):
         m.double()
-    agent.log_alpha.data = agent.log_alpha.data.double()
+    agent.log_ent_coef.data = agent.log_ent_coef.data.double()
     return agent
 
 

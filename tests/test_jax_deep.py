@@ -50,7 +50,7 @@ def torch_agent_float64(algorithm, cfg, data, seed):
     agent = make_torch_agent(algorithm, cfg, data, seed, 10)
     for m in (agent.actor, agent.critics, agent.target_critics):
         m.double()
-    agent.log_alpha.data = agent.log_alpha.data.double()
+    agent.log_ent_coef.data = agent.log_ent_coef.data.double()
     return agent
 
 
@@ -95,7 +95,7 @@ def test_updates_equal_torch_in_float64(algorithm, extra):
         assert v.dtype == np.float64
         moved = np.abs(v - torch_agent_float64(algorithm, cfg, data, 3).parameters_numpy()[k]).max()
         np.testing.assert_allclose(j_params[k], v, rtol=1e-9, atol=1e-12 + 1e-7 * moved, err_msg=k)
-    assert float(j_agent.state["log_alpha"]) == pytest.approx(float(t_agent.log_alpha.detach()), rel=1e-9, abs=1e-14)
+    assert float(j_agent.state["log_alpha"]) == pytest.approx(float(t_agent.log_ent_coef.detach()), rel=1e-9, abs=1e-14)
 
 
 def test_equivalence_check_detects_a_wrong_prior_weight():

@@ -19,6 +19,12 @@ Algorithms (``ALGORITHMS``) map to a family and a fixed set of overrides:
 ``apply_overrides`` implements ``--set key=value``: unknown keys are rejected with the list of
 valid ones, values are parsed as YAML and checked against the field's type. ``build_configs``
 layers defaults, a task file and overrides into the two configs of one run.
+
+Keys are names in run files: a run's fingerprint hashes its settings by key (``fingerprint_dict``),
+so a key is never renamed, even where the code's name for the thing differs. ``alpha`` is Alg. 2's
+α, the prior weight (the agents' ``prior_weight``); SAC's entropy coefficient keeps CORL's keys
+``alpha_lr``, ``alpha_optimizer``, ``alpha_multiplier`` (the agents' ``ent_coef``); ``cql_alpha`` is
+CQL's weight; ``adaptive_alpha`` / ``adaptive_alpha_lr`` adapt the prior weight.
 """
 
 from __future__ import annotations
@@ -86,7 +92,8 @@ class SACConfig:
                                       # min_ret) for locomotion); CORL's default False; of CORL's 15 CQL
                                       # locomotion yamls only hopper-medium turns it on (its cvp_sac, sac
                                       # and cql yamls too: erratum deep-base-per-task)
-    # --- entropy coefficient (SAC, Haarnoja et al. 2018b)
+    # --- entropy coefficient c of SAC (Haarnoja et al. 2018b). Its keys keep CORL's names (alpha_lr,
+    #     alpha_optimizer, alpha_multiplier), but c is no α in code: the agents' ent_coef, log_ent_coef
     use_automatic_entropy_tuning: bool = True  # CORL
     alpha_lr: float = 3e-5            # paper (Table 3) = CORL (the policy lr)
     alpha_optimizer: str = "adam"     # "adam" (App. G's text, CORL) or "sgd" (Table 3, Sec. 6.2);
@@ -94,15 +101,17 @@ class SACConfig:
     target_entropy: float | None = None  # CORL: -|A| (None means -action_dim)
     alpha_multiplier: float = 1.0     # CORL
     backup_entropy: bool = False      # CORL: no entropy term in the target
-    # --- critic regulariser
+    # --- critic regulariser. alpha is Alg. 2's α, the prior weight: the agents' prior_weight
+    #     (impls/torch_impl/deep/regularisers.py PriorWeight) and the loss's keyword alpha
     regulariser: str = "cvp"          # "cvp" (Alg. 2), "none" (naive SAC), "cql" (CORL's CQL)
-    alpha: float = 1e-4               # paper: α of Alg. 2 (Table 4 per task); 0 = naive SAC
+    alpha: float = 1e-4               # paper: α of Alg. 2, the prior weight (Table 4 per task); 0 = naive SAC
     mu_q: float | str = 0.0           # paper: μ_Q (Table 4): a number, or "rp" = reward preprocessing
-                                      # r -> r - min_D r with μ_Q = 0 (App. C, reference.priors)
+                                      # r -> r - min_D r with μ_Q = 0 (App. C, reference.priors); the
+                                      # agents use Prepared.mu_q (impls/common/preprocess.py decides "rp")
     n_samples: int = 10               # paper (App. G): n = 10 pseudo actions per state
-    adaptive_alpha: bool = False      # ours (App. H's open idea): α by dual ascent so that the mean Q at the pseudo
-                                      # actions stays below the data's mean return-to-go (impls/torch_impl/deep/base.py
-                                      # AdaptiveAlpha); alpha is its starting value
+    adaptive_alpha: bool = False      # ours (App. H's open idea): the prior weight α by dual ascent so that the mean Q
+                                      # at the pseudo actions stays below the data's mean return-to-go
+                                      # (impls/torch_impl/deep/regularisers.py PriorWeight); alpha is its starting value
     adaptive_alpha_lr: float = 1e-3   # ours: the dual step on log α per update, per unit of (excess / max|r|/(1-γ))
     bellman_reduction: str = "mean"   # ours = CORL: "mean" (F.mse_loss over the batch, the scale the
                                       # paper's α were tuned at) or "sum" (Eq. 4 as printed)
@@ -115,7 +124,7 @@ class SACConfig:
                                       # hidden layer in bfloat16, Q and losses float32; evidence for both
                                       # in reports/bench). The jax trainer always runs its own fused update
     # --- CQL (CORL cql.py; per-task values in configs/cql/*.yaml)
-    cql_alpha: float = 10.0           # CORL per-task yamls (TrainConfig default 10.0)
+    cql_alpha: float = 10.0           # CORL per-task yamls (TrainConfig default 10.0): CQL's weight, no prior weight
     cql_n_actions: int = 10           # CORL
     cql_importance_sample: bool = True  # CORL
     cql_temp: float = 1.0             # CORL
@@ -153,7 +162,7 @@ class TD3Config:
     mu_q: float | str = 0.0           # paper App. F: μ_Q = 0
     n_samples: int = 10               # paper (App. G's n)
     sigma_a: float = 0.2              # ours: σ_a of Alg. 2 is unstated; TD3's target-noise scale
-    adaptive_alpha: bool = False      # ours: α by dual ascent (see SACConfig)
+    adaptive_alpha: bool = False      # ours: the prior weight α by dual ascent (see SACConfig)
     adaptive_alpha_lr: float = 1e-3   # ours (see SACConfig)
     bellman_reduction: str = "mean"   # ours = CORL (see SACConfig)
     bc_alpha: float = 0.0             # TD3+BC's α (2.5 for td3_bc, CORL); 0 = no BC term

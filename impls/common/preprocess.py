@@ -11,6 +11,11 @@ What CORL does to a D4RL dataset before training, plus App. C's reward preproces
 * reward preprocessing RP (App. C, ``reference.priors.reward_preprocessing``): r -> r - min_D r,
   with μ_Q = 0, applied after the reward normalisation. Evaluation returns always use the
   environment's own rewards.
+
+μ_Q: the setting ``mu_q`` is a number or "rp"; what it means is decided here alone
+(:func:`prior_mean_and_shift`), and every agent reads the μ_Q its loss uses from
+``Prepared.mu_q`` (a number: 0 under RP), for a dataset (:func:`prepare`) and for an online
+agent's stand-in (:func:`online_data`) alike.
 """
 
 from __future__ import annotations
@@ -56,6 +61,15 @@ def episode_returns(rewards: np.ndarray, terminals: np.ndarray, timeouts: np.nda
     return rets[bounds[1:] > bounds[:-1]]
 
 
+def prior_mean_and_shift(mu_q, rewards: np.ndarray) -> tuple[float, float]:
+    """(μ_Q, reward shift) of the setting ``mu_q`` on the training ``rewards``: a number is μ_Q
+    itself with the rewards unshifted; "rp" is App. C's reward preprocessing, r -> r - min_D r with
+    μ_Q = 0 (the training rewards are then r - shift)."""
+    if isinstance(mu_q, str):                             # "rp" (deep_configs.validate admits no other string)
+        return 0.0, float(rewards.min())
+    return float(mu_q), 0.0
+
+
 def prepare(dataset, cfg, *, divergence_q_factor: float = 100.0) -> Prepared:
     """Apply ``cfg``'s normalisations (and RP when ``cfg.mu_q == "rp"``) to ``dataset``."""
     obs = dataset.observations.astype(np.float32)
@@ -75,10 +89,7 @@ def prepare(dataset, cfg, *, divergence_q_factor: float = 100.0) -> Prepared:
                              "reward_normalization=none")
         scale = 1000.0 / spread
     r = r * scale
-    mu = getattr(cfg, "mu_q", 0.0)
-    shift = 0.0
-    if isinstance(mu, str):                               # "rp": App. C reward preprocessing
-        shift, mu = float(r.min()), 0.0
+    mu, shift = prior_mean_and_shift(getattr(cfg, "mu_q", 0.0), r)
     r = r - shift
     gamma = getattr(cfg, "gamma", 0.99)
     r_abs = max(float(np.abs(r).max()), 1e-6)
@@ -89,3 +100,17 @@ def prepare(dataset, cfg, *, divergence_q_factor: float = 100.0) -> Prepared:
                     terminals=dataset.terminals.astype(np.float32), state_mean=mean, state_std=std,
                     reward_scale=float(scale), reward_shift=float(shift), mu_q=float(mu), q_bound=float(q_bound),
                     mean_return_to_go=float(rtg.mean()), value_scale=float(r_abs / (1.0 - gamma)))
+
+
+def online_data(obs_dim: int, action_dim: int, cfg) -> Prepared:
+    """The stand-in dataset of an agent trained online: one zero transition, identity state
+    normalisation, no reward scaling, μ_Q the config's (0 for "rp": the one zero reward needs no
+    shift), no |Q| bound."""
+    rewards = np.zeros(1, np.float32)
+    mu, shift = prior_mean_and_shift(getattr(cfg, "mu_q", 0.0), rewards)
+    return Prepared(observations=np.zeros((1, obs_dim), np.float32),
+                    actions=np.zeros((1, action_dim), np.float32), rewards=rewards,
+                    next_observations=np.zeros((1, obs_dim), np.float32),
+                    terminals=np.zeros(1, np.float32), state_mean=np.zeros(obs_dim, np.float32),
+                    state_std=np.ones(obs_dim, np.float32), reward_scale=1.0, reward_shift=shift,
+                    mu_q=mu, q_bound=float("inf"))

@@ -2,13 +2,18 @@
 (CORL's ``ContinuousCQL.train`` backbone) written for speed.
 
 One update, every loss at the step's starting parameters, then the optimisers in CORL's order
-(the torch module's docstring states it line by line):
+(the torch module's docstring states it step by step; :func:`update` carries its ``# step N:``
+comments):
 
-    ã, log π(ã|s) = π(s)                      L_α = -mean(log α · (log π(ã|s) + H̄)),  c = exp(log α)·mult
+    ã, log π(ã|s) = π(s)                      L_c = -mean(ℓ · (log π(ã|s) + H̄)),  c = exp(ℓ)·mult
     L_π = mean(c · log π(ã|s) - min_i Q_i(s, ã))       (c and the critics' parameters stopped)
     y = r + (1 - d) γ min_i Q'_i(s', a'),  a' ~ π(·|s')
     L_i = L_B,i + α/(|B| n) Σ_{s_p ∈ {s, s'}} Σ_{a_p ~ π(·|s_p)} (Q_i(s_p, a_p) - μ_Q)²   (Alg. 2)
-    step α, π, both critics (Adam, optax); Q'_i <- (1 - τ) Q'_i + τ Q_i
+    step c, π, both critics (Adam, optax); Q'_i <- (1 - τ) Q'_i + τ Q_i
+
+α is the prior weight (the setting ``alpha``, ``hp.alpha``); ℓ = log c is the entropy coefficient's
+log (``state["log_alpha"]``, a checkpoint key). μ_Q is the prepared data's (``Prepared.mu_q``: the
+setting ``mu_q`` after reward preprocessing), which ``Hyper.from_config`` puts in ``hp.mu_q``.
 
 Speed: :func:`update` is pure; ``train_chunk`` runs ``n`` of them in one compiled ``lax.fori_loop``
 (``n`` traced, so one compilation serves every chunk length), drawing each step's batch indices and noise on the device from a key folded with the
@@ -62,8 +67,10 @@ class _HyperMethods:
         return cls(**settings)
 
     def optimisers(self):
-        alpha_opt = optax.adam(self.alpha_lr) if self.alpha_optimizer == "adam" else optax.sgd(self.alpha_lr)
-        return optax.adam(self.actor_lr), optax.adam(self.critic_lr), alpha_opt
+        """(actor's, critics', entropy coefficient's) optax optimisers (``alpha_lr`` and
+        ``alpha_optimizer`` are the entropy coefficient's settings, CORL's key names)."""
+        ent_opt = optax.adam(self.alpha_lr) if self.alpha_optimizer == "adam" else optax.sgd(self.alpha_lr)
+        return optax.adam(self.actor_lr), optax.adam(self.critic_lr), ent_opt
 
 
 def _same(value):
@@ -156,37 +163,44 @@ MLP = Networks()
 # ------------------------------------------------------------------------------- the update
 
 def init_state(params: dict, hp: Hyper, key) -> dict:
-    """The training state: parameters, optimiser states, step and PRNG key."""
-    actor_opt, critic_opt, alpha_opt = hp.optimisers()
+    """The training state: parameters, optimiser states, step and PRNG key. The entropy
+    coefficient's log and optimiser state sit under the keys ``log_alpha`` and ``alpha_opt``: a
+    checkpoint stores the state's leaves in the keys' sorted order (``JaxSACAgent.state_dict``), so
+    the keys are the checkpoints' layout and keep the names they were written with."""
+    actor_opt, critic_opt, ent_opt = hp.optimisers()
     dtype = jax.tree_util.tree_leaves(params["critics"])[0].dtype
-    log_alpha = jnp.zeros((), dtype)                                      # CORL Scalar(0.0)
+    log_ent_coef = jnp.zeros((), dtype)                                   # CORL Scalar(0.0)
     return {"actor": params["actor"], "critics": params["critics"], "target_critics": params["target_critics"],
-            "log_alpha": log_alpha, "actor_opt": actor_opt.init(params["actor"]),
-            "critic_opt": critic_opt.init(params["critics"]), "alpha_opt": alpha_opt.init(log_alpha),
+            "log_alpha": log_ent_coef, "actor_opt": actor_opt.init(params["actor"]),
+            "critic_opt": critic_opt.init(params["critics"]), "alpha_opt": ent_opt.init(log_ent_coef),
             "step": jnp.zeros((), jnp.int32), "key": key}
 
 
 def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = MLP):
-    """One full update (α, actor, both critics, targets); returns (new state, diagnostics).
+    """One full update (entropy coefficient, actor, both critics, targets); returns (new state,
+    diagnostics). The ``# step N:`` comments are the steps of ``impls/torch_impl/deep/sac.py``'s
+    docstring (Alg. 2's lines there).
 
     ``state["step"]`` is the number of updates done before this one. ``noise``: ``pi`` (B, d_a),
     ``next`` (B, d_a) and, for cvp, ``pseudo`` (2B, n, d_a): the torch agent's noise dict.
     ``nets``: the network functions (:class:`Networks`; CORL's MLPs by default)."""
+    # step 0: the batch B and the step's noise, as given (sample_batch_and_noise draws them)
     actor, critics, target = state["actor"], state["critics"], state["target_critics"]
-    log_alpha = state["log_alpha"]
+    log_ent_coef = state["log_alpha"]                  # the entropy coefficient's log (checkpoint key)
     obs, act, rew = batch["observations"], batch["actions"], batch["rewards"]
     nxt, done = batch["next_observations"], batch["terminals"]
     step = state["step"] + 1
-    actor_opt, critic_opt, alpha_opt = hp.optimisers()
+    actor_opt, critic_opt, ent_opt = hp.optimisers()
 
-    # ---- entropy coefficient and actor (at the step's starting parameters)
+    # step 2: c (its loss L_c below, from step 1's log π)
     if hp.use_automatic_entropy_tuning:
-        ent_coef = jnp.exp(log_alpha) * hp.alpha_multiplier
+        ent_coef = jnp.exp(log_ent_coef) * hp.alpha_multiplier
     else:
-        ent_coef = jnp.asarray(hp.alpha_multiplier, log_alpha.dtype)
+        ent_coef = jnp.asarray(hp.alpha_multiplier, log_ent_coef.dtype)
     frozen_critics = jax.lax.stop_gradient(critics)                      # critic grads would be discarded
 
     def policy_loss_fn(actor_p):
+        # step 1: ã, log π(ã|s) = π(s), reparametrised; step 3: the actor's loss, critics stopped
         new_actions, log_pi = nets.actor_sample(actor_p, obs, noise["pi"], hp)
         q_new = nets.q(frozen_critics, obs, new_actions)
         q_min = jnp.minimum(q_new[0], q_new[1])
@@ -195,15 +209,16 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
     (policy_loss, (log_pi, q_policy)), actor_grad = jax.value_and_grad(policy_loss_fn, has_aux=True)(actor)
     log_pi = jax.lax.stop_gradient(log_pi)
 
-    def alpha_loss_fn(la):
-        return -(la * (log_pi + hp.target_entropy)).mean()
+    def ent_loss_fn(ell):
+        # step 2: the entropy coefficient's loss L_c
+        return -(ell * (log_pi + hp.target_entropy)).mean()
 
     if hp.use_automatic_entropy_tuning:
-        alpha_loss, alpha_grad = jax.value_and_grad(alpha_loss_fn)(log_alpha)
+        ent_loss, ent_grad = jax.value_and_grad(ent_loss_fn)(log_ent_coef)
     else:
-        alpha_loss, alpha_grad = jnp.zeros((), log_alpha.dtype), None
+        ent_loss, ent_grad = jnp.zeros((), log_ent_coef.dtype), None
 
-    # ---- target and pseudo-data (no gradient into the actor: Alg. 2)
+    # step 1: a' ~ π(·|s'); step 4: the TD target from the target critics
     next_actions, next_log_pi = nets.actor_sample(actor, nxt, noise["next"], hp)
     q_next = nets.q(target, nxt, next_actions)
     target_q = jnp.minimum(q_next[0], q_next[1])
@@ -213,7 +228,9 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
     B = obs.shape[0]
     rows = pair_rows(obs, act)
     if hp.regulariser == "cvp":
-        states_p = jnp.concatenate([obs, nxt], 0)                       # S_B = {s, s'}
+        # step 1: n pseudo actions a_p ~ π(·|s_p) for every s_p ∈ S_B = {s, s'}, no gradient into
+        # the actor (Alg. 2 lines 2-4)
+        states_p = jnp.concatenate([obs, nxt], 0)
         a_p, _ = nets.actor_sample(actor, states_p, noise["pseudo"], hp)  # (2B, n, d_a)
         if hp.pseudo_next_eval == "state":
             states_p = jnp.concatenate([obs, obs], 0)
@@ -223,12 +240,15 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
         q_all = nets.critics(critics_p, rows)             # data pairs and pseudo pairs in one pass
         q_pred = q_all[:, :B]
         if hp.regulariser == "cvp":
+            # steps 5 and 6: L_B and the prior term, Alg. 2 line 5; the prior weight α is the
+            # setting alpha (the jax trainer has no adaptive_alpha)
             q_pseudo = q_all[:, B:]
             bellman, reg = regularisers.cvp_critic_loss(
                 q_pred, y, q_pseudo, alpha=hp.alpha, mu_q=hp.mu_q, n_samples=hp.n_samples,
                 bellman_reduction=hp.bellman_reduction)
             q_pseudo_stats = (q_pseudo.mean(), q_pseudo[0].max())
         else:
+            # step 5: L_B; step 6: no critic term (naive SAC)
             td = q_pred - y
             bellman = (td * td).mean(-1) if hp.bellman_reduction == "mean" else (td * td).sum(-1)
             reg = jnp.zeros_like(bellman)
@@ -238,11 +258,12 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
     (_, (q_pred, bellman, reg, q_pseudo_stats)), critic_grad = jax.value_and_grad(
         critic_loss_fn, has_aux=True)(critics)
 
-    # ---- optimiser steps (CORL's order; each from its own loss at the starting parameters)
+    # step 7: the optimiser steps in CORL's order (c, π, critics; each from its own loss at the
+    # starting parameters), then the targets' Polyak average
     new = dict(state)
     if hp.use_automatic_entropy_tuning:
-        upd, new["alpha_opt"] = alpha_opt.update(alpha_grad, state["alpha_opt"], log_alpha)
-        new["log_alpha"] = optax.apply_updates(log_alpha, upd)
+        upd, new["alpha_opt"] = ent_opt.update(ent_grad, state["alpha_opt"], log_ent_coef)
+        new["log_alpha"] = optax.apply_updates(log_ent_coef, upd)
     upd, new["actor_opt"] = actor_opt.update(actor_grad, state["actor_opt"], actor)
     new["actor"] = optax.apply_updates(actor, upd)
     upd, new["critic_opt"] = critic_opt.update(critic_grad, state["critic_opt"], critics)
@@ -253,11 +274,12 @@ def update(state: dict, batch: dict, noise: dict, hp: Hyper, nets: Networks = ML
         lambda t, s: jnp.where(do_target, t + hp.tau * (s - t), t), target, new_critics)
     new["step"] = step
 
+    # step 8: the Appendix H diagnostics (the run files' keys: alpha_loss is L_c)
     diag = {"qf1_loss": bellman[0], "qf2_loss": bellman[1], "reg1_loss": reg[0], "reg2_loss": reg[1],
             "q1_mean": q_pred[0].mean(), "q1_max": q_pred[0].max(), "q2_mean": q_pred[1].mean(),
             "q2_max": q_pred[1].max(), "q_abs_max": jnp.abs(q_pred).max(),
             "target_q_mean": target_q.mean(), "target_q_max": target_q.max(),
-            "entropy_coef": ent_coef, "alpha_loss": alpha_loss, "log_pi": log_pi.mean(),
+            "entropy_coef": ent_coef, "alpha_loss": ent_loss, "log_pi": log_pi.mean(),
             "policy_loss": policy_loss, "q_policy_max": jax.lax.stop_gradient(q_policy).max()}
     if q_pseudo_stats is not None:
         diag["q_pseudo_mean"], diag["q_pseudo_max"] = q_pseudo_stats

@@ -20,7 +20,7 @@ import contextlib
 import torch
 
 from impls.common.deep_configs import family_of
-from impls.torch_impl.deep.base import online_data
+from impls.common.preprocess import online_data
 from impls.torch_impl.deep.bc import BCAgent
 from impls.torch_impl.deep.iql import IQLAgent
 from impls.torch_impl.deep.sac import FastSACAgent, SACAgent

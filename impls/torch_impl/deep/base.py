@@ -15,12 +15,10 @@ uninterrupted one exactly (same thread count).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 
-from impls.common.preprocess import Prepared
+from impls.common.preprocess import Prepared, online_data
 
 F32 = torch.float32
 
@@ -33,7 +31,7 @@ class TorchAgent:
     def __init__(self, cfg, data: Prepared, seed: int):
         self.cfg = cfg
         self.seed = int(seed)
-        self.data = data
+        self.data = data                  # Prepared: μ_Q (after reward preprocessing) is data.mu_q
         self.obs_dim = data.observations.shape[1]
         self.action_dim = data.actions.shape[1]
         self.tensors = {
@@ -46,7 +44,6 @@ class TorchAgent:
         self.n = len(data)
         self.state_mean = torch.as_tensor(data.state_mean, dtype=F32)
         self.state_std = torch.as_tensor(data.state_std, dtype=F32)
-        self.mu_q = float(data.mu_q)
         self.gen = torch.Generator().manual_seed(self.seed)
         self.step = 0
         self.build()
@@ -130,57 +127,6 @@ class TorchAgent:
                 for k, v in m.state_dict().items():
                     out[f"{name}.{k}"] = v.detach().cpu().numpy().copy()
         return out
-
-
-class AdaptiveAlpha:
-    """α of Alg. 2 by dual ascent (ours; App. H leaves "an automated tuning of α" open).
-
-    The constraint, from the data: the mean Q at the pseudo actions, above μ_Q, stays below the
-    data's mean discounted return-to-go above μ_Q -- the actor's out-of-data actions are on average
-    worth no more than the data's own behaviour -- g = mean(Q(s_p, a_p)) - μ_Q <= b = RTG - μ_Q.
-    After each update, log α <- log α + η (g - b) / V with V = max|r| / (1 - γ) (the value scale, so
-    that η = ``adaptive_alpha_lr`` does not depend on the reward units), clipped to
-    [log 1e-8, log 1e2]: α grows while the critic overvalues the pseudo actions and decays while it
-    does not. Off (``adaptive_alpha`` False): α stays the config's. ``value`` is the α the next
-    update uses; ``state_dict`` keeps it across a resume.
-    """
-
-    LOG_MIN, LOG_MAX = math.log(1e-8), math.log(1e2)
-
-    def __init__(self, cfg, data: Prepared):
-        self.on = bool(getattr(cfg, "adaptive_alpha", False))
-        self.lr = float(getattr(cfg, "adaptive_alpha_lr", 1e-3))
-        if self.on and not cfg.alpha > 0:
-            raise ValueError("adaptive_alpha starts from alpha and moves log(alpha): set alpha > 0 (e.g. 1e-4)")
-        self.value = float(cfg.alpha)          # exactly the config's until a dual step moves it
-        self.bound = float(data.mean_return_to_go) - float(data.mu_q)
-        self.scale = max(float(data.value_scale), 1e-12)
-        self.mu_q = float(data.mu_q)
-
-    def step(self, q_pseudo_mean: float) -> None:
-        """One dual step from this update's mean Q at the pseudo actions (no-op when off)."""
-        if self.on:
-            excess = (float(q_pseudo_mean) - self.mu_q) - self.bound
-            log_alpha = min(max(math.log(self.value) + self.lr * excess / self.scale, self.LOG_MIN), self.LOG_MAX)
-            self.value = math.exp(log_alpha)
-
-    def state_dict(self) -> dict:
-        return {"value": self.value}
-
-    def load_state_dict(self, sd: dict) -> None:
-        self.value = float(sd["value"])
-
-
-def online_data(obs_dim: int, action_dim: int, cfg) -> Prepared:
-    """The stand-in dataset of an agent trained online: one zero transition, identity state
-    normalisation, no reward scaling, μ_Q the config's (0 for "rp"), no |Q| bound."""
-    mu_q = getattr(cfg, "mu_q", 0.0)
-    return Prepared(observations=np.zeros((1, obs_dim), np.float32),
-                    actions=np.zeros((1, action_dim), np.float32), rewards=np.zeros(1, np.float32),
-                    next_observations=np.zeros((1, obs_dim), np.float32),
-                    terminals=np.zeros(1, np.float32), state_mean=np.zeros(obs_dim, np.float32),
-                    state_std=np.ones(obs_dim, np.float32), reward_scale=1.0, reward_shift=0.0,
-                    mu_q=0.0 if isinstance(mu_q, str) else float(mu_q), q_bound=float("inf"))
 
 
 def soft_update(target: torch.nn.Module, source: torch.nn.Module, tau: float) -> None:

@@ -26,7 +26,7 @@ import torch
 import torch.nn.functional as F
 
 from impls.torch_impl.deep import regularisers
-from impls.torch_impl.deep.base import AdaptiveAlpha, TorchAgent, soft_update
+from impls.torch_impl.deep.base import TorchAgent, soft_update
 from impls.torch_impl.deep.networks import DeterministicActor, StackedCritics, build_with_seed
 
 
@@ -43,7 +43,7 @@ class TD3Agent(TorchAgent):
             return actor, critics
 
         self.actor, self.critics = build_with_seed(self.seed, networks)
-        self.cvp_alpha = AdaptiveAlpha(cfg, self.data)                  # Alg. 2's α (cfg.alpha unless adaptive_alpha)
+        self.prior_weight = regularisers.PriorWeight(cfg, self.data)   # Alg. 2's α (the setting alpha; adaptive_alpha)
         self.target_actor = copy.deepcopy(self.actor)
         self.target_critics = copy.deepcopy(self.critics)
         for p in list(self.target_actor.parameters()) + list(self.target_critics.parameters()):
@@ -55,8 +55,8 @@ class TD3Agent(TorchAgent):
     def modules(self) -> dict:
         out = {"actor": self.actor, "critics": self.critics, "target_actor": self.target_actor,
                "target_critics": self.target_critics, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
-        if self.cvp_alpha.on:
-            out["cvp_alpha"] = self.cvp_alpha
+        if self.prior_weight.adaptive:       # "cvp_alpha": the checkpoint's key (it predates the name)
+            out["cvp_alpha"] = self.prior_weight
         return out
 
     def policy_action(self, obs: torch.Tensor) -> torch.Tensor:
@@ -89,11 +89,11 @@ class TD3Agent(TorchAgent):
                 a_p = self.actor(states_p).unsqueeze(1) + cfg.sigma_a * noise["pseudo"]   # π(s_p) + σ_a z
             q_pseudo = self.critics(states_p, a_p).reshape(2, -1)
             bellman, reg = regularisers.cvp_critic_loss(
-                q_pred, y, q_pseudo, alpha=self.cvp_alpha.value, mu_q=self.mu_q, n_samples=cfg.n_samples,
+                q_pred, y, q_pseudo, alpha=self.prior_weight.value, mu_q=self.data.mu_q, n_samples=cfg.n_samples,
                 bellman_reduction=cfg.bellman_reduction)
             diag["q_pseudo_mean"] = q_pseudo.detach().mean()
-            if self.cvp_alpha.on:
-                diag["cvp_alpha"] = torch.tensor(self.cvp_alpha.value, dtype=torch.float64)   # the α this update used
+            if self.prior_weight.adaptive:                               # the α this update used
+                diag["cvp_alpha"] = torch.tensor(self.prior_weight.value, dtype=torch.float64)
         else:
             td = q_pred - y
             bellman = (td * td).mean(-1) if cfg.bellman_reduction == "mean" else (td * td).sum(-1)
@@ -103,7 +103,7 @@ class TD3Agent(TorchAgent):
         critic_loss.backward()
         self.critic_opt.step()
         if cfg.regulariser == "cvp":
-            self.cvp_alpha.step(diag["q_pseudo_mean"])                  # adaptive α (no-op when off)
+            self.prior_weight.step(diag["q_pseudo_mean"])                # no-op unless adaptive_alpha
 
         if self.step % cfg.policy_freq == 0:
             actor_loss = self._actor_loss(obs, act)
