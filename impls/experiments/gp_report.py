@@ -19,8 +19,9 @@ import json
 from pathlib import Path
 
 from impls.common.provenance import versions_line
+from impls.experiments import gp_report_figures as figs
+from impls.experiments import plotting
 from impls.experiments.gp_report_claims import claims_rows, torch_jax_agreement
-from impls.experiments.gp_report_figures import figures_markdown
 from impls.experiments.gp_report_runs import current_runs, load_runs, main_params, select_runs
 from impls.experiments.gp_report_tables import (
     deep_sensitivity_statements,
@@ -116,3 +117,36 @@ def write(out_dir: Path, mc: dict, maze: dict, plans: dict, smoke: bool = False)
     path = out_dir / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+#: the report's figures in order: (draw(runs, out, mc, maze), caption(runs, mc, maze), alt text)
+FIGURES = (
+    (lambda runs, out, mc, maze: figs.figure_mountain_car(runs, out, mc),
+     lambda runs, mc, maze: figs.caption_mountain_car(runs, mc), "Fig. 2: mountain car"),
+    (lambda runs, out, mc, maze: figs.figure_sweep(runs, out, mc),
+     lambda runs, mc, maze: figs.caption_sweep(runs, mc), "Fig. 6: lengthscale sweep"),
+    (lambda runs, out, mc, maze: figs.figure_maze(runs, out, "goal_directed", "fig7_maze_goal_directed.png", "7"),
+     lambda runs, mc, maze: figs.caption_maze(runs, "goal_directed", "7"), "Fig. 7: maze, goal-directed data"),
+    (lambda runs, out, mc, maze: figs.figure_maze(runs, out, "all_directions", "fig9_maze_all_directions.png", "9"),
+     lambda runs, mc, maze: figs.caption_maze(runs, "all_directions", "9"), "Fig. 9: maze, all-directions data"),
+    (lambda runs, out, mc, maze: figs.figure_action_values(runs, out),
+     lambda runs, mc, maze: figs.caption_action_values(runs), "Fig. 8a: action values"),
+    (lambda runs, out, mc, maze: figs.figure_maze_deep(runs, out),
+     lambda runs, mc, maze: figs.caption_maze_deep(runs), "Figs. 7e-h: deep agents"),
+    (lambda runs, out, mc, maze: figs.figure_action_values_deep(runs, out),
+     lambda runs, mc, maze: figs.caption_action_values_deep(runs), "Figs. 8b-d: deep agents' action values"),
+    (lambda runs, out, mc, maze: figs.figure_maze_deep_curves(runs, out, maze),
+     lambda runs, mc, maze: figs.caption_maze_deep_curves(runs, maze), "deep maze rows over training"),
+    (lambda runs, out, mc, maze: figs.figure_td3(runs, out, mc),
+     lambda runs, mc, maze: figs.caption_td3(runs, mc), "naive TD3 diagnostics"),
+)
+
+
+def figures_markdown(runs, out: Path, mc: dict, maze: dict) -> list[str]:
+    """Draw every figure whose runs exist and return the report's lines for them, each image with its caption."""
+    lines = []
+    for draw, caption, alt in FIGURES:
+        path = draw(runs, out, mc, maze)
+        if path is not None:
+            lines += plotting.markdown(path, alt, caption(runs, mc, maze)) + [""]
+    return lines

@@ -5,7 +5,7 @@ agents), the deep rows over training, and naive TD3's diagnostics. Each ``figure
 PNG into ``out`` and returns its path, or None when the runs it draws do not exist; its
 ``caption_*`` says in words, from the same runs, what is plotted (how many seeds, runs and
 updates), what each marker means, and "paper: X | ours: Y" for each claim a panel shows (the
-paper's words from ``gp_claims.json``, ours from the run files). :data:`FIGURES` lists them in the
+paper's words from ``gp_claims.json``, ours from the run files). ``gp_report.FIGURES`` lists them in the
 report's order.
 """
 
@@ -686,36 +686,3 @@ def caption_td3(runs, mc: dict) -> str | None:
             "line per seed and colour per setting (" + "; ".join(parts) + "): the critic loss, and mean |Q1| at the "
             f"dataset's actions and at the actor's; grey dashed: {Q_BOUND:g}, the largest true action value (rewards "
             "are 0 except 1 on reaching the goal, which ends the episode). " + _td3_claim(runs, mc) + ".")
-
-
-#: the report's figures in order: (draw(runs, out, mc, maze), caption(runs, mc, maze), alt text)
-FIGURES = (
-    (lambda runs, out, mc, maze: figure_mountain_car(runs, out, mc),
-     lambda runs, mc, maze: caption_mountain_car(runs, mc), "Fig. 2: mountain car"),
-    (lambda runs, out, mc, maze: figure_sweep(runs, out, mc),
-     lambda runs, mc, maze: caption_sweep(runs, mc), "Fig. 6: lengthscale sweep"),
-    (lambda runs, out, mc, maze: figure_maze(runs, out, "goal_directed", "fig7_maze_goal_directed.png", "7"),
-     lambda runs, mc, maze: caption_maze(runs, "goal_directed", "7"), "Fig. 7: maze, goal-directed data"),
-    (lambda runs, out, mc, maze: figure_maze(runs, out, "all_directions", "fig9_maze_all_directions.png", "9"),
-     lambda runs, mc, maze: caption_maze(runs, "all_directions", "9"), "Fig. 9: maze, all-directions data"),
-    (lambda runs, out, mc, maze: figure_action_values(runs, out),
-     lambda runs, mc, maze: caption_action_values(runs), "Fig. 8a: action values"),
-    (lambda runs, out, mc, maze: figure_maze_deep(runs, out),
-     lambda runs, mc, maze: caption_maze_deep(runs), "Figs. 7e-h: deep agents"),
-    (lambda runs, out, mc, maze: figure_action_values_deep(runs, out),
-     lambda runs, mc, maze: caption_action_values_deep(runs), "Figs. 8b-d: deep agents' action values"),
-    (lambda runs, out, mc, maze: figure_maze_deep_curves(runs, out, maze),
-     lambda runs, mc, maze: caption_maze_deep_curves(runs, maze), "deep maze rows over training"),
-    (lambda runs, out, mc, maze: figure_td3(runs, out, mc),
-     lambda runs, mc, maze: caption_td3(runs, mc), "naive TD3 diagnostics"),
-)
-
-
-def figures_markdown(runs, out: Path, mc: dict, maze: dict) -> list[str]:
-    """Draw every figure whose runs exist and return the report's lines for them, each image with its caption."""
-    lines = []
-    for draw, caption, alt in FIGURES:
-        path = draw(runs, out, mc, maze)
-        if path is not None:
-            lines += plotting.markdown(path, alt, caption(runs, mc, maze)) + [""]
-    return lines

@@ -117,9 +117,10 @@ def main(argv=None) -> int:
         extra.update(only=args.only, report_only=args.report_only, plan_only=args.plan_only)
         before = snapshot(out_dir)
         try:
-            importlib.import_module(EXPERIMENTS[name][0]).run(out_dir, smoke=args.smoke, profile=args.profile,
-                                                              executor=args.executor, workers=args.workers,
-                                                              address=args.address, **extra)
+            module = "impls.experiments.gp_plan" if name == "gp" and args.plan_only else EXPERIMENTS[name][0]
+            importlib.import_module(module).run(out_dir, smoke=args.smoke, profile=args.profile,
+                                                executor=args.executor, workers=args.workers,
+                                                address=args.address, **extra)
         except KeyboardInterrupt:
             print(f"[reproduce] {name} interrupted after {time.perf_counter() - start:.0f} s: finished runs are in "
                   f"{out_dir / 'runs'}, interrupted ones keep their last checkpoint; rerun the same command to "
