@@ -9,9 +9,10 @@ every chunk length) with the batches drawn on the device from the dataset arrays
 vmaps the same loop over seeds. The critic loss is :func:`impls.jax_impl.deep.regularisers.cvp_critic_loss`, the function
 behind the jax contract's ``alg2_critic_loss``.
 
-Threads: ``RunConfig.num_threads`` sets torch's threads only. XLA's CPU thread pool is fixed when
-jax first starts, from the environment: ``XLA_FLAGS="--xla_cpu_multi_thread_eigen=false
-intra_op_parallelism_threads=1"`` gives one thread per run (what the benchmarks use).
+Threads: ``RunConfig.num_threads`` sets torch's threads only. XLA's CPU thread pool does not
+follow ``XLA_FLAGS``' thread settings: unpinned, one jax run takes about 1.5 cores whatever they
+say. What makes a run single-core is CPU affinity (``taskset -c 0``, or ``--pin-cores`` for the
+experiment drivers' workers), which is how the benchmarks run every path (benchmarks/pinned.py).
 
 Randomness: JAX's PRNG (a key folded with the step number), not torch's generator, so a jax run
 and a torch run with the same seed see different batches and noise; the frameworks are compared
