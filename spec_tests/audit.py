@@ -27,6 +27,13 @@ variant is meant for, λ ∈ [LAMBDA, 1e3]: tests draw λ there and tests at a f
 λ → 0 limits) are not run. The report's first lines state the range audited, so a restricted audit
 cannot pass for a full one.
 
+Float32 is not wrong either. A critic loss that computes in float32 (``cvp-audit --critic-loss``;
+``deep_variants._CriticLossVariant.precision``) is judged at float32 tolerances derived from float32
+rounding of each check's inputs -- the same check on the project's own loss computed in float32 says
+how far rounding alone takes a correct loss there (``spec_tests/checks.py``: ``Float32Judge``) -- and
+the report's first lines say so: "conforms up to float32 rounding" (exit 0) or, beyond that, wrong in
+any precision (exit 1). A float64 loss is judged at the float64 tolerances.
+
 Exit status: 0 the variant conforms on every clause that ran; 1 it breaks a clause; 2 a usage
 error, an import error, or nothing to audit (no contract method, or a selection that ran no
 test).
@@ -206,6 +213,40 @@ def _only_the_semi_gradient(failed: list[dict], tests: list[dict]) -> bool:
                                                  for r in t.get("counterexamples", [{}])):
             return False
     return True
+
+
+def precision_line(impl) -> str:
+    """A critic loss's report states the precision it computes in and the tolerances it was judged at
+    (its first lines), so that a float32 verdict cannot pass for a float64 one."""
+    if impl.precision() == "float64":
+        return ("Precision: **float64** -- the loss computes in float64 and was judged at the suite's float64 "
+                "tolerances (`spec_tests/tolerances.py`).")
+    factor, ulps = tolerances.FLOAT32_FACTOR, tolerances.FLOAT32_ULPS
+    return (f"**Precision: float32** -- the loss computes in float32 (its results are float32, or it rounds its "
+            "float64 inputs to float32 first), so it was judged at **float32 tolerances derived from float32 rounding "
+            "of each check's inputs**: every check ran once more, on the same inputs, on the project's own loss "
+            "computed in float32, and r, that loss's error at an assertion in units of the float64 tolerance there, "
+            f"sets the tolerance: {factor:g} · max(1, r) times the float64 one, plus {ulps} float32 ulps of the expected "
+            "value. A float32 loss passes where its error is within an order of magnitude of what float32 rounding "
+            "alone does to a correct loss on those very inputs; at the float64 tolerances that rounding would read "
+            "as wrong.")
+
+
+def _float32_verdict(verdict: str, failing: list[str]) -> str:
+    """The verdict of a loss that computes in float32: "conforms up to float32 rounding", or wrong in any
+    precision."""
+    if failing:
+        return verdict + (" The loss computes in float32 and was judged at float32 tolerances (see Precision): these "
+                          "failures are beyond what float32 rounding does to a correct loss on the same inputs -- it is "
+                          "wrong in any precision.")
+    if verdict.startswith("**Verdict: conforms** -- every clause it provides passes"):
+        return verdict.replace("**Verdict: conforms** -- every clause it provides passes",
+                               "**Verdict: conforms up to float32 rounding** -- every clause it provides passes at "
+                               "float32 tolerances (see Precision)", 1)
+    if verdict.startswith("**Verdict: conforms"):
+        return verdict.replace("**Verdict: conforms", "**Verdict: conforms up to float32 rounding", 1).replace(
+            "** -- ", "** -- judged at float32 tolerances (see Precision); ", 1)
+    return verdict
 
 
 def _readings_lines(readings: dict) -> list[str]:
@@ -416,7 +457,12 @@ def audit_markdown(target: str, impl, results: dict, *, problems: list[str], sel
                    if partial else f"**Verdict: conforms** -- every clause it provides passes ({len(passing)} clauses).")
     else:
         verdict = "**Verdict: nothing was checked** -- no test of a provided contract method ran."
+    float32 = critic_loss and impl.precision() == "float32"
+    if float32:
+        verdict = _float32_verdict(verdict, failing)
     out = [f"# Audit: `{name}`", ""]
+    if critic_loss:
+        out += [precision_line(impl), ""]
     if restricted or not critic_loss:
         out += [range_line(meta), ""]
     out += [(f"Variant `{target}`, checked by the CVP spec suite at commit `{meta['commit']}` "

@@ -32,11 +32,20 @@ accuracy is lost (and the largest λ at which the implementation raises, if it d
 bisection in log10 λ (:func:`lambda_fragility`). The record's ``fragility`` entry carries this,
 with the likely cause for the kind of failure seen (``causes``) and what makes the inputs
 ill-conditioned (:func:`tabular_conditioning`); ``cvp-audit`` turns it into its verdict.
+
+Float32 or wrong. A check whose implementation is a deep critic loss that computes in float32
+(``spec_tests/deep_variants.py``: ``precision()``) judges it at float32 tolerances derived on the
+check's own inputs (:class:`Float32Judge`, ``tolerances.FLOAT32_FACTOR``): the same check on the
+project's own loss computed in float32 says, assertion by assertion, how far float32 rounding alone
+takes a correct loss from the expected value, and the float32 loss must stay within an order of
+magnitude of that. Every check gets this from ``@check`` and ``assert_close``; no check is written
+for it.
 """
 
 from __future__ import annotations
 
 import collections
+import copy
 import functools
 import inspect
 import math
@@ -66,34 +75,138 @@ def _fmt(value) -> str:
 def assert_close(quantity: str, actual, expected, *, rtol: float = 0.0, atol: float = 0.0,
                  expected_from: str = "the reference") -> None:
     """|actual - expected| ≤ atol + rtol |expected| elementwise, or a CheckFailure naming
-    the worst entry (largest difference relative to its tolerance)."""
+    the worst entry (largest difference relative to its tolerance). Inside a check of a critic loss
+    that computes in float32 the tolerance is the float32 one (:class:`Float32Judge`)."""
     actual = np.asarray(actual, dtype=float)
     expected = np.asarray(expected, dtype=float)
+    judge = _JUDGING[-1] if _JUDGING else None
     if expected.ndim and actual.shape != expected.shape:
+        if isinstance(judge, _Calibrating):   # the calibration records errors; a shape is no rounding
+            return
         raise CheckFailure(f"{quantity}: got an array of shape {actual.shape}, expected shape "
                            f"{expected.shape} ({expected_from})")
     actual_b, expected_b = np.broadcast_arrays(actual, expected)
     diff = np.abs(actual_b - expected_b)
     tol = atol + rtol * np.abs(expected_b)
+    how = f"atol {atol:g} + rtol {rtol:g}·|expected|"
+    if isinstance(judge, _Calibrating):
+        judge.record(quantity, _worst(diff, tol)[1])
+        return
+    if isinstance(judge, Float32Judge):
+        scale, note = judge.scale(quantity)
+        tol = scale * tol + tolerances.FLOAT32_ULPS * tolerances.FLOAT32_EPS * np.abs(expected_b)
+        how = (f"float32 tolerance: {scale:.3g} × ({how}) + {tolerances.FLOAT32_ULPS} float32 ulps·|expected|, "
+               f"{note}")
     bad = ~(diff <= tol)                      # NaN counts as outside tolerance
     if not bad.any():
         return
-    with np.errstate(divide="ignore", invalid="ignore"):
-        excess = np.where(np.isnan(diff) | ((tol == 0) & (diff > 0)), np.inf, diff / np.where(tol > 0, tol, 1.0))
-    worst = np.unravel_index(int(np.argmax(excess)), diff.shape) if diff.ndim else ()
-    ratio = float(excess[worst])
+    worst, ratio = _worst(diff, tol)
     where = f" at index {tuple(int(i) for i in worst)}" if diff.ndim else ""
     how_many = f" (the worst of {int(bad.sum())} of {bad.size} entries outside tolerance)" if diff.ndim else ""
     raise CheckFailure(
         f"{quantity}{where}: got {_fmt(actual_b[worst])}, expected {_fmt(expected_b[worst])} ({expected_from}); "
-        f"difference {_fmt(diff[worst])}, tolerance {_fmt(tol[worst])} (atol {atol:g} + rtol {rtol:g}·|expected|), "
+        f"difference {_fmt(diff[worst])}, tolerance {_fmt(tol[worst])} ({how}), "
         f"difference / tolerance = {ratio:.3g}{how_many}", ratio=ratio)
+
+
+def _worst(diff: np.ndarray, tol: np.ndarray) -> tuple[tuple, float]:
+    """The index of the largest difference relative to its tolerance, and that ratio (inf for NaN, or
+    for a difference where the tolerance is 0)."""
+    if diff.size == 0:
+        return (), 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        excess = np.where(np.isnan(diff) | ((tol == 0) & (diff > 0)), np.inf, diff / np.where(tol > 0, tol, 1.0))
+    worst = np.unravel_index(int(np.argmax(excess)), diff.shape) if diff.ndim else ()
+    return worst, float(excess[worst])
 
 
 def assert_holds(quantity: str, condition: bool, detail: str) -> None:
     """A property that is true or false (an ordering, a choice of action): no tolerance applies."""
     if not bool(condition):
         raise CheckFailure(f"{quantity}: {detail}")
+
+
+# ------------------------------------------------------------ float32 critic losses
+
+#: how the assert_close calls of the check running now are judged, innermost last: empty (the tolerances
+#: as written), a Float32Judge (a critic loss that computes in float32) or a _Calibrating (recording only)
+_JUDGING: list = []
+
+
+class _Calibrating:
+    """A check run on a float32 calibration: each assert_close records its error in units of its float64
+    tolerance, by (quantity, how many times that quantity was asserted before), and never raises."""
+
+    def __init__(self):
+        self.ratios: dict[tuple[str, int], float] = {}
+        self.seen: collections.Counter = collections.Counter()
+        self.error: str | None = None
+
+    def record(self, quantity: str, ratio: float) -> None:
+        self.ratios[quantity, self.seen[quantity]] = ratio
+        self.seen[quantity] += 1
+
+
+class Float32Judge:
+    """The float32 tolerances of one check call on a critic loss that computes in float32 (issue 36;
+    ``tolerances.FLOAT32_FACTOR``). At the call's first assert_close the check runs once more, on the same
+    inputs, on ``impl.float32_calibration()`` -- the project's own loss computed in float32 -- recording r,
+    its error at each assertion in units of the float64 tolerance written there; the loss's assertion is
+    then judged at FLOAT32_FACTOR · max(1, r) times that tolerance, plus FLOAT32_ULPS float32 ulps of the
+    expected value. The calibration runs only when the check asserts a value (a check of input validation
+    never does) and only once per call."""
+
+    def __init__(self, impl, rerun):
+        self.impl, self.rerun = impl, rerun           # rerun(calibration): the check on the calibration
+        self.seen: collections.Counter = collections.Counter()
+        self.calibration: _Calibrating | None = None
+
+    def _calibrate(self) -> _Calibrating:
+        recorder = _Calibrating()
+        _JUDGING.append(recorder)
+        try:
+            self.rerun(self.impl.float32_calibration())
+        except Exception as err:  # noqa: BLE001 -- the assertions it did not reach fall back to the floor
+            recorder.error = f"{type(err).__name__}: {str(err).strip()[:200]}"
+        finally:
+            _JUDGING.pop()
+        return recorder
+
+    def scale(self, quantity: str) -> tuple[float, str]:
+        """(the factor on this assertion's float64 tolerance, what it is derived from, for the message)."""
+        if self.calibration is None:
+            self.calibration = self._calibrate()
+        key = (quantity, self.seen[quantity])
+        self.seen[quantity] += 1
+        r = self.calibration.ratios.get(key)
+        factor = tolerances.FLOAT32_FACTOR
+        if r is not None and math.isfinite(r):
+            return factor * max(1.0, r), (f"where the project's own loss computed in float32 misses by {r:.3g}× the "
+                                          f"float64 tolerance on these inputs ({factor:g} × max(1, {r:.3g}))")
+        why = (f"raised {self.calibration.error}" if r is None and self.calibration.error else
+               "did not reach this assertion" if r is None else "is not finite here")
+        return factor, f"the project's own loss computed in float32 {why}: {factor:g} × the float64 tolerance"
+
+
+def _computes_in_float32(impl) -> bool:
+    """A deep critic loss (spec_tests/deep_variants.py) whose ``precision()`` is "float32"."""
+    precision = getattr(impl, "precision", None)
+    return (callable(precision) and callable(getattr(impl, "float32_calibration", None))
+            and precision() == "float32")
+
+
+def _float32_judge(fn, signature, args, kwargs) -> Float32Judge | None:
+    """The judge of a check call whose implementation (its first argument) computes in float32; None for
+    any other call, and inside a calibration (whose own nested checks are recorded, not judged)."""
+    if _JUDGING and isinstance(_JUDGING[-1], _Calibrating):
+        return None
+    first = next(iter(signature.parameters))
+    impl = args[0] if args else kwargs.get(first)
+    if not _computes_in_float32(impl):
+        return None
+    bound = signature.bind(*args, **kwargs)
+    inputs = copy.deepcopy({k: v for k, v in bound.arguments.items() if k != first})   # before the loss runs
+    return Float32Judge(impl, lambda calibration: fn(**{first: calibration, **copy.deepcopy(inputs)}))
 
 
 # --------------------------------------------------------------------- recording
@@ -265,6 +378,16 @@ def check(fn=None, *, over: str | None = None, symbol: str = "λ", causes: dict 
 
     @functools.wraps(fn)
     def recorded(*args, **kwargs):
+        judge = _float32_judge(fn, signature, args, kwargs)
+        if judge is None:
+            return _recorded(*args, **kwargs)
+        _JUDGING.append(judge)
+        try:
+            return _recorded(*args, **kwargs)
+        finally:
+            _JUDGING.pop()
+
+    def _recorded(*args, **kwargs):
         if not _in_final_replay():
             return fn(*args, **kwargs)
         from spec_tests.counterexamples import render_arguments  # literals of the inputs, taken before the call

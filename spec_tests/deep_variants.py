@@ -309,7 +309,8 @@ class _CriticLossVariant:
                                   alpha=alpha, mu_q=mu_q, target_held_fixed=False)
         q0 = np.full(int(np.prod(shape)), float(mu_q))
         hess = _curvature(lambda points: self._grads(loss, points), q0)
-        flat = _newton_nearest(lambda q: self._value_grad(loss, q, compiled=True)[1], hess, q0)
+        flat = _newton_nearest(lambda q: self._value_grad(loss, q, compiled=True)[1], hess, q0,
+                               rtol=self._newton_rtol())
         return flat.reshape(shape)
 
     def fit_target_network(self, states, actions, rewards, next_states, terminals, policy, p_pseudo, *,
@@ -324,7 +325,7 @@ class _CriticLossVariant:
                                   alpha=alpha, mu_q=mu_q, target_held_fixed=True)
         q0 = np.full(int(np.prod(shape)), float(mu_q))
         jac = _curvature(lambda points: self._grads(loss, points), q0)
-        flat = _fixed_point(lambda q: self._value_grad(loss, q, compiled=True)[1], jac, q0)
+        flat = _fixed_point(lambda q: self._value_grad(loss, q, compiled=True)[1], jac, q0, rtol=self._newton_rtol())
         return flat.reshape(shape)
 
     def _expected_loss(self, flat, q_pred, target, xp, weights, n_pairs: int, *, alpha: float, batch: int,
@@ -401,13 +402,23 @@ class _CriticLossVariant:
 
     def float32_calibration(self) -> _CriticLossVariant:
         """The project's own loss of this framework, computed in float32 (its inputs rounded to float32,
-        its results taken back to float64): what float32 rounding alone does to a correct loss, on the
-        inputs of each check: the yardstick for judging a float32 loss at float32 tolerances (the float32
-        verdict is not built yet: today a float32 loss is judged at the float64 tolerances)."""
-        own = {"torch": "impls.torch_impl.deep.regularisers:cvp_critic_loss",
-               "jax": "impls.jax_impl.deep.regularisers:cvp_critic_loss"}[_framework_of(self.fn)]
-        fn = _in_float32(_load_function(own), self._namespace())
-        return type(self)(fn, own + " (float32)", self.bellman_reduction)
+        its results taken back to float64), under this reduction: what float32 rounding alone does to a
+        correct loss, on the inputs of each check -- the yardstick of a float32 loss's tolerances.
+        ``spec_tests/checks.py`` (``Float32Judge``) runs each check on it once more where ``precision()``
+        is "float32" and judges the loss within ``tolerances.FLOAT32_FACTOR`` times its error."""
+        cached = getattr(self, "_calibration", None)
+        if cached is None:
+            own = {"torch": "impls.torch_impl.deep.regularisers:cvp_critic_loss",
+                   "jax": "impls.jax_impl.deep.regularisers:cvp_critic_loss"}[_framework_of(self.fn)]
+            fn = _in_float32(_load_function(own), self._namespace())
+            cached = self._calibration = type(self)(fn, own + " (float32)", self.bellman_reduction)
+        return cached
+
+    def _newton_rtol(self) -> float:
+        """When the fits' Newton steps stop (relative to 1 + max|Q|): at 1e-13 for a float64 loss; a float32
+        loss's gradient carries float32 rounding, so its steps stop shrinking near 1e-7 and would run to the
+        iteration limit at 1e-13 (the same answer, to rounding, at ten times the cost)."""
+        return 1e-13 if self.precision() == "float64" else _FLOAT32_NEWTON_RTOL
 
     def target_is_detached(self) -> bool:
         """Whether the loss's value depends on its TD target while no gradient flows into the target (a
@@ -426,6 +437,12 @@ class _CriticLossVariant:
         except Exception:  # noqa: BLE001 -- a loss that cannot run here fails its clauses instead
             return False
         return bool(np.isfinite(value) and moved != value and not np.any(grad))
+
+
+#: a float32 loss's fits stop when a Newton step is below this, relative to 1 + max|Q| (float32's rounding
+#: is ~6e-8 relative; the curvature's rank cut stays float64's: gradient differences of a float32 loss
+#: leave the directions it does not see at ~1e-17 of the largest eigenvalue, measured on the suite's problems)
+_FLOAT32_NEWTON_RTOL = 1e-6
 
 
 def _in_float32(fn, xp):

@@ -75,3 +75,20 @@ def range_is_restricted() -> bool:
 #: accuracy is lost is then found by bisection in log10 λ to this many decades (≈ 5 % in λ).
 WELL_CONDITIONED_LAMBDAS = (1e-2, 1.0, 1e2)
 BISECTION_DECADES = 0.02
+
+# ------------------------------------------------------------------ float32 critic losses
+
+#: Float32-aware verdicts (issue 36). A deep critic loss that computes in float32
+#: (``deep_variants._CriticLossVariant.precision``) is judged against tolerances derived from what
+#: float32 rounding does to a correct loss on the same inputs: every check is run once more on the
+#: project's own loss computed in float32 (``float32_calibration``), whose error at each assertion,
+#: in units of the float64 tolerance written there, is r; the float32 loss then passes an assertion
+#: when its error is within FLOAT32_FACTOR · max(1, r) float64 tolerances -- an order of magnitude
+#: of float32 rounding on those very inputs, which a fit's conditioning may amplify far beyond
+#: float32's 1.2e-7 -- plus FLOAT32_ULPS float32 ulps of the expected value: a loss that sums in
+#: another order than the project's (a stack against its rows, say) rounds differently where the
+#: calibration happens to round to the exact answer. A formula error (a prior weight off by 1e-3,
+#: a normaliser off by 2) stays far outside: float32's relative rounding is ~6e-8.
+FLOAT32_FACTOR = 10.0
+FLOAT32_EPS = 2.0 ** -23          # the spacing of float32 numbers at 1 (numpy.finfo(numpy.float32).eps)
+FLOAT32_ULPS = 10

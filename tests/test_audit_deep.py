@@ -34,7 +34,12 @@ EXPECTED = {
     # correct rewrites: ‖x‖² by vector_norm (NaN second derivative at 0), a detached TD target
     f"{VARIANTS}:prior_by_vector_norm": [],
     f"{VARIANTS}:detached_target": [],
+    # issue 36, item 3: float32-aware verdicts -- right up to float32 rounding, and wrong in any precision
+    f"{VARIANTS}:in_float32": [],
+    f"{VARIANTS}:half_normaliser_in_float32": [*LOSS_CLAUSES, "alg:2-target"],
 }
+#: the losses that compute in float32: judged at float32 tolerances, the report's first lines say so
+FLOAT32 = {f"{VARIANTS}:in_float32", f"{VARIANTS}:half_normaliser_in_float32"}
 #: conforms under the target-network reading only (the full-gradient reading's gradient is the semi-gradient)
 TARGET_NETWORK_ONLY = {f"{VARIANTS}:detached_target": ["alg:2", "claim:5", "eq:8"]}
 #: audited by cvp-audit itself (the CLI, one process each); the example variants share one suite run
@@ -186,6 +191,16 @@ def _check_report(path: str, text: str, status: int, clauses: list[str]) -> None
     verdict = next(line for line in text.splitlines() if line.startswith("**Verdict"))
     for cid in want:                                    # named in the verdict, with a counter-example
         assert f"`{cid}`" in verdict and re.search(rf"^### .*`{cid}`", text, flags=re.MULTILINE)
+    head = text.split("**Verdict", 1)[0]                # the first lines state the precision judged at
+    if path in FLOAT32:
+        assert "**Precision: float32** -- the loss computes in float32" in head
+        assert "float32 tolerances derived from float32 rounding of each check's inputs" in head
+        if want:
+            assert verdict.endswith("it is wrong in any precision.")
+        else:
+            assert verdict.startswith("**Verdict: conforms up to float32 rounding** -- ")
+    else:
+        assert "Precision: **float64**" in head and "float32" not in verdict
     if path in TARGET_NETWORK_ONLY:
         assert verdict.startswith("**Verdict: conforms under the target-network reading** -- " + audit.DETACHED)
         for cid in TARGET_NETWORK_ONLY[path]:

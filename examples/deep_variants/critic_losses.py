@@ -11,12 +11,14 @@
     cvp-audit --critic-loss examples.deep_variants.critic_losses:prior_by_vector_norm     conforms
     cvp-audit --critic-loss examples.deep_variants.critic_losses:detached_target          conforms under the
                                                                                           target-network reading
-    cvp-audit --critic-loss examples.deep_variants.critic_losses:in_float32               right up to float32
-                                                                                          rounding (not yet told
-                                                                                          apart: fails at float64
-                                                                                          tolerances today)
+    cvp-audit --critic-loss examples.deep_variants.critic_losses:in_float32               conforms up to float32
+                                                                                          rounding (judged at
+                                                                                          float32 tolerances)
     cvp-audit --critic-loss examples.deep_variants.critic_losses:half_normaliser_in_float32
-                                                                                          wrong in any precision
+                                                                                          eq:4, alg:2, eq:8,
+                                                                                          claim:5, alg:2-target
+                                                                                          fail: wrong in any
+                                                                                          precision
 
 Each is what a deep-variant author would write: network outputs in, loss terms out.
 """
@@ -98,7 +100,8 @@ def in_float32(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Te
                mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
     """Correct, computed in float32 as the trainers run it: its inputs cast to float32 first. Right up to
     float32 rounding (a relative error of ~1e-7, amplified by the fit's conditioning), which the audit's
-    float64 tolerances (1e-8) would call wrong."""
+    float64 tolerances (1e-8) would call wrong; the audit sees that it computes in float32 and judges it
+    at float32 tolerances (spec_tests/tolerances.py: FLOAT32_FACTOR): "conforms up to float32 rounding"."""
     q_pred, td_target, q_pseudo = (x.to(torch.float32) for x in (q_pred, td_target, q_pseudo))
     td = q_pred - td_target
     bellman = (td * td).sum(-1) if bellman_reduction == "sum" else (td * td).mean(-1)
@@ -110,6 +113,6 @@ def in_float32(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Te
 def half_normaliser_in_float32(q_pred: torch.Tensor, td_target: torch.Tensor, q_pseudo: torch.Tensor, *,
                                alpha: float, mu_q: float, n_samples: int, bellman_reduction: str = "sum"):
     """``half_normaliser`` computed in float32: still wrong (an O(1) difference in the prior weight), and
-    float32 tolerances do not hide it."""
+    float32 tolerances do not hide it: the same five clauses fail, "wrong in any precision"."""
     return half_normaliser(*(x.to(torch.float32) for x in (q_pred, td_target, q_pseudo)), alpha=alpha, mu_q=mu_q,
                            n_samples=n_samples, bellman_reduction=bellman_reduction)
