@@ -94,9 +94,15 @@ def tests(session: nox.Session) -> None:
     # The report goes to the session's temporary folder: the committed reports/spec/conformance.md
     # (its test times feed the README's generated timing table) is rewritten by `nox -s spec` only,
     # so that tests/test_readme.py checks the README against what is committed.
-    _run_spec(session, [], out_dir=session.create_tmp())
-    session.run("pytest", "tests", "-q", *session.posargs)
+    # CI_TEST_TIMEOUT: a test that hangs fails alone, with its stack, instead of stopping CI at its
+    # wall-clock limit with nothing said (a Ray test once did); -rs prints why each skip skipped
+    _run_spec(session, [CI_TEST_TIMEOUT], out_dir=session.create_tmp())
+    session.run("pytest", "tests", "-q", "-rs", CI_TEST_TIMEOUT, *session.posargs)
     session.run("python", "-m", "impls.experiments.reproduce", "--smoke", env={"MPLBACKEND": "Agg"})
+
+
+#: pytest-timeout's limit for any one test in CI: the slowest takes about 4 min on a loaded 2-core machine
+CI_TEST_TIMEOUT = "--timeout=1200"
 
 
 @nox.session(python=PYTHON)

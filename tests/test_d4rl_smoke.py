@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from impls.experiments import d4rl, d4rl_profiles
+from impls.experiments import d4rl, d4rl_profiles, runs
 
 
 def _records(runs_dir: Path) -> dict[str, dict]:
@@ -60,13 +60,29 @@ def test_a_rerun_repeats_nothing(inline_out, data_dir, monkeypatch):
 def test_ray_executor_gives_the_runs_of_the_inline_one(inline_out, data_dir, tmp_path, monkeypatch):
     pytest.importorskip("ray")
     monkeypatch.setenv("CVP_DATASETS_DIR", str(data_dir))
-    d4rl.run(tmp_path, smoke=True, executor="ray", workers=2, echo=lambda m: None)
+    try:
+        d4rl.run(tmp_path, smoke=True, executor="ray", workers=2, echo=lambda m: None)
+    except runs.RayUnavailableError as err:   # Ray itself cannot run a task on this machine
+        pytest.skip(f"Ray runs no task here: {err}")
     a, b = _records(inline_out / "runs"), _records(tmp_path / "runs")
     assert set(a) == set(b)
     for run_id in a:   # same seed, same data, one thread: the same training, whichever process ran it
         assert a[run_id]["fingerprint"] == b[run_id]["fingerprint"]
         assert a[run_id]["final_score"] == b[run_id]["final_score"], run_id
         assert a[run_id]["diagnostics"] == b[run_id]["diagnostics"], run_id
+
+
+def test_a_ray_that_runs_no_task_is_an_error_not_a_hang(data_dir, tmp_path, monkeypatch):
+    """The executor's first task is an empty probe; if Ray has not run it within
+    CVP_RAY_START_TIMEOUT_S the run stops with RayUnavailableError (here: a microsecond, which
+    no task round trip meets), no run file is written and the local Ray is shut down."""
+    ray = pytest.importorskip("ray")
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(data_dir))
+    monkeypatch.setenv("CVP_RAY_START_TIMEOUT_S", "1e-6")
+    with pytest.raises(runs.RayUnavailableError, match="ran no task in 0 s"):
+        d4rl.run(tmp_path, smoke=True, executor="ray", workers=1, echo=lambda m: None)
+    assert not list((tmp_path / "runs").glob("*.json"))
+    assert not ray.is_initialized()
 
 
 VMAP_PROFILE = """

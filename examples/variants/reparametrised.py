@@ -47,8 +47,10 @@ class ReparametrisedVariant:
     def gp_posterior(self, x, x_next, rewards, terminals, x_query, *, kernel, lengthscales, kernel_variance,
                      gamma, mu_q, sigma_r2):
         X, Xn, Xq = (np.asarray(v, float) for v in (x, x_next, x_query))
-        g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
         k = lambda A, B: kernel_matrix(kernel, lengthscales, kernel_variance, A, B)  # noqa: E731
+        if len(X) == 0:  # no data: Eq. 3 is the prior (K_R is 0 x 0, its eigenvalues have no max)
+            return np.full(len(Xq), float(mu_q)), k(Xq, Xq)
+        g = np.where(np.asarray(terminals, dtype=bool), 0.0, gamma)
         K_R = k(X, X) - g[None, :] * k(X, Xn) - g[:, None] * k(Xn, X) + np.outer(g, g) * k(Xn, Xn)
         K_QR = k(X, Xq) - g[:, None] * k(Xn, Xq)
         w, U = scipy.linalg.eigh(K_R)

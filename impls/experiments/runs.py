@@ -295,12 +295,19 @@ class RayExecutor:
             # thread settings reach the workers before they import a framework
             ray.init(**kwargs, runtime_env={"env_vars": ray_worker_env()}, log_to_driver=True,
                      configure_logging=False)
+        try:
+            self._check_ray_runs_a_task(started_here)
+        except BaseException:
+            if started_here:
+                ray.shutdown()
+            raise
         remote = ray.remote(num_cpus=1, max_retries=0)(execute)
         pending: dict = {}
         try:
             pending.update({remote.remote(run, str(work_dir)): run for run in runs})
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
+                # a bounded wait, so that Ctrl-C and signals reach the driver between polls
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=RAY_POLL_S)
                 for ref in ready:
                     run = pending.pop(ref)
                     try:
@@ -312,6 +319,38 @@ class RayExecutor:
                 ray.cancel(ref, force=True)
             if started_here:
                 ray.shutdown()
+
+    def _check_ray_runs_a_task(self, started_here: bool) -> None:
+        """Run one empty task (no CPU asked, the job's runtime env) before the runs: a Ray whose
+        workers cannot start (its runtime-env agent or raylet failed, a cluster with no room) takes
+        tasks and never runs them, and ``ray.wait`` would wait for ever (CI stopped that way once)."""
+        ray = self.ray
+        timeout = float(os.environ.get("CVP_RAY_START_TIMEOUT_S", RAY_START_TIMEOUT_S))
+        probe = ray.remote(num_cpus=0, max_retries=0)(_ray_probe).remote()
+        try:
+            ray.get(probe, timeout=timeout)
+        except ray.exceptions.GetTimeoutError:
+            ray.cancel(probe, force=True)
+            where = f"the Ray cluster at {self.address}" if self.address else "the local Ray it started"
+            raise RayUnavailableError(
+                f"{where} ran no task in {timeout:.0f} s (an empty one, asking no CPU): its workers do not "
+                "start. Look in /tmp/ray/session_latest/logs (raylet.err, runtime_env_agent.log), or run "
+                "without Ray (--executor local); CVP_RAY_START_TIMEOUT_S sets this wait. No run was started"
+                + (", and the local Ray was shut down." if started_here else ".")) from None
+
+
+class RayUnavailableError(RuntimeError):
+    """Ray took a task and ran none within ``CVP_RAY_START_TIMEOUT_S``: no run was started."""
+
+
+#: seconds Ray gets to run its first (empty) task before the executor gives up with RayUnavailableError
+RAY_START_TIMEOUT_S = 300.0
+#: seconds between the driver's checks on its running Ray tasks
+RAY_POLL_S = 5.0
+
+
+def _ray_probe() -> int:
+    return os.getpid()
 
 
 #: environment variables that say where data lives: passed on to Ray's workers with WORKER_ENV
