@@ -178,8 +178,14 @@ def final_line(algorithm: str, dataset, result, out: Path, reason: str | None, r
         score = "no evaluation (eval_episodes=0)"
     else:
         score = "no evaluation"
-    return (f"cvp-train: {algorithm} on {dataset.name}: {result.steps} updates ({result.updates_per_s:.1f} upd/s "
-            f"this call); {score}; metrics in {out / 'metrics.jsonl'}, results in {out}")
+    if result.resumed_from >= result.steps:
+        rate = "none this call: it resumed at its end"
+    else:
+        rate = f"{result.updates_per_s:.1f} upd/s this call"
+    if result.updates_per_s_all_calls is not None and result.resumed_from > 0:
+        rate += f", {result.updates_per_s_all_calls:.1f} over all {result.wall_s_all_calls:.0f} s of its training"
+    return (f"cvp-train: {algorithm} on {dataset.name}: {result.steps} updates ({rate}); {score}; "
+            f"metrics in {out / 'metrics.jsonl'}, results in {out}")
 
 
 def main(argv=None) -> int:

@@ -202,3 +202,38 @@ def test_a_checkpoint_written_before_digests_still_resumes(tmp_path, uninterrupt
     res = run(tmp_path, 40)
     assert res.resumed_from == 30
     assert_same_parameters(uninterrupted[0], agent_state(tmp_path / "checkpoint.pt"))
+
+
+def test_a_resumed_run_counts_the_wall_time_of_every_call(tmp_path):
+    """Each checkpoint carries the training wall time spent reaching it; a resumed run's result adds
+    this call's to it (campaign run files recorded only their last segment, and a run resumed at its
+    end read 0.0 updates/s). Bounds from the caller's own clock around each call."""
+    import math
+    import time
+
+    t = time.perf_counter()
+    first = run(tmp_path, 20)
+    first_call = time.perf_counter() - t
+    at_20 = torch.load(tmp_path / "checkpoint.pt", weights_only=False)["train_wall_s"]
+    assert 0 < at_20 <= first.wall_s_all_calls <= first_call   # the checkpoint is written before the call ends
+    t = time.perf_counter()
+    second = run(tmp_path, 40)
+    second_call = time.perf_counter() - t
+    assert second.resumed_from == 20
+    assert second.wall_s_all_calls == pytest.approx(at_20 + second.wall_s)
+    assert second.wall_s < second.wall_s_all_calls <= first_call + second_call
+    assert second.updates_per_s_all_calls == pytest.approx(40 / second.wall_s_all_calls)
+    assert second.updates_per_s == pytest.approx(20 / second.wall_s)
+    at_end = run(tmp_path, 40)                        # resumed at its end: no update, no rate
+    assert at_end.resumed_from == 40 and math.isnan(at_end.updates_per_s)
+    assert at_end.wall_s_all_calls >= torch.load(tmp_path / "checkpoint.pt", weights_only=False)["train_wall_s"]
+
+
+def test_a_checkpoint_from_before_the_wall_time_record_resumes_with_it_unknown(tmp_path):
+    run(tmp_path, 20)
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    del ck["train_wall_s"], ck["digest"]
+    torch.save(ck, tmp_path / "checkpoint.pt")
+    res = run(tmp_path, 40)
+    assert res.resumed_from == 20 and res.wall_s_all_calls is None and res.updates_per_s_all_calls is None
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["train_wall_s"] is None

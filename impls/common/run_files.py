@@ -101,25 +101,45 @@ def read_run_checkpoint(out: Path, fingerprint: str, steps: int, echo=print, con
 
 
 def save_run_checkpoint(out: Path, fingerprint: str, step: int, agent_state: dict, evals: list,
-                        container=None) -> None:
-    """checkpoint.pt of the run at ``step``: the agent's state and the evaluations so far."""
+                        container=None, train_wall_s: float | None = None) -> None:
+    """checkpoint.pt of the run at ``step``: the agent's state, the evaluations so far and
+    ``train_wall_s``, the wall time that training calls spent reaching ``step``, summed over every
+    call that resumed it (None: unknown, an earlier call's checkpoint did not record it)."""
     write_checkpoint(out / CHECKPOINT, {"format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "step": step,
-                                        "agent": agent_state, "evals": evals}, container)
+                                        "agent": agent_state, "evals": evals, "train_wall_s": train_wall_s},
+                     container)
+
+
+def checkpoint_train_wall_s(ck: dict | None) -> float | None:
+    """The training wall time a checkpoint says was spent before it (0 for no checkpoint; None where
+    it was written before checkpoints recorded it)."""
+    if ck is None:
+        return 0.0
+    wall = ck.get("train_wall_s")
+    return None if wall is None else float(wall)
 
 
 def write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, end: int, wall: float,
                  last_diag: dict, evals: list, diverged: str | None = None,
-                 time_s: dict | None = None) -> tuple[float, float, dict]:
+                 time_s: dict | None = None, wall_before: float | None = 0.0) -> tuple[float, float, dict]:
     """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds
-    (``time_s``: :meth:`~impls.common.progress.PhaseClock.summary`). Returns updates/s, updates/s
-    without the evaluation, and the final diagnostics and evaluation."""
-    rate = (end - start) / wall if wall > 0 else float("nan")
+    (``time_s``: :meth:`~impls.common.progress.PhaseClock.summary`); ``wall_before``: the wall time
+    earlier calls spent on steps 0..``start`` (:func:`checkpoint_train_wall_s`; None: unknown).
+    Returns this call's updates/s and updates/s without the evaluation (NaN when this call made no
+    update: a run resumed at its end), and the final diagnostics and evaluation."""
+    done = end - start
+    rate = done / wall if wall > 0 and done > 0 else float("nan")
     no_eval = wall - (time_s or {}).get("eval", 0.0)
-    rate_no_eval = (end - start) / no_eval if no_eval > 0 else float("nan")
+    rate_no_eval = done / no_eval if no_eval > 0 and done > 0 else float("nan")
     final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
+    wall_all = None if wall_before is None else wall_before + wall
     result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
               "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate,
-              "updates_per_s_excluding_eval": rate_no_eval, **({"time_s": time_s} if time_s else {}), **final,
+              "updates_per_s_excluding_eval": rate_no_eval,
+              # over every call that trained this run (resumed runs: every segment), None if one is unknown
+              "wall_s_all_calls": wall_all,
+              "updates_per_s_all_calls": end / wall_all if wall_all and end > 0 else None,
+              **({"time_s": time_s} if time_s else {}), **final,
               "evals": evals, **({"diverged": diverged} if diverged else {})}
     atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
     return rate, rate_no_eval, final

@@ -71,6 +71,7 @@ from impls.common.provenance import git_commit
 from impls.common.run_files import (
     RunDirectoryMismatch,
     atomic_write_text,
+    checkpoint_train_wall_s,
     read_run_checkpoint,
     run_fingerprint,
     save_run_checkpoint,
@@ -101,6 +102,10 @@ class TrainResult:
     agent: object = None            # the trained agent (not serialised)
     time_s: dict | None = None      # where this call's wall time went (:class:`PhaseClock`)
     updates_per_s_excluding_eval: float = float("nan")   # updates / (wall - evaluation), this call
+    # wall time of every call that trained this run, resumed ones included (None: a checkpoint from
+    # before checkpoints recorded it), and all its updates over it
+    wall_s_all_calls: float | None = None
+    updates_per_s_all_calls: float | None = None
 
 
 def evaluate(agent, dataset, episodes: int, seed: int) -> dict:
@@ -232,6 +237,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
         trainer = make_trainer(data)
         checkpoints = [read_run_checkpoint(out, fp, rc0.steps, echo, fw) for out, fp in zip(outs, fingerprints)]
         evals: list[list[dict]] = [[] for _ in seeds]
+        wall_before = [checkpoint_train_wall_s(ck) for ck in checkpoints]   # earlier calls' training time
         start = 0
         if any(ck is not None for ck in checkpoints):
             steps_at = {None if ck is None else int(ck["step"]) for ck in checkpoints}
@@ -255,6 +261,9 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
         clock = PhaseClock()
         t0 = time.perf_counter()
         step = start
+
+        def wall_so_far(i: int) -> float | None:
+            return None if wall_before[i] is None else wall_before[i] + time.perf_counter() - t0
         with contextlib.ExitStack() as stack:
             files = [stack.enter_context((out / "metrics.jsonl").open("a")) for out in outs]
             for live in lives:
@@ -286,7 +295,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                             active.remove(i)
                             with clock("checkpoint"):
                                 save_run_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(),
-                                                 evals[i], fw)
+                                                    evals[i], fw, train_wall_s=wall_so_far(i))
                             continue
                     ev = None
                     with clock("eval"):
@@ -301,7 +310,7 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
                     if _checkpoint_due(step, rc0):
                         with clock("checkpoint"):
                             save_run_checkpoint(outs[i], fingerprints[i], step, trainer.agent(i).state_dict(), evals[i],
-                                             fw)
+                                                fw, train_wall_s=wall_so_far(i))
                 progress.update(step, force=step == rc0.steps)
         progress.close()
         wall = time.perf_counter() - t0
@@ -310,10 +319,13 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
         for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
             end = int(last_diag[i]["step"]) if i in diverged else step
             rate, rate_no_eval, final = write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
-                                                      last_diag[i], evals[i], diverged.get(i), time_s)
+                                                      last_diag[i], evals[i], diverged.get(i), time_s,
+                                                      wall_before=wall_before[i])
+            wall_all = None if wall_before[i] is None else wall_before[i] + wall
             results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
                                        agent=trainer.agent(i), time_s=time_s,
-                                       updates_per_s_excluding_eval=rate_no_eval))
+                                       updates_per_s_excluding_eval=rate_no_eval, wall_s_all_calls=wall_all,
+                                       updates_per_s_all_calls=end / wall_all if wall_all and end > 0 else None))
         return results
 
 

@@ -22,6 +22,7 @@ from the run files.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -126,6 +127,10 @@ def execute_seed_batch(batch: tuple, logger=None, *, work_dir: Path) -> list[tup
             for run, (algo_cfg, rc), out, res in zip(batch, configs, outs, results)]
 
 
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
 def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged: dict | None, result,
             train_wall: float) -> dict:
     """A run's record from its training directory (metrics, evaluations, divergence); ``prepared``: the
@@ -145,9 +150,15 @@ def _record(run: D4RLRun, algo_cfg, run_cfg, data, prepared, out: Path, diverged
                           "provenance": data.provenance, "ref_min_score": data.ref_min_score,
                           "ref_max_score": data.ref_max_score, "ref_source": data.ref_source},
               "updates": int(diags["step"][-1]) if diverged and diags["step"] else int(run_cfg.steps),
-              "updates_per_s": result.updates_per_s if result else None, "train_wall_s": train_wall,
+              # this call's rate (None if it made no update: resumed at its end) and its wall time
+              "updates_per_s": _finite(result.updates_per_s) if result else None, "train_wall_s": train_wall,
               # the loop's own rate (evaluation excluded) and where its time went: beside nox -s bench's rate
-              "updates_per_s_excluding_eval": result.updates_per_s_excluding_eval if result else None,
+              "updates_per_s_excluding_eval": _finite(result.updates_per_s_excluding_eval) if result else None,
+              # over every call that trained the run (a resumed run: all its segments; None: a segment's
+              # checkpoint predates the record, or the run diverged)
+              "resumed_from": result.resumed_from if result else None,
+              "train_wall_s_all_calls": result.wall_s_all_calls if result else None,
+              "updates_per_s_all_calls": result.updates_per_s_all_calls if result else None,
               "loop_time_s": result.time_s if result else None,
               "eval": evals, "diagnostics": diags,
               "final_score": float(scores[-1]) if scores else None, "diverged": diverged,

@@ -54,6 +54,37 @@ GPU_BENCH = REPO / "reports" / "bench" / "gpu.json"
 TUNE_ALPHA_DIR = REPO / "reports" / "tune_alpha"    # cvp-tune-alpha's committed validations (App. H's rule at 4k)
 
 
+def _all_calls_wall(r: dict) -> float | None:
+    """A run's training wall time over every call that trained it, where its record knows it. A record
+    from before ``train_wall_s_all_calls`` existed knows it when its one call made all the run's
+    updates (that call's rate x its wall time covers them): it was never resumed."""
+    if "train_wall_s_all_calls" in r:
+        wall = r["train_wall_s_all_calls"]
+        return None if wall is None else float(wall)
+    rate, wall, updates = r.get("updates_per_s"), r.get("train_wall_s"), r.get("updates")
+    if rate and wall and updates and rate * wall >= 0.95 * updates:
+        return float(wall)
+    return None
+
+
+def wall_cell(r: dict) -> str:
+    wall = _all_calls_wall(r)
+    if wall is not None:
+        return fmt(wall + max(0.0, float(r.get("wall_s") or 0) - float(r.get("train_wall_s") or 0)), 0)
+    return "≥ " + fmt(r.get("wall_s"), 0)
+
+
+def total_compute_line(runs: dict) -> str:
+    """The compute the run files account for: each run's every training call where its record knows
+    them, else the wall time of the call that finished it (a lower bound for a resumed run)."""
+    known = [r for r in runs.values() if _all_calls_wall(r) is not None]
+    total = sum(float(r.get("wall_s") or 0) - float(r.get("train_wall_s") or 0) + _all_calls_wall(r) for r in known)
+    total += sum(float(r.get("wall_s") or 0) for r in runs.values() if _all_calls_wall(r) is None)
+    partial = len(runs) - len(known)
+    why = (f"; {partial} of the {len(runs)} run files count only the call that finished them (resumed runs written "
+           "before run files recorded every call's time, or diverged): a lower bound") if partial else ""
+    return f"- Total compute (sum of each run's wall time): {total / 3600:.2f} h ({total:.0f} s){why}."
+
 def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     name = profile.get("profile", "?")
     commits = sorted({str(r.get("commit")) for r in runs.values()})
@@ -66,8 +97,7 @@ def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
              f"- Runs done: **{len(done)} of {len(plan)}** planned.",
              f"- Commit(s) of the runs: {', '.join(commits) or '—'}.",
              f"- Versions: {'; '.join(versions) or '—'}.",
-             (f"- Total compute (sum of wall_s): {sum(float(r.get('wall_s') or 0) for r in runs.values()) / 3600:.2f} h "
-              f"({sum(float(r.get('wall_s') or 0) for r in runs.values()):.0f} s)."),
+             total_compute_line(runs),
              (f"- Profile settings: {profile.get('steps', '?')} updates, eval every {profile.get('eval_every', '?')} "
               f"updates with {profile.get('eval_episodes', '?')} episodes, seeds {profile.get('seeds', '?')}, "
               f"overrides {profile.get('overrides', {})}.")]
@@ -159,7 +189,9 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
               ("updates/s: the training call's updates over its wall time; without evaluation: over its wall time "
                "less the evaluation episodes, and the share of that time in the update steps themselves (the rest: "
                "logging, checkpoints, the loop's bookkeeping), from the loop's phase clock (`loop_time_s`; runs "
-               "recorded before it have none)."), "",
+               "recorded before it have none). A run resumed from a checkpoint: these are its last call's (— where "
+               "that call resumed at the end and made no update); wall (s) is every call's, where its checkpoints "
+               "recorded them (`train_wall_s_all_calls`), else the last call's, marked ≥."), "",
               ("| run | groups | final score | updates | updates/s | updates/s without evaluation | in updates (%) | "
                "wall (s) | diverged |"), "|---|---|---|---|---|---|---|---|---|"]
     for run_id, r in sorted(runs.items()):
@@ -169,7 +201,7 @@ def write(out_dir: Path, profile: dict, plan: list[dict], full_plan: list[dict] 
         in_updates = 100 * phases["updates"] / no_eval if phases and no_eval > 0 else None
         lines.append(f"| {run_id} | {', '.join(r.get('groups', []))} | {fmt(r.get('final_score'))} | {r.get('updates')} | "
                      f"{fmt(r.get('updates_per_s'), 2)} | {fmt(r.get('updates_per_s_excluding_eval'), 2)} | "
-                     f"{fmt(in_updates, 1)} | {fmt(r.get('wall_s'), 0)} | {div} |")
+                     f"{fmt(in_updates, 1)} | {wall_cell(r)} | {div} |")
 
     report = report_path(out_dir, name)
     report.write_text("\n".join(lines) + "\n")
