@@ -74,7 +74,7 @@ def _run_spec(session: nox.Session, pytest_args: list[str], out_dir: str | None 
                       success_codes=[0, 1])
     if ran is None:  # nox --install-only: nothing ran, so there is no results file to read
         return
-    session.run("python", "-m", "spec_tests.report", "--results", results, *report)
+    session.run("python", "-m", "spec_tests.tools.conformance_report", "--results", results, *report)
     with open(results) as fh:
         if json.load(fh)["meta"]["exitstatus"] != 0:
             session.error("the spec suite failed; see reports/spec/conformance.md")

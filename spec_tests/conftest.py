@@ -21,8 +21,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, settings
 
 from impls.common.provenance import git_commit, package_versions
-from impls.contract import BUILTIN, ImplementationNotFound, load_implementation
 from reference.clauses import VALIDATION_CLAUSES, get_clause
+from reference.contract import BUILTIN, ImplementationNotFound, load_implementation
 from spec_tests import checks, deep_variants, domain, marks, tolerances
 
 _COMMON = dict(deadline=None, print_blob=True,

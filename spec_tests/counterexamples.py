@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from impls.contract import BUILTIN
+from reference.contract import BUILTIN
 
 LINE = 88  # the snippet's line length: shorter containers stay on one line
 

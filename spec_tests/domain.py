@@ -23,6 +23,7 @@ from __future__ import annotations
 import collections
 
 from reference.mdp import TabularDataset, TabularMDP
+from spec_tests.strategies import GPProblem, TabularProblem, next_action_matters
 
 #: pytest node id -> {"gammas": set, "terminals": set, "duplicates": set, "n_actions": set}
 FEATURES = ("gammas", "terminals", "duplicates", "n_actions", "n_states", "n_transitions", "next_action")
@@ -49,11 +50,6 @@ def _dataset_features(cell: dict, dataset: TabularDataset) -> None:
 
 def record(nodeid: str, kwargs: dict) -> None:
     """Note the domain features of one example's arguments (problems, MDPs, a bare γ)."""
-    from spec_tests.strategies import (  # here: strategies imports marks, marks imports us
-        GPProblem,
-        TabularProblem,
-    )
-
     cell = DRAWN[nodeid]
     items = list(kwargs.items())
     while items:
@@ -63,7 +59,6 @@ def record(nodeid: str, kwargs: dict) -> None:
         elif isinstance(value, TabularDataset):
             _dataset_features(cell, value)
         elif isinstance(value, TabularProblem):
-            from spec_tests.strategies import next_action_matters
             cell["gammas"].add(value.gamma)
             _dataset_features(cell, value.dataset)
             cell["next_action"].add(next_action_matters(value))

@@ -266,7 +266,7 @@ def flat(problem: TabularProblem, s, a):
 class MalformedCall:
     """A contract call with exactly one defect (``spec_tests/test_validation.py``).
 
-    ``valid`` is the call before the defect (it passes ``impls.validation``); ``kwargs`` the
+    ``valid`` is the call before the defect (it passes ``reference.validation``); ``kwargs`` the
     call with it; an implementation must raise a ValueError whose message names one of
     ``arguments`` (usually one; an empty batch may be blamed on any of its arrays).
     """

@@ -1,6 +1,6 @@
 """Input validation: malformed input gets a clear error, never a result.
 
-Not a clause of the paper but the contract's domain (``impls/validation.py``): for every
+Not a clause of the paper but the contract's domain (``reference/validation.py``): for every
 contract method and every kind of defect in ``spec_tests.strategies.DEFECTS`` -- wrong
 lengths and shapes, out-of-range indices, NaN or inf, σ² ≤ 0, γ outside [0, 1), an empty
 batch, the wrong number of Alg. 2 pseudo pairs -- Hypothesis draws a valid call, breaks
@@ -18,7 +18,7 @@ import pytest
 from hypothesis import Phase, given, settings
 from hypothesis import strategies as st
 
-from impls import validation
+from reference import validation
 from spec_tests.marks import clause
 from spec_tests.strategies import DEFECTS, MalformedCall, malformed_calls
 

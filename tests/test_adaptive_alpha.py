@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from examples.deep_variants import agents as factories
-from spec_tests import agent_audit
+from spec_tests.tools import agent_audit
 
 
 def _problem(seed=3):

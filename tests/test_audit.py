@@ -8,7 +8,7 @@
   options in any order, partial runs, the contract check, byte-identical reruns under `ci`.
 
 Audits here use the `quick` profile (no shrinking) or a narrow selection to stay within CI's
-budget; `python -m spec_tests.audit_examples` writes the shipped reports with `ci`.
+budget; `python -m spec_tests.tools.audit_examples` writes the shipped reports with `ci`.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import pytest
 
-from spec_tests import audit
-from spec_tests.audit_examples import example_targets
 from spec_tests.counterexamples import REFERENCE_IMPORT, variant_import
+from spec_tests.tools import audit
+from spec_tests.tools.audit_examples import example_targets
 
 ROOT = Path(__file__).resolve().parent.parent
 REPORTS = ROOT / "reports" / "audit"

@@ -1,4 +1,4 @@
-"""`cvp-audit --agent`'s one-step clauses (spec_tests/agent_audit.py): one update of the torch CVP-SAC on a
+"""`cvp-audit --agent`'s one-step clauses (spec_tests/tools/agent_audit.py): one update of the torch CVP-SAC on a
 problem small enough to work out by hand (the recorded gradients, Adam's first step, the Polyak average),
 each clause against hand-made wrong updates, the project's agents holding every clause, and the known-bad
 variants of examples/deep_variants/ failing theirs with a counter-example that pastes and reproduces."""
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from reference.mdp import TabularDataset
-from spec_tests import agent_audit, audit
 from spec_tests.checks import CheckFailure
+from spec_tests.tools import agent_audit, audit
 
 ROOT = Path(__file__).resolve().parent.parent
 TORCH, JAX = "examples.deep_variants.agents", "examples.deep_variants.jax_agents"

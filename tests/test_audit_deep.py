@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from reference import impl as reference_impl
-from spec_tests import audit, deep_variants
+from spec_tests import deep_variants
 from spec_tests.deep_variants import critic_loss_variant
+from spec_tests.tools import audit
 
 ROOT = Path(__file__).resolve().parent.parent
 LOSS_CLAUSES = ["alg:2", "claim:5", "eq:4", "eq:8"]
@@ -95,7 +96,7 @@ def test_mean_reduction_is_the_sum_loss_at_batch_times_alpha():
     assert deep_variants.eq8_alpha(alpha, "sum", batch) == pytest.approx(2 * alpha)
     assert deep_variants.eq8_alpha(alpha, "mean", batch) == pytest.approx(2 * batch * alpha)
     from reference.mdp import TabularDataset
-    from spec_tests import agent_audit
+    from spec_tests.tools import agent_audit
 
     data = TabularDataset(n_states=1, n_actions=1, states=(0,) * batch, actions=(0,) * batch, rewards=(0.0,) * batch,
                           next_states=(0,) * batch, terminals=(True,) * batch)
@@ -276,7 +277,7 @@ def test_usage_errors_name_the_fix(tmp_path, capsys):
 
 
 def test_semi_gradient_bias_report_is_zero_without_bootstrapping_and_positive_with_it():
-    from spec_tests import semi_gradient_bias
+    from spec_tests.tools import semi_gradient_bias
 
     none, some = semi_gradient_bias.measure(20, seed=1, gammas=(0.0, 0.9), alphas=(1.0,))
     assert none["abs"][-1] < 1e-9                 # γ = 0: semi-gradient = gradient (Eq. 8's minimiser)
@@ -320,7 +321,7 @@ def test_agent_audit_matches_the_harness_directly():
     """The harness's closed forms for one problem, computed here from the transitions by hand: Alg. 2's
     prior on the whole dataset is p = C/(2N) with α_ref = 2Nα ("mean" reduction)."""
     from reference.mdp import TabularDataset
-    from spec_tests import agent_audit
+    from spec_tests.tools import agent_audit
 
     data = TabularDataset(n_states=2, n_actions=2, states=(0, 0, 1), actions=(0, 1, 1), rewards=(1.0, 0.0, 0.5),
                           next_states=(1, 1, 0), terminals=(False, True, False))

@@ -8,7 +8,7 @@ two generators of random problems (item 7).
   whose report says in its first lines that the range was restricted;
 * the project's reference still conforms on the full range;
 * the bisection itself, on checks whose thresholds are known in closed form;
-* the deterministic-MDP generator of ``spec_tests/semi_gradient_bias.py`` gives one next state and one
+* the deterministic-MDP generator of ``spec_tests/tools/semi_gradient_bias.py`` gives one next state and one
   reward per (s, a), and the report shows both generators.
 
 Audits use the `quick` profile (no shrinking), as tests/test_audit.py does.
@@ -24,8 +24,9 @@ import pytest
 from hypothesis import find
 from hypothesis.errors import NoSuchExample
 
-from spec_tests import audit, checks, exact, semi_gradient_bias, tolerances
+from spec_tests import checks, exact, tolerances
 from spec_tests.strategies import lambdas_any_scale
+from spec_tests.tools import audit, semi_gradient_bias
 
 #: target -> (report name, the accuracy-over-λ clause, how its λ is written, its check function)
 FRAGILE = {

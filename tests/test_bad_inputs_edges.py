@@ -1,12 +1,12 @@
 """Issue 22's edge cases: every built-in implementation gives the exact answer or the clear error
-(``spec_tests/bad_inputs.py``'s edge table, judged against rational arithmetic)."""
+(``spec_tests/tools/bad_inputs.py``'s edge table, judged against rational arithmetic)."""
 
 from __future__ import annotations
 
 import pytest
 
-from impls.contract import BUILTIN, load_implementation
-from spec_tests import bad_inputs
+from reference.contract import BUILTIN, load_implementation
+from spec_tests.tools import bad_inputs
 
 
 @pytest.mark.parametrize("name", BUILTIN)

@@ -17,7 +17,7 @@ from impls.common.checkpoints import CheckpointDamaged
 from impls.common.run_files import RunDirectoryMismatch
 from impls.common.training import train
 from impls.data.offline import OfflineDataset
-from impls.train_bad_inputs import tiny_maze_transitions
+from spec_tests.tools.train_bad_inputs import tiny_maze_transitions
 
 NET = {"actor_hidden": (16, 16), "critic_hidden": (16, 16), "batch_size": 16}
 

@@ -12,7 +12,7 @@ import torch
 from impls.common import deep_configs as dc
 from impls.common.preprocess import prepare
 from impls.data.offline import OfflineDataset
-from impls.torch_impl.deep import fast_sac, regularisers
+from impls.torch_impl.deep import networks, regularisers
 from impls.torch_impl.deep.agents import make_agent
 
 
@@ -91,8 +91,8 @@ def test_hand_written_backward_equals_autograd():
     biases = [torch.randn(C, 1, H, dtype=torch.float64), torch.randn(C, 1, H, dtype=torch.float64),
               torch.randn(C, 1, 1, dtype=torch.float64)]
     x, g = torch.randn(P, d, dtype=torch.float64), torch.randn(C, P, dtype=torch.float64)
-    q, acts, h_out = fast_sac.pseudo_forward(weights, biases, x, torch.float64)
-    dW, db = fast_sac.pseudo_backward(weights, acts, h_out, g, torch.float64)
+    q, acts, h_out = networks.pseudo_forward(weights, biases, x, torch.float64)
+    dW, db = networks.pseudo_backward(weights, acts, h_out, g, torch.float64)
     params = [p.clone().requires_grad_() for p in (*weights, *biases)]
     h = x.unsqueeze(0).expand(C, -1, -1)
     for W, b in zip(params[:2], params[3:5]):
@@ -153,12 +153,12 @@ def test_pseudo_pass_with_rounded_output_keeps_q_minus_mu_relative():
     weights = [torch.randn(C, d, H) / d ** 0.5, torch.randn(C, H, H) / H ** 0.5, torch.randn(C, H, 1) / H ** 0.5]
     biases = [torch.zeros(C, 1, H), torch.zeros(C, 1, H), torch.full((C, 1, 1), mu)]
     x = torch.randn(P, d)
-    q32, _, _ = fast_sac.pseudo_forward(weights, biases, x, torch.float32)
-    q16, acts, h_out = fast_sac.pseudo_forward(weights, biases, x, torch.bfloat16, round_output=True, mu_q=mu)
+    q32, _, _ = networks.pseudo_forward(weights, biases, x, torch.float32)
+    q16, acts, h_out = networks.pseudo_forward(weights, biases, x, torch.bfloat16, round_output=True, mu_q=mu)
     dev32, dev16 = q32 - mu, q16 - mu
     assert float(dev32.abs().max()) < 10                                  # Q - μ_Q is of order 1
     assert float((dev16 - dev32).abs().max()) < 0.05 * float(dev32.abs().max())
-    dW, _db = fast_sac.pseudo_backward(weights, acts, h_out, torch.ones(C, P), torch.bfloat16)
+    dW, _db = networks.pseudo_backward(weights, acts, h_out, torch.ones(C, P), torch.bfloat16)
     assert [w.shape for w in dW] == [w.shape for w in weights] and all(w.dtype == torch.float32 for w in dW)
 
 

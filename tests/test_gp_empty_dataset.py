@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from impls.contract import ImplementationNotFound, load_implementation
+from reference.contract import ImplementationNotFound, load_implementation
 
 QUERIES = np.array([[0.1, -0.4, 0.7], [0.6, 0.3, -0.2], [0.1, -0.4, 0.7]])  # first and last equal
 LENGTHSCALES = (0.5, 1.0, 2.0)

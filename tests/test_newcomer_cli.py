@@ -23,7 +23,7 @@ from impls.common.stability import Verdict
 from impls.common.training import train
 from impls.data.offline import OfflineDataset
 from impls.train import main
-from impls.train_bad_inputs import tiny_maze_transitions
+from spec_tests.tools.train_bad_inputs import tiny_maze_transitions
 
 MAZE = "cvp/ContinuousMaze-v0"
 TINY = ["progress=false", "num_threads=1", "batch_size=16", "actor_hidden=[8,8]", "critic_hidden=[8,8]"]
@@ -256,7 +256,7 @@ def _parsers() -> dict[str, argparse.ArgumentParser]:
     from impls.data import cli as datasets_cli
     from impls.experiments import tune_alpha
     from impls.train import build_parser
-    from spec_tests import audit
+    from spec_tests.tools import audit
 
     return {"cvp-train": build_parser(), "cvp-tune-alpha": tune_alpha.build_parser(),
             "cvp-datasets": datasets_cli.build_parser(), "cvp-audit": audit._parser()}

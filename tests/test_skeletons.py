@@ -7,7 +7,7 @@ import ast
 
 import pytest
 
-from spec_tests import audit, skeletons
+from spec_tests.tools import audit, skeletons
 
 
 @pytest.mark.parametrize("kind", skeletons.KINDS)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-from spec_tests import report
+from spec_tests.tools import conformance_report as report
 
 
 def _results(commit: str, finished: str, seconds: float, outcome: str = "passed") -> dict:

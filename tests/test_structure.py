@@ -1,7 +1,8 @@
-"""The shape of ``impls/``, read from its source (nothing is imported): no module over 700 lines, no
-import cycle (between packages or inside one, function-level imports counted), and an import inside a
-function only where an optional dependency (or a module that loads one) is the reason, with a comment
-saying so."""
+"""The shape of the code, read from its source (nothing is imported): no ``impls/`` module over 700
+lines; no import cycle in the project (between packages or inside one, function-level imports
+counted); the spec suite's tools above its library; and, in ``impls/``, an import inside a function
+only where an optional dependency (or a module that loads one) is the reason, with a comment saying
+so."""
 
 from __future__ import annotations
 
@@ -25,9 +26,13 @@ PLATFORM_ONLY = {"fcntl"}
 IMPORT_ORDER_MATTERS = {"impls.experiments.calibration"}
 
 
+#: the project's first-party packages (tests/ aside): the import graph the cycle test reads
+PACKAGES = ("reference", "impls", "spec_tests", "examples", "benchmarks")
+
+
 def _modules() -> dict[str, Path]:
     out = {}
-    for path in sorted(IMPLS.rglob("*.py")):
+    for path in sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")):
         parts = list(path.relative_to(ROOT).with_suffix("").parts)
         if parts[-1] == "__init__":
             parts = parts[:-1]
@@ -36,6 +41,7 @@ def _modules() -> dict[str, Path]:
 
 
 MODULES = _modules()
+IMPLS_MODULES = [m for m in MODULES if m == "impls" or m.startswith("impls.")]
 TREES = {name: ast.parse(path.read_text()) for name, path in MODULES.items()}
 
 
@@ -154,18 +160,33 @@ def _has_reason(lines: list[str], lineno: int) -> bool:
 
 
 def test_no_impls_module_exceeds_700_lines():
-    sizes = {m: len(p.read_text().splitlines()) for m, p in MODULES.items()}
+    sizes = {m: len(MODULES[m].read_text().splitlines()) for m in IMPLS_MODULES}
     assert not {m: n for m, n in sizes.items() if n > MAX_LINES}, f"modules over {MAX_LINES} lines"
 
 
-def test_the_impls_import_graph_has_no_cycle():
+def test_the_import_graph_has_no_cycle():
+    """Over every first-party package (reference, impls, spec_tests, examples, benchmarks), between
+    packages and inside one."""
     assert _cycles(_graph(function_level=False)) == []
     assert _cycles(_graph(function_level=True)) == [], "a cycle hidden by function-level imports"
 
 
+def test_the_suite_s_tools_sit_above_its_library():
+    """spec_tests/tools (the command-line tools) imports the spec suite's library; nothing outside
+    tools imports a tool, and no runtime package (reference, impls) imports the spec suite."""
+    edges = _graph(function_level=True)
+    upward = sorted(f"{m} -> {t}" for m in MODULES for t in edges[m]
+                    if t.startswith("spec_tests.tools") and not m.startswith("spec_tests.tools"))
+    assert not upward, upward
+    runtime = sorted(f"{m} -> {t}" for m in MODULES for t in edges[m]
+                     if m.split(".")[0] in ("reference", "impls") and t.split(".")[0] == "spec_tests")
+    assert not runtime, runtime
+
+
 def test_function_level_imports_load_an_optional_dependency_and_say_why():
     unjustified, silent = [], []
-    for m, path in MODULES.items():
+    for m in IMPLS_MODULES:
+        path = MODULES[m]
         lines = path.read_text().splitlines()
         for node, inside in _imports(m):
             if not inside:
@@ -193,3 +214,5 @@ def test_the_checks_see_what_they_check():
     assert _loads_optional("impls.data.builtin") >= {"gymnasium"}
     assert not _loads_optional("impls.common.training")
     assert _cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
+    assert "spec_tests.tools.conformance_report" in top["spec_tests.tools.audit"]
+    assert "reference.validation" in top["impls.torch_impl"]

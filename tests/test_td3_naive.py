@@ -1,4 +1,4 @@
-"""App. D's naive TD3 (impls/baselines/td3_naive.py): a configuration of the one deep TD3 agent.
+"""App. D's naive TD3 (impls/experiments/td3_naive.py): a configuration of the one deep TD3 agent.
 Small networks, few steps."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from impls.baselines.td3_naive import NaiveTD3Config, app_d_config, train_td3_naive
 from impls.common.deep_configs import TD3Config, algorithm_config
 from impls.data.gp_datasets import mountain_car_expert_dataset
+from impls.experiments.td3_naive import NaiveTD3Config, app_d_config, train_td3_naive
 
 SMALL = {"hidden": (16, 16), "log_every": 10, "num_threads": 1}
 
@@ -38,7 +38,7 @@ def test_one_td3_update_in_the_tree():
     """The baseline trains the deep agent (no update of its own)."""
     from pathlib import Path
 
-    import impls.baselines.td3_naive as mod
+    import impls.experiments.td3_naive as mod
 
     src = Path(mod.__file__).read_text()
     assert "backward" not in src and "optim" not in src

@@ -224,9 +224,9 @@ def test_the_library_entry_point_validates_too(tmp_path):
 # ---------------------------------------------------------------- the bad-input table's cases
 
 def test_the_bad_input_cases_run_and_now_fail_cleanly():
-    """impls/train_bad_inputs (the cvp-train rows of spec_tests.bad_inputs): every case has its
+    """spec_tests/tools/train_bad_inputs (the cvp-train rows of spec_tests.tools.bad_inputs): every case has its
     measured before; two run end to end in a subprocess."""
-    from impls import train_bad_inputs as tbi
+    from spec_tests.tools import train_bad_inputs as tbi
 
     cases = {c["name"]: c for c in tbi.cases()}
     assert len(cases) == len(tbi.cases()) and all(c["before"].startswith("exit ") for c in cases.values())

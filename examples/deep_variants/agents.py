@@ -18,7 +18,7 @@
 
 The last four pass the end-point clause (``alg:2-target``: 4000 full-batch updates with a
 deterministic policy leave them where the correct agent ends) and are caught by the one-step
-clauses (spec_tests/agent_audit.py).
+clauses (spec_tests/tools/agent_audit.py).
 
 Each factory builds the agent class the trainer uses (``SACAgent`` on its faithful update path,
 ``TD3Agent``) with the audit's settings and swaps in a tabular critic (one entry per state-action,
@@ -35,7 +35,7 @@ deterministic actor outputs a score vector (one-hot π(s) when deterministic; 0.
 π(·|s), -1 elsewhere when stochastic), which the tabular critic reads at its arg-max: TD3's own
 noise (σ_a for the pseudo actions, the target smoothing for a') then draws from the support.
 
-The one-step hooks (``agent.audit_probe``, the contract in spec_tests/agent_audit.py): the twin
+The one-step hooks (``agent.audit_probe``, the contract in spec_tests/tools/agent_audit.py): the twin
 tables and their targets read and set as (2, |S|, |A|) arrays, and a record of every evaluation
 of the tabular critics -- states, actions, the values read, the gradient the update's losses
 sent back to them, and which term made it ("bellman": the critic loss's Q(s, a); "prior": its
@@ -151,7 +151,7 @@ class FixedPolicy(torch.nn.Module):
 
 
 class TorchTabularProbe:
-    """The one-step hooks of a torch agent on :class:`TabularCritics` (spec_tests/agent_audit.py)."""
+    """The one-step hooks of a torch agent on :class:`TabularCritics` (spec_tests/tools/agent_audit.py)."""
 
     def __init__(self, agent):
         self.agent = agent

@@ -20,7 +20,7 @@ that update through its network hook (``sac.Networks``): the critics are one tab
 log π = 0. The losses, optimisers, targets and update order are the agent's own; only the networks
 differ. The torch factories are in ``agents.py``.
 
-The one-step hooks (``agent.audit_probe``, spec_tests/agent_audit.py): the tables are the state's
+The one-step hooks (``agent.audit_probe``, spec_tests/tools/agent_audit.py): the tables are the state's
 ``critics`` / ``target_critics`` leaves. While recording, the update runs with networks that report
 every critic evaluation to the host (``jax.debug.callback``): the calls through ``Networks.q`` (the
 actor loss, the TD target) with their values, and the critic loss's one call on the data rows and
@@ -177,7 +177,7 @@ def _networks(recording: bool = False, cls=None):
 
 
 class JaxTabularProbe:
-    """The one-step hooks of the jax agent on the tabular critic (spec_tests/agent_audit.py)."""
+    """The one-step hooks of the jax agent on the tabular critic (spec_tests/tools/agent_audit.py)."""
 
     def __init__(self, agent, recording_networks):
         self.agent, self.recording_networks, self.plain_networks = agent, recording_networks, agent.networks

@@ -21,10 +21,10 @@ import numpy as np
 import scipy.linalg
 
 from examples.variants._tabular import design
-from impls.validation import validate_inputs
+from reference.validation import validate_inputs
 
 
-@validate_inputs  # malformed input gets the contract's clear ValueError (impls/validation.py)
+@validate_inputs  # malformed input gets the contract's clear ValueError (reference/validation.py)
 class Eq6NormalEquations:
     name = "eq6-normal-equations"
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 from examples.variants._tabular import design
-from impls.validation import validate_inputs
+from reference.validation import validate_inputs
 
 
-@validate_inputs  # malformed input gets the contract's clear ValueError (impls/validation.py)
+@validate_inputs  # malformed input gets the contract's clear ValueError (reference/validation.py)
 class Eq8NearestZero:
     name = "eq8-nearest-zero"
 

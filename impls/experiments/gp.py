@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from impls import resources
-from impls.baselines.td3_naive import train_td3_naive
 from impls.common.actors import mlp_actor_numpy, mlp_init
 from impls.common.deep_configs import build_configs
 from impls.common.preprocess import prepare
@@ -34,6 +33,7 @@ from impls.common.stability import stability_scale
 from impls.common.training import TrainingDiverged, train
 from impls.data import loaders
 from impls.experiments import gp_report, runs
+from impls.experiments.td3_naive import train_td3_naive
 
 CONFIG_DIR = resources.config_dir()          # the shipped experiment configs (importlib.resources)
 
@@ -378,7 +378,7 @@ def _mc_actor_init(spec: RunSpec, cfg: dict, data, raw) -> tuple[list | None, di
 
 
 def _mc_td3(spec: RunSpec, cfg: dict, work_dir: Path) -> tuple[dict, dict]:
-    """App. D's naive TD3: the deep TD3 agent in App. D's configuration (impls.baselines.td3_naive)."""
+    """App. D's naive TD3: the deep TD3 agent in App. D's configuration (impls.experiments.td3_naive)."""
     # here, not at the top: gp_datasets and impls.envs load gymnasium (the optional `envs` extra)
     from impls.data.gp_datasets import mountain_car_expert_dataset
     from impls.envs import mountain_car as mc

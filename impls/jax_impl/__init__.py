@@ -1,4 +1,4 @@
-"""The JAX implementation of the CVP contract (``impls/contract.py``) and of Alg. 1.
+"""The JAX implementation of the CVP contract (``reference/contract.py``) and of Alg. 1.
 
     from impls.jax_impl import IMPLEMENTATION          # the six contract methods
     from impls.jax_impl.alg1 import train_alg1          # App. D's exact-inference CVP agent

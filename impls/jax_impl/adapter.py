@@ -1,7 +1,7 @@
 """The contract adapter: NumPy in, NumPy out, the equations of ``core`` in between.
 
 Each method checks its arguments with the contract's validation layer
-(``impls/validation.py``), converts indices to flat state-action indices x = s·|A| + a,
+(``reference/validation.py``), converts indices to flat state-action indices x = s·|A| + a,
 pads every array up to a bucket size (see ``core``'s docstring: padding is exact), calls
 one jitted function and slices the answer back.
 
@@ -18,8 +18,8 @@ from functools import partial
 import jax
 import numpy as np
 
-from impls import validation
 from impls.jax_impl import core
+from reference import validation
 
 # ------------------------------------------------------------------------- padding
 

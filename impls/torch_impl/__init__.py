@@ -1,7 +1,7 @@
-"""PyTorch implementation of the CVP contract (``impls/contract.py``), in float64.
+"""PyTorch implementation of the CVP contract (``reference/contract.py``), in float64.
 
 Each method first checks its arguments with the contract's validation layer
-(``impls/validation.py``, shared by every built-in implementation), then converts the NumPy arguments to float64 / int64 tensors, calls the torch
+(``reference/validation.py``, shared by every built-in implementation), then converts the NumPy arguments to float64 / int64 tensors, calls the torch
 function in :mod:`impls.torch_impl.core` that states the equation, and returns NumPy
 arrays. Gradients (Alg. 1, Alg. 2) come from autograd; Eq. 8 is minimised with
 ``torch.optim.LBFGS``. The Alg. 1 training loop with a deep actor is in
@@ -13,12 +13,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from impls import validation
 from impls.torch_impl import core
+from reference import validation
 
 
 def _tabular_arrays(states, actions, rewards, next_states, terminals):
-    """The dataset as int / float / bool NumPy arrays (already checked by impls.validation)."""
+    """The dataset as int / float / bool NumPy arrays (already checked by reference.validation)."""
     s, a, s2 = (np.asarray(v, dtype=np.int64).reshape(-1) for v in (states, actions, next_states))
     r = np.asarray(rewards, dtype=np.float64).reshape(-1)
     done = np.asarray(terminals, dtype=bool).reshape(-1)

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from impls import validation
 from impls.torch_impl.deep import regularisers  # called through the module: one source of truth (a test swaps it)
+from reference import validation
 
 F64 = torch.float64
 I64 = torch.int64

@@ -19,7 +19,7 @@ actor_input: normalised            # ours: the actor sees (x + 0.3) / 0.9 and v 
 state_centre: [-0.3, 0.0]          # ours: centre of the position / velocity ranges
 state_half_range: [0.9, 0.07]      # ours: half-widths of Gymnasium's position / velocity ranges
 n_eval_starts: 15                  # paper: 15 uniformly spaced start states
-td3_steps: 50000                   # paper: naive TD3, 50,000 full-batch steps (the deep TD3 agent, impls.baselines.td3_naive)
+td3_steps: 50000                   # paper: naive TD3, 50,000 full-batch steps (the deep TD3 agent, impls.experiments.td3_naive)
 td3_seeds: []                      # ours: none in the default profile (one run is 50,000 full-batch updates,
                                    # about 30 min of one core here); profile full runs full.td3_seeds
 sweep_kappas: [0.2, 0.25, 0.5, 1.0, 2.0, 5.0, 6.0]   # paper: Fig. 6 / App. D multiples of (0.02, 0.008)

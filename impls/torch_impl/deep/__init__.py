@@ -8,7 +8,6 @@ Table 1 baselines. See ``impls/common/deep_configs.py`` for every setting and it
                      prior weight α (``PriorWeight``: the setting, or adaptive), and CQL's
     sac.py           SAC backbone (CORL's CQL code) + regulariser: cvp_sac, sac, cql; the faithful
                      update and the fused one the D4RL reports ran, walked through against Alg. 2
-    fast_sac.py      the fused update's former import path (hands on sac.FastSACAgent)
     td3.py           TD3 backbone + regulariser / BC term: cvp_td3, td3, td3_bc
     iql.py, bc.py    IQL and BC as CORL writes them
     base.py          what every agent shares: the data as tensors, batches, the generator, checkpoints

@@ -12,7 +12,7 @@ One update (CORL's ``TD3_BC.train``):
         soft-update the target actor and both target critics (τ).
 
 Full batch (``full_batch`` in the config, App. D's naive TD3 on the GP experiments' small datasets:
-``impls.baselines.td3_naive.NaiveTD3Config``): every update uses every transition once, no index
+``impls.experiments.td3_naive.NaiveTD3Config``): every update uses every transition once, no index
 draw. Pseudo actions use the current actor, with no gradient; Alg. 2 does not clip them to the action
 box and neither do we (σ_a: ours, TD3Config.sigma_a). Noise per step after the batch indices:
 ``target`` (B, d_a) standard normal; cvp: ``pseudo`` (2B, n, d_a).

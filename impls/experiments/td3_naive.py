@@ -107,7 +107,7 @@ def train_td3_naive(states, actions, rewards, next_states, terminals, gamma: flo
     data = OfflineDataset(observations=s, actions=a, rewards=np.asarray(rewards, dtype=np.float64),
                           next_observations=np.asarray(next_states, dtype=np.float64),
                           terminals=np.asarray(terminals, dtype=np.float64), timeouts=np.zeros(n),
-                          name="gp/naive_td3_inputs", provenance={"source": "impls.baselines.td3_naive"})
+                          name="gp/naive_td3_inputs", provenance={"source": "impls.experiments.td3_naive"})
     cfg = app_d_config(gamma, **overrides)
     run_cfg = RunConfig(steps=int(steps), seed=int(seed), log_every=int(log_every), eval_every=int(log_every),
                         eval_episodes=0, checkpoint_every=int(checkpoint_every), num_threads=int(num_threads),

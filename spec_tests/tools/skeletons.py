@@ -29,7 +29,7 @@ Alg. 1, 2.
 
 from __future__ import annotations
 
-from impls.validation import validate_inputs
+from reference.validation import validate_inputs
 from reference.impl import IMPLEMENTATION as REFERENCE
 
 

@@ -1,9 +1,9 @@
 """Regenerate the audits of the shipped example variants, reports/audit/<name>.md.
 
-    python -m spec_tests.audit_examples [--profile ci] [--out-dir reports/audit]
+    python -m spec_tests.tools.audit_examples [--profile ci] [--out-dir reports/audit]
 
 Every module of ``examples/variants`` (except the shared helpers, ``_*.py``) exports a
-variant ``IMPL``; each is audited with :func:`spec_tests.audit.main` as a user would run
+variant ``IMPL``; each is audited with :func:`spec_tests.tools.audit.main` as a user would run
 ``cvp-audit examples.variants.<module>:IMPL``. The known-bad variants exit 1, and so do the correct
 but fragile ones (``eq6_normal_equations``, ``eq3_cholesky``: the contract's range of λ, their
 verdict naming the fragility); the correct one exits 0; any other status (an import or usage
@@ -16,9 +16,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from spec_tests import audit
+from spec_tests.tools import audit
 
-VARIANTS_DIR = Path(__file__).resolve().parent.parent / "examples" / "variants"
+VARIANTS_DIR = Path(__file__).resolve().parents[2] / "examples" / "variants"
 
 
 def example_targets() -> list[str]:

@@ -1,7 +1,7 @@
 """Bad inputs fed to ``cvp-train``: one malformed setting, dataset or checkpoint per
-case, and what the command does with it (the cvp-train rows of ``python -m spec_tests.bad_inputs``).
+case, and what the command does with it (the cvp-train rows of ``python -m spec_tests.tools.bad_inputs``).
 
-    from impls.train_bad_inputs import cases, run_case
+    from spec_tests.tools.train_bad_inputs import cases, run_case
     for case in cases():
         print(case["name"], "|", case["before"], "|", run_case(case))
 
@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 #: tiny, fast settings every case starts from (a valid run of about a second)
 TINY = ["steps=20", "log_every=10", "eval_every=20", "eval_episodes=0", "checkpoint_every=10", "progress=false",

@@ -1,6 +1,6 @@
 """Bad inputs fed to every built-in implementation: what each one does.
 
-    python -m spec_tests.bad_inputs [--impl reference,torch,jax] [--out FILE.md]
+    python -m spec_tests.tools.bad_inputs [--impl reference,torch,jax] [--out FILE.md]
                                     [--before REV] [--no-train]
 
 Three tables. *Malformed calls* (below). *Edge cases*: well-formed calls
@@ -10,7 +10,7 @@ the answer it must give (an exact value computed here in rational arithmetic, or
 naming an argument), judged for the code of this checkout and, with ``--before REV`` (default
 b6d73ab, the commit before the edge cases were handled), for that revision too: its tree is taken with
 ``git archive`` and this same file runs against it in a subprocess, so both columns are
-measured. *cvp-train*: ``impls/train_bad_inputs.py``'s settings, datasets and
+measured. *cvp-train*: ``spec_tests/tools/train_bad_inputs.py``'s settings, datasets and
 damaged checkpoints, before and now (``--no-train`` skips it).
 
 Each row is one malformed call of a contract method (one defect in an otherwise valid
@@ -21,7 +21,8 @@ call); each cell says what the implementation did with it:
 * ``<Exception type>``         -- a crash from deep inside (LinAlgError, IndexError, ...);
 * ``result: NaN`` / ``result: finite`` -- silent garbage: the call returned numbers.
 
-The script only uses the contract (``impls.contract.load_implementation``), so the same
+The script only uses the contract, by its old import path ``impls.contract.load_implementation``
+(the one checkouts from before ``reference/contract.py`` have too), so the same
 file runs against any version of the implementations (the before/after columns). The spec-suite section that requires the errors is
 ``spec_tests/test_validation.py``.
 """
@@ -262,7 +263,7 @@ def _raw_outcomes(names: list[str]) -> dict:
 def _raw_outcomes_at(rev: str, names: list[str]) -> dict | None:
     """The raw outcomes of the edge cases for the implementations of revision ``rev`` (its tree
     from ``git archive``, this file run against it in a subprocess); None where git cannot."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     with tempfile.TemporaryDirectory() as tmp:
         archive = Path(tmp) / "tree.tar"
         try:
@@ -301,8 +302,8 @@ def edge_table(names: list[str], before: str | None) -> str:
 
 
 def train_table() -> str:
-    """cvp-train's bad inputs (impls/train_bad_inputs.py): before as measured there, and now."""
-    from impls.train_bad_inputs import cases, run_case
+    """cvp-train's bad inputs (spec_tests/tools/train_bad_inputs.py): before as measured there, and now."""
+    from spec_tests.tools.train_bad_inputs import cases, run_case
     lines = ["| cvp-train case | before (b6d73ab) | now |", "|---|---|---|"]
     for case in cases():
         lines.append(f"| {case['name']} | {case['before']} | {run_case(case)} |".replace("\n", " "))

@@ -10,7 +10,7 @@ importable), or a built-in name (reference, torch, jax). Options and TARGET go i
 anything after ``--`` is passed to pytest unchanged.
 
 The variant is any object with a ``name`` and some of the contract's methods
-(``impls/contract.py``). Before any test runs, the audit reports attributes that look like
+(``reference/contract.py``). Before any test runs, the audit reports attributes that look like
 misspelled contract methods and contract methods whose signatures the suite cannot call.
 Only the tests that exercise an implementation run (the reference's own constructions are
 checked by ``nox -s spec``). The report lists every clause as pass / FAIL / not provided /
@@ -53,12 +53,13 @@ import tempfile
 import traceback
 from pathlib import Path
 
-from impls.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
 from reference.clauses import CLAUSES, VALIDATION_CLAUSES
-from spec_tests import deep_variants, skeletons, tolerances
+from reference.contract import BUILTIN, METHODS, CVPImplementation, load_implementation, provided_methods
+from spec_tests import deep_variants, tolerances
 from spec_tests.counterexamples import REFERENCE_IMPORT, snippet, variant_import
 from spec_tests.marks import OUTSIDE_RANGE
-from spec_tests.report import clause_status, load_results, render_cell, versions_line
+from spec_tests.tools import skeletons
+from spec_tests.tools.conformance_report import clause_status, load_results, render_cell, versions_line
 
 PROFILES = ("ci", "quick", "dev", "thorough")
 DEFAULT_OUT_DIR = Path("reports/audit")
@@ -565,11 +566,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="audit a deep agent's whole update rule instead: FACTORY(dataset, policy, settings) "
                              "builds it on a tabular critic with a fixed policy; it is trained on random tabular "
                              "MDPs and compared with the semi-gradient fixed point, and checked one update at a time "
-                             "through its audit_probe (spec_tests/agent_audit.py); default: none, audit TARGET")
+                             "through its audit_probe (spec_tests/tools/agent_audit.py); default: none, audit TARGET")
     parser.add_argument("--new", nargs=2, metavar=("KIND", "FILE"),
                         help="write a starting file for a variant instead of auditing: KIND is tabular, critic-loss "
                              "or agent; the file conforms as written, marks the places to change with # CHANGE "
-                             "and says how to audit it; never overwrites (spec_tests/skeletons.py); default: none, audit")
+                             "and says how to audit it; never overwrites (spec_tests/tools/skeletons.py); default: none, audit")
     parser.add_argument("--draws", type=int, default=4, help="--agent: random MDPs to train on (default 4)")
     parser.add_argument("--steps", type=int, default=4000, help="--agent: updates per MDP (default 4000)")
     parser.add_argument("--seed", type=int, default=0, help="--agent: seed of the drawn MDPs (default 0)")
@@ -663,7 +664,7 @@ def run_suite(targets: list[str], *, profile: str = "ci", keyword: str | None = 
     """The spec suite on these targets (one pytest process; its results file, loaded)."""
     with tempfile.TemporaryDirectory() as tmp:
         results_path = Path(tmp) / "results.json"
-        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).parent), "-q", "-p", "no:warnings",
+        cmd = [sys.executable, "-m", "pytest", str(Path(__file__).resolve().parents[1]), "-q", "-p", "no:warnings",
                f"--impl={','.join(BUILTIN.get(t, t) for t in targets)}", "--impl-only",
                f"--hypothesis-profile={profile}", f"--spec-results={results_path}"]
         cmd += (["-k", keyword] if keyword else []) + [f"--clause={c}" for c in clauses] + list(pytest_args)
@@ -712,7 +713,7 @@ def _write_report(out: Path, text: str) -> None:
 
 
 def run_agent_audit(args: argparse.Namespace) -> int:
-    from spec_tests import agent_audit
+    from spec_tests.tools import agent_audit
 
     try:
         agent_audit.load_factory(args.agent)
