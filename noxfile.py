@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 
 import nox
 
@@ -91,18 +92,23 @@ def spec(session: nox.Session) -> None:
 def tests(session: nox.Session) -> None:
     """What CI runs: the spec suite (ci profile), the unit tests, and a smoke reproduction."""
     _install(session)
-    # The report goes to the session's temporary folder: the committed reports/spec/conformance.md
+    # The report goes to a temporary folder: the committed reports/spec/conformance.md
     # (its test times feed the README's generated timing table) is rewritten by `nox -s spec` only,
     # so that tests/test_readme.py checks the README against what is committed.
-    # CI_TEST_TIMEOUT: a test that hangs fails alone, with its stack, instead of stopping CI at its
-    # wall-clock limit with nothing said (a Ray test once did); -rs prints why each skip skipped
-    _run_spec(session, [CI_TEST_TIMEOUT], out_dir=session.create_tmp())
-    session.run("pytest", "tests", "-q", "-rs", CI_TEST_TIMEOUT, *session.posargs)
+    # CI_TEST_TIMEOUT: a test that hangs ends the run after 20 min with every thread's stack printed,
+    # instead of CI stopping at its wall-clock limit with nothing said (a Ray test once did); -rs
+    # prints why each skip skipped
+    # not session.create_tmp(): it sets TMPDIR inside the session's virtualenv, where Ray's workers
+    # refuse to start (the Ray executor's test hung CI on it)
+    _run_spec(session, CI_TEST_TIMEOUT, out_dir=tempfile.mkdtemp(prefix="cvp-nox-tests-"))
+    session.run("pytest", "tests", "-q", "-rs", *CI_TEST_TIMEOUT, *session.posargs)
     session.run("python", "-m", "impls.experiments.reproduce", "--smoke", env={"MPLBACKEND": "Agg"})
 
 
-#: pytest-timeout's limit for any one test in CI: the slowest takes about 4 min on a loaded 2-core machine
-CI_TEST_TIMEOUT = "--timeout=1200"
+#: pytest-timeout's limit for any one test in CI (the slowest takes about 4 min on a loaded 2-core machine),
+#: by its thread method: a hang inside C code (Ray's ray.init once) never returns to Python, where the
+#: signal method would act; the thread method prints every stack and ends the run
+CI_TEST_TIMEOUT = ["--timeout=1200", "--timeout-method=thread"]
 
 
 @nox.session(python=PYTHON)
@@ -133,8 +139,6 @@ def bench_plan(posargs: list[str], mask: list[int], tmp_root: str | None = None)
     tiny shapes, into a temporary directory unless ``--out-dir DIR``), ``--out-dir DIR`` (default: the
     repository's reports/), ``--core C`` (default: the first core of ``mask``); every other argument
     goes to ``python -m benchmarks.bench``."""
-    import tempfile
-
     args = list(posargs)
     smoke = "--smoke" in args
     out_dir = None

@@ -85,6 +85,26 @@ def test_a_ray_that_runs_no_task_is_an_error_not_a_hang(data_dir, tmp_path, monk
     assert not ray.is_initialized()
 
 
+def test_a_ray_temp_dir_inside_the_virtualenv_is_refused_before_ray_starts(data_dir, tmp_path, monkeypatch):
+    """Ray's workers refuse a temp dir inside $VIRTUAL_ENV and ray.init then waits for ever (nox's
+    session.create_tmp() set TMPDIR there and CI hung): the executor says so before starting Ray."""
+    import tempfile
+
+    ray = pytest.importorskip("ray")
+    venv = tmp_path / "venv"
+    (venv / "tmp").mkdir(parents=True)
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(data_dir))
+    monkeypatch.setenv("VIRTUAL_ENV", str(venv))
+    monkeypatch.delenv("RAY_TMPDIR", raising=False)
+    monkeypatch.setenv("TMPDIR", str(venv / "tmp"))
+    monkeypatch.setattr(tempfile, "tempdir", None)          # gettempdir() reads TMPDIR again
+    with pytest.raises(runs.RayUnavailableError, match="inside the virtual environment"):
+        d4rl.run(tmp_path / "out", smoke=True, executor="ray", workers=1, echo=lambda m: None)
+    assert not ray.is_initialized()
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "ray"))   # Ray's own override, outside it: accepted
+    runs._check_ray_temp_dir()
+
+
 VMAP_PROFILE = """
 steps: 20
 eval_every: 20

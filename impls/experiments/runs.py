@@ -38,6 +38,7 @@ import json
 import multiprocessing
 import os
 import signal
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -290,6 +291,8 @@ class RayExecutor:
         ray = self.ray
         started_here = not ray.is_initialized()
         if started_here:
+            if not self.address:
+                _check_ray_temp_dir()
             kwargs = {"address": self.address} if self.address else {"num_cpus": self.num_cpus,
                                                                     "include_dashboard": False}
             # thread settings reach the workers before they import a framework
@@ -337,6 +340,24 @@ class RayExecutor:
                 "start. Look in /tmp/ray/session_latest/logs (raylet.err, runtime_env_agent.log), or run "
                 "without Ray (--executor local); CVP_RAY_START_TIMEOUT_S sets this wait. No run was started"
                 + (", and the local Ray was shut down." if started_here else ".")) from None
+
+
+def _check_ray_temp_dir() -> None:
+    """A local Ray's temporary directory may not lie inside the active virtualenv (``$VIRTUAL_ENV``):
+    its workers refuse to start ("temp_dir must not be child directory of virtualenv root") and
+    ``ray.init`` then waits for them for ever. nox's ``session.create_tmp()`` puts TMPDIR just there
+    (``.nox/<session>/tmp``): CI hung on it once. Said before Ray starts, with the fix."""
+    venv = os.environ.get("VIRTUAL_ENV")
+    temp = os.environ.get("RAY_TMPDIR") or os.path.join(tempfile.gettempdir(), "ray")
+    if not venv:
+        return
+    temp_path, venv_path = Path(temp).resolve(), Path(venv).resolve()
+    if temp_path == venv_path or venv_path in temp_path.parents:
+        raise RayUnavailableError(
+            f"a local Ray would keep its files in {temp_path}, inside the virtual environment {venv_path}, "
+            "where its workers refuse to start (Ray: 'temp_dir must not be child directory of virtualenv "
+            "root') and ray.init waits for ever. Set TMPDIR (or RAY_TMPDIR) to a folder outside it, e.g. "
+            "TMPDIR=/tmp, or run without Ray (--executor local). No run was started.")
 
 
 class RayUnavailableError(RuntimeError):
