@@ -260,6 +260,32 @@ def test_d4rl_report_figures_read_alone_and_have_captions(name, tmp_path, monkey
     assert _captions((REPORTS / "d4rl" / f"{name}.md").read_text()) == captions    # the committed one has them
 
 
+def test_the_campaign_report_s_figures_read_alone_and_have_captions(tmp_path, monkeypatch):
+    """The long profile's report (the campaign's), width-check figure included."""
+    monkeypatch.setenv("CVP_DATASETS_DIR", str(tmp_path / "no_datasets"))
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("runs", "checkpoints"):
+        if (REPORTS / "d4rl_long" / name).exists():
+            (out / name).symlink_to(REPORTS / "d4rl_long" / name, target_is_directory=True)
+    for name in ("calibration.json",):
+        if (REPORTS / "d4rl_long" / name).exists():
+            (out / name).write_bytes((REPORTS / "d4rl_long" / name).read_bytes())
+    prof, runs, summary = _d4rl_runs("long", out / "runs")
+    if not any("width_check" in r.get("groups", []) for r in runs.values()):
+        pytest.skip("no width-check run file committed yet")
+    with plotting.capture() as figures:
+        report = d4rl_report.write(out, prof, summary, None, reps=int(prof.get("bootstrap_reps", stats.REPS)),
+                                   gpu_bench=d4rl_report.GPU_BENCH)
+        problems = {path.name: unreadable(fig) for path, fig in figures}
+    assert "long_width_check.png" in problems
+    assert {k: v for k, v in problems.items() if v} == {}
+    captions = _captions(report.read_text())
+    assert set(captions) == set(problems)
+    assert "3 × 256" in captions["long_width_check.png"] and "3 × 128" in captions["long_width_check.png"]
+    assert _captions((REPORTS / "d4rl_long" / "long.md").read_text()) == captions
+
+
 def test_d4rl_captions_follow_the_run_files(tmp_path, monkeypatch):
     """The learning curves' "ours" is the mean final score of the run files; Fig. 10's is what happened in
     each exemplar run -- a run that diverged says where."""

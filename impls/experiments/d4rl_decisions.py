@@ -290,8 +290,23 @@ def width_check_section(runs: dict, out_dir: Path, prefix: str) -> list[str]:
         lines += ["", "Order: not yet comparable (both algorithms need both widths at the same step)."]
     fig = _width_figure(runs, rows, out_dir / f"{prefix}width_check.png")
     if fig:
-        lines += ["", f"![width check]({fig.name})"]
+        lines += [""] + plotting.markdown(fig, "width check", width_check_caption(runs, rows))
     return lines
+
+
+def width_check_caption(runs: dict, rows: list[dict]) -> str:
+    """What the width-check figure shows, from the run files it plots."""
+    parts = []
+    for alg in sorted({r["algorithm"] for r in rows}):
+        wide = [r for r in rows if r["algorithm"] == alg]
+        narrow = table1_runs(runs, alg, wide[0]["task"])
+        parts.append(f"{alg}: {len(wide)} run(s) at 3 × 256 (seed(s) {', '.join(str(r['seed']) for r in wide)}, "
+                     f"up to {max(r['steps'][-1] for r in wide):,} updates) beside {len(narrow)} Table 1 run(s) at "
+                     "3 × 128, cut at the same horizon")
+    return (f"Normalised score against updates on {rows[0]['task']}, one panel per algorithm: dashed, the "
+            f"width check at the paper's 3 × 256; thin, the campaign's 3 × 128 runs. {'; '.join(parts)}. The paper "
+            "trains at 3 × 256 only: this checks whether the narrower critics the campaign can afford change the "
+            "algorithms' order, not a number of the paper's.")
 
 
 def _width_figure(runs: dict, rows: list[dict], path: Path):
@@ -312,7 +327,7 @@ def _width_figure(runs: dict, rows: list[dict], path: Path):
         ax.set_title(f"{alg}: width check")
         ax.set_xlabel("updates")
         ax.set_ylabel("normalised score")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=9)
     return save(fig, path)
 
 
