@@ -160,8 +160,10 @@ def test_evaluation_normalises_states_with_dataset_statistics():
 def test_unknown_override_is_rejected_with_valid_keys():
     from impls.train import build_configs
 
-    with pytest.raises(ValueError, match=r"unknown setting.*alpah.*valid algorithm keys"):
+    with pytest.raises(ValueError, match=r"unknown setting.*alpah.*Did you mean alpha\?.*Valid algorithm keys"):
         build_configs("cvp_sac", {}, {"alpah": "1e-3"})
+    with pytest.raises(ValueError, match=r"unknown setting.*'size'.*cvp-train --data-size N"):
+        build_configs("cvp_sac", {}, {"size": "5000"})     # a dataset option, not a setting: say where it goes
     with pytest.raises(ValueError, match="fixes regulariser"):
         build_configs("sac", {}, {"regulariser": "cvp"})
     with pytest.raises(ValueError, match="alpha_optimizer must be one of"):

@@ -253,20 +253,42 @@ def test_a_correct_id_gets_no_suggestion():
 # ---------------------------------------------------------------- help texts
 
 def _parsers() -> dict[str, argparse.ArgumentParser]:
+    from impls.data import behaviour
     from impls.data import cli as datasets_cli
-    from impls.experiments import tune_alpha
+    from impls.experiments import reproduce, tune_alpha
     from impls.train import build_parser
-    from spec_tests.tools import audit
+    from spec_tests.tools import audit, conformance_report
 
     return {"cvp-train": build_parser(), "cvp-tune-alpha": tune_alpha.build_parser(),
-            "cvp-datasets": datasets_cli.build_parser(), "cvp-audit": audit._parser()}
+            "cvp-datasets": datasets_cli.build_parser(), "cvp-audit": audit._parser(),
+            "cvp-train-behaviour": behaviour.build_parser(), "cvp-spec-report": conformance_report.build_parser(),
+            "reproduce": reproduce.build_parser()}
+
+
+#: every console script (pyproject.toml's [project.scripts]) and the README's reproduce command
+SCRIPTS = ["cvp-train", "cvp-tune-alpha", "cvp-datasets", "cvp-audit", "cvp-train-behaviour", "cvp-spec-report",
+           "reproduce"]
+
+
+def test_every_console_script_is_checked():
+    import tomllib
+
+    declared = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(declared) <= set(SCRIPTS), f"console scripts whose help is not checked: {set(declared) - set(SCRIPTS)}"
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_help_has_no_markup(script):
+    text = _parsers()[script].format_help()
+    for markup in (":func:", ":mod:", ":class:", ":meth:", "``"):
+        assert markup not in text, f"{script} --help shows {markup!r}"
 
 
 def _rendered(parser: argparse.ArgumentParser, action: argparse.Action) -> str:
     return parser._get_formatter()._expand_help(action)
 
 
-@pytest.mark.parametrize("script", ["cvp-train", "cvp-tune-alpha", "cvp-datasets", "cvp-audit"])
+@pytest.mark.parametrize("script", SCRIPTS)
 def test_every_option_has_help_with_its_default(script):
     parser = _parsers()[script]
     for action in parser._actions:

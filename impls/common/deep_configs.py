@@ -35,6 +35,8 @@ import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
+from impls.common.cli_text import did_you_mean
+
 # ----------------------------------------------------------------------------------------------
 # run-level settings (the training loop), shared by every algorithm
 
@@ -409,6 +411,16 @@ def validate(cfg, family: str | None = None) -> None:
                              f"and {high}={getattr(cfg, high)!r}")
 
 
+#: what a user may try as a setting that is chosen elsewhere: the sentence that says where
+NOT_A_SETTING = {
+    **dict.fromkeys(("size", "data_size", "dataset_size", "n_transitions"),
+                    " The dataset's size is chosen with the dataset, not as a setting: cvp-train --data-size N "
+                    "(the forged copy of that size, found by its id), or size: in a profile's datasets."),
+    **dict.fromkeys(("dataset", "env", "env_id"),
+                    " The dataset (and its environment) is chosen with cvp-train --dataset ID, not as a setting."),
+}
+
+
 def build_configs(algorithm: str, yaml_settings: dict, sets: dict):
     """(algorithm config, run config) of one run: the defaults of ``algorithm``, then
     ``yaml_settings`` (a task file), then ``sets`` (``--set key=value``); algorithm and run keys
@@ -421,8 +433,9 @@ def build_configs(algorithm: str, yaml_settings: dict, sets: dict):
     algo_keys = {f.name for f in dataclasses.fields(algo_cfg)}
     unknown = sorted(set(merged) - run_keys - algo_keys)
     if unknown:
-        raise ValueError(f"unknown setting(s) {unknown} for {algorithm}; valid algorithm keys: {sorted(algo_keys)}; "
-                         f"valid run keys: {sorted(run_keys)}")
+        hints = "".join(NOT_A_SETTING.get(k, "") or did_you_mean(k, run_keys | algo_keys) for k in unknown)
+        raise ValueError(f"unknown setting(s) {unknown} for {algorithm}.{hints} Valid algorithm keys: "
+                         f"{sorted(algo_keys)}; valid run keys: {sorted(run_keys)}")
     fixed = ALGORITHMS[algorithm][1]
     clash = sorted(k for k in merged if k in fixed and str(merged[k]) != str(fixed[k]))
     if clash:

@@ -41,6 +41,7 @@ import numpy as np
 
 from impls.common import frameworks, provenance
 from impls.common.checkpoints import read_checkpoint, write_checkpoint  # digest, temp file, previous kept
+from impls.common.cli_text import plain
 from impls.common.deep_configs import SACConfig
 from impls.data.forge import (  # noqa: F401 -- where the behaviour run writes; the replay buffer's helpers
     replay_checksum,
@@ -346,20 +347,29 @@ def train(s: OnlineSACSettings, *, out: str | Path | None = None, progress: bool
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="cvp-train-behaviour", description=__doc__,
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cvp-train-behaviour", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("task", choices=sorted(TASK_ENVS))
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("task", choices=sorted(TASK_ENVS), help="the locomotion task whose behaviour policy to train")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (default: 0)")
     p.add_argument("--target-return", type=float, default=None, help="stop at this sampled-action return "
                    "(default: D4RL's medium level; hopper: expert reference / 3)")
-    p.add_argument("--max-steps", type=int, default=OnlineSACSettings.max_steps)
-    p.add_argument("--eval-every", type=int, default=OnlineSACSettings.eval_every)
+    p.add_argument("--max-steps", type=int, default=OnlineSACSettings.max_steps,
+                   help="environment steps at most, if the target return is not reached first "
+                        f"(default: {OnlineSACSettings.max_steps})")
+    p.add_argument("--eval-every", type=int, default=OnlineSACSettings.eval_every,
+                   help="environment steps between the evaluations that test the target return "
+                        f"(default: {OnlineSACSettings.eval_every})")
     p.add_argument("--framework", choices=FRAMEWORKS, default=OnlineSACSettings.framework,
-                   help="torch (default; how the shipped policies were trained) or jax (the same update "
+                   help="torch (default: torch, how the shipped policies were trained) or jax (the same update "
                         "compiled by XLA: ~1.4x the steps/s on one core)")
     p.add_argument("--out", default=None, help="policy file (default: the shipped location)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress lines (default: off)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     s = OnlineSACSettings(args.task, seed=args.seed, target_return=args.target_return, max_steps=args.max_steps,
                           eval_every=args.eval_every, framework=args.framework)

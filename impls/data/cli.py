@@ -13,13 +13,14 @@ import argparse
 import json
 import sys
 
+from impls.common.cli_text import plain
 from impls.data import forge, loaders
 from impls.data.report import write_report
 from impls.data.tasks import D4RL_KINDS, TASK_ENVS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cvp-datasets", description=__doc__,
+    p = argparse.ArgumentParser(prog="cvp-datasets", description=plain(__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("task", nargs="?", choices=[*TASK_ENVS, "all"],
                    help="locomotion task, or all (every task); default: none (with --info or --report)")

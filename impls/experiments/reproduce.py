@@ -30,6 +30,7 @@ import sys
 import time
 from pathlib import Path
 
+from impls.common.cli_text import plain
 from impls.experiments.runs import NothingSelected
 
 #: experiment name -> (module with run(out_dir, smoke, profile, executor, workers, address, ...), its profiles)
@@ -39,11 +40,13 @@ EXPERIMENTS = {
 }
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m impls.experiments.reproduce",
+                                     description=plain(__doc__.splitlines()[0]))
     parser.add_argument("what", nargs="*", default=["all"],
-                        help=f"experiments to run: all, spec (handled by nox), or any of {sorted(EXPERIMENTS)}")
-    parser.add_argument("--smoke", action="store_true", help="a short version of each experiment (CI)")
+                        help=f"experiments to run: all, spec (handled by nox), or any of {sorted(EXPERIMENTS)} "
+                             "(default: all)")
+    parser.add_argument("--smoke", action="store_true", help="a short version of each experiment (CI; default: off)")
     d4rl_profiles = [p for p in EXPERIMENTS["d4rl"][1] if p != "default"]
     parser.add_argument("--profile", default="default",
                         help=f"gp: {' | '.join(EXPERIMENTS['gp'][1])}; d4rl: quick (default) | "
@@ -57,29 +60,34 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="local worker processes (default 2: this machine's cores)")
     parser.add_argument("--pin-cores", action="store_true",
                         help="d4rl, local executor: worker k runs on core k alone (taskset-like; Linux), so that "
-                             "the workers' rates are one core's each and compare")
-    parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do)")
+                             "the workers' rates are one core's each and compare (default: off)")
+    parser.add_argument("--max-runs", type=int, help="d4rl: stop after this many new runs (the rest stay to do; default: no limit)")
     parser.add_argument("--plan-only", action="store_true",
                         help="print the plan and train nothing: gp lists each planned run (done, stale or missing) "
                              "and the estimated cost of the rest from the wall times of similar committed runs; "
-                             "d4rl prints its groups and status and writes plan_<profile>.json")
+                             "d4rl prints its groups and status and writes plan_<profile>.json (default: off)")
     parser.add_argument("--report-only", action="store_true",
                         help="write the reports from the run files present, train nothing (a run still to do "
-                             "shows as not run)")
+                             "shows as not run; default: off)")
     parser.add_argument("--only", action="append", metavar="PATTERN",
                         help="gp, d4rl: run only the planned runs whose id matches this shell pattern (repeatable; "
                              "e.g. 'maze_deep_*ent_fixed_0.03*', '*reward_normalization=none*'); the others stay to "
-                             "do, and the report is still written from every run file")
+                             "do, and the report is still written from every run file (default: every planned run)")
     parser.add_argument("--framework", choices=("torch", "jax"),
                         help="d4rl: train CVP-SAC and naive SAC with this framework (jax: the algorithms it "
-                             "implements; the rest stay torch; reports go to <dir>_jax)")
+                             "implements; the rest stay torch; reports go to <dir>_jax; default: torch)")
     parser.add_argument("--vmap-seeds", action="store_true",
                         help="d4rl, with --framework jax: train each run's seeds together in one process (vmap; "
-                             "pays off on a GPU)")
+                             "pays off on a GPU; default: off)")
     parser.add_argument("--logger", choices=("none", "tensorboard", "wandb"), default="none",
                         help="d4rl: live learning curves of every run, named by run id (impls/common/live_log.py): "
-                             "<out dir>/tensorboard/ (tensorboard --logdir it) or <out dir>/wandb/ (offline)")
+                             "<out dir>/tensorboard/ (tensorboard --logdir it) or <out dir>/wandb/ (offline); default: none")
     parser.add_argument("--out", type=Path, default=Path("reports"), help="report root (default: reports)")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     names = [n for n in args.what if n != "spec"]
     if "all" in names:
