@@ -101,7 +101,8 @@ def tests(session: nox.Session) -> None:
     # not session.create_tmp(): it sets TMPDIR inside the session's virtualenv, where Ray's workers
     # refuse to start (the Ray executor's test hung CI on it)
     _run_spec(session, CI_TEST_TIMEOUT, out_dir=tempfile.mkdtemp(prefix="cvp-nox-tests-"))
-    session.run("pytest", "tests", "-q", "-rs", *CI_TEST_TIMEOUT, *session.posargs)
+    # --durations: the slowest tests in CI's log, to keep the session inside CI's 30-minute budget
+    session.run("pytest", "tests", "-q", "-rs", "--durations=25", *CI_TEST_TIMEOUT, *session.posargs)
     session.run("python", "-m", "impls.experiments.reproduce", "--smoke", env={"MPLBACKEND": "Agg"})
 
 
