@@ -268,9 +268,8 @@ def test_the_campaign_report_s_figures_read_alone_and_have_captions(tmp_path, mo
     for name in ("runs", "checkpoints"):
         if (REPORTS / "d4rl_long" / name).exists():
             (out / name).symlink_to(REPORTS / "d4rl_long" / name, target_is_directory=True)
-    for name in ("calibration.json",):
-        if (REPORTS / "d4rl_long" / name).exists():
-            (out / name).write_bytes((REPORTS / "d4rl_long" / name).read_bytes())
+    if (REPORTS / "d4rl_long" / "calibration.json").exists():
+        (out / "calibration.json").write_bytes((REPORTS / "d4rl_long" / "calibration.json").read_bytes())
     prof, runs, summary = _d4rl_runs("long", out / "runs")
     if not any("width_check" in r.get("groups", []) for r in runs.values()):
         pytest.skip("no width-check run file committed yet")

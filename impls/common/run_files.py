@@ -121,25 +121,26 @@ def checkpoint_train_wall_s(ck: dict | None) -> float | None:
 
 def write_result(out: Path, algorithm: str, fingerprint: str, run_cfg, start: int, end: int, wall: float,
                  last_diag: dict, evals: list, diverged: str | None = None,
-                 time_s: dict | None = None, wall_before: float | None = 0.0) -> tuple[float, float, dict]:
+                 time_s: dict | None = None,
+                 wall_all_calls: float | None = None) -> tuple[float, float, dict, float | None]:
     """result.json of a run that trained from step ``start`` to ``end`` in ``wall`` seconds
-    (``time_s``: :meth:`~impls.common.progress.PhaseClock.summary`); ``wall_before``: the wall time
-    earlier calls spent on steps 0..``start`` (:func:`checkpoint_train_wall_s`; None: unknown).
-    Returns this call's updates/s and updates/s without the evaluation (NaN when this call made no
-    update: a run resumed at its end), and the final diagnostics and evaluation."""
+    (``time_s``: :meth:`~impls.common.progress.PhaseClock.summary`); ``wall_all_calls``: the wall time
+    of every call that trained it, this one included (earlier ones from :func:`checkpoint_train_wall_s`;
+    None: unknown). Returns this call's updates/s and updates/s without the evaluation (NaN when this
+    call made no update: a run resumed at its end), the final diagnostics and evaluation, and the
+    updates/s over every call (None where unknown)."""
     done = end - start
     rate = done / wall if wall > 0 and done > 0 else float("nan")
     no_eval = wall - (time_s or {}).get("eval", 0.0)
     rate_no_eval = done / no_eval if no_eval > 0 and done > 0 else float("nan")
     final = {"last_diagnostics": last_diag, "last_eval": evals[-1] if evals else None}
-    wall_all = None if wall_before is None else wall_before + wall
+    rate_all = end / wall_all_calls if wall_all_calls and end > 0 else None
     result = {"algorithm": algorithm, "fingerprint": fingerprint, "steps": run_cfg.steps,
               "resumed_from": start, "wall_s_this_call": wall, "updates_per_s": rate,
               "updates_per_s_excluding_eval": rate_no_eval,
               # over every call that trained this run (resumed runs: every segment), None if one is unknown
-              "wall_s_all_calls": wall_all,
-              "updates_per_s_all_calls": end / wall_all if wall_all and end > 0 else None,
+              "wall_s_all_calls": wall_all_calls, "updates_per_s_all_calls": rate_all,
               **({"time_s": time_s} if time_s else {}), **final,
               "evals": evals, **({"diverged": diverged} if diverged else {})}
     atomic_write_text(out / "result.json", json.dumps(result, indent=1, default=float))
-    return rate, rate_no_eval, final
+    return rate, rate_no_eval, final, rate_all

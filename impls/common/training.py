@@ -318,14 +318,14 @@ def _run(algorithm: str, algo_cfg, run_cfgs: list, dataset, outs: list[Path], fw
         results = []
         for i, (out, rc) in enumerate(zip(outs, run_cfgs)):
             end = int(last_diag[i]["step"]) if i in diverged else step
-            rate, rate_no_eval, final = write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
-                                                      last_diag[i], evals[i], diverged.get(i), time_s,
-                                                      wall_before=wall_before[i])
             wall_all = None if wall_before[i] is None else wall_before[i] + wall
+            rate, rate_no_eval, final, rate_all = write_result(out, algorithm, fingerprints[i], rc, start, end, wall,
+                                                                last_diag[i], evals[i], diverged.get(i), time_s,
+                                                                wall_all_calls=wall_all)
             results.append(TrainResult(out, rc.steps, start, wall, rate, final, evals[i], diverged=i in diverged,
                                        agent=trainer.agent(i), time_s=time_s,
                                        updates_per_s_excluding_eval=rate_no_eval, wall_s_all_calls=wall_all,
-                                       updates_per_s_all_calls=end / wall_all if wall_all and end > 0 else None))
+                                       updates_per_s_all_calls=rate_all))
         return results
 
 

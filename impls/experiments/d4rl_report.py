@@ -67,23 +67,32 @@ def _all_calls_wall(r: dict) -> float | None:
     return None
 
 
+def _run_wall(r: dict) -> tuple[float, bool]:
+    """(seconds, complete): every call's training time plus the finishing call's time outside
+    training (``wall_s`` - ``train_wall_s``: loading the data, writing the record) where the record
+    knows it; else the finishing call's ``wall_s``, a lower bound."""
+    wall_s = float(r.get("wall_s") or 0)
+    trained = _all_calls_wall(r)
+    if trained is None:
+        return wall_s, False
+    return trained + max(0.0, wall_s - float(r.get("train_wall_s") or 0)), True
+
+
 def wall_cell(r: dict) -> str:
-    wall = _all_calls_wall(r)
-    if wall is not None:
-        return fmt(wall + max(0.0, float(r.get("wall_s") or 0) - float(r.get("train_wall_s") or 0)), 0)
-    return "≥ " + fmt(r.get("wall_s"), 0)
+    seconds, complete = _run_wall(r)
+    return fmt(seconds, 0) if complete else "≥ " + fmt(seconds, 0)
 
 
 def total_compute_line(runs: dict) -> str:
     """The compute the run files account for: each run's every training call where its record knows
     them, else the wall time of the call that finished it (a lower bound for a resumed run)."""
-    known = [r for r in runs.values() if _all_calls_wall(r) is not None]
-    total = sum(float(r.get("wall_s") or 0) - float(r.get("train_wall_s") or 0) + _all_calls_wall(r) for r in known)
-    total += sum(float(r.get("wall_s") or 0) for r in runs.values() if _all_calls_wall(r) is None)
-    partial = len(runs) - len(known)
+    walls = [_run_wall(r) for r in runs.values()]
+    total = sum(seconds for seconds, _ in walls)
+    partial = sum(not complete for _, complete in walls)
     why = (f"; {partial} of the {len(runs)} run files count only the call that finished them (resumed runs written "
            "before run files recorded every call's time, or diverged): a lower bound") if partial else ""
     return f"- Total compute (sum of each run's wall time): {total / 3600:.2f} h ({total:.0f} s){why}."
+
 
 def _header(profile: dict, plan: list[dict], runs: dict) -> list[str]:
     name = profile.get("profile", "?")

@@ -298,15 +298,10 @@ class RayExecutor:
             # thread settings reach the workers before they import a framework
             ray.init(**kwargs, runtime_env={"env_vars": ray_worker_env()}, log_to_driver=True,
                      configure_logging=False)
-        try:
-            self._check_ray_runs_a_task(started_here)
-        except BaseException:
-            if started_here:
-                ray.shutdown()
-            raise
         remote = ray.remote(num_cpus=1, max_retries=0)(execute)
         pending: dict = {}
         try:
+            self._check_ray_runs_a_task(started_here)   # before any run: its error shuts down the Ray started here
             pending.update({remote.remote(run, str(work_dir)): run for run in runs})
             while pending:
                 # a bounded wait, so that Ctrl-C and signals reach the driver between polls
@@ -348,9 +343,9 @@ def _check_ray_temp_dir() -> None:
     ``ray.init`` then waits for them for ever. nox's ``session.create_tmp()`` puts TMPDIR just there
     (``.nox/<session>/tmp``): CI hung on it once. Said before Ray starts, with the fix."""
     venv = os.environ.get("VIRTUAL_ENV")
-    temp = os.environ.get("RAY_TMPDIR") or os.path.join(tempfile.gettempdir(), "ray")
     if not venv:
         return
+    temp = os.environ.get("RAY_TMPDIR") or os.path.join(tempfile.gettempdir(), "ray")
     temp_path, venv_path = Path(temp).resolve(), Path(venv).resolve()
     if temp_path == venv_path or venv_path in temp_path.parents:
         raise RayUnavailableError(
